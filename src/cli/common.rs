@@ -1,0 +1,36 @@
+//! Pieces shared by several subcommands.
+
+use crate::error::{Error, Result};
+use crate::formulation::{Formulation, DEFAULT_FORMULATION, MAX_STEPS};
+
+/// Loads `--formulation` (a path or a built-in name), or the embedded default.
+pub fn load_formulation(arg: &Option<String>) -> Result<Formulation> {
+    Formulation::load(arg.as_deref().unwrap_or(DEFAULT_FORMULATION))
+}
+
+/// Number of steps in `hours` of simulated time, bounded by [`MAX_STEPS`].
+pub fn steps_for_hours(f: &Formulation, hours: f64) -> Result<usize> {
+    if !(hours.is_finite() && hours > 0.0) {
+        return Err(Error::invalid("--hours", format!("{hours} must be a positive number")));
+    }
+    let steps = (hours * 3600.0 / f.belt.step_s).round();
+    if steps > MAX_STEPS as f64 {
+        return Err(Error::invalid("--hours", format!("{hours} h is {steps} steps, more than the limit {MAX_STEPS}")));
+    }
+    Ok((steps as usize).max(1))
+}
+
+/// Writes `text` to `path` atomically, or to stdout for `-`.
+pub fn write_out(path: &str, text: &str) -> Result<()> {
+    if path == "-" {
+        print!("{text}");
+        Ok(())
+    } else {
+        crate::io::write_atomic(path, text.as_bytes())
+    }
+}
+
+/// Serialises to pretty JSON (infallible for the toolkit's own types).
+pub fn to_json<T: serde::Serialize>(v: &T) -> String {
+    serde_json::to_string_pretty(v).expect("serialisable") + "\n"
+}

@@ -1,0 +1,59 @@
+//! The `lcv` command line: one subcommand per job, each in its own file.
+
+mod common;
+mod infeed;
+mod rollout;
+mod simulate;
+mod snapshot;
+mod validate;
+
+use clap::{Parser, Subcommand};
+
+use crate::error::Result;
+
+/// Estimation and model-predictive control of recycling sorting lines (LCV model).
+#[derive(Debug, Parser)]
+#[command(name = "lcv", version, about, long_about = None)]
+pub struct Cli {
+    /// The job to run.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Check formulation files (or built-in names); exit 2 on the first bad field.
+    Validate(validate::Args),
+    /// Generate the infeed of a formulation as CSV.
+    Infeed(infeed::Args),
+    /// Run the plant open loop at a constant speed or a replayed profile.
+    Simulate(simulate::Args),
+    /// Write an MPC instance (JSON) from a simulation at a given step.
+    Snapshot(snapshot::Args),
+    /// Score a speed-change sequence on an instance with the true model.
+    Rollout(rollout::Args),
+}
+
+/// Runs the command line; returns the process exit status.
+pub fn main() -> i32 {
+    let cli = Cli::parse();
+    match run(cli) {
+        Ok(()) => 0,
+        Err(e) => {
+            eprintln!("error: {e}");
+            e.exit_code()
+        }
+    }
+}
+
+/// Runs one parsed command.
+pub fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Validate(a) => validate::run(a),
+        Command::Infeed(a) => infeed::run(a),
+        Command::Simulate(a) => simulate::run(a),
+        Command::Snapshot(a) => snapshot::run(a),
+        Command::Rollout(a) => rollout::run(a),
+    }
+}

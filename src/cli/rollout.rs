@@ -1,0 +1,77 @@
+//! `lcv rollout`: score a speed-change sequence on an instance with the true model.
+
+use serde::Serialize;
+
+use super::common::to_json;
+use crate::error::{Error, Result};
+use crate::instance::Instance;
+
+/// Arguments of `lcv rollout`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Instance JSON (from `lcv snapshot`).
+    #[arg(long)]
+    pub instance: String,
+    /// Controls CSV: header `u`, one speed change per step (volumes per step per step).
+    #[arg(long)]
+    pub controls: String,
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Serialize)]
+struct Scored {
+    instance: String,
+    steps: Vec<StepRow>,
+    terminal: f64,
+    total: f64,
+}
+
+#[derive(Serialize)]
+struct StepRow {
+    step: usize,
+    r: f64,
+    value: f64,
+}
+
+/// Reads a controls CSV: a header with a `u` column, then one number per row.
+pub fn read_controls(text: &str, origin: &str) -> Result<Vec<f64>> {
+    let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty() && !l.starts_with('#'));
+    let (_, header) = lines.next().ok_or_else(|| Error::parse(origin, "empty file: expected a header with a `u` column"))?;
+    let cols: Vec<&str> = header.split(',').map(str::trim).collect();
+    let c = cols.iter().position(|c| *c == "u").ok_or_else(|| Error::parse(origin, "line 1: no `u` column"))?;
+    lines
+        .map(|(ln, l)| {
+            let cell = l.split(',').nth(c).map(str::trim).unwrap_or("");
+            cell.parse::<f64>()
+                .ok()
+                .filter(|v| v.is_finite())
+                .ok_or_else(|| Error::parse(origin, format!("line {}: `{cell}` is not a finite number", ln + 1)))
+        })
+        .collect()
+}
+
+/// Scores the controls and prints per-step values and `J`.
+pub fn run(a: Args) -> Result<()> {
+    let inst = Instance::from_json_str(&crate::io::read_text(&a.instance)?, &a.instance)?;
+    let u = read_controls(&crate::io::read_text(&a.controls)?, &a.controls)?;
+    inst.check_plan(&u)?;
+    let tr = inst.score_traced(&u);
+    let out = Scored {
+        instance: inst.name.clone(),
+        steps: tr.steps.iter().zip(&tr.r).enumerate().map(|(k, (s, r))| StepRow { step: k, r: *r, value: s.value }).collect(),
+        terminal: tr.terminal,
+        total: tr.total,
+    };
+    if a.json {
+        print!("{}", to_json(&out));
+    } else {
+        println!("{:>6} {:>10} {:>12}", "step", "r", "value");
+        for s in &out.steps {
+            println!("{:>6} {:>10.4} {:>12.6}", s.step, s.r, s.value);
+        }
+        println!("terminal {:.6}\nJ {:.6}", out.terminal, out.total);
+    }
+    Ok(())
+}

@@ -1,0 +1,90 @@
+//! `lcv simulate`: the plant open loop at a constant speed or a replayed profile.
+
+use super::common::{load_formulation, steps_for_hours, to_json, write_out};
+use crate::error::{Error, Result};
+use crate::formulation::PlantKind;
+use crate::sim::{read_speed_profile, simulate, trace_csv, SimResult, SpeedPlan};
+
+/// Arguments of `lcv simulate`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Formulation file or built-in name; default `paper-3mat`.
+    #[arg(long)]
+    pub formulation: Option<String>,
+    /// Constant belt speed (m/s); default the formulation's initial speed.
+    #[arg(long, conflicts_with = "speed_profile")]
+    pub speed: Option<f64>,
+    /// Speed profile CSV `time_s,speed_m_s` (held between rows).
+    #[arg(long)]
+    pub speed_profile: Option<String>,
+    /// Simulated time (h).
+    #[arg(long, default_value_t = 1.0)]
+    pub hours: f64,
+    /// Seed; default the formulation's.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Plant (`lcv` or `items`); default the formulation's.
+    #[arg(long, value_parser = parse_plant)]
+    pub plant: Option<PlantKind>,
+    /// Per-step trace, `.csv` or `.json` by extension.
+    #[arg(long)]
+    pub trace: Option<String>,
+    /// Include the full state after each step in the trace.
+    #[arg(long)]
+    pub with_state: bool,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Parses a plant name.
+pub fn parse_plant(s: &str) -> std::result::Result<PlantKind, String> {
+    match s {
+        "lcv" => Ok(PlantKind::Lcv),
+        "items" => Ok(PlantKind::Items),
+        _ => Err(format!("`{s}`: expected `lcv` or `items`")),
+    }
+}
+
+/// Runs the simulation and prints the summary.
+pub fn run(a: Args) -> Result<()> {
+    let f = load_formulation(&a.formulation)?;
+    let steps = steps_for_hours(&f, a.hours)?;
+    let seed = a.seed.unwrap_or(f.seed);
+    let model = f.model();
+    let speeds = match (&a.speed, &a.speed_profile) {
+        (_, Some(p)) => SpeedPlan::Profile(read_speed_profile(&crate::io::read_text(p)?, p, &model, steps)?),
+        (Some(v), None) => {
+            let (lo, hi) = (f.belt.speed_min_m_s, f.belt.speed_max_m_s);
+            if !(v.is_finite() && *v >= lo && *v <= hi) {
+                return Err(Error::invalid("--speed", format!("{v} m/s is outside the belt's [{lo}, {hi}]")));
+            }
+            SpeedPlan::Constant(model.r_from_speed(*v))
+        }
+        (None, None) => SpeedPlan::Constant(model.r_from_speed(f.initial_speed_m_s())),
+    };
+    let infeed = f.infeed_series(steps, seed)?;
+    let mut plant = crate::plant::build(&f, a.plant.unwrap_or(f.plant), seed)?;
+    let res = simulate(plant.as_mut(), &infeed, &speeds, a.trace.is_some(), a.with_state);
+    if let Some(path) = &a.trace {
+        let text = if path.ends_with(".json") { to_json(&res.trace) } else { trace_csv(&model, &res.trace) };
+        write_out(path, &text)?;
+    }
+    if a.json {
+        print!("{}", to_json(&res.summary));
+    } else {
+        print_summary(&f.name, &res);
+    }
+    Ok(())
+}
+
+fn print_summary(name: &str, res: &SimResult) {
+    let s = &res.summary;
+    println!("{name}: {} steps ({:.2} h), average speed {:.3} m/s", s.steps, s.hours, s.average_speed_m_s);
+    println!("value {:.2} $  ({:.2} $/h)", s.value, s.value_per_hour);
+    println!("{:<16} {:>12} {:>12} {:>12}", "material", "infeed", "picked", "missed");
+    for (i, m) in s.materials.iter().enumerate() {
+        println!("{:<16} {:>12.1} {:>12.1} {:>12.1}", m, s.infeed[i], s.picked[i], s.missed[i]);
+    }
+    println!("largest mass-balance residual {:.2e}", s.max_mass_balance_residual);
+}

@@ -1,0 +1,29 @@
+//! `lcv validate FILE...`
+
+use crate::error::Result;
+use crate::formulation::Formulation;
+
+/// Arguments of `lcv validate`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Formulation files or built-in names (`paper-3mat`).
+    #[arg(required = true)]
+    pub files: Vec<String>,
+}
+
+/// Validates each file; stops at the first error.
+pub fn run(a: Args) -> Result<()> {
+    for f in &a.files {
+        let form = Formulation::load(f)?;
+        let model = form.model();
+        println!(
+            "{f}: ok ({} materials, {} volumes of {:.3} m, {} stations, horizon {} steps)",
+            model.n_materials(),
+            model.n_volumes(),
+            model.dx_m,
+            model.belt.stations.len(),
+            form.horizon()
+        );
+    }
+    Ok(())
+}

@@ -1,0 +1,70 @@
+//! Formulation files: the TOML a user edits, its validation, and its resolution into the
+//! per-step [`Model`], initial [`State`] and infeed (schema in `formulations/README.md`).
+
+mod builtin;
+mod resolve;
+mod schema;
+
+pub use builtin::{builtin, builtin_names, DEFAULT_FORMULATION};
+pub use schema::*;
+
+use crate::error::{Error, Result};
+
+/// Largest number of control volumes of a belt.
+pub const MAX_VOLUMES: usize = 100_000;
+/// Largest number of materials.
+pub const MAX_MATERIALS: usize = 64;
+/// Largest number of stations.
+pub const MAX_STATIONS: usize = 1_024;
+/// Largest `materials * volumes * horizon`: a stored predicted trajectory of this many
+/// f64 values takes 400 MB, so a typo cannot allocate gigabytes.
+pub const MAX_STATE_HORIZON: usize = 50_000_000;
+/// Largest number of simulated steps in one run (about 116 days at 1 s).
+pub const MAX_STEPS: usize = 10_000_000;
+
+impl Formulation {
+    /// Parses and validates a formulation from TOML text; `origin` names it in errors.
+    pub fn from_toml_str(text: &str, origin: &str) -> Result<Self> {
+        let mut f: Formulation =
+            toml::from_str(text).map_err(|e| Error::parse(origin, e.message().to_string() + &span_note(text, e.span())))?;
+        f.origin = origin.to_string();
+        f.validate()?;
+        Ok(f)
+    }
+
+    /// Loads a formulation by path, or by the name of a built-in one (`paper-3mat`).
+    pub fn load(name_or_path: &str) -> Result<Self> {
+        let path = std::path::Path::new(name_or_path);
+        if path.exists() {
+            let text = std::fs::read_to_string(path).map_err(|e| Error::io(name_or_path, e))?;
+            let mut f = Self::from_toml_str(&text, name_or_path)?;
+            f.base_dir = path.parent().map(|p| p.to_path_buf());
+            return Ok(f);
+        }
+        match builtin(name_or_path) {
+            Some(text) => Self::from_toml_str(text, name_or_path),
+            None => Err(Error::invalid(
+                "formulation",
+                format!("`{name_or_path}` is neither a file nor a built-in formulation ({})", builtin_names().join(", ")),
+            )),
+        }
+    }
+
+    /// The embedded default formulation (`paper-3mat`).
+    pub fn default_builtin() -> Self {
+        Self::load(DEFAULT_FORMULATION).expect("the embedded default formulation is valid")
+    }
+}
+
+/// " (line L, column C)" for a byte span of `text`, or nothing.
+fn span_note(text: &str, span: Option<std::ops::Range<usize>>) -> String {
+    match span {
+        Some(s) if s.start <= text.len() => {
+            let before = &text[..s.start];
+            let line = before.matches('\n').count() + 1;
+            let col = s.start - before.rfind('\n').map_or(0, |p| p + 1) + 1;
+            format!(" (line {line}, column {col})")
+        }
+        _ => String::new(),
+    }
+}

@@ -1,0 +1,116 @@
+//! MPC instances: one planning problem as a self-contained JSON document, so a plan can
+//! be scored, shared and solved by outside tools (schema in `formulations/README.md`).
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+use crate::model::{rollout, rollout_traced, Model, RolloutTrace, State, Workspace};
+
+/// Version tag of the instance schema.
+pub const INSTANCE_SCHEMA: &str = "lcv-instance/1";
+
+/// One MPC problem in per-step units (DESIGN.md section 5).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Instance {
+    /// Always [`INSTANCE_SCHEMA`].
+    pub schema: String,
+    /// Where it came from (`paper-3mat@step120`).
+    pub name: String,
+    /// The resolved model.
+    pub model: Model,
+    /// State at the start of the horizon (estimate or truth) and current speed.
+    pub start: State,
+    /// Horizon `T` (steps).
+    pub horizon: usize,
+    /// Infeed forecast: `T` rows of one value per material (per-step units).
+    pub forecast: Vec<Vec<f64>>,
+    /// Terminal price per unit of `x_T` (material-major `n*m`), if any ($/unit).
+    #[serde(default)]
+    pub terminal: Option<Vec<f64>>,
+}
+
+impl Instance {
+    /// Checks sizes, ranges and finiteness; errors name the field.
+    pub fn validate(&self) -> Result<()> {
+        if self.schema != INSTANCE_SCHEMA {
+            return Err(Error::invalid("schema", format!("`{}`, expected `{INSTANCE_SCHEMA}`", self.schema)));
+        }
+        self.model.validate("model")?;
+        let (n, nm) = (self.model.n_materials(), self.model.state_len());
+        if self.start.x.len() != nm {
+            return Err(Error::invalid("start.x", format!("{} values, expected materials x volumes = {nm}", self.start.x.len())));
+        }
+        if let Some((j, v)) = self.start.x.iter().enumerate().find(|(_, v)| !(v.is_finite() && **v >= 0.0)) {
+            return Err(Error::invalid(format!("start.x[{j}]"), format!("{v} must be finite and >= 0")));
+        }
+        let b = &self.model.belt;
+        if !(self.start.r >= b.r_min && self.start.r <= b.r_max) {
+            return Err(Error::invalid("start.r", format!("{} is outside [{}, {}]", self.start.r, b.r_min, b.r_max)));
+        }
+        if self.horizon == 0 || self.forecast.len() != self.horizon {
+            return Err(Error::invalid(
+                "forecast",
+                format!("{} rows for horizon {} (need one per step, horizon >= 1)", self.forecast.len(), self.horizon),
+            ));
+        }
+        if n.saturating_mul(self.model.n_volumes()).saturating_mul(self.horizon) > crate::formulation::MAX_STATE_HORIZON {
+            return Err(Error::invalid(
+                "horizon",
+                format!("materials x volumes x horizon exceeds {}", crate::formulation::MAX_STATE_HORIZON),
+            ));
+        }
+        for (l, row) in self.forecast.iter().enumerate() {
+            if row.len() != n {
+                return Err(Error::invalid(format!("forecast[{l}]"), format!("{} values, expected {n}", row.len())));
+            }
+            if let Some((i, v)) = row.iter().enumerate().find(|(_, v)| !(v.is_finite() && **v >= 0.0)) {
+                return Err(Error::invalid(format!("forecast[{l}][{i}]"), format!("{v} must be finite and >= 0")));
+            }
+        }
+        if let Some(t) = &self.terminal {
+            if t.len() != nm {
+                return Err(Error::invalid("terminal", format!("{} values, expected {nm}", t.len())));
+            }
+            if let Some((j, v)) = t.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+                return Err(Error::invalid(format!("terminal[{j}]"), format!("{v} is not finite")));
+            }
+        }
+        Ok(())
+    }
+
+    /// Parses and validates an instance from JSON; `origin` names it in errors.
+    pub fn from_json_str(text: &str, origin: &str) -> Result<Self> {
+        let inst: Instance = serde_json::from_str(text).map_err(|e| Error::parse(origin, e))?;
+        inst.validate()?;
+        Ok(inst)
+    }
+
+    /// The forecast as one step-major slice (`T*n`).
+    pub fn forecast_flat(&self) -> Vec<f64> {
+        self.forecast.iter().flatten().copied().collect()
+    }
+
+    /// Checks a plan `u` (one speed change per step) against the instance.
+    pub fn check_plan(&self, u: &[f64]) -> Result<()> {
+        if u.len() != self.horizon {
+            return Err(Error::invalid("controls", format!("{} speed changes for horizon {}", u.len(), self.horizon)));
+        }
+        let b = &self.model.belt;
+        if let Some((l, v)) = u.iter().enumerate().find(|(_, v)| !(v.is_finite() && **v >= b.u_min - 1e-12 && **v <= b.u_max + 1e-12)) {
+            return Err(Error::invalid(format!("controls[{l}]"), format!("{v} is outside [{}, {}]", b.u_min, b.u_max)));
+        }
+        Ok(())
+    }
+
+    /// Scores `u` on the true model: the objective `J` ($).
+    pub fn score(&self, u: &[f64], ws: &mut Workspace) -> f64 {
+        rollout(&self.model, &self.start, u, &self.forecast_flat(), self.terminal.as_deref(), ws)
+    }
+
+    /// Scores `u` and records every step.
+    pub fn score_traced(&self, u: &[f64]) -> RolloutTrace {
+        let mut ws = Workspace::new(&self.model);
+        rollout_traced(&self.model, &self.start, u, &self.forecast_flat(), self.terminal.as_deref(), &mut ws)
+    }
+}

@@ -1,0 +1,182 @@
+//! One belt: transport by the interpolated shift, infeed, picking (DESIGN.md section 2).
+
+use serde::{Deserialize, Serialize};
+
+use super::{Economics, StepAccount};
+use crate::error::{Error, Result};
+
+/// How material enters the belt at the infeed (volume 0).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum InfeedMode {
+    /// The belt draws from a hopper: the infeed value is a density `phi` (units per
+    /// volume of belt length) and `r * phi` enters per step, so throughput grows with speed.
+    Hopper,
+    /// A feeder delivers `q` units per step whatever the speed, spread over the first `r`
+    /// volumes (density `q / r`); at `r < 1` all of it lands in volume 0.
+    Metered,
+}
+
+/// A sort station in per-step units.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Station {
+    /// Name for reports.
+    pub name: String,
+    /// Index of the material it picks.
+    pub material: usize,
+    /// First volume it reaches.
+    pub first: usize,
+    /// One past the last volume it reaches (`first < end <= m`).
+    pub end: usize,
+    /// `gamma`: the most it can pick in one step (units per step).
+    pub capacity: f64,
+}
+
+/// A belt of `volumes` control volumes with its stations and speed limits.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Belt {
+    /// Number of control volumes `m`; volume 0 is the infeed, `m-1` the discharge.
+    pub volumes: usize,
+    /// Stations, applied in this order within a step.
+    pub stations: Vec<Station>,
+    /// Infeed mode.
+    pub infeed_mode: InfeedMode,
+    /// Slowest speed `r_min` (volumes per step).
+    pub r_min: f64,
+    /// Fastest speed `r_max` (volumes per step), at most `m`.
+    pub r_max: f64,
+    /// Most negative speed change per step `u_min` (volumes per step per step).
+    pub u_min: f64,
+    /// Largest speed change per step `u_max` (volumes per step per step).
+    pub u_max: f64,
+}
+
+/// Shift and interpolation weight of a fractional speed: `r = s + f`, `0 <= f < 1`.
+#[inline]
+pub(crate) fn split_speed(r: f64) -> (usize, f64) {
+    let s = r.floor();
+    (s as usize, r - s)
+}
+
+impl Belt {
+    /// Validates ranges; `prefix` names the belt in errors, `n` is the number of materials.
+    pub fn validate(&self, prefix: &str, n: usize) -> Result<()> {
+        let bad = |field: &str, reason: String| Err(Error::invalid(format!("{prefix}.{field}"), reason));
+        let m = self.volumes;
+        if m == 0 {
+            return bad("volumes", "a belt needs at least one control volume".into());
+        }
+        for (name, v) in [("r_min", self.r_min), ("r_max", self.r_max), ("u_min", self.u_min), ("u_max", self.u_max)] {
+            if !v.is_finite() {
+                return bad(name, format!("{v} is not a finite number"));
+            }
+        }
+        if self.r_min < 0.0 {
+            return bad("r_min", format!("{} is negative", self.r_min));
+        }
+        if self.r_max < self.r_min {
+            return bad("r_max", format!("{} is below r_min {}", self.r_max, self.r_min));
+        }
+        if self.r_max > m as f64 {
+            return bad("r_max", format!("{} volumes per step is beyond the belt's {m} volumes", self.r_max));
+        }
+        if self.u_min > 0.0 || self.u_max < 0.0 {
+            return bad("u_min", format!("the rate limits [{}, {}] must contain 0", self.u_min, self.u_max));
+        }
+        for (k, s) in self.stations.iter().enumerate() {
+            let f = |x: &str| format!("stations[{k}].{x}");
+            if s.material >= n {
+                return Err(Error::invalid(format!("{prefix}.{}", f("material")), format!("index {} but only {n} materials", s.material)));
+            }
+            if s.first >= s.end || s.end > m {
+                return Err(Error::invalid(
+                    format!("{prefix}.{}", f("end")),
+                    format!("volumes {}..{} are not a non-empty range inside 0..{m}", s.first, s.end),
+                ));
+            }
+            if !(s.capacity.is_finite() && s.capacity >= 0.0) {
+                return Err(Error::invalid(format!("{prefix}.{}", f("capacity")), format!("{} must be a finite number >= 0", s.capacity)));
+            }
+        }
+        Ok(())
+    }
+
+    /// Clamps a speed change: `r_{k+1} = clamp(r_k + u, r_min, r_max)`.
+    #[inline]
+    pub fn next_speed(&self, r: f64, u: f64) -> f64 {
+        (r + u).clamp(self.r_min, self.r_max)
+    }
+
+    /// One step in place: transport at speed `r`, infeed `inflow` (per material: density
+    /// per volume for [`InfeedMode::Hopper`], units per step for [`InfeedMode::Metered`]),
+    /// then picking. `x` is the material-major state (`n*m`), `scratch` holds at least `m`
+    /// values. Fills `acc` and returns the step value `R_k`.
+    pub fn step(&self, econ: &Economics, x: &mut [f64], r: f64, inflow: &[f64], scratch: &mut [f64], acc: &mut StepAccount) -> f64 {
+        let m = self.volumes;
+        debug_assert!((0.0..=m as f64).contains(&r), "speed {r} outside [0, {m}]");
+        let (s, f) = split_speed(r);
+        let mut value = 0.0;
+        for (i, xi) in x.chunks_exact_mut(m).enumerate() {
+            let (upstream, entered) = match self.infeed_mode {
+                InfeedMode::Hopper => (inflow[i], r * inflow[i]),
+                InfeedMode::Metered if r > 0.0 => (inflow[i] / r, inflow[i]),
+                InfeedMode::Metered => (0.0, inflow[i]),
+            };
+            let out = transport(xi, s, f, upstream, &mut scratch[..m]);
+            if self.infeed_mode == InfeedMode::Metered && r == 0.0 {
+                xi[0] += inflow[i];
+            }
+            acc.infeed[i] = entered;
+            acc.discharged[i] = out;
+            value += econ.tipping_fee * entered;
+        }
+        for (k, st) in self.stations.iter().enumerate() {
+            let xs = &mut x[st.material * m + st.first..st.material * m + st.end];
+            let load: f64 = xs.iter().sum();
+            let picked = load.min(st.capacity);
+            if load > st.capacity {
+                let p = 1.0 - st.capacity / load;
+                xs.iter_mut().for_each(|v| *v *= p);
+            } else {
+                xs.iter_mut().for_each(|v| *v = 0.0);
+            }
+            acc.load[k] = load;
+            acc.picked[k] = picked;
+            value += econ.price[st.material] * picked;
+        }
+        for i in 0..acc.missed.len() {
+            let targeted = self.stations.iter().any(|st| st.material == i);
+            acc.missed[i] = if targeted { acc.discharged[i] } else { 0.0 };
+            value -= econ.opportunity_cost[i] * acc.missed[i];
+        }
+        acc.value = value;
+        value
+    }
+}
+
+/// Transport of one material block `x` (length `m`) by `s + f` volumes with `upstream`
+/// density entering at the infeed; returns the quantity carried past volume `m-1`.
+///
+/// `x_new[j] = (1-f) x[j-s] + f x[j-s-1]`, with `x[<0] = upstream`.
+#[inline]
+fn transport(x: &mut [f64], s: usize, f: f64, upstream: f64, scratch: &mut [f64]) -> f64 {
+    let m = x.len();
+    let w = 1.0 - f;
+    // What leaves: x[i] moves to i+s (weight w) and i+s+1 (weight f).
+    let tail = |from: usize| -> f64 { x[from.min(m)..].iter().sum() };
+    let out = w * tail(m.saturating_sub(s)) + if f > 0.0 { f * tail(m.saturating_sub(s + 1)) } else { 0.0 };
+    if s >= m {
+        x.fill(upstream);
+        return out;
+    }
+    scratch.copy_from_slice(x);
+    // j in s+1..m: both sources on the belt.
+    for ((o, a), b) in x[s + 1..].iter_mut().zip(&scratch[1..m - s]).zip(&scratch[..m - s - 1]) {
+        *o = w * a + f * b;
+    }
+    x[s] = w * scratch[0] + f * upstream;
+    x[..s].fill(upstream);
+    out
+}

@@ -1,0 +1,178 @@
+//! The MPC problem of one solve (DESIGN.md section 5) and the [`Solver`] trait every
+//! method implements, so the harness, the closed loop and an embedding controller treat
+//! all methods alike.
+//!
+//! The decision variables are the speed changes `u_0..u_{T-1}` (volumes per step per
+//! step), boxed by `[u_min, u_max]`; `u_{T-1}` reaches no step value. A line of several
+//! belts would make this a longer flat vector with the same kind of bounds; solvers see
+//! only [`Problem::n_vars`], [`Problem::lower`], [`Problem::upper`] and
+//! [`Problem::value`] (plus gradients, where a solver needs them).
+
+use std::time::Duration;
+
+use serde::Serialize;
+
+use crate::instance::Instance;
+use crate::model::{rollout, Workspace};
+
+/// One MPC solve: the instance, with the forecast flattened once.
+#[derive(Clone, Debug)]
+pub struct Problem {
+    /// The instance (model, start state, horizon, forecast, terminal prices).
+    pub instance: Instance,
+    inflow: Vec<f64>,
+}
+
+impl Problem {
+    /// The problem of a validated instance.
+    pub fn new(instance: Instance) -> Self {
+        let inflow = instance.forecast_flat();
+        Problem { instance, inflow }
+    }
+
+    /// Number of decision variables (`T` speed changes).
+    pub fn n_vars(&self) -> usize {
+        self.instance.horizon
+    }
+
+    /// Lower bound of every speed change `u_min`.
+    pub fn lower(&self) -> f64 {
+        self.instance.model.belt.u_min
+    }
+
+    /// Upper bound of every speed change `u_max`.
+    pub fn upper(&self) -> f64 {
+        self.instance.model.belt.u_max
+    }
+
+    /// The forecast infeed, step-major (`T*n`).
+    pub fn inflow(&self) -> &[f64] {
+        &self.inflow
+    }
+
+    /// A workspace sized for this problem.
+    pub fn workspace(&self) -> Workspace {
+        Workspace::new(&self.instance.model)
+    }
+
+    /// `J(u)` on the true model ($). `u` must have [`Self::n_vars`] entries.
+    pub fn value(&self, u: &[f64], ws: &mut Workspace) -> f64 {
+        let i = &self.instance;
+        rollout(&i.model, &i.start, u, &self.inflow, i.terminal.as_deref(), ws)
+    }
+
+    /// The speeds `r_0..r_{T-1}` a plan produces (volumes per step).
+    pub fn speeds(&self, u: &[f64]) -> Vec<f64> {
+        let b = &self.instance.model.belt;
+        let mut r = self.instance.start.r;
+        u.iter()
+            .map(|du| {
+                let now = r;
+                r = b.next_speed(r, *du);
+                now
+            })
+            .collect()
+    }
+
+    /// Projects a plan into the bounds, replaces non-finite entries by 0 and sets the last
+    /// (ineffective) change to 0: what every solver returns passes through this.
+    pub fn sanitize(&self, u: &mut [f64]) {
+        let (lo, hi) = (self.lower(), self.upper());
+        for v in u.iter_mut() {
+            *v = if v.is_finite() { v.clamp(lo, hi) } else { 0.0 };
+        }
+        if let Some(last) = u.last_mut() {
+            *last = 0.0;
+        }
+    }
+
+    /// The plan shifted by one step for the next solve (warm start): drop `u_0`, append
+    /// a hold (0).
+    pub fn shift_plan(u: &[f64]) -> Vec<f64> {
+        let mut s: Vec<f64> = u.iter().skip(1).copied().collect();
+        s.push(0.0);
+        s
+    }
+}
+
+/// Limits of one solve.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct Budget {
+    /// Most iterations of the solver's main loop.
+    pub max_iterations: usize,
+    /// Most wall time; a controller must answer before its step ends.
+    pub max_time: Duration,
+}
+
+impl Default for Budget {
+    fn default() -> Self {
+        Budget { max_iterations: 200, max_time: Duration::from_millis(500) }
+    }
+}
+
+/// How a solve ended.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Status {
+    /// The solver's own convergence test passed.
+    Converged,
+    /// Iterations or time ran out; the best plan so far is returned.
+    BudgetReached,
+    /// The solver failed; the returned plan is the best feasible one it had (possibly the
+    /// start), never NaN, never outside the bounds.
+    Failed(String),
+}
+
+impl Status {
+    /// Whether the status counts as a good finish (converged or budget reached).
+    pub fn is_ok(&self) -> bool {
+        !matches!(self, Status::Failed(_))
+    }
+}
+
+/// What a solver returns.
+#[derive(Clone, Debug, Serialize)]
+pub struct SolveReport {
+    /// The plan `u_0..u_{T-1}` (sanitized: inside the bounds, `u_{T-1} = 0`).
+    pub plan: Vec<f64>,
+    /// Its value `J` scored on the true model ($).
+    pub value: f64,
+    /// How the solve ended.
+    pub status: Status,
+    /// Iterations of the main loop.
+    pub iterations: usize,
+    /// Objective evaluations (rollouts), including those inside gradients.
+    pub evaluations: usize,
+    /// Gradient evaluations.
+    pub gradient_evaluations: usize,
+    /// Wall time of the solve.
+    #[serde(serialize_with = "ser_secs")]
+    pub wall_time: Duration,
+    /// An upper bound on the optimum, for solvers that certify one ($).
+    pub bound: Option<f64>,
+}
+
+fn ser_secs<S: serde::Serializer>(d: &Duration, s: S) -> std::result::Result<S::Ok, S::Error> {
+    s.serialize_f64(d.as_secs_f64())
+}
+
+impl SolveReport {
+    /// A report for `plan`: sanitizes it and scores it on the true model.
+    pub fn scored(problem: &Problem, mut plan: Vec<f64>, status: Status, wall_time: Duration, ws: &mut Workspace) -> Self {
+        problem.sanitize(&mut plan);
+        let value = problem.value(&plan, ws);
+        SolveReport { plan, value, status, iterations: 0, evaluations: 1, gradient_evaluations: 0, wall_time, bound: None }
+    }
+}
+
+/// A method that plans speed changes for an MPC [`Problem`].
+///
+/// `&mut self` lets a solver keep working memory across the solves of a closed loop
+/// (allocated once, reused every control step).
+pub trait Solver: Send {
+    /// The name it is registered under (`bfgs-fd`, `scp-qp`, ...).
+    fn name(&self) -> &str;
+
+    /// Solves from the starting plan `start` (length [`Problem::n_vars`]) within `budget`.
+    fn solve(&mut self, problem: &Problem, start: &[f64], budget: &Budget) -> SolveReport;
+}

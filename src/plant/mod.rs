@@ -1,0 +1,33 @@
+//! Plants: what simulates the real line. The controller never reads a plant's state
+//! directly; it sees what a camera reports (see the estimation modules).
+
+mod lcv;
+
+pub use lcv::LcvPlant;
+
+use crate::model::{Model, StepAccount};
+
+/// A simulated sorting line advanced one step at a time.
+pub trait Plant: Send {
+    /// The LCV model the plant is described by (geometry, stations, prices).
+    fn model(&self) -> &Model;
+
+    /// Advances one step at speed `r` (volumes per step) with infeed `inflow` (per-step
+    /// units, one per material); returns what happened.
+    fn step(&mut self, r: f64, inflow: &[f64]) -> &StepAccount;
+
+    /// The true quantity per material and volume (material-major `n*m`), binned as the
+    /// LCV state means it.
+    fn binned_state(&self, out: &mut [f64]);
+}
+
+use crate::error::{Error, Result};
+use crate::formulation::{Formulation, PlantKind};
+
+/// The plant of `kind` for a formulation, starting from its initial state.
+pub fn build(f: &Formulation, kind: PlantKind, _seed: u64) -> Result<Box<dyn Plant>> {
+    match kind {
+        PlantKind::Lcv => Ok(Box::new(LcvPlant::new(f.model(), &f.initial_state()))),
+        PlantKind::Items => Err(Error::invalid("plant", "the item-level plant is not available in this build")),
+    }
+}

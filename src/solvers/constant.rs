@@ -1,0 +1,52 @@
+//! `constant`: the constant-speed baseline as a solver.
+
+use std::time::Instant;
+
+use crate::mpc::{Budget, Problem, SolveReport, Solver, Status};
+
+/// Ramps to a target speed as fast as the rate limits allow and holds it; with no
+/// target, holds the current speed.
+#[derive(Clone, Debug, Default)]
+pub struct ConstantSpeed {
+    /// Target speed (volumes per step); `None` holds the current one.
+    pub target_r: Option<f64>,
+}
+
+impl ConstantSpeed {
+    /// Holds the current speed.
+    pub fn hold() -> Self {
+        ConstantSpeed { target_r: None }
+    }
+
+    /// Ramps to `r` and holds it.
+    pub fn at(r: f64) -> Self {
+        ConstantSpeed { target_r: Some(r) }
+    }
+
+    /// The plan of speed changes for `problem`.
+    pub fn plan(&self, problem: &Problem) -> Vec<f64> {
+        let belt = &problem.instance.model.belt;
+        let mut r = problem.instance.start.r;
+        let target = self.target_r.unwrap_or(r).clamp(belt.r_min, belt.r_max);
+        (0..problem.n_vars())
+            .map(|_| {
+                let du = (target - r).clamp(belt.u_min, belt.u_max);
+                r = belt.next_speed(r, du);
+                du
+            })
+            .collect()
+    }
+}
+
+impl Solver for ConstantSpeed {
+    fn name(&self) -> &str {
+        "constant"
+    }
+
+    fn solve(&mut self, problem: &Problem, _start: &[f64], _budget: &Budget) -> SolveReport {
+        let t0 = Instant::now();
+        let mut ws = problem.workspace();
+        let plan = self.plan(problem);
+        SolveReport::scored(problem, plan, Status::Converged, t0.elapsed(), &mut ws)
+    }
+}
