@@ -4,7 +4,10 @@
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
+use crate::forecast::{forecast, ForecastInputs};
+use crate::formulation::{Forecast, Formulation, MAX_STEPS};
 use crate::model::{rollout, rollout_traced, Model, RolloutTrace, State, Workspace};
+use crate::plant::{LcvPlant, Plant};
 
 /// Version tag of the instance schema.
 pub const INSTANCE_SCHEMA: &str = "lcv-instance/1";
@@ -28,6 +31,10 @@ pub struct Instance {
     /// Terminal price per unit of `x_T` (material-major `n*m`), if any ($/unit).
     #[serde(default)]
     pub terminal: Option<Vec<f64>>,
+    /// Variance of each entry of `start.x` (units^2, material-major `n*m`) when the start
+    /// is an estimate: the diagonal of the filter's covariance, for risk-aware solvers.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub start_variance: Option<Vec<f64>>,
 }
 
 impl Instance {
@@ -66,6 +73,14 @@ impl Instance {
             }
             if let Some((i, v)) = row.iter().enumerate().find(|(_, v)| !(v.is_finite() && **v >= 0.0)) {
                 return Err(Error::invalid(format!("forecast[{l}][{i}]"), format!("{v} must be finite and >= 0")));
+            }
+        }
+        if let Some(v) = &self.start_variance {
+            if v.len() != nm {
+                return Err(Error::invalid("start_variance", format!("{} values, expected {nm}", v.len())));
+            }
+            if let Some((j, x)) = v.iter().enumerate().find(|(_, x)| !(x.is_finite() && **x >= 0.0)) {
+                return Err(Error::invalid(format!("start_variance[{j}]"), format!("{x} must be finite and >= 0")));
             }
         }
         if let Some(t) = &self.terminal {
@@ -113,4 +128,38 @@ impl Instance {
         let mut ws = Workspace::new(&self.model);
         rollout_traced(&self.model, &self.start, u, &self.forecast_flat(), self.terminal.as_deref(), &mut ws)
     }
+}
+
+/// The instance of formulation `f` at step `at_step` of a run at constant speed
+/// `speed_m_s` on the infeed of `seed`, with the forecast `kind` (the truth for `oracle`).
+pub fn snapshot(f: &Formulation, at_step: usize, speed_m_s: f64, seed: u64, kind: Forecast) -> Result<Instance> {
+    if at_step > MAX_STEPS {
+        return Err(Error::invalid("at_step", format!("{at_step} is beyond the limit {MAX_STEPS}")));
+    }
+    let model = f.model();
+    let horizon = f.horizon();
+    let infeed = f.infeed_series(at_step + horizon, seed)?;
+    let r = model.r_from_speed(speed_m_s);
+    let mut plant = LcvPlant::new(model.clone(), &f.initial_state());
+    for k in 0..at_step {
+        plant.step(r, infeed.at(k));
+    }
+    let mean = f.mean_infeed(at_step + horizon)?;
+    let last = if at_step > 0 { infeed.at(at_step - 1).to_vec() } else { mean.clone() };
+    let inputs = ForecastInputs {
+        mean: &mean,
+        last: &last,
+        truth: Some((&infeed, at_step)),
+        blend_steps: f.mpc.blend_s.unwrap_or(30.0) / model.dt_s,
+    };
+    Ok(Instance {
+        schema: INSTANCE_SCHEMA.into(),
+        name: format!("{}@step{at_step}", f.name),
+        terminal: f.terminal_weights(&model),
+        start: State { x: plant.x().to_vec(), r },
+        horizon,
+        forecast: forecast(kind, &inputs, horizon),
+        start_variance: None,
+        model,
+    })
 }

@@ -10,6 +10,7 @@
 #![warn(missing_docs)]
 
 pub mod cli;
+pub mod control;
 pub mod error;
 pub mod forecast;
 pub mod formulation;

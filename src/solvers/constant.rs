@@ -23,6 +23,18 @@ impl ConstantSpeed {
         ConstantSpeed { target_r: Some(r) }
     }
 
+    /// From settings: optional `speed_r` (volumes per step).
+    pub fn from_settings(settings: &super::Settings) -> crate::Result<Self> {
+        #[derive(serde::Deserialize)]
+        #[serde(deny_unknown_fields)]
+        struct S {
+            #[serde(default)]
+            speed_r: Option<f64>,
+        }
+        let s: S = super::parse_settings("constant", settings)?;
+        Ok(ConstantSpeed { target_r: s.speed_r })
+    }
+
     /// The plan of speed changes for `problem`.
     pub fn plan(&self, problem: &Problem) -> Vec<f64> {
         let belt = &problem.instance.model.belt;

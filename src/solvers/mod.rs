@@ -1,5 +1,5 @@
 //! Every planning method, behind the [`crate::mpc::Solver`] trait, and the registry that
-//! builds them by name.
+//! builds them by name with settings.
 
 mod constant;
 
@@ -8,13 +8,28 @@ pub use constant::ConstantSpeed;
 use crate::error::{Error, Result};
 use crate::mpc::Solver;
 
-/// Names [`by_name`] accepts, with a one-line description each.
-pub const SOLVERS: &[(&str, &str)] = &[("constant", "hold the current speed (or ramp to a target speed and hold it)")];
+/// Solver settings as given in a suite or formulation: a JSON object whose fields each
+/// solver reads into its own settings struct (unknown fields rejected by that struct).
+pub type Settings = serde_json::Map<String, serde_json::Value>;
 
-/// Builds a solver by its registered name.
+/// Names [`build`] accepts, with a one-line description each.
+pub const SOLVERS: &[(&str, &str)] = &[("constant", "hold the current speed (or ramp to `speed_r` and hold it)")];
+
+/// Parses a solver's settings struct from `settings`, naming the solver in errors.
+pub fn parse_settings<T: serde::de::DeserializeOwned>(solver: &str, settings: &Settings) -> Result<T> {
+    serde_json::from_value(serde_json::Value::Object(settings.clone()))
+        .map_err(|e| Error::invalid(format!("solver.{solver}"), e.to_string()))
+}
+
+/// Builds a solver by its registered name with default settings.
 pub fn by_name(name: &str) -> Result<Box<dyn Solver>> {
+    build(name, &Settings::new())
+}
+
+/// Builds a solver by its registered name with `settings`.
+pub fn build(name: &str, settings: &Settings) -> Result<Box<dyn Solver>> {
     match name {
-        "constant" => Ok(Box::new(ConstantSpeed::hold())),
+        "constant" => Ok(Box::new(ConstantSpeed::from_settings(settings)?)),
         _ => Err(Error::invalid(
             "solver",
             format!("`{name}` is not a solver; known: {}", SOLVERS.iter().map(|(n, _)| *n).collect::<Vec<_>>().join(", ")),

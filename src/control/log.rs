@@ -1,0 +1,118 @@
+//! The record of a closed-loop run: one row per step, and the run's aggregates.
+
+use serde::{Deserialize, Serialize};
+
+/// One step of a closed-loop run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StepLog {
+    /// Step index.
+    pub step: usize,
+    /// Belt speed during the step (m/s).
+    pub speed_m_s: f64,
+    /// Load in front of each station before it picked (units).
+    pub loads: Vec<f64>,
+    /// Picked per station (units).
+    pub picked: Vec<f64>,
+    /// True step value ($).
+    pub value: f64,
+    /// Wall time of the controller's solve at this step (s); 0 for rules without a solve.
+    pub solve_time_s: f64,
+    /// The solver's status (`converged`, `budget-reached`, `failed: ...`), or `none`.
+    pub status: String,
+    /// Solver iterations at this step.
+    pub iterations: usize,
+}
+
+/// A closed-loop run of one controller on one formulation and seed.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RunLog {
+    /// Controller name (`mpc:lbfgs-adjoint`, `constant`, `best-constant`, `local`...).
+    pub controller: String,
+    /// Formulation name.
+    pub formulation: String,
+    /// Seed of the infeed (and every other stream).
+    pub seed: u64,
+    /// Step length (s).
+    pub dt_s: f64,
+    /// The steps.
+    pub steps: Vec<StepLog>,
+}
+
+impl RunLog {
+    /// Simulated time (h).
+    pub fn hours(&self) -> f64 {
+        self.steps.len() as f64 * self.dt_s / 3600.0
+    }
+
+    /// Total true value ($).
+    pub fn total_value(&self) -> f64 {
+        self.steps.iter().map(|s| s.value).sum()
+    }
+
+    /// Profit rate ($/h).
+    pub fn profit_rate(&self) -> f64 {
+        let h = self.hours();
+        if h > 0.0 {
+            self.total_value() / h
+        } else {
+            0.0
+        }
+    }
+
+    /// Average belt speed (m/s).
+    pub fn average_speed_m_s(&self) -> f64 {
+        if self.steps.is_empty() {
+            return 0.0;
+        }
+        self.steps.iter().map(|s| s.speed_m_s).sum::<f64>() / self.steps.len() as f64
+    }
+
+    /// Quantile `q` in `[0, 1]` of the per-step solve times (s), nearest rank.
+    pub fn solve_time_quantile(&self, q: f64) -> f64 {
+        let mut t: Vec<f64> = self.steps.iter().map(|s| s.solve_time_s).collect();
+        if t.is_empty() {
+            return 0.0;
+        }
+        t.sort_by(f64::total_cmp);
+        let k = ((q.clamp(0.0, 1.0) * t.len() as f64).ceil() as usize).clamp(1, t.len());
+        t[k - 1]
+    }
+
+    /// Steps whose solve took longer than the step itself (a real controller would have
+    /// missed its deadline).
+    pub fn deadline_misses(&self) -> usize {
+        self.steps.iter().filter(|s| s.solve_time_s > self.dt_s).count()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn aggregates_by_hand() {
+        let row = |v: f64, t: f64| StepLog {
+            step: 0,
+            speed_m_s: v,
+            loads: vec![],
+            picked: vec![],
+            value: 2.0,
+            solve_time_s: t,
+            status: "none".into(),
+            iterations: 0,
+        };
+        let log = RunLog {
+            controller: "x".into(),
+            formulation: "f".into(),
+            seed: 1,
+            dt_s: 900.0,
+            steps: vec![row(0.1, 0.5), row(0.3, 2000.0), row(0.2, 1.0), row(0.2, 0.1)],
+        };
+        assert_eq!(log.hours(), 1.0);
+        assert_eq!(log.profit_rate(), 8.0);
+        assert!((log.average_speed_m_s() - 0.2).abs() < 1e-15);
+        assert_eq!(log.solve_time_quantile(0.5), 0.5);
+        assert_eq!(log.solve_time_quantile(1.0), 2000.0);
+        assert_eq!(log.deadline_misses(), 1);
+    }
+}
