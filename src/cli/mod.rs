@@ -1,7 +1,9 @@
 //! The `lcv` command line: one subcommand per job, each in its own file.
 
+mod bench;
 mod common;
 mod infeed;
+mod report;
 mod rollout;
 mod simulate;
 mod snapshot;
@@ -33,6 +35,10 @@ pub enum Command {
     Snapshot(snapshot::Args),
     /// Score a speed-change sequence on an instance with the true model.
     Rollout(rollout::Args),
+    /// Run a benchmark suite (`--suite FILE --out DIR [--shard K/N]`), or merge shards.
+    Bench(bench::Args),
+    /// Regenerate the report, tables and figures of a results directory.
+    Report(report::Args),
 }
 
 /// Runs the command line; returns the process exit status.
@@ -55,5 +61,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Simulate(a) => simulate::run(a),
         Command::Snapshot(a) => snapshot::run(a),
         Command::Rollout(a) => rollout::run(a),
+        Command::Bench(a) => bench::run(a),
+        Command::Report(a) => report::run(a),
     }
 }

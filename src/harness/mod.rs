@@ -1,0 +1,412 @@
+//! The benchmark harness: runs a suite (instances x solvers x repetitions, or closed-loop
+//! runs of controllers) and records one long-format row per measurement, resumable,
+//! shardable and mergeable. Tables and figures come from [`crate::report`].
+//!
+//! Output directory of a run: `meta.json` (the suite as run, its hash, the shard, the
+//! machine, run statistics), `results.csv` + `results.json` (open loop) or
+//! `closed_loop.csv` + `closed_loop.json` (closed loop).
+
+pub mod closed_loop;
+pub mod machine;
+pub mod suite;
+pub mod table;
+
+use std::path::Path;
+use std::time::Instant;
+
+use serde::{Deserialize, Serialize};
+
+pub use closed_loop::{ClosedLoopJob, ClosedLoopRunner};
+pub use machine::Machine;
+pub use suite::{Suite, SuiteKind};
+pub use table::{Kind, Table};
+
+use crate::error::{Error, Result};
+use crate::mpc::{Problem, SolveReport, Status};
+use table::float_cell;
+
+/// Version tag of `meta.json`.
+pub const META_SCHEMA: &str = "lcv-bench/1";
+
+/// Columns of the open-loop results: one row per (instance, solver, repetition).
+pub const OPEN_LOOP_COLUMNS: table::Columns = &[
+    ("job", Kind::Int),
+    ("instance", Kind::Text),
+    ("set", Kind::Text),
+    ("formulation", Kind::Text),
+    ("seed", Kind::Int),
+    ("step", Kind::Int),
+    ("materials", Kind::Int),
+    ("volumes", Kind::Int),
+    ("horizon", Kind::Int),
+    ("solver", Kind::Text),
+    ("solver_name", Kind::Text),
+    ("rep", Kind::Int),
+    ("status", Kind::Text),
+    ("detail", Kind::Text),
+    ("value", Kind::Float),
+    ("bound", Kind::Float),
+    ("iterations", Kind::Int),
+    ("evaluations", Kind::Int),
+    ("gradient_evaluations", Kind::Int),
+    ("time_s", Kind::Float),
+    ("solver_time_s", Kind::Float),
+];
+
+/// Columns that hold measured times (the only ones that differ between two runs of a
+/// deterministic suite).
+pub const TIMING_COLUMNS: &[&str] = &["time_s", "solver_time_s", "solve_median_s", "solve_p95_s", "solve_max_s", "deadline_misses"];
+
+/// A deterministic slice of a suite: shard `k` of `n` (1-based).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Shard {
+    /// This shard, `1..=n`.
+    pub k: usize,
+    /// Number of shards.
+    pub n: usize,
+}
+
+impl Default for Shard {
+    fn default() -> Self {
+        Shard { k: 1, n: 1 }
+    }
+}
+
+impl Shard {
+    /// Parses `K/N` (`1 <= K <= N`); also `K` = 0-based array index form `%K/N` is not
+    /// accepted, to avoid off-by-one surprises.
+    pub fn parse(s: &str) -> Result<Self> {
+        let bad = || Error::invalid("--shard", format!("`{s}`: expected K/N with 1 <= K <= N (e.g. 2/8)"));
+        let (k, n) = s.split_once('/').ok_or_else(bad)?;
+        let (k, n): (usize, usize) = (k.trim().parse().map_err(|_| bad())?, n.trim().parse().map_err(|_| bad())?);
+        if n == 0 || k == 0 || k > n {
+            return Err(bad());
+        }
+        Ok(Shard { k, n })
+    }
+
+    /// Whether unit `index` (an (instance, solver) pair, or a closed-loop run) belongs to
+    /// this shard: round robin, `index mod n == k - 1`.
+    pub fn owns(&self, index: usize) -> bool {
+        index % self.n == self.k - 1
+    }
+}
+
+impl std::fmt::Display for Shard {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}/{}", self.k, self.n)
+    }
+}
+
+/// Statistics of one invocation of `lcv bench` on a directory.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct RunStats {
+    /// UTC start time.
+    pub started: String,
+    /// Rows this invocation added.
+    pub rows_written: usize,
+    /// Rows found already done and skipped.
+    pub rows_skipped: usize,
+    /// Whether every row of the shard is present at the end.
+    pub complete: bool,
+    /// Wall time of the invocation (s).
+    pub wall_s: f64,
+    /// Of which inside solver calls (or closed-loop runs) (s).
+    pub solve_s: f64,
+    /// Of which generating or reading instances (s).
+    pub instance_s: f64,
+    /// The rest: the harness's own overhead (solver construction, re-scoring, writing rows) (s).
+    pub overhead_s: f64,
+}
+
+/// `meta.json` of an output directory.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Meta {
+    /// Always [`META_SCHEMA`].
+    pub schema: String,
+    /// Hash of the suite as run (hex FNV-1a of its canonical JSON).
+    pub suite_hash: String,
+    /// The shard this directory holds (`1/1` for a whole or merged run).
+    pub shard: Shard,
+    /// Shard directories merged into this one, if merged.
+    #[serde(default)]
+    pub merged_from: Vec<String>,
+    /// The machine of the first invocation.
+    pub machine: Machine,
+    /// Every invocation on this directory.
+    pub runs: Vec<RunStats>,
+    /// The suite.
+    pub suite: Suite,
+}
+
+/// Hex FNV-1a 64 of the suite's canonical JSON: equal suites give equal hashes.
+pub fn suite_hash(s: &Suite) -> String {
+    let text = serde_json::to_string(s).expect("serialisable");
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in text.bytes() {
+        h ^= u64::from(b);
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    format!("{h:016x}")
+}
+
+/// Options of a run.
+#[derive(Clone, Debug, Default)]
+pub struct RunOptions {
+    /// The slice of the suite to run.
+    pub shard: Shard,
+    /// Stop after this many new rows (a time-boxed run; the next invocation resumes).
+    pub limit: Option<usize>,
+    /// The closed-loop runner; `None` makes closed-loop suites an error.
+    pub closed_loop: Option<ClosedLoopRunner>,
+    /// Print one line per row on stderr.
+    pub verbose: bool,
+}
+
+/// Reads `meta.json` of `dir`.
+pub fn read_meta(dir: &Path) -> Result<Meta> {
+    let p = dir.join("meta.json");
+    let text = crate::io::read_text(&p)?;
+    let meta: Meta = serde_json::from_str(&text).map_err(|e| Error::parse(p.display().to_string(), e))?;
+    if meta.schema != META_SCHEMA {
+        return Err(Error::invalid("meta.json: schema", format!("`{}`, expected `{META_SCHEMA}`", meta.schema)));
+    }
+    Ok(meta)
+}
+
+fn write_meta(dir: &Path, meta: &Meta) -> Result<()> {
+    crate::io::write_atomic(dir.join("meta.json"), (serde_json::to_string_pretty(meta).expect("serialisable") + "\n").as_bytes())
+}
+
+/// The meta of `dir` for `suite` and `shard`: the existing one when resuming (it must be
+/// the same suite and shard), or a new one.
+fn open_meta(dir: &Path, suite: &Suite, shard: Shard) -> Result<Meta> {
+    let hash = suite_hash(suite);
+    if dir.join("meta.json").exists() {
+        let meta = read_meta(dir)?;
+        if meta.suite_hash != hash {
+            return Err(Error::invalid(
+                "--out",
+                format!("{} holds results of another suite (or an edited one); use a new directory", dir.display()),
+            ));
+        }
+        if meta.shard != shard {
+            return Err(Error::invalid("--shard", format!("{} holds shard {}, not {shard}", dir.display(), meta.shard)));
+        }
+        return Ok(meta);
+    }
+    Ok(Meta {
+        schema: META_SCHEMA.into(),
+        suite_hash: hash,
+        shard,
+        merged_from: vec![],
+        machine: Machine::detect(),
+        runs: vec![],
+        suite: suite.clone(),
+    })
+}
+
+/// File stem of the results table of a suite kind.
+pub fn results_stem(kind: SuiteKind) -> &'static str {
+    match kind {
+        SuiteKind::OpenLoop => "results",
+        SuiteKind::ClosedLoop => "closed_loop",
+    }
+}
+
+/// Columns of the results table of a suite kind.
+pub fn results_columns(kind: SuiteKind) -> table::Columns {
+    match kind {
+        SuiteKind::OpenLoop => OPEN_LOOP_COLUMNS,
+        SuiteKind::ClosedLoop => closed_loop::CLOSED_LOOP_COLUMNS,
+    }
+}
+
+/// Runs (or resumes) `suite` into `dir`: every row of the shard not yet present is
+/// measured and written at once. Returns this invocation's statistics.
+pub fn run_suite(suite: &Suite, dir: &Path, opts: &RunOptions) -> Result<RunStats> {
+    let t0 = Instant::now();
+    if suite.kind == SuiteKind::OpenLoop {
+        suite.check_solvers()?;
+    }
+    let runner = match suite.kind {
+        SuiteKind::ClosedLoop => Some(opts.closed_loop.ok_or_else(|| {
+            Error::Failed(
+                "closed-loop suites need the closed-loop runner, which is not available in this build \
+                 (see harness::closed_loop::default_runner)"
+                    .into(),
+            )
+        })?),
+        SuiteKind::OpenLoop => None,
+    };
+    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir.display().to_string(), e))?;
+    let mut meta = open_meta(dir, suite, opts.shard)?;
+    let mut table = Table::open(dir, results_stem(suite.kind), results_columns(suite.kind))?;
+    let mut stats = RunStats { started: machine::now_utc(), ..Default::default() };
+    let complete = match runner {
+        None => run_open_loop(suite, &mut table, opts, &mut stats)?,
+        Some(r) => closed_loop::run_closed_loop(suite, r, &mut table, opts, &mut stats)?,
+    };
+    stats.complete = complete;
+    stats.wall_s = t0.elapsed().as_secs_f64();
+    stats.overhead_s = (stats.wall_s - stats.solve_s - stats.instance_s).max(0.0);
+    table.save()?;
+    meta.runs.push(stats.clone());
+    write_meta(dir, &meta)?;
+    Ok(stats)
+}
+
+/// Checks a solver's report against the problem and scores its plan on the true model
+/// independently: returns (status, detail, true value).
+pub fn verify_report(problem: &Problem, rep: &SolveReport) -> (Status, f64) {
+    let mut plan = rep.plan.clone();
+    let mut ws = problem.workspace();
+    if plan.len() != problem.n_vars() {
+        return (Status::Failed(format!("plan of {} entries for {} variables", plan.len(), problem.n_vars())), f64::NAN);
+    }
+    let in_bounds = problem.instance.check_plan(&plan).is_ok();
+    problem.sanitize(&mut plan);
+    let value = problem.value(&plan, &mut ws);
+    if !in_bounds {
+        return (Status::Failed("plan outside the rate limits (scored after projection)".into()), value);
+    }
+    if !(rep.value - value).abs().le(&(1e-9 * value.abs().max(1.0))) {
+        return (Status::Failed(format!("reported value {} differs from the true-model score {value}", rep.value)), value);
+    }
+    if let Some(b) = rep.bound {
+        if b.is_nan() || b < value - 1e-9 * value.abs().max(1.0) {
+            return (Status::Failed(format!("certified bound {b} is below the true value {value} of its own plan")), value);
+        }
+    }
+    (rep.status.clone(), value)
+}
+
+/// The status column and detail of a status.
+pub fn status_cells(s: &Status) -> (String, String) {
+    match s {
+        Status::Converged => ("converged".into(), String::new()),
+        Status::BudgetReached => ("budget-reached".into(), String::new()),
+        Status::Failed(why) => ("failed".into(), why.replace(['\n', '\r'], " ")),
+    }
+}
+
+fn run_open_loop(suite: &Suite, table: &mut Table, opts: &RunOptions, stats: &mut RunStats) -> Result<bool> {
+    let t_inst = Instant::now();
+    let jobs = suite.instance_jobs()?;
+    stats.instance_s += t_inst.elapsed().as_secs_f64();
+    let (ns, reps) = (suite.solvers.len(), suite.repetitions);
+    let budget = suite.budget();
+    let mut complete = true;
+    for (i, ij) in jobs.iter().enumerate() {
+        let mut problem: Option<Problem> = None;
+        for (s, entry) in suite.solvers.iter().enumerate() {
+            let pair = i * ns + s;
+            if !opts.shard.owns(pair) {
+                continue;
+            }
+            for rep in 0..reps {
+                let job = (pair * reps + rep) as u64;
+                if table.has(job) {
+                    stats.rows_skipped += 1;
+                    continue;
+                }
+                if opts.limit.is_some_and(|l| stats.rows_written >= l) {
+                    complete = false;
+                    continue;
+                }
+                if problem.is_none() {
+                    let t = Instant::now();
+                    let inst = ij.build().map_err(|e| Error::Failed(format!("instance {}: {e}", ij.id)))?;
+                    problem = Some(Problem::new(inst));
+                    stats.instance_s += t.elapsed().as_secs_f64();
+                }
+                let p = problem.as_ref().expect("built above");
+                let mut solver = crate::solvers::build(&entry.name, &entry.settings)?;
+                let start = vec![0.0; p.n_vars()];
+                let t = Instant::now();
+                let rep_out = solver.solve(p, &start, &budget);
+                let elapsed = t.elapsed().as_secs_f64();
+                stats.solve_s += elapsed;
+                let (status, value) = verify_report(p, &rep_out);
+                let (st, detail) = status_cells(&status);
+                let m = &p.instance.model;
+                let cells = vec![
+                    job.to_string(),
+                    ij.id.clone(),
+                    ij.set.clone(),
+                    ij.formulation.clone(),
+                    ij.seed.to_string(),
+                    ij.step.to_string(),
+                    m.n_materials().to_string(),
+                    m.n_volumes().to_string(),
+                    p.n_vars().to_string(),
+                    entry.label().to_string(),
+                    entry.name.clone(),
+                    rep.to_string(),
+                    st.clone(),
+                    detail,
+                    float_cell(Some(value)),
+                    float_cell(rep_out.bound),
+                    rep_out.iterations.to_string(),
+                    rep_out.evaluations.to_string(),
+                    rep_out.gradient_evaluations.to_string(),
+                    float_cell(Some(elapsed)),
+                    float_cell(Some(rep_out.wall_time.as_secs_f64())),
+                ];
+                table.push(cells)?;
+                stats.rows_written += 1;
+                if opts.verbose {
+                    eprintln!("[{}] {} {} rep {rep}: {st} value {value:.6} in {elapsed:.4} s", job, ij.id, entry.label());
+                }
+            }
+        }
+    }
+    Ok(complete)
+}
+
+/// Merges shard directories into `out`: every shard `1..=N` of one suite exactly once;
+/// the merged rows equal those of an unsharded run (in job order).
+pub fn merge(inputs: &[&Path], out: &Path) -> Result<Meta> {
+    if inputs.is_empty() {
+        return Err(Error::invalid("merge", "give the shard directories to merge"));
+    }
+    let metas: Vec<Meta> = inputs.iter().map(|d| read_meta(d)).collect::<Result<_>>()?;
+    let first = &metas[0];
+    let n = first.shard.n;
+    let mut seen = vec![false; n];
+    for (d, m) in inputs.iter().zip(&metas) {
+        if m.suite_hash != first.suite_hash {
+            return Err(Error::invalid("merge", format!("{} holds another suite than {}", d.display(), inputs[0].display())));
+        }
+        if m.shard.n != n || seen[m.shard.k - 1] {
+            return Err(Error::invalid("merge", format!("{}: shard {} repeats or does not fit {n} shards", d.display(), m.shard)));
+        }
+        seen[m.shard.k - 1] = true;
+        if !m.runs.last().is_some_and(|r| r.complete) {
+            return Err(Error::invalid("merge", format!("{}: shard {} is not complete; resume it first", d.display(), m.shard)));
+        }
+    }
+    if let Some(k) = seen.iter().position(|s| !s) {
+        return Err(Error::invalid("merge", format!("shard {}/{n} is missing", k + 1)));
+    }
+    let kind = first.suite.kind;
+    let mut table = Table::new(results_columns(kind));
+    for d in inputs {
+        let p = d.join(format!("{}.csv", results_stem(kind)));
+        table.load_csv(&crate::io::read_text(&p)?, &p.display().to_string())?;
+    }
+    std::fs::create_dir_all(out).map_err(|e| Error::io(out.display().to_string(), e))?;
+    table.set_files(out, results_stem(kind));
+    table.save()?;
+    let meta = Meta {
+        schema: META_SCHEMA.into(),
+        suite_hash: first.suite_hash.clone(),
+        shard: Shard::default(),
+        merged_from: inputs.iter().map(|d| d.display().to_string()).collect(),
+        machine: first.machine.clone(),
+        runs: metas.iter().flat_map(|m| m.runs.iter().cloned()).collect(),
+        suite: first.suite.clone(),
+    };
+    write_meta(out, &meta)?;
+    Ok(meta)
+}

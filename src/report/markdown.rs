@@ -1,0 +1,299 @@
+//! The Markdown report: fixed sections and columns, so two reports diff line by line.
+
+use std::fmt::Write;
+
+use super::aggregate::{quantile, SHIFT_FRACTION};
+use super::{ClosedLoopGroup, OpenLoop};
+use crate::harness::{Meta, Table};
+
+fn pct(x: f64) -> String {
+    if x.is_finite() {
+        format!("{:.3} %", 100.0 * x)
+    } else {
+        "-".into()
+    }
+}
+
+fn num(x: f64, digits: usize) -> String {
+    if x.is_finite() {
+        format!("{x:.digits$}")
+    } else {
+        "-".into()
+    }
+}
+
+/// Seconds with three significant digits and a unit prefix.
+pub(super) fn secs(t: f64) -> String {
+    if !t.is_finite() {
+        "-".into()
+    } else if t >= 1.0 {
+        format!("{t:.3} s")
+    } else if t >= 1e-3 {
+        format!("{:.3} ms", t * 1e3)
+    } else {
+        format!("{:.3} µs", t * 1e6)
+    }
+}
+
+fn header(out: &mut String, meta: &Meta, rows: usize) {
+    let m = &meta.machine;
+    let s = &meta.suite;
+    let _ = writeln!(out, "# Benchmark report: {}\n", s.name);
+    if !s.description.is_empty() {
+        let _ = writeln!(out, "{}\n", s.description);
+    }
+    let _ = writeln!(out, "## Run\n");
+    let _ = writeln!(out, "| | |\n| --- | --- |");
+    let _ = writeln!(out, "| date (UTC, first invocation) | {} |", m.date);
+    let _ = writeln!(out, "| host | {} |", m.host);
+    let _ = writeln!(out, "| CPU | {} |", m.cpu);
+    let _ = writeln!(out, "| cores | {} |", m.cores);
+    let _ = writeln!(out, "| rustc | {} |", m.rustc);
+    let _ = writeln!(out, "| lcv | {} |", m.lcv);
+    let crates: Vec<String> = m.crates.iter().map(|(n, v)| format!("{n} {v}")).collect();
+    let _ = writeln!(out, "| crates | {} |", crates.join(", "));
+    let _ = writeln!(out, "| git commit | {} |", m.git_commit);
+    let _ = writeln!(out, "| suite hash | {} |", meta.suite_hash);
+    let merged = if meta.merged_from.is_empty() {
+        format!("shard {}", meta.shard)
+    } else {
+        format!("merged from {} shards", meta.merged_from.len())
+    };
+    let _ = writeln!(out, "| shards | {merged} |");
+    let _ = writeln!(out, "| rows | {rows} |");
+    let wall: f64 = meta.runs.iter().map(|r| r.wall_s).sum();
+    let over: f64 = meta.runs.iter().map(|r| r.overhead_s).sum();
+    let inst: f64 = meta.runs.iter().map(|r| r.instance_s).sum();
+    let written: usize = meta.runs.iter().map(|r| r.rows_written).sum();
+    let _ = writeln!(
+        out,
+        "| wall time (all invocations{}) | {} |",
+        if meta.merged_from.is_empty() { "" } else { ", summed over shards" },
+        secs(wall)
+    );
+    let _ = writeln!(out, "| instance generation | {} |", secs(inst));
+    let per_row = if written > 0 { over / written as f64 } else { f64::NAN };
+    let _ = writeln!(out, "| harness overhead | {} ({} per row) |", secs(over), secs(per_row));
+    let _ = writeln!(out, "| kind | {:?} |", s.kind);
+    let _ = writeln!(out, "| seed | {} |", s.seed);
+    let _ = writeln!(out, "| repetitions | {} |", s.repetitions);
+    let _ = writeln!(out, "| time limit per solve | {} |", secs(s.time_limit_s));
+    let _ = writeln!(out, "| iteration budget | {} |", s.max_iterations);
+    let _ = writeln!(out, "| gap floor | {} $ |", s.gap_floor);
+    let _ = writeln!(out);
+}
+
+/// The report of an open-loop suite.
+pub(super) fn open_loop(meta: &Meta, ol: &OpenLoop, rows: usize, scaling: bool) -> String {
+    let mut out = String::new();
+    header(&mut out, meta, rows);
+    let s = &meta.suite;
+    let _ = writeln!(
+        out,
+        "Solvers: {}.\n",
+        s.solvers
+            .iter()
+            .map(|e| format!("`{}` = {} {}", e.label(), e.name, serde_json::Value::Object(e.settings.clone())))
+            .collect::<Vec<_>>()
+            .join("; ")
+    );
+    let _ = writeln!(out, "Instances: {}. Gaps are relative: `(reference - value) / max(|reference|, gap floor)`; the reference is the best value any solver found, or the tightest certified bound.\n", ol.instances.len());
+    let _ = writeln!(
+        out,
+        "Times: median over repetitions of the wall time of one solve. Shifted geometric mean with shift {} = {} x the median measured time; failures charged at the time limit.\n",
+        secs(ol.shift_s),
+        SHIFT_FRACTION
+    );
+    let _ = writeln!(out, "## Ranking\n");
+    let p0 = &ol.profiles[0];
+    let _ = writeln!(
+        out,
+        "Profile `{}` (gap to best <= {}{}).\n",
+        p0.name,
+        p0.gap_tol,
+        p0.bound_gap_tol.map(|b| format!(", certified gap <= {b}")).unwrap_or_default()
+    );
+    let _ = writeln!(out, "| rank | solver | success | SGM time | SGM / best | median gap | max gap | median certified gap | failed | median iterations | median evaluations |");
+    let _ = writeln!(out, "| ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |");
+    for (k, r) in ol.ranking(0).iter().enumerate() {
+        let _ = writeln!(
+            out,
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+            k + 1,
+            r.solver,
+            pct(r.success_rate),
+            secs(r.sgm_s),
+            num(r.sgm_norm, 2),
+            pct(r.median_gap),
+            pct(r.max_gap),
+            r.median_bound_gap.map(pct).unwrap_or_else(|| "-".into()),
+            r.failures,
+            num(r.median_iterations, 0),
+            num(r.median_evaluations, 0)
+        );
+    }
+    let _ = writeln!(out, "\n## Success rate by profile\n");
+    let _ = writeln!(out, "| solver | {} |", ol.profiles.iter().map(|p| p.name.as_str()).collect::<Vec<_>>().join(" | "));
+    let _ = writeln!(out, "| --- |{}", " ---: |".repeat(ol.profiles.len()));
+    let per: Vec<Vec<super::RankRow>> = (0..ol.profiles.len()).map(|k| ol.ranking(k)).collect();
+    for label in &ol.solvers {
+        let cells: Vec<String> =
+            per.iter().map(|rows| rows.iter().find(|r| r.solver == *label).map(|r| pct(r.success_rate)).unwrap_or_default()).collect();
+        let _ = writeln!(out, "| {label} | {} |", cells.join(" | "));
+    }
+    let _ = writeln!(out, "\n## Time\n");
+    let _ = writeln!(out, "Shifted geometric mean of the charged times per profile (normalised by the best solver in brackets).\n");
+    let _ = writeln!(out, "| solver | {} |", ol.profiles.iter().map(|p| p.name.as_str()).collect::<Vec<_>>().join(" | "));
+    let _ = writeln!(out, "| --- |{}", " ---: |".repeat(ol.profiles.len()));
+    for label in &ol.solvers {
+        let cells: Vec<String> = per
+            .iter()
+            .map(|rows| {
+                rows.iter().find(|r| r.solver == *label).map(|r| format!("{} ({})", secs(r.sgm_s), num(r.sgm_norm, 2))).unwrap_or_default()
+            })
+            .collect();
+        let _ = writeln!(out, "| {label} | {} |", cells.join(" | "));
+    }
+    let _ = writeln!(out, "\n## Value gaps\n");
+    let _ = writeln!(out, "Gap to the best value found, over the instances. Figure: [gaps.svg](gaps.svg).\n");
+    let _ = writeln!(out, "| solver | min | median | p90 | max |");
+    let _ = writeln!(out, "| --- | ---: | ---: | ---: | ---: |");
+    for (s, label) in ol.solvers.iter().enumerate() {
+        let g: Vec<f64> = ol.cells.iter().filter_map(|r| r[s].as_ref().map(|c| c.gap_best)).collect();
+        let _ = writeln!(
+            out,
+            "| {label} | {} | {} | {} | {} |",
+            pct(quantile(&g, 0.0)),
+            pct(quantile(&g, 0.5)),
+            pct(quantile(&g, 0.9)),
+            pct(quantile(&g, 1.0))
+        );
+    }
+    let _ = writeln!(out, "\n## Certified gaps\n");
+    let certified = ol.instances.iter().filter(|i| i.bound.is_some()).count();
+    if certified == 0 {
+        let _ = writeln!(out, "No solver of this suite reports a certified bound.");
+    } else {
+        let _ = writeln!(
+            out,
+            "Gap to the tightest certified upper bound, on the {certified} of {} instances with a bound.\n",
+            ol.instances.len()
+        );
+        let _ = writeln!(out, "| solver | min | median | p90 | max |");
+        let _ = writeln!(out, "| --- | ---: | ---: | ---: | ---: |");
+        for (s, label) in ol.solvers.iter().enumerate() {
+            let g: Vec<f64> = ol.cells.iter().filter_map(|r| r[s].as_ref().and_then(|c| c.gap_bound)).collect();
+            let _ = writeln!(
+                out,
+                "| {label} | {} | {} | {} | {} |",
+                pct(quantile(&g, 0.0)),
+                pct(quantile(&g, 0.5)),
+                pct(quantile(&g, 0.9)),
+                pct(quantile(&g, 1.0))
+            );
+        }
+        if !ol.bound_violations.is_empty() {
+            let _ = writeln!(
+                out,
+                "\n**Warning**: on {} instances a solver's value exceeds the certified bound (a bound is wrong): {}.",
+                ol.bound_violations.len(),
+                ol.bound_violations.join(", ")
+            );
+        }
+    }
+    let _ = writeln!(out, "\n## Performance profiles\n");
+    for p in &ol.profiles {
+        let _ = writeln!(out, "- `{}`: [perf_profile_{}.svg](perf_profile_{}.svg)", p.name, p.name, p.name);
+    }
+    let _ = writeln!(out, "\n## Scaling\n");
+    if scaling {
+        let _ = writeln!(out, "Median time against rollout size (materials x volumes x horizon); slope of the least-squares line in log-log. Figure: [scaling.svg](scaling.svg).\n");
+        let _ = writeln!(out, "| solver | sizes | slope |");
+        let _ = writeln!(out, "| --- | ---: | ---: |");
+        for (s, label) in ol.solvers.iter().enumerate() {
+            let pts = ol.scaling_points(s);
+            let slope = super::aggregate::loglog_fit(&pts).map(|f| num(f.0, 2)).unwrap_or_else(|| "-".into());
+            let _ = writeln!(out, "| {label} | {} | {slope} |", pts.len());
+        }
+    } else {
+        let _ = writeln!(out, "All instances have one size.");
+    }
+    let _ = writeln!(out, "\n## Failures\n");
+    let p0 = &ol.profiles[0];
+    let mut lines = Vec::new();
+    for (i, row) in ol.instances.iter().zip(&ol.cells) {
+        for (label, c) in ol.solvers.iter().zip(row) {
+            match c {
+                None => lines.push(format!("| {} | {label} | missing | | | |", i.id)),
+                Some(c) if !super::is_success(c, p0, ol.time_limit_s) => lines.push(format!(
+                    "| {} | {label} | {} | {} | {} | {} |",
+                    i.id,
+                    c.status,
+                    pct(c.gap_best),
+                    secs(c.time_s),
+                    c.detail.replace('|', "/")
+                )),
+                _ => {}
+            }
+        }
+    }
+    if lines.is_empty() {
+        let _ = writeln!(out, "None under profile `{}`.", p0.name);
+    } else {
+        let _ = writeln!(out, "Under profile `{}` ({} solves; first 100 listed).\n", p0.name, lines.len());
+        let _ = writeln!(out, "| instance | solver | status | gap | time | detail |\n| --- | --- | --- | ---: | ---: | --- |");
+        for l in lines.iter().take(100) {
+            let _ = writeln!(out, "{l}");
+        }
+    }
+    out
+}
+
+/// The report of a closed-loop suite.
+pub(super) fn closed_loop(meta: &Meta, groups: &[ClosedLoopGroup], table: &Table) -> String {
+    let mut out = String::new();
+    header(&mut out, meta, table.len());
+    let c = meta.suite.closed_loop.as_ref();
+    if let Some(c) = c {
+        let _ = writeln!(out, "Protocol: {} h per run; formulations {}; improvements relative to the constant twin (the run's average speed, same infeed) and to best-constant (same seed).\n", c.hours, c.formulations.join(", "));
+    }
+    let _ = writeln!(out, "## Profit rate\n");
+    let _ = writeln!(out, "| controller | formulation | runs | profit rate ($/h) | vs constant twin | vs best-constant |");
+    let _ = writeln!(out, "| --- | --- | ---: | ---: | ---: | ---: |");
+    for g in groups {
+        let _ = writeln!(
+            out,
+            "| {} | {} | {} | {} ± {} | {} ± {} | {} ± {} |",
+            g.controller,
+            g.formulation,
+            g.runs,
+            num(g.profit.0, 2),
+            num(g.profit.1, 2),
+            pct(g.vs_twin.0),
+            pct(g.vs_twin.1),
+            pct(g.vs_best.0),
+            pct(g.vs_best.1)
+        );
+    }
+    let _ = writeln!(out, "\n## Solve times\n");
+    let _ = writeln!(out, "| controller | formulation | median | p95 (worst run) | max | deadline misses |");
+    let _ = writeln!(out, "| --- | --- | ---: | ---: | ---: | ---: |");
+    for g in groups {
+        let _ = writeln!(
+            out,
+            "| {} | {} | {} | {} | {} | {} |",
+            g.controller,
+            g.formulation,
+            secs(g.solve_median_s),
+            secs(g.solve_p95_s),
+            secs(g.solve_max_s),
+            g.deadline_misses
+        );
+    }
+    let _ = writeln!(out, "\n## Statuses\n");
+    let _ = writeln!(out, "| controller | formulation | step statuses |\n| --- | --- | --- |");
+    for g in groups {
+        let _ = writeln!(out, "| {} | {} | {} |", g.controller, g.formulation, g.statuses);
+    }
+    out
+}
