@@ -67,7 +67,8 @@ pub fn run(a: Args) -> Result<()> {
         Some(s) => Shard::parse(s)?,
         None => Shard::default(),
     };
-    let opts = RunOptions { shard, limit: a.limit, closed_loop: harness::closed_loop::default_runner(), verbose: a.verbose };
+    let opts =
+        RunOptions { shard, limit: a.limit, closed_loop: harness::closed_loop::default_runner(), verbose: a.verbose, ..Default::default() };
     let stats = harness::run_suite(&suite, &out, &opts)?;
     eprintln!(
         "{}: {} rows written, {} already done, {} in {:.2} s (solves {:.2} s, instances {:.2} s, harness overhead {:.3} s)",

@@ -150,8 +150,12 @@ pub fn suite_hash(s: &Suite) -> String {
     format!("{h:016x}")
 }
 
+/// Builds a solver from its name and settings: [`crate::solvers::build`] unless a test
+/// or an embedding program supplies its own registry.
+pub type SolverFactory = fn(&str, &crate::solvers::Settings) -> Result<Box<dyn crate::mpc::Solver>>;
+
 /// Options of a run.
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Debug)]
 pub struct RunOptions {
     /// The slice of the suite to run.
     pub shard: Shard,
@@ -161,6 +165,14 @@ pub struct RunOptions {
     pub closed_loop: Option<ClosedLoopRunner>,
     /// Print one line per row on stderr.
     pub verbose: bool,
+    /// The solver registry.
+    pub solvers: SolverFactory,
+}
+
+impl Default for RunOptions {
+    fn default() -> Self {
+        RunOptions { shard: Shard::default(), limit: None, closed_loop: None, verbose: false, solvers: crate::solvers::build }
+    }
 }
 
 /// Reads `meta.json` of `dir`.
@@ -227,7 +239,7 @@ pub fn results_columns(kind: SuiteKind) -> table::Columns {
 pub fn run_suite(suite: &Suite, dir: &Path, opts: &RunOptions) -> Result<RunStats> {
     let t0 = Instant::now();
     if suite.kind == SuiteKind::OpenLoop {
-        suite.check_solvers()?;
+        suite.check_solvers(opts.solvers)?;
     }
     let runner = match suite.kind {
         SuiteKind::ClosedLoop => Some(opts.closed_loop.ok_or_else(|| {
@@ -321,7 +333,7 @@ fn run_open_loop(suite: &Suite, table: &mut Table, opts: &RunOptions, stats: &mu
                     stats.instance_s += t.elapsed().as_secs_f64();
                 }
                 let p = problem.as_ref().expect("built above");
-                let mut solver = crate::solvers::build(&entry.name, &entry.settings)?;
+                let mut solver = (opts.solvers)(&entry.name, &entry.settings)?;
                 let start = vec![0.0; p.n_vars()];
                 let t = Instant::now();
                 let rep_out = solver.solve(p, &start, &budget);

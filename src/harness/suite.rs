@@ -392,11 +392,11 @@ impl Suite {
         }
     }
 
-    /// Checks that every solver is registered and accepts its settings; errors name
-    /// `solvers[k]`.
-    pub fn check_solvers(&self) -> Result<()> {
+    /// Checks that every solver is known to `build` (normally [`crate::solvers::build`])
+    /// and accepts its settings; errors name `solvers[k]`.
+    pub fn check_solvers(&self, build: super::SolverFactory) -> Result<()> {
         for (k, s) in self.solvers.iter().enumerate() {
-            crate::solvers::build(&s.name, &s.settings).map_err(|e| match e {
+            build(&s.name, &s.settings).map_err(|e| match e {
                 Error::Invalid { field, reason } => Error::invalid(format!("solvers[{k}] ({field})"), reason),
                 other => other,
             })?;
