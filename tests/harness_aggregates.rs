@@ -71,7 +71,6 @@ fn loglog_slope_by_hand() {
 #[test]
 fn ranking_of_a_hand_made_table() {
     let mut t = Table::new(OPEN_LOOP_COLUMNS);
-    let mut job = 0;
     // (instance, solver, status, value, bound, time)
     let rows = [
         ("A", "x", "converged", 10.0, "", 0.1),
@@ -83,7 +82,7 @@ fn ranking_of_a_hand_made_table() {
         ("B", "y", "converged", 8.0, "", 0.1),
         ("B", "y", "converged", 8.0, "", 0.1),
     ];
-    for (inst, solver, status, value, bound, time) in rows {
+    for (job, (inst, solver, status, value, bound, time)) in rows.into_iter().enumerate() {
         let cells: Vec<String> = [
             job.to_string(),
             inst.into(),
@@ -109,7 +108,6 @@ fn ranking_of_a_hand_made_table() {
         ]
         .to_vec();
         t.insert(cells).unwrap();
-        job += 1;
     }
     let prof = Profile { name: "p".into(), gap_tol: 0.1, bound_gap_tol: None };
     let cert = Profile { name: "c".into(), gap_tol: 0.1, bound_gap_tol: Some(0.1) };
