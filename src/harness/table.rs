@@ -1,10 +1,14 @@
-//! Long-format results tables: one row per measurement, a fixed header, rewritten
-//! atomically (temporary file + rename) after every new row, so an interrupted run loses
-//! nothing and a resumed run skips every row already present.
+//! Long-format results tables: one row per measurement under a fixed header.
 //!
-//! The CSV is the record; the JSON (an array of objects, numbers as numbers) is written
-//! beside it from the same rows. Rows are kept sorted by the integer `job` column (the
-//! first column), so a resumed, sharded or merged run writes byte-identical files.
+//! The CSV is the record. Each new row is appended with a single `write` of the whole line
+//! and flushed, so an interrupted run loses at most the row being written; on resume a
+//! last line cut short is detected, dropped and redone, and every complete row is skipped.
+//! Whenever a table is opened or finished it is rewritten whole, atomically (temporary
+//! file + rename), sorted by the integer `job` column (the first), so a resumed, sharded
+//! or merged run ends with byte-identical files. The JSON beside it (an array of objects,
+//! numbers as numbers) is rewritten atomically from the same rows every
+//! [`JSON_EVERY`] rows and at the end. (Rewriting the whole file after every row would
+//! make a long suite quadratic in its number of rows.)
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -26,6 +30,9 @@ pub enum Kind {
 /// Columns of a table: name and kind; the first is the integer `job`.
 pub type Columns = &'static [(&'static str, Kind)];
 
+/// Rows appended between two rewrites of the JSON file.
+pub const JSON_EVERY: usize = 64;
+
 /// A results table held in memory and mirrored to `<stem>.csv` and `<stem>.json`.
 #[derive(Clone, Debug)]
 pub struct Table {
@@ -33,6 +40,7 @@ pub struct Table {
     rows: BTreeMap<u64, Vec<String>>,
     csv: Option<PathBuf>,
     json: Option<PathBuf>,
+    since_json: usize,
 }
 
 /// Quotes a CSV cell when it holds a comma, a quote or a line break.
@@ -76,12 +84,13 @@ impl Table {
     /// An empty table not tied to files.
     pub fn new(columns: Columns) -> Self {
         assert_eq!(columns.first().map(|c| c.0), Some("job"), "the first column is `job`");
-        Table { columns, rows: BTreeMap::new(), csv: None, json: None }
+        Table { columns, rows: BTreeMap::new(), csv: None, json: None, since_json: 0 }
     }
 
-    /// The table of `dir/<stem>.csv`, loaded if it exists (resume). A last record cut
-    /// short by a kill is dropped with a warning on stderr; any other malformed record is
-    /// an error naming the file and line.
+    /// The table of `dir/<stem>.csv`, loaded if it exists (resume), then written back whole
+    /// (so appends start on a clean line). A last record cut short by a kill is dropped
+    /// with a warning on stderr; any other malformed record is an error naming the file
+    /// and line.
     pub fn open(dir: &Path, stem: &str, columns: Columns) -> Result<Self> {
         let mut t = Self::new(columns);
         let csv = dir.join(format!("{stem}.csv"));
@@ -91,6 +100,7 @@ impl Table {
         }
         t.csv = Some(csv);
         t.json = Some(dir.join(format!("{stem}.json")));
+        t.save()?;
         Ok(t)
     }
 
@@ -154,10 +164,30 @@ impl Table {
         Ok(())
     }
 
-    /// Inserts a row and rewrites both files atomically.
+    /// Inserts a row and appends it to the CSV in one write (see the module documentation);
+    /// rewrites the JSON every [`JSON_EVERY`] rows.
     pub fn push(&mut self, cells: Vec<String>) -> Result<()> {
+        use std::io::Write;
+        let line = cells.iter().map(|c| csv_cell(c)).collect::<Vec<_>>().join(",") + "\n";
         self.insert(cells)?;
-        self.save()
+        if let Some(p) = &self.csv {
+            let shown = p.display().to_string();
+            let mut f = std::fs::OpenOptions::new().append(true).create(true).open(p).map_err(|e| Error::io(&shown, e))?;
+            f.write_all(line.as_bytes()).and_then(|_| f.flush()).map_err(|e| Error::io(&shown, e))?;
+        }
+        self.since_json += 1;
+        if self.since_json >= JSON_EVERY {
+            self.save_json()?;
+        }
+        Ok(())
+    }
+
+    fn save_json(&mut self) -> Result<()> {
+        self.since_json = 0;
+        match &self.json {
+            Some(p) => write_atomic(p, self.to_json().as_bytes()),
+            None => Ok(()),
+        }
     }
 
     /// Writes `<stem>.csv` then `<stem>.json`, each by temporary file and rename.
