@@ -346,6 +346,6 @@ controllers = [ { name = "constant", label = "slow", settings = { speed_m_s = 0.
     assert!(fast.vs_best.0 <= 1e-12, "no constant speed beats the best of the grid by much");
     lcv::report::write_report(&dir).unwrap();
     let md = std::fs::read_to_string(dir.join("report.md")).unwrap();
-    assert!(md.contains("## Profit rate") && md.contains("## Solve times") && md.contains("## Statuses"));
+    assert!(md.contains("## Profit rate") && md.contains("## Solve times") && md.contains("## Statuses") && md.contains("## Runs"));
     let _ = std::fs::remove_dir_all(dir);
 }

@@ -295,5 +295,36 @@ pub(super) fn closed_loop(meta: &Meta, groups: &[ClosedLoopGroup], table: &Table
     for g in groups {
         let _ = writeln!(out, "| {} | {} | {} |", g.controller, g.formulation, g.statuses);
     }
+    let _ = writeln!(out, "\n## Runs\n");
+    let _ = writeln!(
+        out,
+        "| formulation | seed | controller | profit rate ($/h) | average speed (m/s) | twin ($/h) | vs twin | deadline misses |"
+    );
+    let _ = writeln!(out, "| --- | ---: | --- | ---: | ---: | ---: | ---: | ---: |");
+    let col = |n: &str| table.col(n).expect("closed-loop column");
+    let (cf, cs, cc, cp, cv, ct, cd) = (
+        col("formulation"),
+        col("seed"),
+        col("controller"),
+        col("profit_rate"),
+        col("average_speed_m_s"),
+        col("twin_profit_rate"),
+        col("deadline_misses"),
+    );
+    for r in table.rows() {
+        let f = |k: usize| r[k].parse::<f64>().unwrap_or(f64::NAN);
+        let _ = writeln!(
+            out,
+            "| {} | {} | {} | {} | {} | {} | {} | {} |",
+            r[cf],
+            r[cs],
+            r[cc],
+            num(f(cp), 2),
+            num(f(cv), 3),
+            num(f(ct), 2),
+            pct(super::aggregate::improvement(f(cp), f(ct))),
+            r[cd]
+        );
+    }
     out
 }
