@@ -349,3 +349,32 @@ controllers = [ { name = "constant", label = "slow", settings = { speed_m_s = 0.
     assert!(md.contains("## Profit rate") && md.contains("## Solve times") && md.contains("## Statuses") && md.contains("## Runs"));
     let _ = std::fs::remove_dir_all(dir);
 }
+
+#[test]
+fn instance_files_relative_to_the_suite() {
+    let dir = tmp("files");
+    std::fs::create_dir_all(dir.join("inst")).unwrap();
+    let f = lcv::formulation::Formulation::load("lab-2mat").unwrap();
+    let inst = lcv::instance::snapshot(&f, 50, f.initial_speed_m_s(), 9, f.mpc.forecast).unwrap();
+    std::fs::write(dir.join("inst/a.json"), serde_json::to_string(&inst).unwrap()).unwrap();
+    let suite_path = dir.join("s.toml");
+    std::fs::write(
+        &suite_path,
+        "name = \"files\"\ntime_limit_s = 1.0\n[[instances]]\nname = \"f\"\nfiles = [\"inst/a.json\"]\n[[solvers]]\nname = \"constant\"\n",
+    )
+    .unwrap();
+    let suite = Suite::load(suite_path.to_str().unwrap()).unwrap();
+    let out = dir.join("out");
+    harness::run_suite(&suite, &out, &RunOptions::default()).unwrap();
+    let t = lcv::harness::Table::open(&out, "results", harness::OPEN_LOOP_COLUMNS).unwrap();
+    let row = t.rows().next().unwrap();
+    let mut ws = lcv::model::Workspace::new(&inst.model);
+    assert_eq!(row[t.col("value").unwrap()].parse::<f64>().unwrap(), inst.score(&vec![0.0; inst.horizon], &mut ws));
+    assert_eq!(row[t.col("instance").unwrap()], "f/inst/a.json");
+    // A missing file is named.
+    std::fs::write(&suite_path, std::fs::read_to_string(&suite_path).unwrap().replace("a.json", "b.json")).unwrap();
+    let suite = Suite::load(suite_path.to_str().unwrap()).unwrap();
+    let e = suite.instance_jobs().unwrap_err();
+    assert!(e.to_string().starts_with("instances[0].files[0]") && e.exit_code() == 2, "{e}");
+    let _ = std::fs::remove_dir_all(dir);
+}

@@ -73,8 +73,8 @@ impl Default for Shard {
 }
 
 impl Shard {
-    /// Parses `K/N` (`1 <= K <= N`); also `K` = 0-based array index form `%K/N` is not
-    /// accepted, to avoid off-by-one surprises.
+    /// Parses `K/N` with `1 <= K <= N` (1-based: a Slurm array index is 0-based, so pass
+    /// `$((SLURM_ARRAY_TASK_ID+1))/N`).
     pub fn parse(s: &str) -> Result<Self> {
         let bad = || Error::invalid("--shard", format!("`{s}`: expected K/N with 1 <= K <= N (e.g. 2/8)"));
         let (k, n) = s.split_once('/').ok_or_else(bad)?;
@@ -269,7 +269,9 @@ pub fn run_suite(suite: &Suite, dir: &Path, opts: &RunOptions) -> Result<RunStat
 }
 
 /// Checks a solver's report against the problem and scores its plan on the true model
-/// independently: returns (status, detail, true value).
+/// independently: returns the status to record (the solver's, or `Failed` with the reason
+/// when the plan has the wrong length or leaves the rate limits, the reported value differs
+/// from the true score, or a bound is below the plan's own value) and the true value ($).
 pub fn verify_report(problem: &Problem, rep: &SolveReport) -> (Status, f64) {
     let mut plan = rep.plan.clone();
     let mut ws = problem.workspace();
@@ -328,7 +330,10 @@ fn run_open_loop(suite: &Suite, table: &mut Table, opts: &RunOptions, stats: &mu
                 }
                 if problem.is_none() {
                     let t = Instant::now();
-                    let inst = ij.build().map_err(|e| Error::Failed(format!("instance {}: {e}", ij.id)))?;
+                    let inst = ij.build().map_err(|e| match e {
+                        Error::Invalid { field, reason } => Error::invalid(format!("instance {}: {field}", ij.id), reason),
+                        other => other,
+                    })?;
                     problem = Some(Problem::new(inst));
                     stats.instance_s += t.elapsed().as_secs_f64();
                 }

@@ -526,14 +526,18 @@ impl Suite {
                     }
                 }
             } else {
-                for file in &set.files {
+                for (j, file) in set.files.iter().enumerate() {
+                    let path = self.resolve_path(file);
+                    if !path.is_file() {
+                        return Err(Error::invalid(format!("instances[{k}].files[{j}]"), format!("{} is not a file", path.display())));
+                    }
                     out.push(InstanceJob {
                         id: format!("{}/{file}", set.name),
                         set: set.name.clone(),
                         formulation: file.clone(),
                         seed: 0,
                         step: 0,
-                        source: InstanceSource::File(self.resolve_path(file)),
+                        source: InstanceSource::File(path),
                     });
                 }
             }

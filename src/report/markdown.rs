@@ -61,6 +61,8 @@ fn header(out: &mut String, meta: &Meta, rows: usize) {
     };
     let _ = writeln!(out, "| shards | {merged} |");
     let _ = writeln!(out, "| rows | {rows} |");
+    let complete = meta.runs.last().is_some_and(|r| r.complete);
+    let _ = writeln!(out, "| complete | {} |", if complete { "yes" } else { "no: resume the run before publishing" });
     let wall: f64 = meta.runs.iter().map(|r| r.wall_s).sum();
     let over: f64 = meta.runs.iter().map(|r| r.overhead_s).sum();
     let inst: f64 = meta.runs.iter().map(|r| r.instance_s).sum();
