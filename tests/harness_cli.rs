@@ -102,6 +102,22 @@ fn run_report_shard_merge_from_the_command_line() {
     let (code, stdout, err) = lcv(&["report", out.to_str().unwrap()]);
     assert_eq!(code, 0, "{err}");
     assert!(stdout.contains("report.md") && stdout.contains("perf_profile_default.svg"));
+    // A time-boxed run (--limit) resumed by the same command ends with the same rows.
+    let boxed = d.join("boxed");
+    let (code, _, err) = lcv(&["bench", "--suite", ps, "--out", boxed.to_str().unwrap(), "--limit", "3"]);
+    assert_eq!(code, 0, "{err}");
+    assert!(err.contains("incomplete") && !boxed.join("report.md").exists(), "{err}");
+    let (code, _, err) = lcv(&["bench", "--suite", ps, "--out", boxed.to_str().unwrap()]);
+    assert_eq!(code, 0, "{err}");
+    assert!(err.contains("1 rows written, 3 already done"), "{err}");
+    let ids = |dir: &PathBuf| -> Vec<String> {
+        std::fs::read_to_string(dir.join("results.csv"))
+            .unwrap()
+            .lines()
+            .map(|l| l.split(',').take(15).collect::<Vec<_>>().join(","))
+            .collect()
+    };
+    assert_eq!(ids(&boxed), ids(&out));
     for k in 1..=2 {
         let (code, _, err) =
             lcv(&["bench", "--suite", ps, "--out", d.join(format!("s{k}")).to_str().unwrap(), "--shard", &format!("{k}/2")]);
