@@ -12,6 +12,7 @@
 pub mod cli;
 pub mod control;
 pub mod error;
+pub mod estimation;
 pub mod forecast;
 pub mod formulation;
 pub mod infeed;
@@ -19,6 +20,7 @@ pub mod instance;
 pub mod io;
 pub mod model;
 pub mod mpc;
+pub mod perception;
 pub mod plant;
 pub mod rng;
 pub mod sim;

@@ -1,6 +1,7 @@
 //! The `lcv` command line: one subcommand per job, each in its own file.
 
 mod common;
+mod estimate;
 mod infeed;
 mod rollout;
 mod simulate;
@@ -33,6 +34,8 @@ pub enum Command {
     Snapshot(snapshot::Args),
     /// Score a speed-change sequence on an instance with the true model.
     Rollout(rollout::Args),
+    /// Run the Kalman filter over a recorded detection log (JSON Lines, COCO or YOLO).
+    Estimate(estimate::Args),
 }
 
 /// Runs the command line; returns the process exit status.
@@ -55,5 +58,6 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Simulate(a) => simulate::run(a),
         Command::Snapshot(a) => snapshot::run(a),
         Command::Rollout(a) => rollout::run(a),
+        Command::Estimate(a) => estimate::run(a),
     }
 }

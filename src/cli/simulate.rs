@@ -35,6 +35,23 @@ pub struct Args {
     /// Print the summary as JSON.
     #[arg(long)]
     pub json: bool,
+    /// Run the camera and the Kalman filter beside the plant and report the estimation
+    /// error against the truth (RMSE per volume, station-load and total-quantity error).
+    #[arg(long)]
+    pub estimate: bool,
+    /// With `--estimate`: print the RMSE of every volume.
+    #[arg(long, requires = "estimate")]
+    pub per_volume: bool,
+    /// With `--estimate`: write the camera's detections to this log (a file, or a
+    /// directory for YOLO).
+    #[arg(long, requires = "estimate")]
+    pub detections_out: Option<String>,
+    /// Format of `--detections-out`: `jsonl` (default), `coco` or `yolo`.
+    #[arg(long, default_value = "jsonl")]
+    pub log_format: crate::perception::formats::Format,
+    /// With `--detections-out` in JSON Lines: boxes in belt metres instead of pixels.
+    #[arg(long)]
+    pub belt_coords: bool,
 }
 
 /// Parses a plant name.
@@ -65,6 +82,9 @@ pub fn run(a: Args) -> Result<()> {
     };
     let infeed = f.infeed_series(steps, seed)?;
     let mut plant = crate::plant::build(&f, a.plant.unwrap_or(f.plant), seed)?;
+    if a.estimate {
+        return run_estimate(&a, &f, plant.as_mut(), &infeed, &speeds, seed);
+    }
     let res = simulate(plant.as_mut(), &infeed, &speeds, a.trace.is_some(), a.with_state);
     if let Some(path) = &a.trace {
         let text = if path.ends_with(".json") { to_json(&res.trace) } else { trace_csv(&model, &res.trace) };
@@ -75,6 +95,72 @@ pub fn run(a: Args) -> Result<()> {
     } else {
         print_summary(&f.name, &res);
     }
+    Ok(())
+}
+
+fn run_estimate(
+    a: &Args,
+    f: &crate::formulation::Formulation,
+    plant: &mut dyn crate::plant::Plant,
+    infeed: &crate::infeed::InfeedSeries,
+    speeds: &SpeedPlan,
+    seed: u64,
+) -> Result<()> {
+    use crate::perception::formats::{write_log, Format};
+    let mut est = crate::estimation::CameraEstimator::new(f, seed)?;
+    if a.detections_out.is_some() {
+        est.record = true;
+        est.coords =
+            if a.belt_coords && a.log_format == Format::Jsonl { crate::perception::Coords::Belt } else { crate::perception::Coords::Pixel };
+    }
+    let mean = f.mean_infeed(infeed.steps())?;
+    let rep = crate::estimation::evaluate(plant, &mut est, infeed, speeds, f.mpc.forecast, &mean);
+    if let Some(path) = &a.detections_out {
+        write_log(path, a.log_format, &est.frames, &est.space().calib)?;
+    }
+    if a.json {
+        print!("{}", to_json(&rep));
+        return Ok(());
+    }
+    let (first, lambda) = f.camera_window();
+    let model = plant.model();
+    println!(
+        "{}: {} steps, plant {:?}, camera on volumes {first}..{} ({:.2}..{:.2} m), value {:.2} $",
+        f.name,
+        rep.steps,
+        a.plant.unwrap_or(f.plant),
+        first + lambda,
+        first as f64 * model.dx_m,
+        (first + lambda) as f64 * model.dx_m,
+        rep.value
+    );
+    println!(
+        "{:<16} {:>12} {:>12} {:>12} {:>12} {:>12} {:>12}",
+        "material", "rmse/volume", "mean/volume", "mean sd", "total rmse", "total bias", "mean total"
+    );
+    for (i, name) in rep.materials.iter().enumerate() {
+        println!(
+            "{:<16} {:>12.4} {:>12.4} {:>12.4} {:>12.3} {:>12.3} {:>12.3}",
+            name,
+            rep.rmse[i],
+            rep.mean_per_volume[i],
+            rep.mean_variance[i].sqrt(),
+            rep.total_rmse[i],
+            rep.total_bias[i],
+            rep.total_mean[i]
+        );
+    }
+    println!("{:<16} {:>12} {:>12}", "station", "load rmse", "mean load");
+    for (q, name) in rep.stations.iter().enumerate() {
+        println!("{:<16} {:>12.4} {:>12.4}", name, rep.station_load_rmse[q], rep.station_load_mean[q]);
+    }
+    if a.per_volume {
+        for (i, name) in rep.materials.iter().enumerate() {
+            let row: Vec<String> = rep.rmse_per_volume[i].iter().map(|v| format!("{v:.3}")).collect();
+            println!("rmse per volume {name}: {}", row.join(" "));
+        }
+    }
+    println!("detections: {}", rep.rejections.summary());
     Ok(())
 }
 

@@ -2,10 +2,12 @@
 //! per-step [`Model`], initial [`State`] and infeed (schema in `formulations/README.md`).
 
 mod builtin;
+mod perception;
 mod resolve;
 mod schema;
 
 pub use builtin::{builtin, builtin_names, DEFAULT_FORMULATION};
+pub use perception::*;
 pub use schema::*;
 
 use crate::error::{Error, Result};

@@ -50,6 +50,15 @@ pub struct Formulation {
     /// MPC settings.
     #[serde(default)]
     pub mpc: MpcSpec,
+    /// The item-level plant (`[items]`, see `formulations/PERCEPTION.md`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub items: Option<super::perception::ItemsSpec>,
+    /// The camera (`[camera]`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub camera: Option<super::perception::CameraSpec>,
+    /// The Kalman filter (`[estimation]`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub estimation: Option<super::perception::EstimationSpec>,
     /// Where the formulation came from (file path or built-in name); not read from files.
     #[serde(skip)]
     pub origin: String,
@@ -388,6 +397,7 @@ impl Formulation {
             non_negative(&f("capacity_per_min"), s.capacity_per_min)?;
         }
         self.validate_infeed(n)?;
+        self.validate_perception()?;
         self.validate_mpc()
     }
 

@@ -1,8 +1,10 @@
 //! Plants: what simulates the real line. The controller never reads a plant's state
 //! directly; it sees what a camera reports (see the estimation modules).
 
+pub(crate) mod items;
 mod lcv;
 
+pub use items::{Item, ItemPlant};
 pub use lcv::LcvPlant;
 
 use crate::model::{Model, StepAccount};
@@ -19,15 +21,21 @@ pub trait Plant: Send {
     /// The true quantity per material and volume (material-major `n*m`), binned as the
     /// LCV state means it.
     fn binned_state(&self, out: &mut [f64]);
+
+    /// The discrete items on the belt, for plants that have them (the camera detects
+    /// them); `None` for plants that only have quantities.
+    fn items(&self) -> Option<&[Item]> {
+        None
+    }
 }
 
-use crate::error::{Error, Result};
+use crate::error::Result;
 use crate::formulation::{Formulation, PlantKind};
 
 /// The plant of `kind` for a formulation, starting from its initial state.
-pub fn build(f: &Formulation, kind: PlantKind, _seed: u64) -> Result<Box<dyn Plant>> {
+pub fn build(f: &Formulation, kind: PlantKind, seed: u64) -> Result<Box<dyn Plant>> {
     match kind {
         PlantKind::Lcv => Ok(Box::new(LcvPlant::new(f.model(), &f.initial_state()))),
-        PlantKind::Items => Err(Error::invalid("plant", "the item-level plant is not available in this build")),
+        PlantKind::Items => Ok(Box::new(ItemPlant::new(f, seed))),
     }
 }

@@ -1,0 +1,153 @@
+//! Estimation: the controller's view of the belt. A camera frame becomes the measurement
+//! vector, and an extended Kalman filter on the LCV step model ([`Ekf`]) keeps an estimate
+//! of every volume (DESIGN.md section 4). [`CameraEstimator`] puts camera and filter
+//! together over a plant; [`evaluate`] scores the estimate against the plant's truth.
+
+mod ekf;
+mod evaluate;
+
+pub use ekf::Ekf;
+pub use evaluate::{evaluate, EstimationReport};
+
+use crate::error::Result;
+use crate::formulation::{Formulation, InfeedSource};
+use crate::perception::{Camera, Coords, Frame, MeasurementSpace, Reject, Rejections};
+use crate::plant::Plant;
+
+/// Coefficient of variation of the infeed around its forecast: `[estimation] infeed_cv`,
+/// or from the generator `sqrt((1 + cv^2)(1 + drift_cv^2) - 1)`, or 0.5 for recorded or
+/// scheduled infeed.
+pub fn infeed_cv(f: &Formulation) -> f64 {
+    f.estimation_spec().infeed_cv.unwrap_or_else(|| match f.infeed.source {
+        InfeedSource::Generated => ((1.0 + f.infeed.cv.powi(2)) * (1.0 + f.infeed.drift_cv.powi(2)) - 1.0).sqrt(),
+        _ => 0.5,
+    })
+}
+
+/// Camera + measurement vector + EKF over a plant: the controller's view of the belt.
+#[derive(Clone, Debug)]
+pub struct CameraEstimator {
+    camera: Camera,
+    space: MeasurementSpace,
+    ekf: Ekf,
+    z: Vec<f64>,
+    frame: Frame,
+    infeed_var: Vec<f64>,
+    rejections: Rejections,
+    steps: u64,
+    dt: f64,
+    /// Keep every frame taken (for writing detection logs).
+    pub record: bool,
+    /// Frames taken so far when [`CameraEstimator::record`] is set.
+    pub frames: Vec<Frame>,
+    /// Coordinates of recorded frames.
+    pub coords: Coords,
+}
+
+impl CameraEstimator {
+    /// Built from a formulation (camera window, Q, R, forecast variance) and a seed. The
+    /// estimate starts at the formulation's initial state (an empty belt) with
+    /// `[estimation] initial_var`.
+    pub fn new(f: &Formulation, seed: u64) -> Result<Self> {
+        let model = f.model();
+        let space = MeasurementSpace::from_formulation(f);
+        let spec = f.estimation_spec();
+        let cv = infeed_cv(f);
+        let mean = f.mean_infeed((3600.0 / f.belt.step_s).ceil() as usize)?;
+        let mut ekf = Ekf::new(&model, &spec, &f.initial_state().x, spec.initial_var, space.lambda);
+        let arrival: Vec<f64> = (0..model.n_materials()).map(|i| spec.infeed_var_per_unit.unwrap_or_else(|| f.item_size(i).3)).collect();
+        ekf.set_arrival_var(&arrival);
+        Ok(CameraEstimator {
+            camera: Camera::new(f, seed),
+            z: vec![0.0; space.len()],
+            space,
+            ekf,
+            frame: Frame::default(),
+            infeed_var: mean.iter().map(|v| (cv * v).powi(2)).collect(),
+            rejections: Rejections::default(),
+            steps: 0,
+            dt: f.belt.step_s,
+            record: false,
+            frames: Vec::new(),
+            coords: Coords::Pixel,
+        })
+    }
+
+    /// Call after the plant has stepped at speed `r` (volumes/step) with the forecast infeed
+    /// `infeed_forecast` (per-step units, one per material): predicts with the model,
+    /// takes a camera frame of the plant, updates. Returns the estimate (material-major n*m).
+    pub fn step(&mut self, plant: &dyn Plant, r: f64, infeed_forecast: &[f64]) -> &[f64] {
+        self.ekf.predict(r, infeed_forecast, &self.infeed_var);
+        self.steps += 1;
+        self.z.iter_mut().for_each(|v| *v = 0.0);
+        if self.camera.sees_items(plant) {
+            let coords = if self.record { self.coords } else { Coords::Belt };
+            self.camera.frame(plant, self.steps, self.steps as f64 * self.dt, coords, &mut self.frame);
+            self.space.accumulate(&self.frame, &mut self.z, &mut self.rejections);
+            if self.record {
+                self.frames.push(self.frame.clone());
+            }
+        } else {
+            self.camera.quantities(plant, &mut self.z);
+        }
+        self.apply(None);
+        self.ekf.x()
+    }
+
+    /// Predicts one step at speed `r` with the forecast `infeed_forecast`, then updates with
+    /// every frame given (already in time order; none: prediction only). For recorded logs.
+    pub fn step_frames(&mut self, r: f64, infeed_forecast: &[f64], frames: &[Frame]) -> &[f64] {
+        self.ekf.predict(r, infeed_forecast, &self.infeed_var);
+        self.steps += 1;
+        for fr in frames {
+            self.z.iter_mut().for_each(|v| *v = 0.0);
+            self.space.accumulate(fr, &mut self.z, &mut self.rejections);
+            self.apply(Some(fr));
+        }
+        self.ekf.x()
+    }
+
+    fn apply(&mut self, frame: Option<&Frame>) {
+        let refused = self.ekf.update(self.space.first, self.space.lambda, &self.z);
+        if refused > 0 {
+            let at = frame.map_or(self.steps, |f| f.frame);
+            self.rejections
+                .reject(Reject::Numerical, || format!("frame {at}: update of {refused} material(s) refused (not positive definite)"));
+        }
+    }
+
+    /// Current estimate (n*m).
+    pub fn estimate(&self) -> &[f64] {
+        self.ekf.x()
+    }
+
+    /// The diagonal of the estimate's covariance (n*m, units^2).
+    pub fn variance(&self) -> Vec<f64> {
+        self.ekf.variance()
+    }
+
+    /// The last estimated infeed per material (for a `persistence` forecast).
+    pub fn last_infeed(&self) -> &[f64] {
+        self.ekf.infeed()
+    }
+
+    /// Counts of rejected detections and why (for the run's report).
+    pub fn rejections(&self) -> &Rejections {
+        &self.rejections
+    }
+
+    /// The filter itself (covariance blocks, for tests and reports).
+    pub fn filter(&self) -> &Ekf {
+        &self.ekf
+    }
+
+    /// The measurement geometry.
+    pub fn space(&self) -> &MeasurementSpace {
+        &self.space
+    }
+
+    /// Counts rejections found outside the estimator (e.g. while reading a log).
+    pub fn add_rejections(&mut self, r: &Rejections) {
+        self.rejections.merge(r);
+    }
+}
