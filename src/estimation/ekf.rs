@@ -104,6 +104,12 @@ impl Ekf {
         &self.p[i * self.m * self.m..(i + 1) * self.m * self.m]
     }
 
+    /// The covariance block of material `i`, writable (to set a known prior; keep it
+    /// symmetric positive semidefinite).
+    pub fn covariance_mut(&mut self, i: usize) -> &mut [f64] {
+        &mut self.p[i * self.m * self.m..(i + 1) * self.m * self.m]
+    }
+
     /// Diagonal of the covariance (material-major `n*m`, units^2).
     pub fn variance(&self) -> Vec<f64> {
         let m = self.m;

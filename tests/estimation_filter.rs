@@ -1,0 +1,332 @@
+//! The Kalman filter: prediction against the step model, covariance against a dense
+//! finite-difference Jacobian, the Joseph update against the textbook formula,
+//! convergence on the LCV plant, NEES consistency, PSD, and NaN safety.
+
+use approx::assert_abs_diff_eq;
+use lcv::estimation::{CameraEstimator, Ekf};
+use lcv::formulation::{EstimationSpec, Formulation};
+use lcv::model::{Model, State, Workspace};
+use lcv::plant::{LcvPlant, Plant};
+use lcv::rng::Stream;
+use nalgebra::DMatrix;
+
+/// A small line: 2 materials, 8 volumes of 0.25 m, a saturating station on each.
+fn small(extra: &str) -> Formulation {
+    let text = format!(
+        r#"
+name = "small"
+[belt]
+length_m = 2.0
+volumes = 8
+step_s = 1.0
+speed_min_m_s = 0.1
+speed_max_m_s = 0.5
+speed_initial_m_s = 0.3
+accel_max_m_s2 = 0.02
+[[materials]]
+name = "a"
+price = 1.0
+infeed_per_m = 4.0
+[[materials]]
+name = "b"
+price = 2.0
+infeed_per_m = 2.0
+[[stations]]
+material = "a"
+start_m = 1.0
+end_m = 1.5
+capacity_per_min = 30.0
+[[stations]]
+material = "b"
+start_m = 1.25
+end_m = 2.0
+capacity_per_min = 300.0
+[infeed]
+cv = 0.3
+{extra}
+"#
+    );
+    Formulation::from_toml_str(&text, "small").unwrap()
+}
+
+fn quiet() -> EstimationSpec {
+    EstimationSpec {
+        process_var: 0.0,
+        process_var_per_unit: 0.0,
+        pick_var_per_unit: 0.0,
+        interpolation_var: 0.0,
+        infeed_var_per_unit: Some(0.0),
+        clamp_nonnegative: false,
+        ..EstimationSpec::default()
+    }
+}
+
+fn random_state(model: &Model, seed: u64) -> Vec<f64> {
+    let mut rng = Stream::new(seed, "test-state");
+    (0..model.state_len()).map(|_| 3.0 * rng.uniform()).collect()
+}
+
+/// One model step of `x` (the true nonlinear model).
+fn model_step(model: &Model, x: &[f64], r: f64, phi: &[f64]) -> Vec<f64> {
+    let mut ws = Workspace::new(model);
+    ws.x.copy_from_slice(x);
+    ws.step(model, r, phi);
+    ws.x
+}
+
+#[test]
+fn prediction_mean_is_the_step_model() {
+    let f = small("");
+    let model = f.model();
+    let x0 = random_state(&model, 1);
+    for r in [0.0, 0.4, 1.0, 1.37, 2.0] {
+        let mut ekf = Ekf::new(&model, &quiet(), &x0, 0.0, 4);
+        let phi = [1.1, 0.4];
+        ekf.predict(r, &phi, &[0.0, 0.0]);
+        let want = model_step(&model, &x0, r, &phi);
+        for (a, b) in ekf.x().iter().zip(&want) {
+            assert_abs_diff_eq!(a, b, epsilon = 1e-12);
+        }
+    }
+}
+
+#[test]
+fn prediction_covariance_matches_finite_difference_jacobian() {
+    let f = small("");
+    let model = f.model();
+    let (n, m) = (model.n_materials(), model.n_volumes());
+    let x0 = random_state(&model, 2);
+    let mut rng = Stream::new(3, "test-cov");
+    // A random SPD covariance per material: A A^T.
+    let p0: Vec<DMatrix<f64>> = (0..n)
+        .map(|_| {
+            let a = DMatrix::from_fn(m, m, |_, _| rng.normal() * 0.3);
+            &a * a.transpose()
+        })
+        .collect();
+    for r in [0.4, 1.37, 2.0] {
+        let phi = [1.1, 0.4];
+        let var = [0.2, 0.05];
+        let mut ekf = Ekf::new(&model, &quiet(), &x0, 0.0, 4);
+        for i in 0..n {
+            let block = ekf.covariance_mut(i);
+            for a in 0..m {
+                for b in 0..m {
+                    block[a * m + b] = p0[i][(a, b)];
+                }
+            }
+        }
+        ekf.predict(r, &phi, &var);
+        // Dense Jacobian by central differences of the model step, per material.
+        let h = 1e-6;
+        for i in 0..n {
+            let mut jx = DMatrix::zeros(m, m);
+            for k in 0..m {
+                let (mut xp, mut xm) = (x0.clone(), x0.clone());
+                xp[i * m + k] += h;
+                xm[i * m + k] -= h;
+                let (fp, fm) = (model_step(&model, &xp, r, &phi), model_step(&model, &xm, r, &phi));
+                for j in 0..m {
+                    jx[(j, k)] = (fp[i * m + j] - fm[i * m + j]) / (2.0 * h);
+                }
+            }
+            let mut ph = phi;
+            ph[i] += h;
+            let fp = model_step(&model, &x0, r, &ph);
+            ph[i] -= 2.0 * h;
+            let fm = model_step(&model, &x0, r, &ph);
+            let je = DMatrix::from_fn(m, 1, |j, _| (fp[i * m + j] - fm[i * m + j]) / (2.0 * h));
+            let want = &jx * &p0[i] * jx.transpose() + &je * je.transpose() * var[i];
+            let got = ekf.covariance(i);
+            for a in 0..m {
+                for b in 0..m {
+                    assert_abs_diff_eq!(got[a * m + b], want[(a, b)], epsilon = 1e-6);
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn joseph_update_matches_the_textbook_formula() {
+    let f = small("");
+    let model = f.model();
+    let m = model.n_volumes();
+    let x0 = random_state(&model, 4);
+    let mut rng = Stream::new(5, "test-upd");
+    let a = DMatrix::from_fn(m, m, |_, _| rng.normal() * 0.5);
+    let p0 = &a * a.transpose() + DMatrix::identity(m, m) * 0.1;
+    let mut ekf = Ekf::new(&model, &quiet(), &x0, 0.0, 3);
+    for i in 0..2 {
+        let block = ekf.covariance_mut(i);
+        for r in 0..m {
+            for c in 0..m {
+                block[r * m + c] = p0[(r, c)];
+            }
+        }
+    }
+    let (first, lambda) = (2, 3);
+    let z: Vec<f64> = (0..2 * lambda).map(|k| 1.0 + 0.3 * k as f64).collect();
+    let spec = quiet();
+    assert_eq!(ekf.update(first, lambda, &z), 0);
+    for i in 0..2 {
+        let mut h = DMatrix::zeros(lambda, m);
+        for k in 0..lambda {
+            h[(k, first + k)] = 1.0;
+        }
+        let xi = DMatrix::from_fn(m, 1, |j, _| x0[i * m + j]);
+        let rd = DMatrix::from_fn(lambda, lambda, |r, c| {
+            if r == c {
+                spec.measurement_var + spec.measurement_var_per_unit * x0[i * m + first + r].max(0.0)
+            } else {
+                0.0
+            }
+        });
+        let s = &h * &p0 * h.transpose() + &rd;
+        let k = &p0 * h.transpose() * s.try_inverse().unwrap();
+        let zi = DMatrix::from_fn(lambda, 1, |r, _| z[i * lambda + r]);
+        let x_want = &xi + &k * (zi - &h * &xi);
+        let ikh = DMatrix::identity(m, m) - &k * &h;
+        let p_want = &ikh * &p0 * ikh.transpose() + &k * rd * k.transpose();
+        for j in 0..m {
+            assert_abs_diff_eq!(ekf.x()[i * m + j], x_want[(j, 0)], epsilon = 1e-9);
+            for c in 0..m {
+                assert_abs_diff_eq!(ekf.covariance(i)[j * m + c], p_want[(j, c)], epsilon = 1e-9);
+            }
+        }
+    }
+}
+
+#[test]
+fn nan_measurement_never_reaches_the_filter() {
+    let f = small("");
+    let model = f.model();
+    let x0 = random_state(&model, 6);
+    let mut ekf = Ekf::new(&model, &EstimationSpec::default(), &x0, 0.5, 2);
+    let before = (ekf.x().to_vec(), ekf.variance());
+    let z = [1.0, f64::NAN, 0.5, 0.5];
+    assert_eq!(ekf.update(0, 2, &z), 1, "material 0 refused");
+    assert_eq!(&ekf.x()[..8], &before.0[..8]);
+    assert!(ekf.variance().iter().all(|v| v.is_finite()));
+    assert_ne!(&ekf.x()[8..], &before.0[8..], "material 1 updated");
+}
+
+#[test]
+fn noiseless_full_belt_converges_to_the_truth_on_the_lcv_plant() {
+    let f = small(
+        "[camera]\nfirst_volume = 0\nvolumes = 8\n[estimation]\nmeasurement_var = 1e-10\nmeasurement_var_per_unit = 0.0\ninitial_var = 4.0\n",
+    );
+    let model = f.model();
+    // The truth starts from a random belt the filter does not know; the camera's
+    // `quantities` model adds noise of variance R (1e-10: effectively none).
+    let start = State { x: random_state(&model, 7), r: 1.2 };
+    let mut plant = LcvPlant::new(model.clone(), &start);
+    let mut est = CameraEstimator::new(&f, 1).unwrap();
+    let infeed = f.infeed_series(40, 9).unwrap();
+    let mean = f.mean_infeed(40).unwrap();
+    let mut truth = vec![0.0; model.state_len()];
+    let mut worst_late = 0.0f64;
+    for k in 0..40 {
+        let r = 0.8 + 0.6 * ((k as f64) * 0.3).sin().abs();
+        plant.step(r, infeed.at(k));
+        let x = est.step(&plant, r, &mean).to_vec();
+        plant.binned_state(&mut truth);
+        if k >= 5 {
+            for (a, b) in x.iter().zip(&truth) {
+                worst_late = worst_late.max((a - b).abs());
+            }
+        }
+    }
+    assert!(worst_late < 1e-4, "largest error after 5 steps {worst_late}");
+}
+
+/// Normalised estimation error squared, `e^T P^-1 e` summed over the material blocks.
+fn nees(ekf: &Ekf, truth: &[f64], n: usize, m: usize) -> f64 {
+    (0..n)
+        .map(|i| {
+            let p = DMatrix::from_row_slice(m, m, ekf.covariance(i));
+            let e = DMatrix::from_fn(m, 1, |j, _| ekf.x()[i * m + j] - truth[i * m + j]);
+            (e.transpose() * p.cholesky().expect("P is positive definite").inverse() * &e)[(0, 0)]
+        })
+        .sum()
+}
+
+/// Wilson-Hilferty approximation of the chi-square quantile of `k` degrees at normal quantile `zq`.
+fn chi2_quantile(k: f64, zq: f64) -> f64 {
+    k * (1.0 - 2.0 / (9.0 * k) + zq * (2.0 / (9.0 * k)).sqrt()).powi(3)
+}
+
+#[test]
+fn nees_is_consistent_with_simulated_noise() {
+    // Linear regime: the station takes everything in reach (capacity far above the load),
+    // Q constant, R constant; the truth is the step model plus N(0, Q) process noise, an
+    // infeed N(phi_hat, V) and N(0, R) measurement noise of a window of 5 volumes.
+    let f = small(
+        "[camera]\nfirst_volume = 1\nvolumes = 5\n[estimation]\nprocess_var = 0.02\nprocess_var_per_unit = 0.0\npick_var_per_unit = 0.0\ninterpolation_var = 0.0\ninfeed_var_per_unit = 0.0\nmeasurement_var = 0.05\nmeasurement_var_per_unit = 0.0\ninitial_var = 0.5\nclamp_nonnegative = false\n",
+    );
+    let mut model = f.model();
+    for st in &mut model.belt.stations {
+        st.capacity = 1e9;
+    }
+    let spec = f.estimation_spec();
+    let (n, m) = (model.n_materials(), model.n_volumes());
+    let (first, lambda) = (1, 5);
+    let phi = [1.0f64, 0.5];
+    let var = [0.09f64, 0.0225];
+    let runs = 40;
+    let checks = [10usize, 25, 40];
+    let mut sums = [0.0; 3];
+    for run in 0..runs {
+        let mut rng = Stream::new(run, "nees");
+        let x0: Vec<f64> = (0..n * m).map(|_| 2.0).collect();
+        let mut truth: Vec<f64> = x0.iter().map(|v| v + spec.initial_var.sqrt() * rng.normal()).collect();
+        let mut ekf = Ekf::new(&model, &spec, &x0, spec.initial_var, lambda);
+        let mut z = vec![0.0; n * lambda];
+        for k in 1..=40 {
+            let r = 1.0 + 0.5 * ((k as f64) * 0.7).sin();
+            let inflow: Vec<f64> = (0..n).map(|i| phi[i] + var[i].sqrt() * rng.normal()).collect();
+            truth = model_step(&model, &truth, r, &inflow);
+            truth.iter_mut().for_each(|v| *v += spec.process_var.sqrt() * rng.normal());
+            for i in 0..n {
+                for a in 0..lambda {
+                    z[i * lambda + a] = truth[i * m + first + a] + spec.measurement_var.sqrt() * rng.normal();
+                }
+            }
+            ekf.predict(r, &phi, &var);
+            assert_eq!(ekf.update(first, lambda, &z), 0);
+            if let Some(c) = checks.iter().position(|&c| c == k) {
+                sums[c] += nees(&ekf, &truth, n, m);
+            }
+        }
+    }
+    // runs x NEES ~ chi-square with runs * n * m degrees; two-sided 99.9 % bounds.
+    let dof = (runs as usize * n * m) as f64;
+    let (lo, hi) = (chi2_quantile(dof, -3.29), chi2_quantile(dof, 3.29));
+    for (c, s) in sums.iter().enumerate() {
+        assert!(*s > lo && *s < hi, "step {}: sum of NEES {s} outside [{lo:.0}, {hi:.0}] (dof {dof})", checks[c]);
+    }
+}
+
+#[test]
+fn covariance_stays_psd_on_the_item_plant() {
+    let f = Formulation::load("paper-3mat").unwrap();
+    let mut plant = lcv::plant::ItemPlant::new(&f, 3);
+    let mut est = CameraEstimator::new(&f, 3).unwrap();
+    let infeed = f.infeed_series(300, 3).unwrap();
+    let mean = f.mean_infeed(300).unwrap();
+    let model = f.model();
+    let r = model.r_from_speed(0.3);
+    for k in 0..300 {
+        plant.step(r, infeed.at(k));
+        est.step(&plant, r, &mean);
+    }
+    let m = model.n_volumes();
+    for i in 0..model.n_materials() {
+        let p = DMatrix::from_row_slice(m, m, est.filter().covariance(i));
+        assert!((&p - p.transpose()).amax() == 0.0, "symmetric");
+        let min = p.symmetric_eigenvalues().min();
+        assert!(min > -1e-9, "material {i}: smallest eigenvalue {min}");
+    }
+    assert!(est.estimate().iter().all(|v| v.is_finite() && *v >= 0.0));
+    assert!(est.rejections().accepted > 1000);
+}
