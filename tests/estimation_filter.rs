@@ -1,7 +1,8 @@
 //! The Kalman filter: prediction against the step model, covariance against a dense
-#![allow(clippy::needless_range_loop)]
 //! finite-difference Jacobian, the Joseph update against the textbook formula,
 //! convergence on the LCV plant, NEES consistency, PSD, and NaN safety.
+
+#![allow(clippy::needless_range_loop)]
 
 use approx::assert_abs_diff_eq;
 use lcv::estimation::{CameraEstimator, Ekf};
