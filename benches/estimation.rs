@@ -24,8 +24,9 @@ fn line(n: usize, m: usize, lambda: usize) -> Formulation {
 
 fn filter(c: &mut Criterion) {
     let mut g = c.benchmark_group("ekf_predict_update");
-    // (n, m, lambda): 3 x 40 (paper-3mat), 4 x 100, 4 x 1000; the camera sees 1/5 of the belt.
-    for (n, m, lambda) in [(3usize, 40usize, 8usize), (4, 100, 20), (4, 1000, 200)] {
+    // (n, m, lambda): 3 x 40 (paper-3mat), 4 x 100, 4 x 1000 with a camera of 20 volumes (5 m)
+    // and of 200 (a fifth of the belt).
+    for (n, m, lambda) in [(3usize, 40usize, 8usize), (4, 100, 20), (4, 1000, 20), (4, 1000, 200)] {
         let f = line(n, m, lambda);
         let model = f.model();
         let spec = EstimationSpec::default();

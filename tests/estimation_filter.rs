@@ -151,6 +151,13 @@ fn prediction_covariance_matches_finite_difference_jacobian() {
 
 #[test]
 fn joseph_update_matches_the_textbook_formula() {
+    // lambda = 3 takes nalgebra's small-matrix path, lambda = 7 its GEMM path.
+    for (first, lambda) in [(2, 3), (1, 7)] {
+        joseph_case(first, lambda);
+    }
+}
+
+fn joseph_case(first: usize, lambda: usize) {
     let f = small("");
     let model = f.model();
     let m = model.n_volumes();
@@ -158,7 +165,7 @@ fn joseph_update_matches_the_textbook_formula() {
     let mut rng = Stream::new(5, "test-upd");
     let a = DMatrix::from_fn(m, m, |_, _| rng.normal() * 0.5);
     let p0 = &a * a.transpose() + DMatrix::identity(m, m) * 0.1;
-    let mut ekf = Ekf::new(&model, &quiet(), &x0, 0.0, 3);
+    let mut ekf = Ekf::new(&model, &quiet(), &x0, 0.0, lambda);
     for i in 0..2 {
         let block = ekf.covariance_mut(i);
         for r in 0..m {
@@ -167,7 +174,6 @@ fn joseph_update_matches_the_textbook_formula() {
             }
         }
     }
-    let (first, lambda) = (2, 3);
     let z: Vec<f64> = (0..2 * lambda).map(|k| 1.0 + 0.3 * k as f64).collect();
     let spec = quiet();
     assert_eq!(ekf.update(first, lambda, &z), 0);

@@ -23,6 +23,8 @@
 //! An update whose `S` is not positive definite or whose gain is not finite is refused
 //! (counted), so a NaN never reaches the estimate or the covariance.
 
+use nalgebra::{DMatrixView, DMatrixViewMut};
+
 use crate::formulation::EstimationSpec;
 use crate::model::{InfeedMode, Model};
 
@@ -46,6 +48,8 @@ pub struct Ekf {
     arrival_var: Vec<f64>,
     // update scratch (sized for the largest window)
     s: Vec<f64>,
+    s0: Vec<f64>,
+    d: Vec<f64>,
     kt: Vec<f64>,
     hp: Vec<f64>,
     y: Vec<f64>,
@@ -80,6 +84,8 @@ impl Ekf {
             infeed_post: vec![0.0; n],
             arrival_var: vec![noise.infeed_var_per_unit.unwrap_or(1.0); n],
             s: vec![0.0; l * l],
+            s0: vec![0.0; l * l],
+            d: vec![0.0; l * m],
             kt: vec![0.0; l * m],
             hp: vec![0.0; l * m],
             y: vec![0.0; l],
@@ -296,6 +302,7 @@ impl Ekf {
                 }
                 self.s[a * l + a] += self.rdiag[a];
             }
+            self.s0[..l * l].copy_from_slice(&self.s[..l * l]);
             // Cholesky in place (lower triangle).
             let s = &mut self.s[..l * l];
             let mut ok = true;
@@ -380,43 +387,51 @@ impl Ekf {
                     *o += k * ya;
                 }
             }
-            // Joseph form: A = P - K (HP); P = A - (A H^T - K R) K^T.
-            for r in 0..m {
-                let row = &mut p[r * m..(r + 1) * m];
-                for a in 0..l {
-                    let c = kt[a * m + r];
-                    for (o, v) in row.iter_mut().zip(&self.hp[a * m..(a + 1) * m]) {
-                        *o -= c * v;
-                    }
-                }
+            // Joseph form (I - KH) P (I - KH)^T + K R K^T, expanded with S = H P H^T + R:
+            // P - (HP)^T K^T + K D, D = S K^T - HP (zero for the exact gain; kept, so a
+            // rounded gain still gives the Joseph form's covariance). Two GEMMs of m x lambda x m.
+            {
+                let d = &mut self.d[..l * m];
+                d.copy_from_slice(&self.hp[..l * m]);
+                let mut dv = DMatrixViewMut::from_slice_with_strides_mut(d, l, m, m, 1);
+                let s0 = DMatrixView::from_slice(&self.s0[..l * l], l, l);
+                let ktv = DMatrixView::from_slice_with_strides(kt, l, m, m, 1);
+                dv.gemm(1.0, &s0, &ktv, -1.0);
+                let hpt = DMatrixView::from_slice_with_strides(&self.hp[..l * m], m, l, 1, m);
+                let k = DMatrixView::from_slice_with_strides(kt, m, l, 1, m);
+                let dv = DMatrixView::from_slice_with_strides(&self.d[..l * m], l, m, m, 1);
+                // `p` read column-major is P^T = P; the result read back row-major is the
+                // transpose of the (symmetric) update.
+                let mut pv = DMatrixViewMut::from_slice(p, m, m);
+                pv.gemm(-1.0, &hpt, &ktv, 1.0);
+                pv.gemm(1.0, &k, &dv, 1.0);
             }
-            for r in 0..m {
-                let row = &mut p[r * m..(r + 1) * m];
-                for a in 0..l {
-                    self.g[a] = row[first + a] - self.rdiag[a] * kt[a * m + r];
-                }
-                for a in 0..l {
-                    let c = self.g[a];
-                    for (o, k) in row.iter_mut().zip(&kt[a * m..(a + 1) * m]) {
-                        *o -= c * k;
-                    }
-                }
-            }
-            // Symmetric, no negative variances.
-            for a in 0..m {
-                for b in a + 1..m {
-                    let v = 0.5 * (p[a * m + b] + p[b * m + a]);
-                    p[a * m + b] = v;
-                    p[b * m + a] = v;
-                }
-                if p[a * m + a] < 0.0 {
-                    p[a * m + a] = 0.0;
-                }
-            }
+            symmetrise(p, m);
             if self.noise.clamp_nonnegative {
                 x.iter_mut().for_each(|v| *v = v.max(0.0));
             }
         }
         refused
+    }
+}
+
+/// `P <- (P + P^T) / 2` in cache blocks, and negative round-off on the diagonal set to 0.
+fn symmetrise(p: &mut [f64], m: usize) {
+    const B: usize = 32;
+    for bi in (0..m).step_by(B) {
+        for bj in (bi..m).step_by(B) {
+            for a in bi..(bi + B).min(m) {
+                for b in (a + 1).max(bj)..(bj + B).min(m) {
+                    let v = 0.5 * (p[a * m + b] + p[b * m + a]);
+                    p[a * m + b] = v;
+                    p[b * m + a] = v;
+                }
+            }
+        }
+    }
+    for a in 0..m {
+        if p[a * m + a] < 0.0 {
+            p[a * m + a] = 0.0;
+        }
     }
 }
