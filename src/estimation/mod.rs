@@ -25,6 +25,10 @@ pub fn infeed_cv(f: &Formulation) -> f64 {
 }
 
 /// Camera + measurement vector + EKF over a plant: the controller's view of the belt.
+///
+/// Detection-based measurement vectors are corrected for the detector's recall and
+/// false positives as configured in `[camera]` (`miss_rate`, `false_positives_per_frame`):
+/// `z' = (z - fp / (n lambda)) / (1 - miss_rate)`, so that `E[z'] = H x`.
 #[derive(Clone, Debug)]
 pub struct CameraEstimator {
     camera: Camera,
@@ -33,6 +37,9 @@ pub struct CameraEstimator {
     z: Vec<f64>,
     frame: Frame,
     infeed_var: Vec<f64>,
+    /// Detector recall `1 - miss_rate` and false-positive share per visible volume.
+    recall: f64,
+    fp_share: f64,
     rejections: Rejections,
     steps: u64,
     dt: f64,
@@ -51,6 +58,7 @@ impl CameraEstimator {
     pub fn new(f: &Formulation, seed: u64) -> Result<Self> {
         let model = f.model();
         let space = MeasurementSpace::from_formulation(f);
+        let lambda = space.lambda;
         let spec = f.estimation_spec();
         let cv = infeed_cv(f);
         let mean = f.mean_infeed((3600.0 / f.belt.step_s).ceil() as usize)?;
@@ -60,10 +68,12 @@ impl CameraEstimator {
         Ok(CameraEstimator {
             camera: Camera::new(f, seed),
             z: vec![0.0; space.len()],
-            space,
             ekf,
             frame: Frame::default(),
             infeed_var: mean.iter().map(|v| (cv * v).powi(2)).collect(),
+            space,
+            recall: (1.0 - f.camera_spec().miss_rate).max(1e-3),
+            fp_share: f.camera_spec().false_positives_per_frame / (f.materials.len() * lambda) as f64,
             rejections: Rejections::default(),
             steps: 0,
             dt: f.belt.step_s,
@@ -84,6 +94,7 @@ impl CameraEstimator {
             let coords = if self.record { self.coords } else { Coords::Belt };
             self.camera.frame(plant, self.steps, self.steps as f64 * self.dt, coords, &mut self.frame);
             self.space.accumulate(&self.frame, &mut self.z, &mut self.rejections);
+            self.correct_detections();
             if self.record {
                 self.frames.push(self.frame.clone());
             }
@@ -102,9 +113,18 @@ impl CameraEstimator {
         for fr in frames {
             self.z.iter_mut().for_each(|v| *v = 0.0);
             self.space.accumulate(fr, &mut self.z, &mut self.rejections);
+            self.correct_detections();
             self.apply(Some(fr));
         }
         self.ekf.x()
+    }
+
+    /// Detection counts to quantities: `z' = (z - fp_share) / recall`, the expected
+    /// false-positive share per volume removed and the detector's misses made up.
+    fn correct_detections(&mut self) {
+        for v in &mut self.z {
+            *v = (*v - self.fp_share) / self.recall;
+        }
     }
 
     fn apply(&mut self, frame: Option<&Frame>) {

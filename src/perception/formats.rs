@@ -140,6 +140,7 @@ pub fn write_coco(frames: &[Frame]) -> (String, String) {
 /// with an optional frame-time map; `dt` gives default times `image_id * dt`.
 pub fn read_coco(text: &str, origin: &str, times: Option<(&str, &str)>, dt: f64, rej: &mut Rejections) -> Result<Vec<Frame>> {
     let mut frames: Vec<Frame> = Vec::new();
+    let mut index: std::collections::HashMap<u64, usize> = std::collections::HashMap::new();
     if let Some((t, torigin)) = times {
         for (ln, line) in t.lines().enumerate().skip(1) {
             if line.trim().is_empty() {
@@ -148,6 +149,7 @@ pub fn read_coco(text: &str, origin: &str, times: Option<(&str, &str)>, dt: f64,
             let cells: Vec<&str> = line.split(',').map(str::trim).collect();
             match (cells.first().and_then(|c| c.parse::<u64>().ok()), cells.get(1).and_then(|c| c.parse::<f64>().ok())) {
                 (Some(id), Some(ts)) if ts.is_finite() => {
+                    index.insert(id, frames.len());
                     frames.push(Frame { frame: id, time_s: ts, coords: Coords::Pixel, speed_m_s: None, detections: Vec::new() })
                 }
                 _ => rej.reject(Reject::Malformed, || format!("{torigin}: line {}: expected `image_id,time_s`", ln + 1)),
@@ -180,15 +182,18 @@ pub fn read_coco(text: &str, origin: &str, times: Option<(&str, &str)>, dt: f64,
                 match serde_json::from_value::<RawCoco>(v) {
                     Ok(r) => {
                         let det = Detection { class: r.category_id, score: r.score.unwrap_or(f64::NAN), bbox: bbox_of(&r.bbox) };
-                        match frames.iter_mut().find(|f| f.frame == r.image_id) {
-                            Some(f) => f.detections.push(det),
-                            None => frames.push(Frame {
-                                frame: r.image_id,
-                                time_s: r.image_id as f64 * dt,
-                                coords: Coords::Pixel,
-                                speed_m_s: None,
-                                detections: vec![det],
-                            }),
+                        match index.get(&r.image_id) {
+                            Some(&at) => frames[at].detections.push(det),
+                            None => {
+                                index.insert(r.image_id, frames.len());
+                                frames.push(Frame {
+                                    frame: r.image_id,
+                                    time_s: r.image_id as f64 * dt,
+                                    coords: Coords::Pixel,
+                                    speed_m_s: None,
+                                    detections: vec![det],
+                                })
+                            }
                         }
                     }
                     Err(e) => rej.reject(Reject::Malformed, || format!("{origin}: record {k}: {e}")),
