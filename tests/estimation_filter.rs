@@ -338,3 +338,43 @@ fn covariance_stays_psd_on_the_item_plant() {
     assert!(est.estimate().iter().all(|v| v.is_finite() && *v >= 0.0));
     assert!(est.rejections().accepted > 1000);
 }
+
+#[test]
+fn infeed_estimate_recovers_the_true_infeed_and_evaluate_reports_no_error() {
+    // Whole belt in view, R ~ 0, Q = 0 (the LCV plant is exact): the only uncertainty is the
+    // infeed, so the joint infeed posterior must recover each step's true infeed (the same
+    // value in every volume it entered), and the run report must show ~0 error.
+    let f = small(
+        "[camera]\nfirst_volume = 0\nvolumes = 8\n[estimation]\nmeasurement_var = 1e-10\nmeasurement_var_per_unit = 0.0\ninfeed_var_per_unit = 0.0\nprocess_var = 0.0\nprocess_var_per_unit = 0.0\npick_var_per_unit = 0.0\ninterpolation_var = 0.0\n",
+    );
+    let model = f.model();
+    let mut plant = LcvPlant::new(model.clone(), &f.initial_state());
+    let mut est = CameraEstimator::new(&f, 2).unwrap();
+    let infeed = f.infeed_series(30, 4).unwrap();
+    let mean = f.mean_infeed(30).unwrap();
+    for k in 0..30 {
+        let r = 1.3;
+        plant.step(r, infeed.at(k));
+        est.step(&plant, r, &mean);
+        if k > 0 {
+            for i in 0..2 {
+                let (got, want) = (est.last_infeed()[i], infeed.at(k)[i]);
+                assert!((got - want).abs() < 1e-4 * want.max(1.0), "step {k} material {i}: {got} vs {want}");
+            }
+        }
+    }
+    let mut plant = LcvPlant::new(model.clone(), &f.initial_state());
+    let mut est = CameraEstimator::new(&f, 2).unwrap();
+    let rep = lcv::estimation::evaluate(
+        &mut plant,
+        &mut est,
+        &infeed,
+        &lcv::sim::SpeedPlan::Constant(1.3),
+        lcv::formulation::Forecast::Persistence,
+        &mean,
+    );
+    assert!(rep.rmse.iter().all(|v| *v < 1e-4), "{:?}", rep.rmse);
+    assert!(rep.station_load_rmse.iter().all(|v| *v < 1e-4), "{:?}", rep.station_load_rmse);
+    assert!(rep.total_bias.iter().all(|v| v.abs() < 1e-4), "{:?}", rep.total_bias);
+    assert!(rep.total_mean.iter().all(|v| *v > 1.0));
+}

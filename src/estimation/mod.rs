@@ -43,6 +43,8 @@ pub struct CameraEstimator {
     rejections: Rejections,
     steps: u64,
     dt: f64,
+    /// Metres per second per volume per step (`dx / dt`).
+    speed_scale: f64,
     /// Keep every frame taken (for writing detection logs).
     pub record: bool,
     /// Frames taken so far when [`CameraEstimator::record`] is set.
@@ -77,6 +79,7 @@ impl CameraEstimator {
             rejections: Rejections::default(),
             steps: 0,
             dt: f.belt.step_s,
+            speed_scale: f.dx_m() / f.belt.step_s,
             record: false,
             frames: Vec::new(),
             coords: Coords::Pixel,
@@ -96,6 +99,7 @@ impl CameraEstimator {
             self.space.accumulate(&self.frame, &mut self.z, &mut self.rejections);
             self.correct_detections();
             if self.record {
+                self.frame.speed_m_s = Some(r * self.speed_scale);
                 self.frames.push(self.frame.clone());
             }
         } else {
