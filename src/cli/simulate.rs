@@ -37,7 +37,7 @@ pub struct Args {
     pub json: bool,
     /// Run the camera and the Kalman filter beside the plant and report the estimation
     /// error against the truth (RMSE per volume, station-load and total-quantity error).
-    #[arg(long)]
+    #[arg(long, conflicts_with_all = ["trace", "with_state"])]
     pub estimate: bool,
     /// With `--estimate`: print the RMSE of every volume.
     #[arg(long, requires = "estimate")]
