@@ -100,6 +100,12 @@ impl Ekf {
         self.arrival_var.copy_from_slice(v);
     }
 
+    /// Sets the infeed estimate (per material, per-step units) reported before the first
+    /// update, e.g. the long-run mean.
+    pub fn set_infeed(&mut self, phi: &[f64]) {
+        self.infeed_post.copy_from_slice(phi);
+    }
+
     /// The estimate (material-major `n*m`, units).
     pub fn x(&self) -> &[f64] {
         &self.x

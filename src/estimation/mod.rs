@@ -67,6 +67,7 @@ impl CameraEstimator {
         let mut ekf = Ekf::new(&model, &spec, &f.initial_state().x, spec.initial_var, space.lambda);
         let arrival: Vec<f64> = (0..model.n_materials()).map(|i| spec.infeed_var_per_unit.unwrap_or_else(|| f.item_size(i).3)).collect();
         ekf.set_arrival_var(&arrival);
+        ekf.set_infeed(&mean);
         Ok(CameraEstimator {
             camera: Camera::new(f, seed),
             z: vec![0.0; space.len()],
@@ -150,7 +151,8 @@ impl CameraEstimator {
         self.ekf.variance()
     }
 
-    /// The last estimated infeed per material (for a `persistence` forecast).
+    /// The last estimated infeed per material (for a `persistence` forecast); the long-run
+    /// mean before the first step.
     pub fn last_infeed(&self) -> &[f64] {
         self.ekf.infeed()
     }
