@@ -169,6 +169,40 @@ fn estimate_cli_runs_on_every_fixture_and_agrees() {
             }
         }
     }
+    // A speed file is accepted; a speed outside the belt's range is exit 2 naming the flag.
+    let speeds = dir.join("speeds.csv");
+    std::fs::write(&speeds, "time_s,speed_m_s\n0,0.3\n9,0.25\n").unwrap();
+    let log = fixture("paper3-items.jsonl");
+    let st = std::process::Command::new(exe)
+        .args(["estimate", "--detections", &log, "--speeds", speeds.to_str().unwrap(), "--out", "-"])
+        .output()
+        .unwrap();
+    assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
+    let text = String::from_utf8_lossy(&st.stdout);
+    let speed_of = |row: usize| text.lines().nth(row + 1).unwrap().split(',').nth(2).unwrap().parse::<f64>().unwrap();
+    assert_eq!((speed_of(0), speed_of(9)), (0.3, 0.25));
+    let st = std::process::Command::new(exe).args(["estimate", "--detections", &log, "--speed", "3.0", "--out", "-"]).output().unwrap();
+    assert_eq!(st.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&st.stderr).contains("--speed"));
+    // A log with bad content still runs; the rejections are counted and named on stderr.
+    let bad = dir.join("bad.jsonl");
+    std::fs::write(
+        &bad,
+        concat!(
+            "{\"frame\": 1, \"time_s\": 1.0, \"detections\": [{\"class\": 9, \"score\": 0.9, \"bbox\": [10, 10, 20, 20]}]}\n",
+            "{\"frame\": 2, \"time_s\": 2.0, \"detections\": [{\"class\": 0, \"score\": 0.9, \"bbox\": [NaN, 10, 20, 20]}]}\n",
+            "{\"frame\": 3, \"time_s\": 1.0, \"detections\": []}\n",
+            "{\"frame\": 4, \"time_s\": 4.0, \"detec",
+        ),
+    )
+    .unwrap();
+    let st = std::process::Command::new(exe).args(["estimate", "--detections", bad.to_str().unwrap(), "--out", "-"]).output().unwrap();
+    assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
+    let err = String::from_utf8_lossy(&st.stderr);
+    for want in ["bad box 1", "unknown class 1", "out of order 1", "malformed 1", "frame 2 (t = 2 s), detection 0", "line 4"] {
+        assert!(err.contains(want), "missing `{want}` in {err}");
+    }
+    assert!(!String::from_utf8_lossy(&st.stdout).contains("NaN"));
     // Bad input: an unknown format is exit 2 with a message naming the flag.
     let st = std::process::Command::new(exe).args(["estimate", "--detections", "nowhere.txt", "--out", "-"]).output().unwrap();
     assert_eq!(st.status.code(), Some(2));

@@ -124,8 +124,17 @@ impl Ekf {
 
     /// Diagonal of the covariance (material-major `n*m`, units^2).
     pub fn variance(&self) -> Vec<f64> {
+        let mut v = vec![0.0; self.n * self.m];
+        self.variance_into(&mut v);
+        v
+    }
+
+    /// [`Ekf::variance`] into `out` (`n*m`), without allocating.
+    pub fn variance_into(&self, out: &mut [f64]) {
         let m = self.m;
-        (0..self.n * m).map(|k| self.p[(k / m) * m * m + (k % m) * m + k % m]).collect()
+        for (k, o) in out.iter_mut().enumerate() {
+            *o = self.p[(k / m) * m * m + (k % m) * m + k % m];
+        }
     }
 
     /// The infeed estimate of the last step (per material, per-step units).

@@ -65,6 +65,7 @@ pub fn evaluate(
     let (mut st_sq, mut st_mean) = (vec![0.0; ns], vec![0.0; ns]);
     let (mut t_sq, mut t_bias, mut t_mean) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
     let mut phi = vec![0.0; n];
+    let mut v = vec![0.0; n * m];
     let mut value = 0.0;
     for k in 0..steps {
         let r = speeds.at(k).clamp(0.0, m as f64);
@@ -94,7 +95,7 @@ pub fn evaluate(
             st_sq[q] += (e - t).powi(2);
             st_mean[q] += t;
         }
-        let v = est.variance();
+        est.filter().variance_into(&mut v);
         for i in 0..n {
             var[i] += v[i * m..(i + 1) * m].iter().sum::<f64>() / m as f64;
         }
