@@ -196,7 +196,13 @@ fn estimate_cli_runs_on_every_fixture_and_agrees() {
         ),
     )
     .unwrap();
-    let st = std::process::Command::new(exe).args(["estimate", "--detections", bad.to_str().unwrap(), "--out", "-"]).output().unwrap();
+    let report = dir.join("report.json");
+    let st = std::process::Command::new(exe)
+        .args(["estimate", "--detections", bad.to_str().unwrap(), "--out", "-", "--report", report.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let rep: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    assert_eq!((rep["rejections"]["bad_box"].as_u64(), rep["rejections"]["out_of_order"].as_u64()), (Some(1), Some(1)));
     assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
     let err = String::from_utf8_lossy(&st.stderr);
     for want in ["bad box 1", "unknown class 1", "out of order 1", "malformed 1", "frame 2 (t = 2 s), detection 0", "line 4"] {

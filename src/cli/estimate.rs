@@ -37,6 +37,9 @@ pub struct Args {
     /// infeed estimate.
     #[arg(long)]
     pub out: String,
+    /// Also write the run's report (frames, steps, rejection counts and messages) as JSON.
+    #[arg(long)]
+    pub report: Option<String>,
 }
 
 /// The step a frame belongs to: frame at time `t` shows the belt after the step ending at
@@ -133,6 +136,10 @@ pub fn run(a: Args) -> Result<()> {
     }
     write_out(&a.out, &s)?;
     let r = est.rejections();
+    if let Some(path) = &a.report {
+        let rep = serde_json::json!({"detections": a.detections, "frames": frames.len(), "steps": steps, "rejections": r});
+        crate::io::write_atomic(path, (serde_json::to_string_pretty(&rep).expect("serialisable") + "\n").as_bytes())?;
+    }
     eprintln!("{}: {} frames over {steps} steps; {}", a.detections, frames.len(), r.summary());
     for msg in &r.messages {
         eprintln!("  {msg}");
