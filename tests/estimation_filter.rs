@@ -378,3 +378,27 @@ fn infeed_estimate_recovers_the_true_infeed_and_evaluate_reports_no_error() {
     assert!(rep.total_bias.iter().all(|v| v.abs() < 1e-4), "{:?}", rep.total_bias);
     assert!(rep.total_mean.iter().all(|v| *v > 1.0));
 }
+
+#[test]
+fn detections_are_corrected_for_recall_and_confusion() {
+    // Reported shares z = (9, 6) in volume 0; C = [[0.9, 0.1], [0.2, 0.8]], recall 0.8:
+    // true = (C^T)^-1 z / 0.8 = ((0.8 * 9 - 0.2 * 6) / 0.7, (-0.1 * 9 + 0.9 * 6) / 0.7) / 0.8.
+    let f = small(
+        "[camera]\nfirst_volume = 0\nvolumes = 2\nmiss_rate = 0.2\nfalse_positives_per_frame = 0.0\nscore_sd = 0.0\nconfusion = [[0.9, 0.1], [0.2, 0.8]]\n[estimation]\nmeasurement_var = 1e-8\nmeasurement_var_per_unit = 0.0\nprocess_var = 0.0\nprocess_var_per_unit = 0.0\ninitial_var = 1e6\n",
+    );
+    let mut est = CameraEstimator::new(&f, 1).unwrap();
+    let boxes = |class: u32, k: usize| (0..k).map(move |_| lcv::perception::Detection { class, score: 0.9, bbox: [0.05, 0.1, 0.1, 0.1] });
+    let frame = lcv::perception::Frame {
+        frame: 1,
+        time_s: 1.0,
+        coords: lcv::perception::Coords::Belt,
+        speed_m_s: None,
+        detections: boxes(0, 9).chain(boxes(1, 6)).collect(),
+    };
+    let x = est.step_frames(0.0, &[0.0, 0.0], &[frame]).to_vec();
+    let m = 8;
+    let want = [(0.8 * 9.0 - 0.2 * 6.0) / 0.7 / 0.8, (-0.1 * 9.0 + 0.9 * 6.0) / 0.7 / 0.8];
+    assert_abs_diff_eq!(x[0], want[0], epsilon = 1e-5);
+    assert_abs_diff_eq!(x[m], want[1], epsilon = 1e-5);
+    assert_abs_diff_eq!(x[1], 0.0, epsilon = 1e-5);
+}

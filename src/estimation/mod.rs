@@ -24,11 +24,26 @@ pub fn infeed_cv(f: &Formulation) -> f64 {
     })
 }
 
+/// Upper tail `P(Z > x)` of the standard normal (Abramowitz and Stegun 7.1.26, error < 2e-7).
+pub fn normal_sf(x: f64) -> f64 {
+    let z = x.abs() / std::f64::consts::SQRT_2;
+    let t = 1.0 / (1.0 + 0.327_591_1 * z);
+    let poly = t * (0.254_829_592 + t * (-0.284_496_736 + t * (1.421_413_741 + t * (-1.453_152_027 + t * 1.061_405_429))));
+    let erfc = poly * (-z * z).exp();
+    if x >= 0.0 {
+        0.5 * erfc
+    } else {
+        1.0 - 0.5 * erfc
+    }
+}
+
 /// Camera + measurement vector + EKF over a plant: the controller's view of the belt.
 ///
 /// Detection-based measurement vectors are corrected for the detector's recall and
-/// false positives as configured in `[camera]` (`miss_rate`, `false_positives_per_frame`):
-/// `z' = (z - fp / (n lambda)) / (1 - miss_rate)`, so that `E[z'] = H x`.
+/// false positives as configured in `[camera]` (`miss_rate`, `false_positives_per_frame`,
+/// the score distributions and threshold): `z' = (z - fp p_f / (n lambda)) / ((1 -
+/// miss_rate) p_t)`, `p_t`, `p_f` the fractions of true and false detections scoring above
+/// the threshold, so that `E[z'] = H x`.
 #[derive(Clone, Debug)]
 pub struct CameraEstimator {
     camera: Camera,
@@ -40,6 +55,9 @@ pub struct CameraEstimator {
     /// Detector recall `1 - miss_rate` and false-positive share per visible volume.
     recall: f64,
     fp_share: f64,
+    /// `(C^T)^-1` of the class confusion `C` (n x n row-major), if one is configured.
+    unconfuse: Option<Vec<f64>>,
+    zc: Vec<f64>,
     rejections: Rejections,
     steps: u64,
     dt: f64,
@@ -61,6 +79,15 @@ impl CameraEstimator {
         let model = f.model();
         let space = MeasurementSpace::from_formulation(f);
         let lambda = space.lambda;
+        let cam = f.camera_spec();
+        // Fraction of detections with mean score `mu` that pass the threshold.
+        let pass = |mu: f64| {
+            if cam.score_sd > 0.0 {
+                normal_sf((cam.score_threshold - mu) / cam.score_sd)
+            } else {
+                f64::from(u8::from(mu >= cam.score_threshold))
+            }
+        };
         let spec = f.estimation_spec();
         let cv = infeed_cv(f);
         let mean = f.mean_infeed((3600.0 / f.belt.step_s).ceil() as usize)?;
@@ -75,8 +102,13 @@ impl CameraEstimator {
             frame: Frame::default(),
             infeed_var: mean.iter().map(|v| (cv * v).powi(2)).collect(),
             space,
-            recall: (1.0 - f.camera_spec().miss_rate).max(1e-3),
-            fp_share: f.camera_spec().false_positives_per_frame / (f.materials.len() * lambda) as f64,
+            recall: ((1.0 - cam.miss_rate) * pass(cam.score_true_mean)).max(1e-3),
+            fp_share: cam.false_positives_per_frame * pass(cam.score_false_mean) / (f.materials.len() * lambda) as f64,
+            unconfuse: cam.confusion.as_ref().and_then(|c| {
+                let n = c.len();
+                nalgebra::DMatrix::from_fn(n, n, |a, b| c[b][a]).try_inverse().map(|m| m.transpose().as_slice().to_vec())
+            }),
+            zc: vec![0.0; f.materials.len()],
             rejections: Rejections::default(),
             steps: 0,
             dt: f.belt.step_s,
@@ -126,9 +158,22 @@ impl CameraEstimator {
 
     /// Detection counts to quantities: `z' = (z - fp_share) / recall`, the expected
     /// false-positive share per volume removed and the detector's misses made up.
+    /// With a confusion matrix `C`, the reported shares per volume are `C^T` times the true
+    /// ones: they are unmixed by `(C^T)^-1`.
     fn correct_detections(&mut self) {
         for v in &mut self.z {
             *v = (*v - self.fp_share) / self.recall;
+        }
+        if let Some(u) = &self.unconfuse {
+            let (n, l) = (self.zc.len(), self.space.lambda);
+            for a in 0..l {
+                for (i, o) in self.zc.iter_mut().enumerate() {
+                    *o = (0..n).map(|k| u[i * n + k] * self.z[k * l + a]).sum();
+                }
+                for (i, v) in self.zc.iter().enumerate() {
+                    self.z[i * l + a] = *v;
+                }
+            }
         }
     }
 
@@ -175,5 +220,15 @@ impl CameraEstimator {
     /// Counts rejections found outside the estimator (e.g. while reading a log).
     pub fn add_rejections(&mut self, r: &Rejections) {
         self.rejections.merge(r);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn normal_tail_matches_known_values() {
+        for (x, want) in [(0.0, 0.5), (1.0, 0.158_655_254), (-1.0, 0.841_344_746), (3.5, 2.326_29e-4), (1.959_964, 0.025)] {
+            assert!((super::normal_sf(x) - want).abs() < 2e-7, "{x}: {}", super::normal_sf(x));
+        }
     }
 }
