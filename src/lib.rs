@@ -12,6 +12,7 @@
 pub mod cli;
 pub mod control;
 pub mod error;
+pub mod estimation;
 pub mod forecast;
 pub mod formulation;
 pub mod harness;
@@ -20,6 +21,7 @@ pub mod instance;
 pub mod io;
 pub mod model;
 pub mod mpc;
+pub mod perception;
 pub mod plant;
 pub mod report;
 pub mod rng;

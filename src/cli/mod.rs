@@ -2,6 +2,7 @@
 
 mod bench;
 mod common;
+mod estimate;
 mod infeed;
 mod report;
 mod rollout;
@@ -39,6 +40,8 @@ pub enum Command {
     Bench(bench::Args),
     /// Regenerate the report, tables and figures of a results directory.
     Report(report::Args),
+    /// Run the Kalman filter over a recorded detection log (JSON Lines, COCO or YOLO).
+    Estimate(estimate::Args),
 }
 
 /// Runs the command line; returns the process exit status.
@@ -63,5 +66,6 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Rollout(a) => rollout::run(a),
         Command::Bench(a) => bench::run(a),
         Command::Report(a) => report::run(a),
+        Command::Estimate(a) => estimate::run(a),
     }
 }
