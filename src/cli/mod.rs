@@ -3,8 +3,10 @@
 mod common;
 mod infeed;
 mod rollout;
+mod run;
 mod simulate;
 mod snapshot;
+mod solve;
 mod validate;
 
 use clap::{Parser, Subcommand};
@@ -33,6 +35,10 @@ pub enum Command {
     Snapshot(snapshot::Args),
     /// Score a speed-change sequence on an instance with the true model.
     Rollout(rollout::Args),
+    /// Solve one MPC instance with a named solver.
+    Solve(solve::Args),
+    /// One closed-loop run of a controller.
+    Run(run::Args),
 }
 
 /// Runs the command line; returns the process exit status.
@@ -55,5 +61,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Simulate(a) => simulate::run(a),
         Command::Snapshot(a) => snapshot::run(a),
         Command::Rollout(a) => rollout::run(a),
+        Command::Solve(a) => solve::run(a),
+        Command::Run(a) => run::run(a),
     }
 }

@@ -8,6 +8,9 @@
 //! only [`Problem::n_vars`], [`Problem::lower`], [`Problem::upper`] and
 //! [`Problem::value`] (plus gradients, where a solver needs them).
 
+pub mod build;
+pub mod gradient;
+
 use std::time::Duration;
 
 use serde::Serialize;
@@ -48,6 +51,21 @@ impl Problem {
     /// The forecast infeed, step-major (`T*n`).
     pub fn inflow(&self) -> &[f64] {
         &self.inflow
+    }
+
+    /// Replaces the start state and speed (closed loop: the new estimate), without allocating.
+    pub fn set_start(&mut self, x: &[f64], r: f64) {
+        self.instance.start.x.copy_from_slice(x);
+        self.instance.start.r = r;
+    }
+
+    /// Replaces the forecast with `rows` (step-major `T*n`), without allocating.
+    pub fn set_forecast_flat(&mut self, flat: &[f64]) {
+        let n = self.instance.model.n_materials();
+        for (row, src) in self.instance.forecast.iter_mut().zip(flat.chunks_exact(n)) {
+            row.copy_from_slice(src);
+        }
+        self.inflow.copy_from_slice(flat);
     }
 
     /// A workspace sized for this problem.

@@ -1,9 +1,18 @@
 //! Every planning method, behind the [`crate::mpc::Solver`] trait, and the registry that
 //! builds them by name with settings.
 
+mod baselines;
 mod constant;
+mod panoc;
+pub mod quasi_newton;
 
+pub use baselines::{local_target, maximise_1d, BestConstant, LocalRule};
 pub use constant::ConstantSpeed;
+pub use panoc::Panoc;
+pub use quasi_newton::QuasiNewton;
+
+/// The solver the MPC uses when none is named.
+pub const DEFAULT_SOLVER: &str = "lbfgs-adjoint";
 
 use crate::error::{Error, Result};
 use crate::mpc::Solver;
@@ -13,7 +22,15 @@ use crate::mpc::Solver;
 pub type Settings = serde_json::Map<String, serde_json::Value>;
 
 /// Names [`build`] accepts, with a one-line description each.
-pub const SOLVERS: &[(&str, &str)] = &[("constant", "hold the current speed (or ramp to `speed_r` and hold it)")];
+pub const SOLVERS: &[(&str, &str)] = &[
+    ("constant", "hold the current speed (or ramp to `speed_r` and hold it)"),
+    ("bfgs-fd", "the paper: forward-difference gradient, BFGS, Armijo backtracking, box projection"),
+    ("bfgs-adjoint", "BFGS on the exact adjoint gradient, box projection"),
+    ("lbfgs-adjoint", "L-BFGS on the exact adjoint gradient, box projection (default)"),
+    ("panoc", "OpEn's PANOC on the adjoint gradient over the box of speed changes"),
+    ("best-constant", "the best fixed speed over the horizon (grid + golden section)"),
+    ("local", "per-station feedback: the slowest speed at which no station overflows"),
+];
 
 /// Parses a solver's settings struct from `settings`, naming the solver in errors.
 pub fn parse_settings<T: serde::de::DeserializeOwned>(solver: &str, settings: &Settings) -> Result<T> {
@@ -30,6 +47,17 @@ pub fn by_name(name: &str) -> Result<Box<dyn Solver>> {
 pub fn build(name: &str, settings: &Settings) -> Result<Box<dyn Solver>> {
     match name {
         "constant" => Ok(Box::new(ConstantSpeed::from_settings(settings)?)),
+        "bfgs-fd" => Ok(Box::new(QuasiNewton::bfgs_fd(settings)?)),
+        "bfgs-adjoint" => Ok(Box::new(QuasiNewton::bfgs_adjoint(settings)?)),
+        "lbfgs-adjoint" => Ok(Box::new(QuasiNewton::lbfgs_adjoint(settings)?)),
+        "panoc" => Ok(Box::new(Panoc::from_settings(settings)?)),
+        "best-constant" => Ok(Box::new(BestConstant::from_settings(settings)?)),
+        "local" => {
+            if let Some(k) = settings.keys().next() {
+                return Err(Error::invalid(format!("solver.local.{k}"), "`local` takes no settings"));
+            }
+            Ok(Box::new(LocalRule))
+        }
         _ => Err(Error::invalid(
             "solver",
             format!("`{name}` is not a solver; known: {}", SOLVERS.iter().map(|(n, _)| *n).collect::<Vec<_>>().join(", ")),

@@ -1,0 +1,88 @@
+//! `lcv run`: one closed-loop run of a controller on a formulation.
+
+use super::common::{load_formulation, steps_for_hours, to_json};
+use super::simulate::parse_plant;
+use crate::control::{run as run_loop, ControllerSpec, ObserverKind, RunConfig, RunLog};
+use crate::error::Result;
+use crate::formulation::PlantKind;
+
+/// Arguments of `lcv run`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Formulation file or built-in name; default `paper-3mat`.
+    #[arg(long)]
+    pub formulation: Option<String>,
+    /// Controller: mpc[:SOLVER], oracle-mpc[:SOLVER], constant[:SPEED_M_S], best-constant, local.
+    #[arg(long, default_value = "mpc")]
+    pub controller: String,
+    /// Simulated time (h).
+    #[arg(long, default_value_t = 1.0)]
+    pub hours: f64,
+    /// Seed; default the formulation's.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Plant (`lcv` or `items`); default the formulation's.
+    #[arg(long, value_parser = parse_plant)]
+    pub plant: Option<PlantKind>,
+    /// What the controller sees: `truth` or `camera`.
+    #[arg(long, default_value = "truth")]
+    pub observer: ObserverKind,
+    /// Output directory: `log.json` (every step) and `steps.csv`.
+    #[arg(long)]
+    pub out: Option<String>,
+}
+
+/// The step log as CSV: `step,speed_m_s,value,solve_time_s,status,iterations,load_<st>...,picked_<st>...`.
+pub fn log_csv(log: &RunLog, stations: &[String]) -> String {
+    use std::fmt::Write;
+    let mut s = String::from("step,speed_m_s,value,solve_time_s,status,iterations");
+    for st in stations {
+        let _ = write!(s, ",load_{st}");
+    }
+    for st in stations {
+        let _ = write!(s, ",picked_{st}");
+    }
+    s.push('\n');
+    for r in &log.steps {
+        let _ = write!(s, "{},{},{},{},{},{}", r.step, r.speed_m_s, r.value, r.solve_time_s, r.status.replace(',', ";"), r.iterations);
+        for v in r.loads.iter().chain(&r.picked) {
+            let _ = write!(s, ",{v}");
+        }
+        s.push('\n');
+    }
+    s
+}
+
+/// Runs the loop, prints the summary, writes the log.
+pub fn run(a: Args) -> Result<()> {
+    let f = load_formulation(&a.formulation)?;
+    let steps = steps_for_hours(&f, a.hours)?;
+    let controller = ControllerSpec::parse(&a.controller, &f)?;
+    let mut cfg = RunConfig::new(&f, controller, steps, a.seed.unwrap_or(f.seed));
+    cfg.plant = a.plant.unwrap_or(f.plant);
+    cfg.observer = a.observer;
+    let log = run_loop(&cfg)?;
+    println!(
+        "{} on {} (seed {}): {:.2} h, profit rate {:.3} $/h, average speed {:.3} m/s",
+        log.controller,
+        log.formulation,
+        log.seed,
+        log.hours(),
+        log.profit_rate(),
+        log.average_speed_m_s()
+    );
+    println!(
+        "solve time: median {:.3} ms, p95 {:.3} ms, max {:.3} ms; deadline misses {}",
+        log.solve_time_quantile(0.5) * 1e3,
+        log.solve_time_quantile(0.95) * 1e3,
+        log.solve_time_quantile(1.0) * 1e3,
+        log.deadline_misses()
+    );
+    if let Some(dir) = &a.out {
+        std::fs::create_dir_all(dir).map_err(|e| crate::Error::io(dir, e))?;
+        let names: Vec<String> = f.model().belt.stations.iter().map(|s| s.name.clone()).collect();
+        crate::io::write_atomic(format!("{dir}/log.json"), to_json(&log).as_bytes())?;
+        crate::io::write_atomic(format!("{dir}/steps.csv"), log_csv(&log, &names).as_bytes())?;
+    }
+    Ok(())
+}

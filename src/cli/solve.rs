@@ -1,0 +1,66 @@
+//! `lcv solve`: one MPC instance solved by a named solver.
+
+use std::time::Duration;
+
+use super::common::to_json;
+use crate::error::{Error, Result};
+use crate::instance::Instance;
+use crate::mpc::{Budget, Problem};
+
+/// Arguments of `lcv solve`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Instance JSON (from `lcv snapshot`).
+    #[arg(long)]
+    pub instance: String,
+    /// Solver name (see `lcv solve --list`).
+    #[arg(long, default_value = crate::solvers::DEFAULT_SOLVER)]
+    pub solver: String,
+    /// Solver settings as a JSON object, e.g. '{"restarts": 2}'.
+    #[arg(long)]
+    pub settings: Option<String>,
+    /// Iteration budget.
+    #[arg(long, default_value_t = 200)]
+    pub max_iterations: usize,
+    /// Wall-time budget (ms).
+    #[arg(long, default_value_t = 60_000.0)]
+    pub max_time_ms: f64,
+    /// Print the whole report (with the plan) as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Solves and prints value, status, iterations, time and the bound if any.
+pub fn run(a: Args) -> Result<()> {
+    let text = crate::io::read_text(&a.instance)?;
+    let inst = Instance::from_json_str(&text, &a.instance)?;
+    let settings = match &a.settings {
+        Some(s) => match serde_json::from_str::<serde_json::Value>(s) {
+            Ok(serde_json::Value::Object(m)) => m,
+            _ => return Err(Error::invalid("--settings", "must be a JSON object")),
+        },
+        None => crate::solvers::Settings::new(),
+    };
+    if !(a.max_time_ms.is_finite() && a.max_time_ms > 0.0) {
+        return Err(Error::invalid("--max-time-ms", format!("{} must be positive", a.max_time_ms)));
+    }
+    let mut solver = crate::solvers::build(&a.solver, &settings)?;
+    let problem = Problem::new(inst);
+    let budget = Budget { max_iterations: a.max_iterations.max(1), max_time: Duration::from_secs_f64(a.max_time_ms / 1000.0) };
+    let start = vec![0.0; problem.n_vars()];
+    let rep = solver.solve(&problem, &start, &budget);
+    if a.json {
+        print!("{}", to_json(&rep));
+        return Ok(());
+    }
+    println!("solver      {}", a.solver);
+    println!("value       {:.6} $", rep.value);
+    println!("status      {:?}", rep.status);
+    println!("iterations  {}", rep.iterations);
+    println!("evaluations {} ({} gradients)", rep.evaluations, rep.gradient_evaluations);
+    println!("time        {:.3} ms", rep.wall_time.as_secs_f64() * 1e3);
+    if let Some(b) = rep.bound {
+        println!("bound       {b:.6} $ (gap {:.3} %)", 100.0 * (b - rep.value) / b.abs().max(1e-12));
+    }
+    Ok(())
+}

@@ -1,0 +1,278 @@
+//! The exact gradient of `J(u)` by reverse mode: one forward rollout that records what the
+//! backward sweep needs, then one sweep back through picking (the `min` of load and
+//! capacity), transport (the interpolation between integer shifts) and the speed clamp.
+//!
+//! The forward pass repeats the step of [`crate::model::Belt::step`] (DESIGN.md section 2)
+//! so that it can keep the intermediate states; a test checks that both give the same
+//! value to rounding. At a kink (integer speed, a load exactly at capacity, a clamp exactly
+//! at a bound) the gradient returned is the one-sided derivative of the branch the forward
+//! pass took: for `r = s + f` the branch `floor(r)` (the left branch at an integer top speed), for `load == capacity` the
+//! "picks everything" branch, for `r + u` on a bound the unclamped branch.
+
+use crate::model::{InfeedMode, Model};
+
+use super::Problem;
+
+/// Working memory of [`value_and_gradient`] for one problem size, allocated once.
+#[derive(Clone, Debug)]
+pub struct GradWorkspace {
+    nm: usize,
+    horizon: usize,
+    /// States before each step, `x_0..x_{T-1}` then `x_T` (`(T+1)*n*m`).
+    xs: Vec<f64>,
+    /// Speeds `r_0..r_{T-1}` (volumes per step).
+    r: Vec<f64>,
+    /// Whether `r_{k+1} = r_k + u_k` held without clamping.
+    unclamped: Vec<bool>,
+    /// The slice each station saw before it picked, per step (`T * sum of widths`).
+    pre: Vec<f64>,
+    /// Offsets of each station's slice in a step's block of `pre`.
+    pre_off: Vec<usize>,
+    pre_len: usize,
+    /// Loads per step and station (`T*S`, units).
+    loads: Vec<f64>,
+    /// Adjoint of the state, and the adjoint of one material block before transport.
+    lam: Vec<f64>,
+    gx: Vec<f64>,
+}
+
+impl GradWorkspace {
+    /// Memory for `problem`.
+    pub fn new(problem: &Problem) -> Self {
+        let model = &problem.instance.model;
+        let nm = model.state_len();
+        let t = problem.n_vars();
+        let mut pre_off = Vec::with_capacity(model.belt.stations.len());
+        let mut len = 0;
+        for st in &model.belt.stations {
+            pre_off.push(len);
+            len += st.end - st.first;
+        }
+        GradWorkspace {
+            nm,
+            horizon: t,
+            xs: vec![0.0; (t + 1) * nm],
+            r: vec![0.0; t],
+            unclamped: vec![false; t],
+            pre: vec![0.0; t * len],
+            pre_off,
+            pre_len: len,
+            loads: vec![0.0; t * model.belt.stations.len()],
+            lam: vec![0.0; nm],
+            gx: vec![0.0; model.n_volumes()],
+        }
+    }
+
+    fn fits(&self, problem: &Problem) -> bool {
+        self.nm == problem.instance.model.state_len() && self.horizon == problem.n_vars()
+    }
+}
+
+/// The interpolation branch `(s, f)`, `r = s + f`, whose derivative the sweep returns: the
+/// floor, except at an integer top speed, where only slowing down is feasible and the left
+/// branch `(r - 1, 1)` (same value) gives the derivative that matters.
+#[inline]
+fn branch(r: f64, r_max: f64) -> (usize, f64) {
+    let s = r.floor();
+    if r == s && r >= r_max && r >= 1.0 {
+        (s as usize - 1, 1.0)
+    } else {
+        (s as usize, r - s)
+    }
+}
+
+/// Upstream density and entered quantity of one material at speed `r`, and their
+/// derivatives in `r`: `(up, entered, d up/dr, d entered/dr)`.
+#[inline]
+fn infeed_terms(mode: InfeedMode, r: f64, q: f64) -> (f64, f64, f64, f64) {
+    match mode {
+        InfeedMode::Hopper => (q, r * q, 0.0, q),
+        InfeedMode::Metered if r > 0.0 => (q / r, q, -q / (r * r), 0.0),
+        InfeedMode::Metered => (0.0, q, 0.0, 0.0),
+    }
+}
+
+/// `J(u)` and its gradient `dJ/du` (written to `grad`, length `T`) on the true model, by
+/// one forward rollout and one reverse sweep. No allocation: `gw` holds all memory.
+pub fn value_and_gradient(problem: &Problem, u: &[f64], gw: &mut GradWorkspace, grad: &mut [f64]) -> f64 {
+    if !gw.fits(problem) {
+        *gw = GradWorkspace::new(problem);
+    }
+    let inst = &problem.instance;
+    let model = &inst.model;
+    let t = problem.n_vars();
+    debug_assert_eq!(u.len(), t);
+    debug_assert_eq!(grad.len(), t);
+    let value = forward(model, &inst.start.x, inst.start.r, u, problem.inflow(), inst.terminal.as_deref(), gw);
+    backward(model, problem.inflow(), inst.terminal.as_deref(), gw, grad);
+    value
+}
+
+/// The recording forward pass; returns `J`.
+fn forward(model: &Model, x0: &[f64], r0: f64, u: &[f64], inflow: &[f64], terminal: Option<&[f64]>, gw: &mut GradWorkspace) -> f64 {
+    let (n, m, nm) = (model.n_materials(), model.n_volumes(), gw.nm);
+    let belt = &model.belt;
+    let econ = &model.economics;
+    let ns = belt.stations.len();
+    gw.xs[..nm].copy_from_slice(x0);
+    let mut r = r0;
+    let mut total = 0.0;
+    for k in 0..gw.horizon {
+        gw.r[k] = r;
+        let (cur, next) = gw.xs[k * nm..(k + 2) * nm].split_at_mut(nm);
+        let q = &inflow[k * n..(k + 1) * n];
+        let (s, f) = branch(r, belt.r_max);
+        let w = 1.0 - f;
+        let mut value = 0.0;
+        for i in 0..n {
+            let x = &cur[i * m..(i + 1) * m];
+            let y = &mut next[i * m..(i + 1) * m];
+            let (up, entered, _, _) = infeed_terms(belt.infeed_mode, r, q[i]);
+            // Each x[a] sends w to a+s and f to a+s+1; past m-1 it is discharged.
+            let mut out = 0.0;
+            for (j, yj) in y.iter_mut().enumerate() {
+                let src = |d: usize| if j >= d { x[j - d] } else { up };
+                *yj = w * src(s) + if f > 0.0 { f * src(s + 1) } else { 0.0 };
+            }
+            for (a, xa) in x.iter().enumerate() {
+                if a + s >= m {
+                    out += w * xa;
+                }
+                if a + s + 1 >= m && f > 0.0 {
+                    out += f * xa;
+                }
+            }
+            if belt.infeed_mode == InfeedMode::Metered && r == 0.0 {
+                y[0] += q[i];
+            }
+            value += econ.tipping_fee * entered;
+            if model.is_targeted(i) {
+                value -= econ.opportunity_cost[i] * out;
+            }
+        }
+        for (si, st) in belt.stations.iter().enumerate() {
+            let xs = &mut next[st.material * m + st.first..st.material * m + st.end];
+            let pre = &mut gw.pre[k * gw.pre_len + gw.pre_off[si]..][..xs.len()];
+            pre.copy_from_slice(xs);
+            let load: f64 = xs.iter().sum();
+            gw.loads[k * ns + si] = load;
+            if load > st.capacity {
+                let p = 1.0 - st.capacity / load;
+                xs.iter_mut().for_each(|v| *v *= p);
+            } else {
+                xs.iter_mut().for_each(|v| *v = 0.0);
+            }
+            value += econ.price[st.material] * load.min(st.capacity);
+        }
+        total += value;
+        let raw = r + u[k];
+        // A plan that lands exactly on a bound (as projected plans do) may overshoot it by
+        // rounding: within 1e-9 it counts as on the bound, i.e. unclamped.
+        let tol = 1e-9 * (1.0 + belt.r_max);
+        gw.unclamped[k] = raw >= belt.r_min - tol && raw <= belt.r_max + tol;
+        r = belt.next_speed(r, u[k]);
+    }
+    if let Some(tw) = terminal {
+        total += tw.iter().zip(&gw.xs[gw.horizon * nm..]).map(|(a, b)| a * b).sum::<f64>();
+    }
+    total
+}
+
+/// The reverse sweep over the recorded pass.
+fn backward(model: &Model, inflow: &[f64], terminal: Option<&[f64]>, gw: &mut GradWorkspace, grad: &mut [f64]) {
+    let (n, m, nm) = (model.n_materials(), model.n_volumes(), gw.nm);
+    let belt = &model.belt;
+    let econ = &model.economics;
+    let ns = belt.stations.len();
+    match terminal {
+        Some(tw) => gw.lam.copy_from_slice(tw),
+        None => gw.lam.fill(0.0),
+    }
+    // Adjoint of r_{k+1}.
+    let mut g_next = 0.0;
+    for k in (0..gw.horizon).rev() {
+        // Picking, stations in reverse order.
+        for (si, st) in belt.stations.iter().enumerate().rev() {
+            let lam = &mut gw.lam[st.material * m + st.first..st.material * m + st.end];
+            let pre = &gw.pre[k * gw.pre_len + gw.pre_off[si]..][..lam.len()];
+            let load = gw.loads[k * ns + si];
+            if load > st.capacity {
+                let p = 1.0 - st.capacity / load;
+                let dot: f64 = lam.iter().zip(pre).map(|(a, b)| a * b).sum();
+                let c = st.capacity / (load * load) * dot;
+                lam.iter_mut().for_each(|a| *a = p * *a + c);
+            } else {
+                lam.fill(econ.price[st.material]);
+            }
+        }
+        // Transport and infeed.
+        let r = gw.r[k];
+        let (s, f) = branch(r, belt.r_max);
+        let w = 1.0 - f;
+        let x = &gw.xs[k * nm..(k + 1) * nm];
+        let q = &inflow[k * n..(k + 1) * n];
+        let mut g_r = 0.0;
+        for i in 0..n {
+            let xi = &x[i * m..(i + 1) * m];
+            let gy = &gw.lam[i * m..(i + 1) * m];
+            let c_out = if model.is_targeted(i) { -econ.opportunity_cost[i] } else { 0.0 };
+            let (up, _, dup, dentered) = infeed_terms(belt.infeed_mode, r, q[i]);
+            let big_g = |p: usize| if p < m { gy[p] } else { c_out };
+            for (a, g) in gw.gx.iter_mut().enumerate() {
+                *g = w * big_g(a + s) + f * big_g(a + s + 1);
+            }
+            // d y_j / dr = src(j-s-1) - src(j-s) + (w [j<s] + f [j<s+1]) up'.
+            for (j, gyj) in gy.iter().enumerate() {
+                let src = |d: usize| if j >= d { xi[j - d] } else { up };
+                let mut d = src(s + 1) - src(s);
+                if j < s {
+                    d += w * dup;
+                }
+                if j < s + 1 {
+                    d += f * dup;
+                }
+                g_r += gyj * d;
+            }
+            // d out / dr = x[m-s-1].
+            if s < m {
+                g_r += c_out * xi[m - s - 1];
+            }
+            g_r += econ.tipping_fee * dentered;
+            gw.lam[i * m..(i + 1) * m].copy_from_slice(&gw.gx);
+        }
+        let through = if gw.unclamped[k] { g_next } else { 0.0 };
+        grad[k] = through;
+        g_next = g_r + through;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::formulation::{Forecast, Formulation};
+    use crate::instance::snapshot;
+    use crate::rng::Stream;
+
+    fn problem(name: &str, at: usize, seed: u64, terminal: bool) -> Problem {
+        let mut f = Formulation::load(name).unwrap();
+        if terminal {
+            f.mpc.terminal = crate::formulation::Terminal::Expected;
+        }
+        Problem::new(snapshot(&f, at, f.initial_speed_m_s(), seed, Forecast::Oracle).unwrap())
+    }
+
+    #[test]
+    fn forward_matches_core_rollout() {
+        for (name, term) in [("paper-3mat", false), ("paper-2mat", true), ("lab-2mat", false)] {
+            let p = problem(name, 150, 3, term);
+            let mut s = Stream::new(1, "grad-test");
+            let b = &p.instance.model.belt;
+            let u: Vec<f64> = (0..p.n_vars()).map(|_| b.u_min + (b.u_max - b.u_min) * s.uniform()).collect();
+            let mut gw = GradWorkspace::new(&p);
+            let mut g = vec![0.0; p.n_vars()];
+            let v = value_and_gradient(&p, &u, &mut gw, &mut g);
+            let v0 = p.value(&u, &mut p.workspace());
+            assert!((v - v0).abs() <= 1e-10 * v0.abs().max(1.0), "{name}: {v} vs {v0}");
+        }
+    }
+}

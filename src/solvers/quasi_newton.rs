@@ -1,0 +1,499 @@
+//! Projected quasi-Newton single shooting over the speed changes `u`: `bfgs-fd` (the
+//! paper's solver), `bfgs-adjoint` and `lbfgs-adjoint` (DESIGN.md section 6).
+//!
+//! One loop, two parts chosen by value: the gradient (forward differences or the adjoint
+//! of [`crate::mpc::gradient`]) and the memory (full inverse-Hessian BFGS or L-BFGS). The
+//! loop minimises `f = -J`:
+//!
+//! 1. free set: a variable at a bound whose gradient pushes it outward is held;
+//! 2. direction `d = -H g` on the free set (`-g` when that is not a descent direction, and
+//!    the memory is then cleared);
+//! 3. backtracking along the projected path `P(u + a d)`, `a = 1, 1/2, 1/4, ...`, ended by
+//!    the Armijo condition `f(P(u + a d)) <= f(u) + c1 g.(P(u + a d) - u)`;
+//! 4. BFGS update with `s = u+ - u`, `y = g+ - g`, skipped when the curvature condition
+//!    `s.y > 1e-10 |s| |y|` fails.
+//!
+//! Stops when the projected gradient step `|P(u - g) - u|_inf` falls below `pg_tol` times
+//! the rate range, when one iteration improves `f` by less than `ftol * max(1, |f|)`, or
+//! on the budget.
+//!
+//! Bounds are handled by projection onto the box `[u_min, u_max]` (the paper). DESIGN.md
+//! section 5 suggests reparametrising by the speeds, since the clamp of `r` makes `J` flat
+//! in `u_k` wherever a speed bound is active; a first version of that (a prefix-sum face
+//! projection in `u`) was tried and gave worse plans than the box on the paper's instances,
+//! so it is not offered here.
+
+use std::time::Instant;
+
+use serde::Deserialize;
+
+use crate::model::Workspace;
+use crate::mpc::gradient::{value_and_gradient, GradWorkspace};
+use crate::mpc::{Budget, Problem, SolveReport, Solver, Status};
+
+/// How the gradient is computed.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum GradientKind {
+    /// Forward differences, one rollout per variable (the paper).
+    ForwardDifference,
+    /// Reverse mode: one forward rollout and one backward sweep.
+    Adjoint,
+}
+
+/// Inverse-Hessian memory.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Memory {
+    /// A dense `T x T` inverse Hessian.
+    Full,
+    /// The last `k` pairs `(s, y)` (L-BFGS two-loop recursion).
+    Limited(usize),
+}
+
+/// Settings of the quasi-Newton solvers; every constant of the method is here.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct QnSettings {
+    /// Armijo constant `c1` (the usual textbook value 1e-4).
+    pub armijo_c1: f64,
+    /// Backtracking factor of the step (halving).
+    pub backtrack: f64,
+    /// Most backtracking steps per iteration; 40 halvings reach 1e-12 of the first step.
+    pub max_backtracks: usize,
+    /// Projected-gradient tolerance, relative to the rate range `u_max - u_min`.
+    pub pg_tol: f64,
+    /// Relative improvement of `f` below which an iteration counts as converged.
+    pub ftol: f64,
+    /// Forward-difference step (volumes per step per step): `sqrt(machine epsilon)`
+    /// times the rate range, the classic choice for forward differences.
+    pub fd_step: f64,
+    /// L-BFGS memory (pairs); ignored by the full-memory solvers.
+    pub memory: usize,
+    /// Extra solves from nearby plans (the best plan with its first quarter shifted up or
+    /// down by a quarter of the rate range), the best kept: a way out of capacity kinks.
+    pub restarts: usize,
+}
+
+impl Default for QnSettings {
+    fn default() -> Self {
+        QnSettings {
+            armijo_c1: 1e-4,
+            backtrack: 0.5,
+            max_backtracks: 40,
+            pg_tol: 1e-9,
+            ftol: 1e-10,
+            fd_step: f64::EPSILON.sqrt(),
+            memory: 8,
+            restarts: 0,
+        }
+    }
+}
+
+/// A projected quasi-Newton solver (see the module documentation).
+#[derive(Clone, Debug)]
+pub struct QuasiNewton {
+    name: &'static str,
+    gradient: GradientKind,
+    memory: Memory,
+    /// The settings.
+    pub settings: QnSettings,
+    mem: Option<Buffers>,
+}
+
+#[derive(Clone, Debug)]
+struct Buffers {
+    t: usize,
+    ws: Workspace,
+    gw: GradWorkspace,
+    u: Vec<f64>,
+    g: Vec<f64>,
+    d: Vec<f64>,
+    un: Vec<f64>,
+    gn: Vec<f64>,
+    lo: Vec<f64>,
+    hi: Vec<f64>,
+    h: Vec<f64>,
+    hy: Vec<f64>,
+    s_hist: Vec<f64>,
+    y_hist: Vec<f64>,
+    rho: Vec<f64>,
+    alpha: Vec<f64>,
+    n_pairs: usize,
+    head: usize,
+    best: Vec<f64>,
+    pert: Vec<f64>,
+}
+
+/// Counters of one solve.
+#[derive(Default)]
+struct Count {
+    iterations: usize,
+    evaluations: usize,
+    gradients: usize,
+}
+
+impl QuasiNewton {
+    /// A solver named `name` with the given parts and settings.
+    pub fn new(name: &'static str, gradient: GradientKind, memory: Memory, settings: QnSettings) -> Self {
+        QuasiNewton { name, gradient, memory, settings, mem: None }
+    }
+
+    /// `bfgs-fd`: the paper's solver (forward differences, full BFGS, box projection).
+    pub fn bfgs_fd(settings: &super::Settings) -> crate::Result<Self> {
+        let mut s: QnSettings = super::parse_settings("bfgs-fd", settings)?;
+        s.memory = 0;
+        Ok(Self::new("bfgs-fd", GradientKind::ForwardDifference, Memory::Full, s))
+    }
+
+    /// `bfgs-adjoint`: full BFGS on the exact gradient.
+    pub fn bfgs_adjoint(settings: &super::Settings) -> crate::Result<Self> {
+        let s: QnSettings = super::parse_settings("bfgs-adjoint", settings)?;
+        Ok(Self::new("bfgs-adjoint", GradientKind::Adjoint, Memory::Full, s))
+    }
+
+    /// `lbfgs-adjoint`: L-BFGS on the exact gradient (the default solver).
+    pub fn lbfgs_adjoint(settings: &super::Settings) -> crate::Result<Self> {
+        let s: QnSettings = super::parse_settings("lbfgs-adjoint", settings)?;
+        if s.memory == 0 {
+            return Err(crate::Error::invalid("solver.lbfgs-adjoint.memory", "must be at least 1"));
+        }
+        let m = s.memory;
+        Ok(Self::new("lbfgs-adjoint", GradientKind::Adjoint, Memory::Limited(m), s))
+    }
+
+    fn buffers(&mut self, problem: &Problem) -> Buffers {
+        let t = problem.n_vars();
+        match self.mem.take() {
+            Some(b) if b.t == t && b.ws.x.len() == problem.instance.model.state_len() => b,
+            _ => {
+                let k = match self.memory {
+                    Memory::Limited(k) => k,
+                    Memory::Full => 0,
+                };
+                Buffers {
+                    t,
+                    ws: problem.workspace(),
+                    gw: GradWorkspace::new(problem),
+                    u: vec![0.0; t],
+                    g: vec![0.0; t],
+                    d: vec![0.0; t],
+                    un: vec![0.0; t],
+                    gn: vec![0.0; t],
+                    lo: vec![0.0; t],
+                    hi: vec![0.0; t],
+                    h: if self.memory == Memory::Full { vec![0.0; t * t] } else { Vec::new() },
+                    hy: vec![0.0; t],
+                    s_hist: vec![0.0; k * t],
+                    y_hist: vec![0.0; k * t],
+                    rho: vec![0.0; k],
+                    alpha: vec![0.0; k],
+                    n_pairs: 0,
+                    head: 0,
+                    best: vec![0.0; t],
+                    pert: vec![0.0; t],
+                }
+            }
+        }
+    }
+}
+
+/// Projects `u` in place onto the box and fills the bounds `lo`, `hi` of each variable.
+/// The last change reaches no step value: held at 0.
+pub fn project(problem: &Problem, u: &mut [f64], lo: &mut [f64], hi: &mut [f64]) {
+    let b = &problem.instance.model.belt;
+    let t = u.len();
+    for k in 0..t {
+        let (l, h) = if k + 1 == t { (0.0, 0.0) } else { (b.u_min, b.u_max) };
+        lo[k] = l;
+        hi[k] = h;
+        u[k] = if u[k].is_finite() { u[k].clamp(l, h) } else { 0.0 };
+    }
+}
+
+impl Buffers {
+    /// `f = -J` at `self.un` into `self.gn` (gradient of `f`); returns `f`.
+    fn value_grad(&mut self, problem: &Problem, kind: GradientKind, fd_step: f64, c: &mut Count) -> f64 {
+        c.gradients += 1;
+        match kind {
+            GradientKind::Adjoint => {
+                c.evaluations += 1;
+                let v = value_and_gradient(problem, &self.un, &mut self.gw, &mut self.gn);
+                self.gn.iter_mut().for_each(|g| *g = -*g);
+                -v
+            }
+            GradientKind::ForwardDifference => {
+                let f0 = -problem.value(&self.un, &mut self.ws);
+                c.evaluations += 1 + self.t;
+                for k in 0..self.t {
+                    let keep = self.un[k];
+                    // Step inward at the upper bound so the probe stays feasible.
+                    let h = if keep + fd_step > self.hi[k] && keep - fd_step >= self.lo[k] { -fd_step } else { fd_step };
+                    self.un[k] = keep + h;
+                    let fk = -problem.value(&self.un, &mut self.ws);
+                    self.un[k] = keep;
+                    self.gn[k] = (fk - f0) / h;
+                }
+                f0
+            }
+        }
+    }
+
+    fn clear_memory(&mut self) {
+        self.n_pairs = 0;
+        self.head = 0;
+        if !self.h.is_empty() {
+            self.h.fill(0.0);
+        }
+    }
+
+    /// `d = -H g` with the memory; `scale` is `H0 = scale I` for L-BFGS and an empty BFGS.
+    fn direction(&mut self, memory: Memory, scale: f64) {
+        let t = self.t;
+        match memory {
+            Memory::Full if self.n_pairs > 0 => {
+                for i in 0..t {
+                    let row = &self.h[i * t..(i + 1) * t];
+                    self.d[i] = -row.iter().zip(&self.g).map(|(a, b)| a * b).sum::<f64>();
+                }
+            }
+            Memory::Full => self.d.iter_mut().zip(&self.g).for_each(|(d, g)| *d = -scale * g),
+            Memory::Limited(k) => {
+                self.d.iter_mut().zip(&self.g).for_each(|(d, g)| *d = -g);
+                let np = self.n_pairs;
+                for j in 0..np {
+                    let idx = (self.head + k - 1 - j) % k;
+                    let s = &self.s_hist[idx * t..(idx + 1) * t];
+                    let a = self.rho[idx] * s.iter().zip(&self.d).map(|(a, b)| a * b).sum::<f64>();
+                    self.alpha[idx] = a;
+                    let y = &self.y_hist[idx * t..(idx + 1) * t];
+                    self.d.iter_mut().zip(y).for_each(|(d, y)| *d -= a * y);
+                }
+                self.d.iter_mut().for_each(|d| *d *= scale);
+                for j in (0..np).rev() {
+                    let idx = (self.head + k - 1 - j) % k;
+                    let y = &self.y_hist[idx * t..(idx + 1) * t];
+                    let b = self.rho[idx] * y.iter().zip(&self.d).map(|(a, b)| a * b).sum::<f64>();
+                    let s = &self.s_hist[idx * t..(idx + 1) * t];
+                    let a = self.alpha[idx];
+                    self.d.iter_mut().zip(s).for_each(|(d, s)| *d += (a - b) * s);
+                }
+            }
+        }
+    }
+
+    /// Stores the pair `s = un - u`, `y = gn - g` if it satisfies the curvature condition;
+    /// returns `s.y / y.y` (the L-BFGS scaling) when it does.
+    fn update(&mut self, memory: Memory) -> Option<f64> {
+        let t = self.t;
+        let (mut sy, mut ss, mut yy) = (0.0, 0.0, 0.0);
+        for k in 0..t {
+            let s = self.un[k] - self.u[k];
+            let y = self.gn[k] - self.g[k];
+            sy += s * y;
+            ss += s * s;
+            yy += y * y;
+        }
+        if sy.partial_cmp(&(1e-10 * (ss * yy).sqrt())) != Some(std::cmp::Ordering::Greater) || yy == 0.0 {
+            return None;
+        }
+        let rho = 1.0 / sy;
+        match memory {
+            Memory::Full => {
+                if self.n_pairs == 0 {
+                    // H0 = (s.y / y.y) I before the first update (Shanno-Phua scaling).
+                    let g0 = sy / yy;
+                    self.h.fill(0.0);
+                    (0..t).for_each(|i| self.h[i * t + i] = g0);
+                }
+                // H+ = H - rho (s Hy' + Hy s') + (rho^2 y'Hy + rho) s s'.
+                for i in 0..t {
+                    let row = &self.h[i * t..(i + 1) * t];
+                    self.hy[i] = (0..t).map(|j| row[j] * (self.gn[j] - self.g[j])).sum();
+                }
+                let yhy: f64 = (0..t).map(|i| (self.gn[i] - self.g[i]) * self.hy[i]).sum();
+                let c = rho * rho * yhy + rho;
+                for i in 0..t {
+                    let si = self.un[i] - self.u[i];
+                    let hyi = self.hy[i];
+                    let row = &mut self.h[i * t..(i + 1) * t];
+                    for (j, h) in row.iter_mut().enumerate() {
+                        let sj = self.un[j] - self.u[j];
+                        *h += -rho * (si * self.hy[j] + hyi * sj) + c * si * sj;
+                    }
+                }
+                self.n_pairs = 1;
+            }
+            Memory::Limited(k) => {
+                let idx = self.head;
+                for j in 0..t {
+                    self.s_hist[idx * t + j] = self.un[j] - self.u[j];
+                    self.y_hist[idx * t + j] = self.gn[j] - self.g[j];
+                }
+                self.rho[idx] = rho;
+                self.head = (self.head + 1) % k;
+                self.n_pairs = (self.n_pairs + 1).min(k);
+            }
+        }
+        Some(sy / yy)
+    }
+}
+
+impl QuasiNewton {
+    /// Restricts the direction `b.d` to the free set: a variable at a bound whose gradient
+    /// pushes outward is held (`d_k = 0`), and so is the last change, which reaches no step.
+    fn face(&self, b: &mut Buffers) {
+        let t = b.t;
+        for k in 0..t {
+            let held = (b.u[k] <= b.lo[k] && b.g[k] > 0.0) || (b.u[k] >= b.hi[k] && b.g[k] < 0.0);
+            if held || k + 1 == t {
+                b.d[k] = 0.0;
+            }
+        }
+    }
+
+    /// One local solve from `b.u`; leaves the result in `b.u` and returns `f = -J` there.
+    fn local_solve(&self, problem: &Problem, b: &mut Buffers, budget: &Budget, t0: Instant, iter_cap: usize, c: &mut Count) -> (f64, bool) {
+        let s = &self.settings;
+        let belt = &problem.instance.model.belt;
+        let range = (belt.u_max - belt.u_min).max(1e-300);
+        let t = b.t;
+        project(problem, &mut b.u, &mut b.lo, &mut b.hi);
+        b.un.copy_from_slice(&b.u);
+        let mut f = b.value_grad(problem, self.gradient, s.fd_step * range, c);
+        b.g.copy_from_slice(&b.gn);
+        b.clear_memory();
+        let mut scale = 0.0;
+        let mut done = false;
+        let mut it = 0;
+        while it < iter_cap {
+            if t0.elapsed() >= budget.max_time {
+                break;
+            }
+            it += 1;
+            c.iterations += 1;
+            // Free set and projected-gradient test.
+            let mut pg = 0.0f64;
+            for k in 0..t {
+                let step = (b.u[k] - b.g[k]).clamp(b.lo[k], b.hi[k]) - b.u[k];
+                pg = pg.max(step.abs());
+            }
+            if pg <= s.pg_tol * range {
+                done = true;
+                break;
+            }
+            let gmax = b.g.iter().fold(0.0f64, |a, g| a.max(g.abs())).max(1e-300);
+            if scale == 0.0 {
+                // First step: the largest change is half the rate range.
+                scale = 0.5 * range / gmax;
+            }
+            b.direction(self.memory, scale);
+            self.face(b);
+            let gd: f64 = (0..t).map(|k| b.g[k] * b.d[k]).sum();
+            if gd.partial_cmp(&0.0) != Some(std::cmp::Ordering::Less) {
+                b.clear_memory();
+                b.d.iter_mut().zip(&b.g).for_each(|(d, g)| *d = -scale * g);
+                self.face(b);
+            }
+            // Backtracking along the projected path, ended by Armijo.
+            let mut a = 1.0;
+            let mut accepted = None;
+            for _ in 0..s.max_backtracks {
+                for k in 0..t {
+                    b.un[k] = b.u[k] + a * b.d[k];
+                }
+                project(problem, &mut b.un, &mut b.lo, &mut b.hi);
+                let fn_ = -problem.value(&b.un, &mut b.ws);
+                c.evaluations += 1;
+                let lin: f64 = (0..t).map(|k| b.g[k] * (b.un[k] - b.u[k])).sum();
+                if fn_ <= f + s.armijo_c1 * lin && fn_ <= f {
+                    accepted = Some(fn_);
+                    break;
+                }
+                a *= s.backtrack;
+            }
+            let Some(_) = accepted else {
+                // No decrease along the quasi-Newton path: one steepest-descent try left
+                // when memory was in use, else a stationary point for this method.
+                if b.n_pairs > 0 {
+                    b.clear_memory();
+                    scale = 0.5 * range / gmax;
+                    project(problem, &mut b.u, &mut b.lo, &mut b.hi);
+                    continue;
+                }
+                project(problem, &mut b.u, &mut b.lo, &mut b.hi);
+                done = true;
+                break;
+            };
+            let fnew = b.value_grad(problem, self.gradient, s.fd_step * range, c);
+            if let Some(g0) = b.update(self.memory) {
+                if let Memory::Limited(_) = self.memory {
+                    scale = g0;
+                }
+            }
+            let improvement = f - fnew;
+            std::mem::swap(&mut b.u, &mut b.un);
+            std::mem::swap(&mut b.g, &mut b.gn);
+            f = fnew;
+            if improvement <= s.ftol * f.abs().max(1.0) {
+                done = true;
+                break;
+            }
+        }
+        project(problem, &mut b.u, &mut b.lo, &mut b.hi);
+        (f, done)
+    }
+}
+
+impl Solver for QuasiNewton {
+    fn name(&self) -> &str {
+        self.name
+    }
+
+    fn solve(&mut self, problem: &Problem, start: &[f64], budget: &Budget) -> SolveReport {
+        let t0 = Instant::now();
+        let mut b = self.buffers(problem);
+        let mut c = Count::default();
+        if start.len() != b.t {
+            let mut ws = problem.workspace();
+            let mut rep = SolveReport::scored(
+                problem,
+                vec![0.0; b.t],
+                Status::Failed("start plan has the wrong length".into()),
+                t0.elapsed(),
+                &mut ws,
+            );
+            rep.wall_time = t0.elapsed();
+            self.mem = Some(b);
+            return rep;
+        }
+        b.u.copy_from_slice(start);
+        let (mut best_f, mut converged) = self.local_solve(problem, &mut b, budget, t0, budget.max_iterations, &mut c);
+        b.best.copy_from_slice(&b.u);
+        let belt = &problem.instance.model.belt;
+        let quarter = (b.t / 4).max(1);
+        for j in 0..self.settings.restarts {
+            if c.iterations >= budget.max_iterations || t0.elapsed() >= budget.max_time {
+                break;
+            }
+            let delta = if j % 2 == 0 { 0.25 } else { -0.25 } * (belt.u_max - belt.u_min) * (1 + j / 2) as f64;
+            b.pert.copy_from_slice(&b.best);
+            b.pert[..quarter].iter_mut().for_each(|v| *v += delta);
+            b.u.copy_from_slice(&b.pert);
+            let cap = budget.max_iterations - c.iterations;
+            let (f, conv) = self.local_solve(problem, &mut b, budget, t0, cap, &mut c);
+            if f < best_f {
+                best_f = f;
+                converged = conv;
+                b.best.copy_from_slice(&b.u);
+            }
+        }
+        let status = if converged { Status::Converged } else { Status::BudgetReached };
+        let plan = b.best.clone();
+        let mut rep = SolveReport::scored(problem, plan, status, t0.elapsed(), &mut b.ws);
+        rep.iterations = c.iterations;
+        rep.evaluations = c.evaluations + 1;
+        rep.gradient_evaluations = c.gradients;
+        rep.wall_time = t0.elapsed();
+        self.mem = Some(b);
+        rep
+    }
+}
