@@ -19,6 +19,7 @@ pub mod instance;
 pub mod io;
 pub mod model;
 pub mod mpc;
+pub mod paper;
 pub mod plant;
 pub mod rng;
 pub mod sim;

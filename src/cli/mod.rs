@@ -2,6 +2,7 @@
 
 mod common;
 mod infeed;
+mod paper;
 mod rollout;
 mod run;
 mod simulate;
@@ -39,6 +40,8 @@ pub enum Command {
     Solve(solve::Args),
     /// One closed-loop run of a controller.
     Run(run::Args),
+    /// The paper's experiment: MPC vs constant twin vs best constant, tables and figures.
+    Paper(paper::Args),
 }
 
 /// Runs the command line; returns the process exit status.
@@ -63,5 +66,6 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Rollout(a) => rollout::run(a),
         Command::Solve(a) => solve::run(a),
         Command::Run(a) => run::run(a),
+        Command::Paper(a) => paper::run(a),
     }
 }

@@ -1,0 +1,60 @@
+//! `lcv paper`: the paper's experiment on the built-in formulations.
+
+use crate::control::ObserverKind;
+use crate::error::Result;
+use crate::formulation::PlantKind;
+use crate::paper::{run as run_paper, PaperConfig};
+
+use super::simulate::parse_plant;
+
+/// Arguments of `lcv paper`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Output directory.
+    #[arg(long, default_value = "results/paper/")]
+    pub out: String,
+    /// Runs per material count.
+    #[arg(long, default_value_t = 30)]
+    pub runs: usize,
+    /// Hours per run.
+    #[arg(long, default_value_t = 1.0)]
+    pub hours: f64,
+    /// Material counts, comma separated (formulations `paper-<n>mat`).
+    #[arg(long, default_value = "2,3,4", value_delimiter = ',')]
+    pub materials: Vec<usize>,
+    /// The MPC's solver.
+    #[arg(long, default_value = crate::solvers::DEFAULT_SOLVER)]
+    pub solver: String,
+    /// Plant (`lcv` or `items`); default each formulation's.
+    #[arg(long, value_parser = parse_plant)]
+    pub plant: Option<PlantKind>,
+    /// What the MPC sees: `truth` or `camera`.
+    #[arg(long, default_value = "truth")]
+    pub observer: ObserverKind,
+    /// Also run the sensitivity sweep (surge intensity, price spread, capacity) on paper-3mat.
+    #[arg(long)]
+    pub sweep: bool,
+    /// No progress bars.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// Runs the experiment and prints the table.
+pub fn run(a: Args) -> Result<()> {
+    crate::solvers::by_name(&a.solver)?;
+    let cfg = PaperConfig {
+        runs: a.runs,
+        hours: a.hours,
+        materials: a.materials,
+        solver: a.solver,
+        plant: a.plant,
+        observer: a.observer,
+        out: a.out.clone().into(),
+        quiet: a.quiet,
+        sweep: a.sweep,
+    };
+    let s = run_paper(&cfg)?;
+    print!("{}", crate::paper::tables_markdown(&s));
+    println!("written to {}", a.out);
+    Ok(())
+}

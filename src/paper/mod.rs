@@ -1,0 +1,192 @@
+//! The paper's experiment (DESIGN.md section 7): for 2, 3 and 4 materials, runs of the
+//! closed-loop MPC, each with a constant-speed twin at that run's average MPC speed on the
+//! same infeed (same seed) and the best constant speed in hindsight; tables (Markdown,
+//! CSV, JSON, LaTeX), SVG figures, and an optional sensitivity sweep.
+
+mod figures;
+mod tables;
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use serde::Serialize;
+
+use crate::control::{run_many, ControllerSpec, ObserverKind, RunConfig, RunLog};
+use crate::error::{Error, Result};
+use crate::formulation::{Formulation, PlantKind};
+
+pub use tables::{markdown as tables_markdown, mean_sd, summarise, Row};
+
+/// What `lcv paper` runs.
+#[derive(Clone, Debug)]
+pub struct PaperConfig {
+    /// Runs per material count (the paper: 30).
+    pub runs: usize,
+    /// Hours per run (the paper: 1).
+    pub hours: f64,
+    /// Material counts (formulations `paper-<n>mat`).
+    pub materials: Vec<usize>,
+    /// The MPC's solver.
+    pub solver: String,
+    /// Plant; default each formulation's.
+    pub plant: Option<PlantKind>,
+    /// What the MPC sees.
+    pub observer: ObserverKind,
+    /// Output directory.
+    pub out: PathBuf,
+    /// No progress bars.
+    pub quiet: bool,
+    /// Also run the sensitivity sweep (surge intensity, price spread, capacity).
+    pub sweep: bool,
+}
+
+/// The three runs of one seed: MPC, its constant twin and the best constant speed.
+#[derive(Clone, Debug)]
+pub struct Triple {
+    /// The closed-loop MPC run.
+    pub mpc: RunLog,
+    /// Constant speed at the MPC run's average speed.
+    pub twin: RunLog,
+    /// The best constant speed in hindsight.
+    pub best: RunLog,
+}
+
+/// Runs MPC, twin and best constant for `runs` seeds (`f.seed + i`) of `f`, in parallel.
+pub fn experiment(f: &Formulation, cfg: &PaperConfig, label: &str) -> Result<Vec<Triple>> {
+    if !(cfg.hours.is_finite() && cfg.hours > 0.0 && cfg.hours <= 1000.0) {
+        return Err(Error::invalid("--hours", format!("{} must be in (0, 1000]", cfg.hours)));
+    }
+    let steps = ((cfg.hours * 3600.0 / f.belt.step_s).round() as usize).max(1);
+    let model = f.model();
+    let base = |c: ControllerSpec, i: usize| {
+        let mut rc = RunConfig::new(f, c, steps, f.seed.wrapping_add(i as u64));
+        rc.plant = cfg.plant.unwrap_or(f.plant);
+        rc.observer = cfg.observer;
+        rc
+    };
+    let mpc_cfgs: Vec<RunConfig> = (0..cfg.runs).map(|i| base(ControllerSpec::Mpc(cfg.solver.clone()), i)).collect();
+    let mpc: Vec<RunLog> = run_many(&mpc_cfgs, cfg.quiet, &format!("{label} mpc")).into_iter().collect::<Result<_>>()?;
+    let mut others = Vec::with_capacity(2 * cfg.runs);
+    for (i, log) in mpc.iter().enumerate() {
+        others.push(base(ControllerSpec::Constant(model.r_from_speed(log.average_speed_m_s())), i));
+        others.push(base(ControllerSpec::BestConstant, i));
+    }
+    let mut rest = run_many(&others, cfg.quiet, &format!("{label} twins")).into_iter();
+    mpc.into_iter()
+        .map(|m| {
+            let twin = rest.next().expect("one twin per run")?;
+            let best = rest.next().expect("one best-constant per run")?;
+            Ok(Triple { mpc: m, twin, best })
+        })
+        .collect()
+}
+
+/// Machine-readable summary of a whole `lcv paper` run.
+#[derive(Clone, Debug, Serialize)]
+pub struct PaperSummary {
+    /// Runs per material count.
+    pub runs: usize,
+    /// Hours per run.
+    pub hours: f64,
+    /// The MPC's solver.
+    pub solver: String,
+    /// Rows of the table.
+    pub rows: Vec<Row>,
+    /// Wall time of the whole experiment (s).
+    pub wall_time_s: f64,
+    /// Worker threads used.
+    pub threads: usize,
+}
+
+/// Runs the experiment and writes every output into `cfg.out`.
+pub fn run(cfg: &PaperConfig) -> Result<PaperSummary> {
+    if cfg.runs == 0 {
+        return Err(Error::invalid("--runs", "must be at least 1"));
+    }
+    if cfg.materials.is_empty() {
+        return Err(Error::invalid("--materials", "name at least one material count"));
+    }
+    let t0 = Instant::now();
+    let out = &cfg.out;
+    std::fs::create_dir_all(out).map_err(|e| Error::io(out.display().to_string(), e))?;
+    let mut rows = Vec::new();
+    let mut runs_csv = String::from("materials,seed,controller,profit_rate_per_h,average_speed_m_s\n");
+    for &n in &cfg.materials {
+        let name = format!("paper-{n}mat");
+        let f =
+            Formulation::load(&name).map_err(|_| Error::invalid("--materials", format!("no built-in formulation `{name}` (2, 3 or 4)")))?;
+        let triples = experiment(&f, cfg, &name)?;
+        for t in &triples {
+            for (kind, l) in [(t.mpc.controller.as_str(), &t.mpc), ("constant-twin", &t.twin), ("best-constant", &t.best)] {
+                runs_csv.push_str(&format!("{n},{},{kind},{},{}\n", l.seed, l.profit_rate(), l.average_speed_m_s()));
+            }
+        }
+        rows.push(summarise(n, &triples));
+        figures::write_run_figures(&f, &triples[0], out, n)?;
+    }
+    figures::profit_rate_chart(&rows, &out.join("fig_profit_rates.svg"))?;
+    let summary = PaperSummary {
+        runs: cfg.runs,
+        hours: cfg.hours,
+        solver: cfg.solver.clone(),
+        rows,
+        wall_time_s: t0.elapsed().as_secs_f64(),
+        threads: rayon::current_num_threads(),
+    };
+    write(out, "runs.csv", &runs_csv)?;
+    tables::write_tables(&summary, out)?;
+    if cfg.sweep {
+        let sweep = sweep(cfg)?;
+        write(out, "sweep.md", &sweep.0)?;
+        write(out, "sweep.csv", &sweep.1)?;
+    }
+    Ok(summary)
+}
+
+fn write(dir: &Path, name: &str, text: &str) -> Result<()> {
+    crate::io::write_atomic(dir.join(name), text.as_bytes())
+}
+
+/// The sensitivity sweep on `paper-3mat`: gain of the MPC over its twin and over the best
+/// constant speed against surge intensity, price spread (the dearest material's price
+/// scaled) and station capacity (all scaled). Returns (Markdown, CSV).
+fn sweep(cfg: &PaperConfig) -> Result<(String, String)> {
+    let base = Formulation::load("paper-3mat")?;
+    let mut variants: Vec<(String, String, Formulation)> = Vec::new();
+    for s in [0.0, 2.0, 5.0, 10.0] {
+        let mut f = base.clone();
+        if let Some(sp) = f.infeed.surges.as_mut() {
+            sp.intensity = s;
+        }
+        variants.push(("surge intensity".into(), format!("{s}"), f));
+    }
+    for k in [1.0, 3.0, 10.0] {
+        let mut f = base.clone();
+        let top = (0..f.materials.len()).max_by(|a, b| f.materials[*a].price.total_cmp(&f.materials[*b].price)).unwrap_or(0);
+        f.materials[top].price *= k;
+        variants.push(("price spread (top price x)".into(), format!("{k}"), f));
+    }
+    for k in [0.5, 1.0, 2.0] {
+        let mut f = base.clone();
+        f.stations.iter_mut().for_each(|s| s.capacity_per_min *= k);
+        variants.push(("capacity x".into(), format!("{k}"), f));
+    }
+    let mut md = String::from(
+        "| factor | value | MPC ($/h) | twin ($/h) | best constant ($/h) | MPC vs twin | MPC vs best constant |\n|---|---|---|---|---|---|---|\n",
+    );
+    let mut csv = String::from("factor,value,mpc_per_h,twin_per_h,best_constant_per_h,gain_vs_twin_pct,gain_vs_best_pct\n");
+    for (factor, value, f) in &variants {
+        f.validate()?;
+        let triples = experiment(f, cfg, &format!("sweep {factor}={value}"))?;
+        let r = summarise(3, &triples);
+        md.push_str(&format!(
+            "| {factor} | {value} | {:.2} | {:.2} | {:.2} | {:+.1} % | {:+.1} % |\n",
+            r.mpc_mean, r.twin_mean, r.best_mean, r.gain_vs_twin_pct, r.gain_vs_best_pct
+        ));
+        csv.push_str(&format!(
+            "{factor},{value},{},{},{},{},{}\n",
+            r.mpc_mean, r.twin_mean, r.best_mean, r.gain_vs_twin_pct, r.gain_vs_best_pct
+        ));
+    }
+    Ok((md, csv))
+}

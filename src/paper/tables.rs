@@ -1,0 +1,176 @@
+//! The table of the paper's experiment: mean and standard deviation of the profit rate
+//! per controller and material count, gains, solve times; in Markdown, CSV, JSON, LaTeX.
+
+use std::path::Path;
+
+use serde::Serialize;
+
+use super::{PaperSummary, Triple};
+use crate::error::Result;
+
+/// One material count's row.
+#[derive(Clone, Debug, Serialize)]
+pub struct Row {
+    /// Number of materials.
+    pub materials: usize,
+    /// Runs.
+    pub runs: usize,
+    /// MPC profit rate: mean and sample standard deviation ($/h).
+    pub mpc_mean: f64,
+    /// Standard deviation of the MPC profit rate ($/h).
+    pub mpc_sd: f64,
+    /// Constant twin (the MPC's average speed): mean ($/h).
+    pub twin_mean: f64,
+    /// Standard deviation of the twin's profit rate ($/h).
+    pub twin_sd: f64,
+    /// Best constant speed in hindsight: mean ($/h).
+    pub best_mean: f64,
+    /// Standard deviation of the best constant's profit rate ($/h).
+    pub best_sd: f64,
+    /// `100 (mpc_mean / twin_mean - 1)` (%): the paper's relative improvement.
+    pub gain_vs_twin_pct: f64,
+    /// `100 (mpc_mean / best_mean - 1)` (%).
+    pub gain_vs_best_pct: f64,
+    /// Mean MPC speed (m/s).
+    pub mpc_speed_m_s: f64,
+    /// Mean best constant speed (m/s).
+    pub best_speed_m_s: f64,
+    /// Per-step solve time over every step of every MPC run: median (ms).
+    pub solve_median_ms: f64,
+    /// 95th percentile (ms).
+    pub solve_p95_ms: f64,
+    /// Largest (ms).
+    pub solve_max_ms: f64,
+    /// Steps whose solve took longer than the step.
+    pub deadline_misses: usize,
+}
+
+/// Mean and sample standard deviation (`n - 1` in the denominator; 0 for one value).
+pub fn mean_sd(v: &[f64]) -> (f64, f64) {
+    let n = v.len() as f64;
+    if v.is_empty() {
+        return (0.0, 0.0);
+    }
+    let mean = v.iter().sum::<f64>() / n;
+    let var = if v.len() > 1 { v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0) } else { 0.0 };
+    (mean, var.sqrt())
+}
+
+/// Nearest-rank quantile `q` of `v` (sorted in place).
+fn quantile(v: &mut [f64], q: f64) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    v.sort_by(f64::total_cmp);
+    let k = ((q * v.len() as f64).ceil() as usize).clamp(1, v.len());
+    v[k - 1]
+}
+
+/// The row of `n` materials from its runs.
+pub fn summarise(n: usize, triples: &[Triple]) -> Row {
+    let rate = |f: &dyn Fn(&Triple) -> f64| triples.iter().map(f).collect::<Vec<f64>>();
+    let (mpc_mean, mpc_sd) = mean_sd(&rate(&|t| t.mpc.profit_rate()));
+    let (twin_mean, twin_sd) = mean_sd(&rate(&|t| t.twin.profit_rate()));
+    let (best_mean, best_sd) = mean_sd(&rate(&|t| t.best.profit_rate()));
+    let mut times: Vec<f64> = triples.iter().flat_map(|t| t.mpc.steps.iter().map(|s| s.solve_time_s * 1e3)).collect();
+    let pct = |a: f64, b: f64| if b.abs() > 0.0 { 100.0 * (a / b - 1.0) } else { f64::NAN };
+    Row {
+        materials: n,
+        runs: triples.len(),
+        mpc_mean,
+        mpc_sd,
+        twin_mean,
+        twin_sd,
+        best_mean,
+        best_sd,
+        gain_vs_twin_pct: pct(mpc_mean, twin_mean),
+        gain_vs_best_pct: pct(mpc_mean, best_mean),
+        mpc_speed_m_s: mean_sd(&rate(&|t| t.mpc.average_speed_m_s())).0,
+        best_speed_m_s: mean_sd(&rate(&|t| t.best.average_speed_m_s())).0,
+        solve_median_ms: quantile(&mut times, 0.5),
+        solve_p95_ms: quantile(&mut times, 0.95),
+        solve_max_ms: quantile(&mut times, 1.0),
+        deadline_misses: triples.iter().map(|t| t.mpc.deadline_misses()).sum(),
+    }
+}
+
+/// The table in Markdown.
+pub fn markdown(s: &PaperSummary) -> String {
+    let mut md =
+        format!("Profit rate ($/h), mean ± standard deviation over {} runs of {} h; MPC solver `{}`.\n\n", s.runs, s.hours, s.solver);
+    md.push_str("| materials | MPC | constant twin | best constant | MPC vs twin | MPC vs best constant | MPC speed (m/s) | best speed (m/s) | solve median / p95 / max (ms) |\n");
+    md.push_str("|---|---|---|---|---|---|---|---|---|\n");
+    for r in &s.rows {
+        md.push_str(&format!(
+            "| {} | {:.2} ± {:.2} | {:.2} ± {:.2} | {:.2} ± {:.2} | {:+.1} % | {:+.1} % | {:.3} | {:.3} | {:.2} / {:.2} / {:.2} |\n",
+            r.materials,
+            r.mpc_mean,
+            r.mpc_sd,
+            r.twin_mean,
+            r.twin_sd,
+            r.best_mean,
+            r.best_sd,
+            r.gain_vs_twin_pct,
+            r.gain_vs_best_pct,
+            r.mpc_speed_m_s,
+            r.best_speed_m_s,
+            r.solve_median_ms,
+            r.solve_p95_ms,
+            r.solve_max_ms
+        ));
+    }
+    md.push_str(&format!("\nWall time of the experiment: {:.1} s on {} threads.\n", s.wall_time_s, s.threads));
+    md
+}
+
+/// Writes `table.md`, `table.csv`, `table.json`, `table.tex` into `dir`.
+pub fn write_tables(s: &PaperSummary, dir: &Path) -> Result<()> {
+    let w = |name: &str, text: String| crate::io::write_atomic(dir.join(name), text.as_bytes());
+    w("table.md", markdown(s))?;
+    let mut csv = String::from("materials,runs,mpc_mean,mpc_sd,twin_mean,twin_sd,best_mean,best_sd,gain_vs_twin_pct,gain_vs_best_pct,mpc_speed_m_s,best_speed_m_s,solve_median_ms,solve_p95_ms,solve_max_ms,deadline_misses\n");
+    for r in &s.rows {
+        csv.push_str(&format!(
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
+            r.materials,
+            r.runs,
+            r.mpc_mean,
+            r.mpc_sd,
+            r.twin_mean,
+            r.twin_sd,
+            r.best_mean,
+            r.best_sd,
+            r.gain_vs_twin_pct,
+            r.gain_vs_best_pct,
+            r.mpc_speed_m_s,
+            r.best_speed_m_s,
+            r.solve_median_ms,
+            r.solve_p95_ms,
+            r.solve_max_ms,
+            r.deadline_misses
+        ));
+    }
+    w("table.csv", csv)?;
+    w("table.json", serde_json::to_string_pretty(s).expect("serialisable") + "\n")?;
+    let mut tex = String::from(
+        "\\begin{tabular}{rrrrrr}\n\\hline\nmaterials & MPC (\\$/h) & twin (\\$/h) & best constant (\\$/h) & vs twin & vs best \\\\\n\\hline\n",
+    );
+    for r in &s.rows {
+        tex.push_str(&format!(
+            "{} & ${:.2} \\pm {:.2}$ & ${:.2} \\pm {:.2}$ & ${:.2} \\pm {:.2}$ & ${:+.1}\\,\\%$ & ${:+.1}\\,\\%$ \\\\\n",
+            r.materials, r.mpc_mean, r.mpc_sd, r.twin_mean, r.twin_sd, r.best_mean, r.best_sd, r.gain_vs_twin_pct, r.gain_vs_best_pct
+        ));
+    }
+    tex.push_str("\\hline\n\\end{tabular}\n");
+    w("table.tex", tex)
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn mean_sd_by_hand() {
+        let (m, s) = super::mean_sd(&[1.0, 2.0, 3.0, 6.0]);
+        assert_eq!(m, 3.0);
+        // (4 + 1 + 0 + 9) / 3 = 14/3
+        assert!((s - (14.0f64 / 3.0).sqrt()).abs() < 1e-15);
+    }
+}
