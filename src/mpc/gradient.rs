@@ -7,11 +7,26 @@
 //! value to rounding. At a kink (integer speed, a load exactly at capacity, a clamp exactly
 //! at a bound) the gradient returned is the one-sided derivative of the branch the forward
 //! pass took: for `r = s + f` the branch `floor(r)` (the left branch at an integer top speed), for `load == capacity` the
-//! "picks everything" branch, for `r + u` on a bound the unclamped branch.
+//! "picks everything" branch; for `r + u` on a speed bound, the derivative passes through
+//! the clamp only when it points inward (the one-sided derivative of the direction that
+//! can improve `J`).
 
 use crate::model::{InfeedMode, Model};
 
 use super::Problem;
+
+/// How the speed clamp acted at one step.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Clamp {
+    /// `r_k + u_k` strictly inside the speed limits.
+    Free,
+    /// On the top speed (within rounding).
+    AtMax,
+    /// On the slowest speed (within rounding).
+    AtMin,
+    /// Beyond a limit: clamped, `J` flat in `u_k`.
+    Strict,
+}
 
 /// Working memory of [`value_and_gradient`] for one problem size, allocated once.
 #[derive(Clone, Debug)]
@@ -22,8 +37,8 @@ pub struct GradWorkspace {
     xs: Vec<f64>,
     /// Speeds `r_0..r_{T-1}` (volumes per step).
     r: Vec<f64>,
-    /// Whether `r_{k+1} = r_k + u_k` held without clamping.
-    unclamped: Vec<bool>,
+    /// How the clamp of `r_{k+1} = clamp(r_k + u_k)` acted.
+    clamp: Vec<Clamp>,
     /// The slice each station saw before it picked, per step (`T * sum of widths`).
     pre: Vec<f64>,
     /// Offsets of each station's slice in a step's block of `pre`.
@@ -53,7 +68,7 @@ impl GradWorkspace {
             horizon: t,
             xs: vec![0.0; (t + 1) * nm],
             r: vec![0.0; t],
-            unclamped: vec![false; t],
+            clamp: vec![Clamp::Free; t],
             pre: vec![0.0; t * len],
             pre_off,
             pre_len: len,
@@ -166,10 +181,17 @@ fn forward(model: &Model, x0: &[f64], r0: f64, u: &[f64], inflow: &[f64], termin
         }
         total += value;
         let raw = r + u[k];
-        // A plan that lands exactly on a bound (as projected plans do) may overshoot it by
-        // rounding: within 1e-9 it counts as on the bound, i.e. unclamped.
+        // Within 1e-9 of a bound (where normalised plans land) the speed is on the bound.
         let tol = 1e-9 * (1.0 + belt.r_max);
-        gw.unclamped[k] = raw >= belt.r_min - tol && raw <= belt.r_max + tol;
+        gw.clamp[k] = if raw > belt.r_max + tol || raw < belt.r_min - tol {
+            Clamp::Strict
+        } else if raw >= belt.r_max - tol {
+            Clamp::AtMax
+        } else if raw <= belt.r_min + tol {
+            Clamp::AtMin
+        } else {
+            Clamp::Free
+        };
         r = belt.next_speed(r, u[k]);
     }
     if let Some(tw) = terminal {
@@ -240,7 +262,14 @@ fn backward(model: &Model, inflow: &[f64], terminal: Option<&[f64]>, gw: &mut Gr
             g_r += econ.tipping_fee * dentered;
             gw.lam[i * m..(i + 1) * m].copy_from_slice(&gw.gx);
         }
-        let through = if gw.unclamped[k] { g_next } else { 0.0 };
+        // On a bound the derivative passes only towards the inside (the one-sided
+        // derivative in the direction that can improve J); strictly clamped, J is flat.
+        let through = match gw.clamp[k] {
+            Clamp::Free => g_next,
+            Clamp::AtMax if g_next < 0.0 => g_next,
+            Clamp::AtMin if g_next > 0.0 => g_next,
+            _ => 0.0,
+        };
         grad[k] = through;
         g_next = g_r + through;
     }

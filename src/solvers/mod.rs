@@ -3,11 +3,13 @@
 
 mod baselines;
 mod constant;
+mod multistart;
 mod panoc;
 pub mod quasi_newton;
 
 pub use baselines::{local_target, maximise_1d, BestConstant, LocalRule};
 pub use constant::ConstantSpeed;
+pub use multistart::MultiStart;
 pub use panoc::Panoc;
 pub use quasi_newton::QuasiNewton;
 
@@ -43,8 +45,23 @@ pub fn by_name(name: &str) -> Result<Box<dyn Solver>> {
     build(name, &Settings::new())
 }
 
-/// Builds a solver by its registered name with `settings`.
+/// Builds a solver by its registered name with `settings`. Every solver also accepts
+/// `starts` (extra constant-speed starts, see [`MultiStart`]).
 pub fn build(name: &str, settings: &Settings) -> Result<Box<dyn Solver>> {
+    let mut own = settings.clone();
+    match own.remove("starts") {
+        None => build_one(name, &own),
+        Some(v) => {
+            let k = v.as_u64().ok_or_else(|| Error::invalid(format!("solver.{name}.starts"), format!("{v} is not a count")))?;
+            if k > 64 {
+                return Err(Error::invalid(format!("solver.{name}.starts"), format!("{k}: at most 64")));
+            }
+            Ok(Box::new(MultiStart::new(build_one(name, &own)?, k as usize)))
+        }
+    }
+}
+
+fn build_one(name: &str, settings: &Settings) -> Result<Box<dyn Solver>> {
     match name {
         "constant" => Ok(Box::new(ConstantSpeed::from_settings(settings)?)),
         "bfgs-fd" => Ok(Box::new(QuasiNewton::bfgs_fd(settings)?)),

@@ -68,6 +68,9 @@ pub struct QnSettings {
     pub fd_step: f64,
     /// L-BFGS memory (pairs); ignored by the full-memory solvers.
     pub memory: usize,
+    /// Cut every change to what the speed limits let through (see [`project`]); off for
+    /// `bfgs-fd`, which follows the paper's plain box projection.
+    pub normalise: bool,
     /// Extra solves from nearby plans (the best plan with its first quarter shifted up or
     /// down by a quarter of the rate range), the best kept: a way out of capacity kinks.
     pub restarts: usize,
@@ -84,6 +87,7 @@ impl Default for QnSettings {
             fd_step: f64::EPSILON.sqrt(),
             memory: 8,
             restarts: 0,
+            normalise: true,
         }
     }
 }
@@ -139,7 +143,9 @@ impl QuasiNewton {
 
     /// `bfgs-fd`: the paper's solver (forward differences, full BFGS, box projection).
     pub fn bfgs_fd(settings: &super::Settings) -> crate::Result<Self> {
-        let mut s: QnSettings = super::parse_settings("bfgs-fd", settings)?;
+        let mut given = settings.clone();
+        given.entry("normalise").or_insert(serde_json::Value::Bool(false));
+        let mut s: QnSettings = super::parse_settings("bfgs-fd", &given)?;
         s.memory = 0;
         Ok(Self::new("bfgs-fd", GradientKind::ForwardDifference, Memory::Full, s))
     }
@@ -197,15 +203,24 @@ impl QuasiNewton {
 }
 
 /// Projects `u` in place onto the box and fills the bounds `lo`, `hi` of each variable.
-/// The last change reaches no step value: held at 0.
-pub fn project(problem: &Problem, u: &mut [f64], lo: &mut [f64], hi: &mut [f64]) {
+/// The last change reaches no step value: held at 0. With `normalise`, each change is
+/// also cut to what the speed limits let through (`r_min - r_k <= u_k <= r_max - r_k`
+/// along the plan): the same speeds, hence the same `J`, but no change wasted beyond a
+/// bound, where the clamp would make `J` flat in it.
+pub fn project(problem: &Problem, normalise: bool, u: &mut [f64], lo: &mut [f64], hi: &mut [f64]) {
     let b = &problem.instance.model.belt;
     let t = u.len();
+    let mut r = problem.instance.start.r;
     for k in 0..t {
         let (l, h) = if k + 1 == t { (0.0, 0.0) } else { (b.u_min, b.u_max) };
         lo[k] = l;
         hi[k] = h;
-        u[k] = if u[k].is_finite() { u[k].clamp(l, h) } else { 0.0 };
+        let mut v = if u[k].is_finite() { u[k].clamp(l, h) } else { 0.0 };
+        if normalise {
+            v = v.clamp((b.r_min - r).min(0.0), (b.r_max - r).max(0.0));
+        }
+        u[k] = v;
+        r = b.next_speed(r, v);
     }
 }
 
@@ -356,7 +371,7 @@ impl QuasiNewton {
         let belt = &problem.instance.model.belt;
         let range = (belt.u_max - belt.u_min).max(1e-300);
         let t = b.t;
-        project(problem, &mut b.u, &mut b.lo, &mut b.hi);
+        project(problem, s.normalise, &mut b.u, &mut b.lo, &mut b.hi);
         b.un.copy_from_slice(&b.u);
         let mut f = b.value_grad(problem, self.gradient, s.fd_step * range, c);
         b.g.copy_from_slice(&b.gn);
@@ -400,7 +415,7 @@ impl QuasiNewton {
                 for k in 0..t {
                     b.un[k] = b.u[k] + a * b.d[k];
                 }
-                project(problem, &mut b.un, &mut b.lo, &mut b.hi);
+                project(problem, s.normalise, &mut b.un, &mut b.lo, &mut b.hi);
                 let fn_ = -problem.value(&b.un, &mut b.ws);
                 c.evaluations += 1;
                 let lin: f64 = (0..t).map(|k| b.g[k] * (b.un[k] - b.u[k])).sum();
@@ -416,10 +431,10 @@ impl QuasiNewton {
                 if b.n_pairs > 0 {
                     b.clear_memory();
                     scale = 0.5 * range / gmax;
-                    project(problem, &mut b.u, &mut b.lo, &mut b.hi);
+                    project(problem, s.normalise, &mut b.u, &mut b.lo, &mut b.hi);
                     continue;
                 }
-                project(problem, &mut b.u, &mut b.lo, &mut b.hi);
+                project(problem, s.normalise, &mut b.u, &mut b.lo, &mut b.hi);
                 done = true;
                 break;
             };
@@ -438,7 +453,7 @@ impl QuasiNewton {
                 break;
             }
         }
-        project(problem, &mut b.u, &mut b.lo, &mut b.hi);
+        project(problem, s.normalise, &mut b.u, &mut b.lo, &mut b.hi);
         (f, done)
     }
 }

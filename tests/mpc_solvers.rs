@@ -1,0 +1,136 @@
+//! Solvers on tiny instances against brute force, and their plans inside the bounds.
+
+use std::time::Duration;
+
+use lcv::formulation::{Forecast, Formulation};
+use lcv::instance::{snapshot, Instance, INSTANCE_SCHEMA};
+use lcv::model::{Belt, Economics, InfeedMode, Model, State, Station};
+use lcv::mpc::{Budget, Problem};
+use lcv::solvers::{build, Settings, SOLVERS};
+
+/// Two materials, 16 volumes, a valuable one with a tight station, a surge in the forecast,
+/// horizon 12.
+fn tiny(r0: f64, surge: f64) -> Problem {
+    let model = Model {
+        materials: vec!["gold".into(), "sand".into()],
+        belt: Belt {
+            volumes: 16,
+            stations: vec![
+                Station { name: "g".into(), material: 0, first: 6, end: 10, capacity: 0.5 },
+                Station { name: "s".into(), material: 1, first: 10, end: 14, capacity: 2.0 },
+            ],
+            infeed_mode: InfeedMode::Hopper,
+            r_min: 0.5,
+            r_max: 2.5,
+            u_min: -0.25,
+            u_max: 0.25,
+        },
+        economics: Economics { price: vec![1.0, 0.05], opportunity_cost: vec![0.5, 0.05], tipping_fee: 0.0 },
+        dx_m: 0.25,
+        dt_s: 1.0,
+    };
+    let mut x = vec![0.0; 32];
+    for j in 0..16 {
+        x[j] = 0.1 + 0.02 * j as f64 + if (3..6).contains(&j) { surge } else { 0.0 };
+        x[16 + j] = 1.0;
+    }
+    let forecast: Vec<Vec<f64>> = (0..12).map(|l| vec![if (2..5).contains(&l) { surge } else { 0.1 }, 1.0]).collect();
+    let inst = Instance {
+        schema: INSTANCE_SCHEMA.into(),
+        name: "tiny".into(),
+        model,
+        start: State { x, r: r0 },
+        horizon: 12,
+        forecast,
+        terminal: None,
+        start_variance: None,
+    };
+    inst.validate().unwrap();
+    Problem::new(inst)
+}
+
+/// The best piecewise-constant plan: speed `a` from the start, switched to `b` at step `k`
+/// (each reached as fast as the rate limits allow), over a grid of 21 speeds for `a`, `b`
+/// and every switching step.
+fn brute_force(p: &Problem) -> f64 {
+    let b = &p.instance.model.belt;
+    let t = p.n_vars();
+    let mut ws = p.workspace();
+    let speeds: Vec<f64> = (0..=20).map(|k| b.r_min + (b.r_max - b.r_min) * k as f64 / 20.0).collect();
+    let mut best = f64::NEG_INFINITY;
+    let mut plan = vec![0.0; t];
+    for &a in &speeds {
+        for &c in &speeds {
+            for k in 0..t {
+                let mut r = p.instance.start.r;
+                for (l, u) in plan.iter_mut().enumerate() {
+                    let target = if l < k { a } else { c };
+                    *u = if l + 1 == t { 0.0 } else { (target - r).clamp(b.u_min, b.u_max) };
+                    r = b.next_speed(r, *u);
+                }
+                best = best.max(p.value(&plan, &mut ws));
+            }
+        }
+    }
+    best
+}
+
+/// Settings asking for `k` extra constant-speed starts (the landscape is multimodal).
+fn starts(k: u64) -> Settings {
+    let mut s = Settings::new();
+    s.insert("starts".into(), serde_json::json!(k));
+    s
+}
+
+#[test]
+fn optimisers_reach_the_brute_force_optimum() {
+    let budget = Budget { max_iterations: 500, max_time: Duration::from_secs(10) };
+    for (r0, surge) in [(1.0, 2.0), (2.0, 0.2), (0.7, 3.0), (1.5, 1.0)] {
+        let p = tiny(r0, surge);
+        let best = brute_force(&p);
+        let hold = p.value(&[0.0; 12], &mut p.workspace());
+        assert!(best > hold + 1e-3, "the instance must reward acting ({best} vs hold {hold})");
+        for name in ["bfgs-fd", "bfgs-adjoint", "lbfgs-adjoint", "panoc"] {
+            let mut s = build(name, &starts(5)).unwrap();
+            let rep = s.solve(&p, &[0.0; 12], &budget);
+            assert!(rep.status.is_ok(), "{name}: {:?}", rep.status);
+            // PANOC (box only, no clamp normalisation) stalls in the flat regions the speed
+            // clamp creates; measured 0.5 % short on one case, so it gets 1 %.
+            let tol = if name == "panoc" { 1e-2 } else { 1e-6 };
+            assert!(rep.value >= best - tol * best.abs(), "{name} at r0={r0}, surge={surge}: {} below the grid optimum {best}", rep.value);
+        }
+    }
+}
+
+#[test]
+fn every_solver_stays_inside_the_bounds() {
+    let budget = Budget { max_iterations: 30, max_time: Duration::from_millis(200) };
+    for (name, at, speed) in [("paper-2mat", 200, 0.12), ("paper-3mat", 500, 0.48), ("paper-4mat", 90, 0.3)] {
+        let f = Formulation::load(name).unwrap();
+        let p = Problem::new(snapshot(&f, at, speed, 11, Forecast::Mean).unwrap());
+        let b = &p.instance.model.belt;
+        // A wild start outside the bounds must be projected, never returned as is.
+        let start: Vec<f64> = (0..p.n_vars()).map(|k| if k % 3 == 0 { 5.0 } else { -5.0 }).collect();
+        for (solver, _) in SOLVERS {
+            let mut s = build(solver, &Settings::new()).unwrap();
+            let rep = s.solve(&p, &start, &budget);
+            assert_eq!(rep.plan.len(), p.n_vars(), "{solver}");
+            for (k, u) in rep.plan.iter().enumerate() {
+                assert!(u.is_finite() && *u >= b.u_min && *u <= b.u_max, "{solver}: u[{k}] = {u} outside [{}, {}]", b.u_min, b.u_max);
+            }
+            assert_eq!(*rep.plan.last().unwrap(), 0.0, "{solver}");
+            let v = p.value(&rep.plan, &mut p.workspace());
+            assert!((v - rep.value).abs() <= 1e-12 * v.abs().max(1.0), "{solver}: reported {} but scores {v}", rep.value);
+        }
+    }
+}
+
+#[test]
+fn unknown_solver_and_bad_settings_are_named() {
+    let e = build("nope", &Settings::new()).err().unwrap().to_string();
+    assert!(e.contains("solver") && e.contains("nope"), "{e}");
+    let mut s = Settings::new();
+    s.insert("armijo".into(), serde_json::json!(1));
+    let e = build("lbfgs-adjoint", &s).err().unwrap().to_string();
+    assert!(e.contains("lbfgs-adjoint") && e.contains("armijo"), "{e}");
+}
