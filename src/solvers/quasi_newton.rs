@@ -68,8 +68,10 @@ pub struct QnSettings {
     pub fd_step: f64,
     /// L-BFGS memory (pairs); ignored by the full-memory solvers.
     pub memory: usize,
-    /// Cut every change to what the speed limits let through (see [`project`]); off for
-    /// `bfgs-fd`, which follows the paper's plain box projection.
+    /// Cut every change to what the speed limits let through (see [`project`]). Off by
+    /// default: on the paper's instances it stalls where the plan reaches the top speed
+    /// (measured: 3.545 $ against 3.611 $ with the plain box on `paper-3mat@120`), though it
+    /// escapes the flat regions of small instances.
     pub normalise: bool,
     /// Extra solves from nearby plans (the best plan with its first quarter shifted up or
     /// down by a quarter of the rate range), the best kept: a way out of capacity kinks.
@@ -87,7 +89,7 @@ impl Default for QnSettings {
             fd_step: f64::EPSILON.sqrt(),
             memory: 8,
             restarts: 0,
-            normalise: true,
+            normalise: false,
         }
     }
 }
@@ -143,9 +145,7 @@ impl QuasiNewton {
 
     /// `bfgs-fd`: the paper's solver (forward differences, full BFGS, box projection).
     pub fn bfgs_fd(settings: &super::Settings) -> crate::Result<Self> {
-        let mut given = settings.clone();
-        given.entry("normalise").or_insert(serde_json::Value::Bool(false));
-        let mut s: QnSettings = super::parse_settings("bfgs-fd", &given)?;
+        let mut s: QnSettings = super::parse_settings("bfgs-fd", settings)?;
         s.memory = 0;
         Ok(Self::new("bfgs-fd", GradientKind::ForwardDifference, Memory::Full, s))
     }
