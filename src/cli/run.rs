@@ -27,9 +27,34 @@ pub struct Args {
     /// What the controller sees: `truth` or `camera`.
     #[arg(long, default_value = "truth")]
     pub observer: ObserverKind,
+    /// Forecast (`mean`, `persistence`, `blend`, `zero`, `oracle`); default the formulation's.
+    #[arg(long, value_parser = super::snapshot::parse_forecast)]
+    pub forecast: Option<crate::formulation::Forecast>,
+    /// Terminal value (`none` or `expected`); default the formulation's.
+    #[arg(long, value_parser = parse_terminal)]
+    pub terminal: Option<crate::formulation::Terminal>,
+    /// Solver settings as a JSON object, e.g. '{"restarts": 2}' or '{"starts": 3}'.
+    #[arg(long)]
+    pub settings: Option<String>,
     /// Output directory: `log.json` (every step) and `steps.csv`.
     #[arg(long)]
     pub out: Option<String>,
+}
+
+/// Parses a terminal-value kind.
+pub fn parse_terminal(s: &str) -> std::result::Result<crate::formulation::Terminal, String> {
+    serde_json::from_value(serde_json::Value::String(s.to_string())).map_err(|_| format!("`{s}`: expected none or expected"))
+}
+
+/// Parses `--settings` (a JSON object).
+pub fn parse_settings_arg(s: &Option<String>) -> Result<crate::solvers::Settings> {
+    match s {
+        None => Ok(crate::solvers::Settings::new()),
+        Some(text) => match serde_json::from_str::<serde_json::Value>(text) {
+            Ok(serde_json::Value::Object(m)) => Ok(m),
+            _ => Err(crate::Error::invalid("--settings", "must be a JSON object")),
+        },
+    }
 }
 
 /// The step log as CSV: `step,speed_m_s,value,solve_time_s,status,iterations,load_<st>...,picked_<st>...`.
@@ -53,14 +78,29 @@ pub fn log_csv(log: &RunLog, stations: &[String]) -> String {
     s
 }
 
+fn controller_solver(c: &ControllerSpec) -> String {
+    match c {
+        ControllerSpec::Mpc(s) | ControllerSpec::OracleMpc(s) => s.clone(),
+        _ => "constant".into(),
+    }
+}
+
 /// Runs the loop, prints the summary, writes the log.
 pub fn run(a: Args) -> Result<()> {
-    let f = load_formulation(&a.formulation)?;
+    let mut f = load_formulation(&a.formulation)?;
+    if let Some(fc) = a.forecast {
+        f.mpc.forecast = fc;
+    }
+    if let Some(t) = a.terminal {
+        f.mpc.terminal = t;
+    }
     let steps = steps_for_hours(&f, a.hours)?;
     let controller = ControllerSpec::parse(&a.controller, &f)?;
     let mut cfg = RunConfig::new(&f, controller, steps, a.seed.unwrap_or(f.seed));
     cfg.plant = a.plant.unwrap_or(f.plant);
     cfg.observer = a.observer;
+    cfg.solver_settings = parse_settings_arg(&a.settings)?;
+    crate::solvers::build(&controller_solver(&cfg.controller), &cfg.solver_settings)?;
     let log = run_loop(&cfg)?;
     println!(
         "{} on {} (seed {}): {:.2} h, profit rate {:.3} $/h, average speed {:.3} m/s",
