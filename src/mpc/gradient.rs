@@ -137,26 +137,13 @@ fn forward(model: &Model, x0: &[f64], r0: f64, u: &[f64], inflow: &[f64], termin
         let (cur, next) = gw.xs[k * nm..(k + 2) * nm].split_at_mut(nm);
         let q = &inflow[k * n..(k + 1) * n];
         let (s, f) = branch(r, belt.r_max);
-        let w = 1.0 - f;
         let mut value = 0.0;
         for i in 0..n {
             let x = &cur[i * m..(i + 1) * m];
             let y = &mut next[i * m..(i + 1) * m];
             let (up, entered, _, _) = infeed_terms(belt.infeed_mode, r, q[i]);
             // Each x[a] sends w to a+s and f to a+s+1; past m-1 it is discharged.
-            let mut out = 0.0;
-            for (j, yj) in y.iter_mut().enumerate() {
-                let src = |d: usize| if j >= d { x[j - d] } else { up };
-                *yj = w * src(s) + if f > 0.0 { f * src(s + 1) } else { 0.0 };
-            }
-            for (a, xa) in x.iter().enumerate() {
-                if a + s >= m {
-                    out += w * xa;
-                }
-                if a + s + 1 >= m && f > 0.0 {
-                    out += f * xa;
-                }
-            }
+            let out = transport_forward(x, y, s, f, up);
             if belt.infeed_mode == InfeedMode::Metered && r == 0.0 {
                 y[0] += q[i];
             }
@@ -200,6 +187,59 @@ fn forward(model: &Model, x0: &[f64], r0: f64, u: &[f64], inflow: &[f64], termin
     total
 }
 
+/// `y = L(s + f) x` with `up` entering (DESIGN.md section 2); returns what leaves.
+#[inline]
+fn transport_forward(x: &[f64], y: &mut [f64], s: usize, f: f64, up: f64) -> f64 {
+    let m = x.len();
+    let w = 1.0 - f;
+    let tail = |from: usize| -> f64 { x[from.min(m)..].iter().sum() };
+    let out = w * tail(m.saturating_sub(s)) + if f > 0.0 { f * tail(m.saturating_sub(s + 1)) } else { 0.0 };
+    if s >= m {
+        y.fill(up);
+        return out;
+    }
+    for ((o, a), b) in y[s + 1..].iter_mut().zip(&x[1..m - s]).zip(&x[..m - s - 1]) {
+        *o = w * a + f * b;
+    }
+    y[s] = w * x[0] + f * up;
+    y[..s].fill(up);
+    out
+}
+
+/// The adjoint of [`transport_forward`]: from the adjoint `gy` of `y` (and `c_out`, the
+/// value of a unit discharged), writes the adjoint of `x` into `gx` and returns the
+/// derivative of the value in `r` through `y`, the discharge and `up` (`dup = d up/dr`).
+#[allow(clippy::too_many_arguments)]
+#[inline]
+fn transport_backward(x: &[f64], gy: &[f64], gx: &mut [f64], s: usize, f: f64, up: f64, dup: f64, c_out: f64) -> f64 {
+    let m = x.len();
+    let w = 1.0 - f;
+    // gx[a] = w G(a+s) + f G(a+s+1), G(p) = gy[p] on the belt, c_out past its end.
+    if s >= m {
+        gx.fill(c_out);
+    } else {
+        for ((g, a), b) in gx[..m - s - 1].iter_mut().zip(&gy[s..m - 1]).zip(&gy[s + 1..]) {
+            *g = w * a + f * b;
+        }
+        gx[m - s - 1] = w * gy[m - 1] + f * c_out;
+        gx[m - s..].fill(c_out);
+    }
+    // dy_j/dr = x[j-s-1] - x[j-s] for j > s; up - x[0] at j = s; plus the moving `up`.
+    let mut d = 0.0;
+    if s < m {
+        for ((g, a), b) in gy[s + 1..].iter().zip(&x[..m - s - 1]).zip(&x[1..m - s]) {
+            d += g * (a - b);
+        }
+        d += gy[s] * (up - x[0] + f * dup);
+        // d out / dr = x[m-s-1].
+        d += c_out * x[m - s - 1];
+    }
+    if dup != 0.0 {
+        d += dup * gy[..s.min(m)].iter().sum::<f64>();
+    }
+    d
+}
+
 /// The reverse sweep over the recorded pass.
 fn backward(model: &Model, inflow: &[f64], terminal: Option<&[f64]>, gw: &mut GradWorkspace, grad: &mut [f64]) {
     let (n, m, nm) = (model.n_materials(), model.n_volumes(), gw.nm);
@@ -230,7 +270,6 @@ fn backward(model: &Model, inflow: &[f64], terminal: Option<&[f64]>, gw: &mut Gr
         // Transport and infeed.
         let r = gw.r[k];
         let (s, f) = branch(r, belt.r_max);
-        let w = 1.0 - f;
         let x = &gw.xs[k * nm..(k + 1) * nm];
         let q = &inflow[k * n..(k + 1) * n];
         let mut g_r = 0.0;
@@ -239,26 +278,7 @@ fn backward(model: &Model, inflow: &[f64], terminal: Option<&[f64]>, gw: &mut Gr
             let gy = &gw.lam[i * m..(i + 1) * m];
             let c_out = if model.is_targeted(i) { -econ.opportunity_cost[i] } else { 0.0 };
             let (up, _, dup, dentered) = infeed_terms(belt.infeed_mode, r, q[i]);
-            let big_g = |p: usize| if p < m { gy[p] } else { c_out };
-            for (a, g) in gw.gx.iter_mut().enumerate() {
-                *g = w * big_g(a + s) + f * big_g(a + s + 1);
-            }
-            // d y_j / dr = src(j-s-1) - src(j-s) + (w [j<s] + f [j<s+1]) up'.
-            for (j, gyj) in gy.iter().enumerate() {
-                let src = |d: usize| if j >= d { xi[j - d] } else { up };
-                let mut d = src(s + 1) - src(s);
-                if j < s {
-                    d += w * dup;
-                }
-                if j < s + 1 {
-                    d += f * dup;
-                }
-                g_r += gyj * d;
-            }
-            // d out / dr = x[m-s-1].
-            if s < m {
-                g_r += c_out * xi[m - s - 1];
-            }
+            g_r += transport_backward(xi, gy, &mut gw.gx, s, f, up, dup, c_out);
             g_r += econ.tipping_fee * dentered;
             gw.lam[i * m..(i + 1) * m].copy_from_slice(&gw.gx);
         }
