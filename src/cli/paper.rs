@@ -34,6 +34,9 @@ pub struct Args {
     /// Also run the sensitivity sweep (surge intensity, price spread, capacity) on paper-3mat.
     #[arg(long)]
     pub sweep: bool,
+    /// Runs per variant of the sweep.
+    #[arg(long, default_value_t = 5)]
+    pub sweep_runs: usize,
     /// No progress bars.
     #[arg(long)]
     pub quiet: bool,
@@ -52,6 +55,7 @@ pub fn run(a: Args) -> Result<()> {
         out: a.out.clone().into(),
         quiet: a.quiet,
         sweep: a.sweep,
+        sweep_runs: a.sweep_runs,
     };
     let s = run_paper(&cfg)?;
     print!("{}", crate::paper::tables_markdown(&s));

@@ -38,6 +38,8 @@ pub struct PaperConfig {
     pub quiet: bool,
     /// Also run the sensitivity sweep (surge intensity, price spread, capacity).
     pub sweep: bool,
+    /// Runs per variant of the sweep.
+    pub sweep_runs: usize,
 }
 
 /// The three runs of one seed: MPC, its constant twin and the best constant speed.
@@ -171,13 +173,19 @@ fn sweep(cfg: &PaperConfig) -> Result<(String, String)> {
         f.stations.iter_mut().for_each(|s| s.capacity_per_min *= k);
         variants.push(("capacity x".into(), format!("{k}"), f));
     }
-    let mut md = String::from(
+    let mut md = format!(
+        "Sensitivity on paper-3mat: {} runs of {} h per variant, one factor changed at a time.\n\n",
+        cfg.sweep_runs.max(1),
+        cfg.hours
+    );
+    md.push_str(
         "| factor | value | MPC ($/h) | twin ($/h) | best constant ($/h) | MPC vs twin | MPC vs best constant |\n|---|---|---|---|---|---|---|\n",
     );
     let mut csv = String::from("factor,value,mpc_per_h,twin_per_h,best_constant_per_h,gain_vs_twin_pct,gain_vs_best_pct\n");
     for (factor, value, f) in &variants {
         f.validate()?;
-        let triples = experiment(f, cfg, &format!("sweep {factor}={value}"))?;
+        let sub = PaperConfig { runs: cfg.sweep_runs.max(1), ..cfg.clone() };
+        let triples = experiment(f, &sub, &format!("sweep {factor}={value}"))?;
         let r = summarise(3, &triples);
         md.push_str(&format!(
             "| {factor} | {value} | {:.2} | {:.2} | {:.2} | {:+.1} % | {:+.1} % |\n",

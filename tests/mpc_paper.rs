@@ -1,0 +1,86 @@
+//! `lcv paper` on a short experiment, `lcv run` and `lcv solve` end to end.
+
+use std::process::Command;
+
+fn lcv(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_lcv")).args(args).output().expect("lcv runs")
+}
+
+#[test]
+fn paper_writes_every_output() {
+    let dir = std::env::temp_dir().join(format!("lcv-paper-test-{}", std::process::id()));
+    let out = lcv(&["paper", "--runs", "2", "--hours", "0.03", "--materials", "2,3", "--quiet", "--out", dir.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    for name in [
+        "table.md",
+        "table.csv",
+        "table.json",
+        "table.tex",
+        "runs.csv",
+        "fig_profit_rates.svg",
+        "fig_stations_2mat.svg",
+        "fig_speed_3mat.svg",
+        "fig_value_3mat.svg",
+    ] {
+        let p = dir.join(name);
+        assert!(p.exists() && std::fs::metadata(&p).unwrap().len() > 100, "{name} missing or empty");
+    }
+    // The JSON table agrees with the per-run CSV: the mean MPC rate of 2 materials.
+    let json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("table.json")).unwrap()).unwrap();
+    let mean = json["rows"][0]["mpc_mean"].as_f64().unwrap();
+    let runs = std::fs::read_to_string(dir.join("runs.csv")).unwrap();
+    let rates: Vec<f64> = runs
+        .lines()
+        .skip(1)
+        .filter(|l| l.starts_with("2,") && l.contains(",mpc:"))
+        .map(|l| l.split(',').nth(3).unwrap().parse().unwrap())
+        .collect();
+    assert_eq!(rates.len(), 2);
+    assert!((mean - (rates[0] + rates[1]) / 2.0).abs() < 1e-9 * mean.abs().max(1.0));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn bad_input_is_named_with_exit_code_2() {
+    for (args, field) in [
+        (vec!["paper", "--runs", "0", "--out", "/tmp/never"], "--runs"),
+        (vec!["paper", "--materials", "7", "--out", "/tmp/never-lcv"], "--materials"),
+        (vec!["run", "--controller", "mpc:nope"], "solver"),
+        (vec!["run", "--controller", "constant:9"], "--controller"),
+        (vec!["run", "--observer", "camera", "--hours", "0.01"], "observer"),
+        (vec!["run", "--settings", "[1]"], "--settings"),
+    ] {
+        let out = lcv(&args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(field), "{args:?}: {err}");
+    }
+}
+
+#[test]
+fn solve_prints_value_status_iterations_time() {
+    let dir = std::env::temp_dir().join(format!("lcv-solve-test-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let inst = dir.join("i.json");
+    let out = lcv(&["snapshot", "--formulation", "paper-2mat", "--at-step", "100", "--out", inst.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = lcv(&["solve", "--instance", inst.to_str().unwrap(), "--solver", "lbfgs-adjoint", "--json"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let rep: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(rep["value"].as_f64().unwrap().is_finite());
+    assert_eq!(rep["status"], "converged");
+    // The printed value is the plan's score on the true model (`lcv rollout` agrees).
+    let plan = dir.join("plan.csv");
+    let csv: String = std::iter::once("u".to_string())
+        .chain(rep["plan"].as_array().unwrap().iter().map(|v| format!("{}", v.as_f64().unwrap())))
+        .collect::<Vec<_>>()
+        .join("\n");
+    std::fs::write(&plan, csv + "\n").unwrap();
+    let out = lcv(&["rollout", "--instance", inst.to_str().unwrap(), "--controls", plan.to_str().unwrap(), "--json"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let scored: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let j = scored["total"].as_f64().or_else(|| scored["value"].as_f64()).expect("rollout reports J");
+    let v = rep["value"].as_f64().unwrap();
+    assert!((j - v).abs() <= 1e-9 * v.abs().max(1.0), "solve says {v}, rollout scores {j}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
