@@ -9,9 +9,11 @@ fn lcv(args: &[&str]) -> std::process::Output {
 #[test]
 fn paper_writes_every_output() {
     let dir = std::env::temp_dir().join(format!("lcv-paper-test-{}", std::process::id()));
-    let out = lcv(&["paper", "--runs", "2", "--hours", "0.03", "--materials", "2,3", "--quiet", "--out", dir.to_str().unwrap()]);
+    let out =
+        lcv(&["paper", "--runs", "2", "--hours", "0.03", "--materials", "2,3", "--quiet", "--no-timings", "--out", dir.to_str().unwrap()]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     for name in [
+        "README.md",
         "table.md",
         "table.csv",
         "table.json",

@@ -37,6 +37,9 @@ pub struct Args {
     /// Runs per variant of the sweep.
     #[arg(long, default_value_t = 5)]
     pub sweep_runs: usize,
+    /// Skip the per-solve timing table of every solver.
+    #[arg(long)]
+    pub no_timings: bool,
     /// No progress bars.
     #[arg(long)]
     pub quiet: bool,
@@ -56,6 +59,7 @@ pub fn run(a: Args) -> Result<()> {
         quiet: a.quiet,
         sweep: a.sweep,
         sweep_runs: a.sweep_runs,
+        timings: !a.no_timings,
     };
     let s = run_paper(&cfg)?;
     print!("{}", crate::paper::tables_markdown(&s));

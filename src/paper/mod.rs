@@ -4,7 +4,9 @@
 //! CSV, JSON, LaTeX), SVG figures, and an optional sensitivity sweep.
 
 mod figures;
+mod readme;
 mod tables;
+mod timing;
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -16,6 +18,7 @@ use crate::error::{Error, Result};
 use crate::formulation::{Formulation, PlantKind};
 
 pub use tables::{markdown as tables_markdown, mean_sd, summarise, Row};
+pub use timing::{instances, solver_timings, timing_markdown, TimingRow};
 
 /// What `lcv paper` runs.
 #[derive(Clone, Debug)]
@@ -40,6 +43,8 @@ pub struct PaperConfig {
     pub sweep: bool,
     /// Runs per variant of the sweep.
     pub sweep_runs: usize,
+    /// Measure the per-solve times of every solver first (one thread, a few seconds).
+    pub timings: bool,
 }
 
 /// The three runs of one seed: MPC, its constant twin and the best constant speed.
@@ -108,9 +113,17 @@ pub fn run(cfg: &PaperConfig) -> Result<PaperSummary> {
     if cfg.materials.is_empty() {
         return Err(Error::invalid("--materials", "name at least one material count"));
     }
-    let t0 = Instant::now();
     let out = &cfg.out;
     std::fs::create_dir_all(out).map_err(|e| Error::io(out.display().to_string(), e))?;
+    let timings = if cfg.timings {
+        let rows = solver_timings(&["bfgs-fd", "bfgs-adjoint", "lbfgs-adjoint", "panoc", "best-constant", "local"])?;
+        write(out, "solvers.md", &timing_markdown(&rows))?;
+        write(out, "solvers.json", &(serde_json::to_string_pretty(&rows).expect("serialisable") + "\n"))?;
+        Some(rows)
+    } else {
+        None
+    };
+    let t0 = Instant::now();
     let mut rows = Vec::new();
     let mut runs_csv = String::from("materials,seed,controller,profit_rate_per_h,average_speed_m_s\n");
     for &n in &cfg.materials {
@@ -137,11 +150,16 @@ pub fn run(cfg: &PaperConfig) -> Result<PaperSummary> {
     };
     write(out, "runs.csv", &runs_csv)?;
     tables::write_tables(&summary, out)?;
-    if cfg.sweep {
+    let sweep_md = if cfg.sweep {
         let sweep = sweep(cfg)?;
         write(out, "sweep.md", &sweep.0)?;
         write(out, "sweep.csv", &sweep.1)?;
-    }
+        Some(sweep.0)
+    } else {
+        None
+    };
+    let inputs = readme::ReadmeInputs { cfg, summary: &summary, timings: timings.as_deref(), sweep: sweep_md.as_deref() };
+    write(out, "README.md", &readme::readme(&inputs, out))?;
     Ok(summary)
 }
 

@@ -73,6 +73,10 @@ pub struct QnSettings {
     /// (measured: 3.545 $ against 3.611 $ with the plain box on `paper-3mat@120`), though it
     /// escapes the flat regions of small instances.
     pub normalise: bool,
+    /// Backtrack to the minimiser of a quadratic model of the line (safeguarded to
+    /// `[a/10, a/2]`) instead of plain halving. Off by default: on the paper-scale timing
+    /// instances it was no faster and gave slightly worse plans (worst gap -0.16 %).
+    pub interpolate: bool,
     /// Extra solves from nearby plans (the best plan with its first quarter shifted up or
     /// down by a quarter of the rate range), the best kept: a way out of capacity kinks.
     pub restarts: usize,
@@ -90,6 +94,7 @@ impl Default for QnSettings {
             memory: 8,
             restarts: 0,
             normalise: false,
+            interpolate: false,
         }
     }
 }
@@ -423,7 +428,19 @@ impl QuasiNewton {
                     accepted = Some(fn_);
                     break;
                 }
-                a *= s.backtrack;
+                a = if s.interpolate && lin < 0.0 {
+                    // Minimiser of the quadratic through f(u), its slope `lin / a` and
+                    // f(P(u + a d)), kept within [a/10, a/2].
+                    let slope = lin / a;
+                    let q = -slope * a * a / (2.0 * (fn_ - f - slope * a));
+                    if q.is_finite() {
+                        q.clamp(0.1 * a, 0.5 * a)
+                    } else {
+                        a * s.backtrack
+                    }
+                } else {
+                    a * s.backtrack
+                };
             }
             let Some(_) = accepted else {
                 // No decrease along the quasi-Newton path: one steepest-descent try left

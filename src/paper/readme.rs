@@ -1,0 +1,196 @@
+//! `README.md` of an `lcv paper` output directory: the reproduction report, written from
+//! the numbers of the run (so the file is regenerated with the results).
+
+use std::fmt::Write;
+use std::path::Path;
+
+use super::{PaperConfig, PaperSummary, TimingRow};
+
+/// What the README is written from.
+pub struct ReadmeInputs<'a> {
+    /// The configuration of the run.
+    pub cfg: &'a PaperConfig,
+    /// The experiment's summary.
+    pub summary: &'a PaperSummary,
+    /// The solver timing table, if it was measured.
+    pub timings: Option<&'a [TimingRow]>,
+    /// The sweep table (Markdown), if it was run.
+    pub sweep: Option<&'a str>,
+}
+
+/// The paper's reported relative improvement for `n` materials (%), as DESIGN.md
+/// section 7 quotes it.
+fn paper_gain(n: usize) -> Option<f64> {
+    match n {
+        2 => Some(40.0),
+        3 | 4 => Some(100.0),
+        _ => None,
+    }
+}
+
+/// Reads `wall_time_s` and the rows' gains from another run's `table.json`.
+fn other_run(dir: &Path) -> Option<(f64, usize, String)> {
+    let text = std::fs::read_to_string(dir.join("table.json")).ok()?;
+    let v: serde_json::Value = serde_json::from_str(&text).ok()?;
+    let mut gains = String::new();
+    for r in v["rows"].as_array()? {
+        let _ = write!(gains, "{} materials {:+.1} %; ", r["materials"].as_u64()?, r["gain_vs_twin_pct"].as_f64()?);
+    }
+    Some((v["wall_time_s"].as_f64()?, v["runs"].as_u64()? as usize, gains.trim_end_matches("; ").to_string()))
+}
+
+/// The README text.
+pub fn readme(inp: &ReadmeInputs<'_>, out: &Path) -> String {
+    let s = inp.summary;
+    let cfg = inp.cfg;
+    let mut md = String::new();
+    let _ = writeln!(md, "# Reproduction of the paper's simulated experiment\n");
+    let _ = writeln!(
+        md,
+        "This directory is written by one command, `lcv paper --out {}{}` (this file, the tables \
+         and the figures; rerun it to regenerate everything). The paper is Maier, Sriganesh, \
+         Travers, \"Longitudinal Control Volumes\"; the model and every reading of it are fixed \
+         in DESIGN.md. Settings of this run: {} runs of {} h per material count, MPC solver \
+         `{}`, observer `{:?}`{}.\n",
+        out.display(),
+        if cfg.sweep { " --sweep" } else { "" },
+        cfg.runs,
+        cfg.hours,
+        cfg.solver,
+        cfg.observer,
+        match cfg.plant {
+            Some(p) => format!(", plant `{p:?}`"),
+            None => ", each formulation's plant (the LCV model)".into(),
+        }
+    );
+    let _ = writeln!(md, "## Table\n\n{}", super::tables_markdown(s));
+    let _ = writeln!(
+        md,
+        "Each run: the closed-loop MPC for the whole run; its *constant twin* runs the same \
+         infeed realisation (same seed) at the MPC run's average speed from the first step (the \
+         paper's baseline); *best constant* is the best fixed speed for that run in hindsight \
+         (17-point grid and golden section over the speed range, scored by open-loop runs). \
+         Profit rate = total step value (sorted material at its price, minus the opportunity \
+         cost of targeted material leaving unsorted) per hour. Files: `table.md`, `table.csv`, \
+         `table.json`, `table.tex`, per run `runs.csv`.\n"
+    );
+    let _ = writeln!(md, "## Comparison with the paper\n");
+    let _ = writeln!(md, "| materials | paper: MPC vs constant | here: MPC vs twin | here: MPC vs best constant |\n|---|---|---|---|");
+    for r in &s.rows {
+        let p = paper_gain(r.materials).map_or("-".to_string(), |g| format!("about +{g:.0} %"));
+        let _ = writeln!(md, "| {} | {p} | {:+.1} % | {:+.1} % |", r.materials, r.gain_vs_twin_pct, r.gain_vs_best_pct);
+    }
+    let max_gain = s.rows.iter().map(|r| r.gain_vs_twin_pct).fold(f64::NEG_INFINITY, f64::max);
+    let _ = writeln!(
+        md,
+        "\n{}\n",
+        if max_gain < 20.0 {
+            "The gains measured here are far below the paper's. The formulations were not tuned to \
+             reach them (their parameters are cited in `formulations/*.toml`): with these belts, \
+             prices and sorter capacities the stations are rarely saturated at the top speed, so \
+             a fast constant speed is already close to the best the belt can do, and the MPC \
+             (default `mean` forecast, no terminal value, as in the paper) mostly runs near the \
+             top speed too. The paper's figures need a line whose stations are overloaded by \
+             the surges; the sweep below shows how the gain grows when the capacity binds. The \
+             best-constant column shows how much of any gain over the twin is only the choice of \
+             the speed level."
+        } else {
+            "The gains are of the order the paper reports; compare with the best-constant column, \
+             which separates the gain of moving the speed from the gain of choosing its level."
+        }
+    );
+    let _ = writeln!(md, "## Figures\n");
+    for r in &s.rows {
+        let n = r.materials;
+        let _ = writeln!(
+            md,
+            "- {n} materials, first run: [material in front of each station, with its price](fig_stations_{n}mat.svg), \
+             [MPC speed vs constant speeds](fig_speed_{n}mat.svg), [accumulated value](fig_value_{n}mat.svg)"
+        );
+    }
+    let _ = writeln!(md, "- [profit rates, mean ± standard deviation](fig_profit_rates.svg)\n");
+    let _ = writeln!(md, "![profit rates](fig_profit_rates.svg)\n");
+    let _ = writeln!(md, "## Run time\n");
+    let _ = writeln!(
+        md,
+        "This run: {:.1} s of wall time on {} threads for {} closed-loop MPC runs plus {} twin and \
+         best-constant runs (solver `{}`; per-step solve times in the table). The machine is \
+         shared with other jobs, so times are upper bounds.",
+        s.wall_time_s,
+        s.threads,
+        s.rows.iter().map(|r| r.runs).sum::<usize>(),
+        2 * s.rows.iter().map(|r| r.runs).sum::<usize>(),
+        s.solver
+    );
+    let fd_dir = out.join("bfgs-fd");
+    if cfg.solver != "bfgs-fd" {
+        match other_run(&fd_dir) {
+            Some((t, runs, gains)) => {
+                let _ = writeln!(
+                    md,
+                    "\nWith the paper's solver, `lcv paper --solver bfgs-fd --runs {runs} --out {}`: {t:.1} s \
+                     (gains over the twin: {gains}; tables in [bfgs-fd/](bfgs-fd/table.md)).",
+                    fd_dir.display()
+                );
+            }
+            None => {
+                let _ = writeln!(md, "\nThe `bfgs-fd` run time is not in this directory: run `lcv paper --solver bfgs-fd --out {}` first, then this command.", fd_dir.display());
+            }
+        }
+    }
+    if let Some(t) = inp.timings {
+        let _ = writeln!(md, "\n## Solvers at paper scale\n");
+        let _ = writeln!(
+            md,
+            "One solve each on the same 20 instances of `paper-3mat` (n = 3, m = 40, T = 100; \
+             snapshots at steps 60, 180, ... of constant-speed runs, mean forecast), from the hold \
+             plan, one thread; also `cargo bench --bench solvers`.\n\n{}",
+            super::timing_markdown(t)
+        );
+        let exact: Vec<&TimingRow> = t.iter().filter(|r| r.solver.ends_with("-adjoint")).collect();
+        if let Some(best) = exact.iter().max_by(|a, b| a.speedup_vs_bfgs_fd.total_cmp(&b.speedup_vs_bfgs_fd)) {
+            let _ = writeln!(
+                md,
+                "Targets: the fastest exact-gradient solver at least 30x faster than `bfgs-fd` at a \
+                 value within 0.1 %, median at most 2 ms. Measured: `{}` {:.1}x, median {:.3} ms, \
+                 worst value gap {:+.3} %: {}.\n",
+                best.solver,
+                best.speedup_vs_bfgs_fd,
+                best.median_ms,
+                best.worst_gap_pct,
+                if best.speedup_vs_bfgs_fd >= 30.0 && best.median_ms <= 2.0 && best.worst_gap_pct >= -0.1 { "met" } else { "not met" }
+            );
+        }
+    }
+    if let Some(sw) = inp.sweep {
+        let _ = writeln!(md, "## Sensitivity (DESIGN.md section 7)\n\n{sw}");
+    }
+    md.push_str(READINGS);
+    md
+}
+
+const READINGS: &str = "\n## Our readings of the paper\n\n\
+Where the paper is ambiguous, DESIGN.md fixes one reading; this reproduction uses it.\n\n\
+- Stations pick what is in front of them *after* the belt moved and the infeed entered \
+(the paper writes the loads before transport).\n\
+- The value of a step is the sorted material at its price minus the opportunity cost of \
+targeted material that leaves unsorted; the paper's `V` and `O` as printed price the \
+remaining fraction, which would reward leaving material on the belt.\n\
+- A fractional speed interpolates between the two neighbouring integer shifts; at an \
+integer speed this is the integer shift (the paper's formula divides by zero there).\n\
+- The horizon is the transit time at the slowest speed, `ceil(m / r_min)` = 100 steps \
+here; `u_{T-1}` reaches no step value and is held at 0.\n\
+- \"Terminated based on the Armijo condition\": each backtracking line search ends when \
+the Armijo condition holds (c1 = 1e-4, halving); the outer loop ends when the projected \
+gradient vanishes, when an iteration improves the objective by less than 1e-10 relative, \
+or on the budget (200 iterations, 500 ms per solve). `bfgs-fd` takes forward differences \
+with step sqrt(machine epsilon) times the rate range (one rollout per variable), the \
+first step moves at most half the rate range, the inverse Hessian starts as \
+(s.y / y.y) I at the first update and an update is skipped when s.y <= 1e-10 |s||y|.\n\
+- The constant-speed baseline runs at the MPC run's average speed from the first step, \
+on the same infeed realisation (same seed).\n\
+- The MPC plans with the `mean` forecast and no terminal value (the paper); the other \
+forecasts and the `expected` terminal value are options (`lcv run --forecast \
+--terminal`).\n\
+- The controller sees the true binned state (`--observer truth`) until the camera and \
+Kalman filter are wired in; the paper's MPC works on the filter's estimate.\n";

@@ -1,0 +1,99 @@
+//! Per-solve time of every solver at paper scale (n = 3, m = 40, T = 100) on the same
+//! instances, and the ratio to `bfgs-fd` (the table of the README and of
+//! `cargo bench --bench solvers`).
+
+use std::time::Duration;
+
+use serde::Serialize;
+
+use crate::error::Result;
+use crate::formulation::{Forecast, Formulation};
+use crate::instance::snapshot;
+use crate::mpc::{Budget, Problem};
+use crate::solvers::{build, Settings};
+
+/// One solver's line.
+#[derive(Clone, Debug, Serialize)]
+pub struct TimingRow {
+    /// Solver name.
+    pub solver: String,
+    /// Median wall time of one solve (ms).
+    pub median_ms: f64,
+    /// 95th percentile (nearest rank) of the wall time (ms).
+    pub p95_ms: f64,
+    /// `bfgs-fd`'s median over this solver's median.
+    pub speedup_vs_bfgs_fd: f64,
+    /// Mean of `100 (J - J_bfgs-fd) / |J_bfgs-fd|` over the instances (%).
+    pub mean_gap_pct: f64,
+    /// Smallest such gap (%): the worst instance.
+    pub worst_gap_pct: f64,
+}
+
+/// The instances: `paper-3mat` snapshots at steps 60, 180, ..., 2340 of constant-speed runs
+/// at 0.15, 0.3, 0.45 m/s in turn, seed 1, mean forecast.
+pub fn instances() -> Result<Vec<Problem>> {
+    let f = Formulation::load("paper-3mat")?;
+    (0..20).map(|k| Ok(Problem::new(snapshot(&f, 60 + 120 * k, [0.15, 0.3, 0.45][k % 3], 1, Forecast::Mean)?))).collect()
+}
+
+fn quantile(v: &mut [f64], q: f64) -> f64 {
+    v.sort_by(f64::total_cmp);
+    let k = ((q * v.len() as f64).ceil() as usize).clamp(1, v.len());
+    v[k - 1]
+}
+
+/// Solves every instance with every solver from the hold plan (`u = 0`), budget 200
+/// iterations and 10 s, one thread, the fastest of 3 repetitions; `bfgs-fd` first (the
+/// reference).
+pub fn solver_timings(solvers: &[&str]) -> Result<Vec<TimingRow>> {
+    let probs = instances()?;
+    let budget = Budget { max_iterations: 200, max_time: Duration::from_secs(10) };
+    let mut raw = Vec::new();
+    for name in std::iter::once(&"bfgs-fd").chain(solvers.iter().filter(|s| **s != "bfgs-fd")) {
+        let mut s = build(name, &Settings::new())?;
+        let (mut t, mut v) = (Vec::new(), Vec::new());
+        for p in &probs {
+            // The fastest of 3 identical solves: the machine is shared, the solvers are
+            // deterministic, so the minimum is the least disturbed measurement.
+            let mut best = f64::INFINITY;
+            let mut value = 0.0;
+            for _ in 0..3 {
+                let rep = s.solve(p, &vec![0.0; p.n_vars()], &budget);
+                best = best.min(rep.wall_time.as_secs_f64() * 1e3);
+                value = rep.value;
+            }
+            t.push(best);
+            v.push(value);
+        }
+        raw.push((name.to_string(), t, v));
+    }
+    let ref_median = quantile(&mut raw[0].1.clone(), 0.5);
+    let ref_values = raw[0].2.clone();
+    Ok(raw
+        .into_iter()
+        .map(|(solver, mut t, v)| {
+            let gaps: Vec<f64> = v.iter().zip(&ref_values).map(|(a, r)| 100.0 * (a - r) / r.abs().max(1e-12)).collect();
+            let median_ms = quantile(&mut t, 0.5);
+            TimingRow {
+                solver,
+                median_ms,
+                p95_ms: quantile(&mut t, 0.95),
+                speedup_vs_bfgs_fd: ref_median / median_ms.max(1e-9),
+                mean_gap_pct: gaps.iter().sum::<f64>() / gaps.len() as f64,
+                worst_gap_pct: gaps.iter().cloned().fold(f64::INFINITY, f64::min),
+            }
+        })
+        .collect())
+}
+
+/// The timing table in Markdown.
+pub fn timing_markdown(rows: &[TimingRow]) -> String {
+    let mut s = String::from("| solver | median (ms) | p95 (ms) | speed-up vs bfgs-fd (medians) | mean value gap to bfgs-fd | worst gap |\n|---|---|---|---|---|---|\n");
+    for r in rows {
+        s.push_str(&format!(
+            "| {} | {:.3} | {:.3} | {:.1}x | {:+.3} % | {:+.3} % |\n",
+            r.solver, r.median_ms, r.p95_ms, r.speedup_vs_bfgs_fd, r.mean_gap_pct, r.worst_gap_pct
+        ));
+    }
+    s
+}
