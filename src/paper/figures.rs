@@ -128,7 +128,12 @@ pub fn write_run_figures(f: &Formulation, t: &Triple, out: &Path, n: usize) -> R
         &format!("paper-{n}mat, seed {}: accumulated value", t.mpc.seed),
         "time (s)",
         "value ($)",
-        &[("MPC".into(), acc(&t.mpc)), ("constant twin".into(), acc(&t.twin)), ("best constant".into(), acc(&t.best))],
+        &[
+            ("MPC".into(), acc(&t.mpc)),
+            ("constant twin".into(), acc(&t.twin)),
+            ("best constant".into(), acc(&t.best)),
+            ("oracle MPC (bound)".into(), acc(&t.oracle)),
+        ],
     )
 }
 
@@ -153,10 +158,11 @@ pub fn profit_rate_chart(rows: &[Row], path: &Path) -> Result<()> {
             .build_cartesian_2d(x0..x1, ymin..ymax)
             .map_err(fig_err)?;
         chart.configure_mesh().x_desc("materials").y_desc("profit rate ($/h)").x_labels(rows.len().max(2)).draw().map_err(fig_err)?;
-        let groups: [Group; 3] = [
-            ("MPC", |r| (r.mpc_mean, r.mpc_sd), -0.2),
-            ("constant twin", |r| (r.twin_mean, r.twin_sd), 0.0),
-            ("best constant", |r| (r.best_mean, r.best_sd), 0.2),
+        let groups: [Group; 4] = [
+            ("MPC", |r| (r.mpc_mean, r.mpc_sd), -0.24),
+            ("constant twin", |r| (r.twin_mean, r.twin_sd), -0.08),
+            ("best constant", |r| (r.best_mean, r.best_sd), 0.08),
+            ("oracle MPC (bound)", |r| (r.oracle_mean, r.oracle_sd), 0.24),
         ];
         for (k, (label, get, off)) in groups.iter().enumerate() {
             let c = COLOURS[k];

@@ -56,9 +56,11 @@ pub struct Triple {
     pub twin: RunLog,
     /// The best constant speed in hindsight.
     pub best: RunLog,
+    /// MPC with the true state and the true future infeed (a bound, not a controller).
+    pub oracle: RunLog,
 }
 
-/// Runs MPC, twin and best constant for `runs` seeds (`f.seed + i`) of `f`, in parallel.
+/// Runs MPC, oracle MPC, twin and best constant for `runs` seeds (`f.seed + i`) of `f`, in parallel.
 pub fn experiment(f: &Formulation, cfg: &PaperConfig, label: &str) -> Result<Vec<Triple>> {
     if !(cfg.hours.is_finite() && cfg.hours > 0.0 && cfg.hours <= 1000.0) {
         return Err(Error::invalid("--hours", format!("{} must be in (0, 1000]", cfg.hours)));
@@ -71,8 +73,10 @@ pub fn experiment(f: &Formulation, cfg: &PaperConfig, label: &str) -> Result<Vec
         rc.observer = cfg.observer;
         rc
     };
-    let mpc_cfgs: Vec<RunConfig> = (0..cfg.runs).map(|i| base(ControllerSpec::Mpc(cfg.solver.clone()), i)).collect();
-    let mpc: Vec<RunLog> = run_many(&mpc_cfgs, cfg.quiet, &format!("{label} mpc")).into_iter().collect::<Result<_>>()?;
+    let mut mpc_cfgs: Vec<RunConfig> = (0..cfg.runs).map(|i| base(ControllerSpec::Mpc(cfg.solver.clone()), i)).collect();
+    mpc_cfgs.extend((0..cfg.runs).map(|i| base(ControllerSpec::OracleMpc(cfg.solver.clone()), i)));
+    let mut mpc: Vec<RunLog> = run_many(&mpc_cfgs, cfg.quiet, &format!("{label} mpc")).into_iter().collect::<Result<_>>()?;
+    let oracle = mpc.split_off(cfg.runs);
     let mut others = Vec::with_capacity(2 * cfg.runs);
     for (i, log) in mpc.iter().enumerate() {
         others.push(base(ControllerSpec::Constant(model.r_from_speed(log.average_speed_m_s())), i));
@@ -80,10 +84,11 @@ pub fn experiment(f: &Formulation, cfg: &PaperConfig, label: &str) -> Result<Vec
     }
     let mut rest = run_many(&others, cfg.quiet, &format!("{label} twins")).into_iter();
     mpc.into_iter()
-        .map(|m| {
+        .zip(oracle)
+        .map(|(m, oracle)| {
             let twin = rest.next().expect("one twin per run")?;
             let best = rest.next().expect("one best-constant per run")?;
-            Ok(Triple { mpc: m, twin, best })
+            Ok(Triple { mpc: m, twin, best, oracle })
         })
         .collect()
 }
@@ -132,7 +137,12 @@ pub fn run(cfg: &PaperConfig) -> Result<PaperSummary> {
             Formulation::load(&name).map_err(|_| Error::invalid("--materials", format!("no built-in formulation `{name}` (2, 3 or 4)")))?;
         let triples = experiment(&f, cfg, &name)?;
         for t in &triples {
-            for (kind, l) in [(t.mpc.controller.as_str(), &t.mpc), ("constant-twin", &t.twin), ("best-constant", &t.best)] {
+            for (kind, l) in [
+                (t.mpc.controller.as_str(), &t.mpc),
+                ("constant-twin", &t.twin),
+                ("best-constant", &t.best),
+                (t.oracle.controller.as_str(), &t.oracle),
+            ] {
                 runs_csv.push_str(&format!("{n},{},{kind},{},{}\n", l.seed, l.profit_rate(), l.average_speed_m_s()));
             }
         }

@@ -86,18 +86,32 @@ pub fn readme(inp: &ReadmeInputs<'_>, out: &Path) -> String {
         "\n{}\n",
         if max_gain < 20.0 {
             "The gains measured here are far below the paper's. The formulations were not tuned to \
-             reach them (their parameters are cited in `formulations/*.toml`): with these belts, \
-             prices and sorter capacities the stations are rarely saturated at the top speed, so \
-             a fast constant speed is already close to the best the belt can do, and the MPC \
-             (default `mean` forecast, no terminal value, as in the paper) mostly runs near the \
-             top speed too. The paper's figures need a line whose stations are overloaded by \
-             the surges; the sweep below shows how the gain grows when the capacity binds. The \
-             best-constant column shows how much of any gain over the twin is only the choice of \
-             the speed level."
+             reach them (their parameters are cited in `formulations/*.toml`)."
         } else {
-            "The gains are of the order the paper reports; compare with the best-constant column, \
-             which separates the gain of moving the speed from the gain of choosing its level."
+            "The gains are of the order the paper reports."
         }
+    );
+    for r in &s.rows {
+        let _ = writeln!(
+            md,
+            "- {} materials: the MPC runs at {:.3} m/s on average, the best constant speed is {:.3} m/s; \
+             the oracle MPC (true state and true future infeed) earns {:.2} $/h, {:+.1} % over the MPC.",
+            r.materials,
+            r.mpc_speed_m_s,
+            r.best_speed_m_s,
+            r.oracle_mean,
+            100.0 * (r.oracle_mean / r.mpc_mean - 1.0)
+        );
+    }
+    let _ = writeln!(
+        md,
+        "\nReading: the twin is only as good as the MPC's own average speed, so when the MPC \
+         runs near the top speed the twin does too and the paper's comparison shows little. The \
+         best constant speed is the stronger baseline. The oracle MPC shows what knowing the \
+         surges ahead is worth: with the `mean` forecast and the rate limits (0.02 m/s^2, 20 s \
+         from the slowest to the top speed) the MPC sees a surge only once it is on the belt, \
+         too late to slow down for it; a slower constant speed hedges against surges it cannot \
+         see. The gain grows when the station capacity binds (sweep below, if run).\n"
     );
     let _ = writeln!(md, "## Figures\n");
     for r in &s.rows {

@@ -27,6 +27,10 @@ pub struct Row {
     pub best_mean: f64,
     /// Standard deviation of the best constant's profit rate ($/h).
     pub best_sd: f64,
+    /// Oracle MPC (true state, true future infeed; a bound): mean ($/h).
+    pub oracle_mean: f64,
+    /// Standard deviation of the oracle MPC's profit rate ($/h).
+    pub oracle_sd: f64,
     /// `100 (mpc_mean / twin_mean - 1)` (%): the paper's relative improvement.
     pub gain_vs_twin_pct: f64,
     /// `100 (mpc_mean / best_mean - 1)` (%).
@@ -72,6 +76,7 @@ pub fn summarise(n: usize, triples: &[Triple]) -> Row {
     let (mpc_mean, mpc_sd) = mean_sd(&rate(&|t| t.mpc.profit_rate()));
     let (twin_mean, twin_sd) = mean_sd(&rate(&|t| t.twin.profit_rate()));
     let (best_mean, best_sd) = mean_sd(&rate(&|t| t.best.profit_rate()));
+    let (oracle_mean, oracle_sd) = mean_sd(&rate(&|t| t.oracle.profit_rate()));
     let mut times: Vec<f64> = triples.iter().flat_map(|t| t.mpc.steps.iter().map(|s| s.solve_time_s * 1e3)).collect();
     let pct = |a: f64, b: f64| if b.abs() > 0.0 { 100.0 * (a / b - 1.0) } else { f64::NAN };
     Row {
@@ -83,6 +88,8 @@ pub fn summarise(n: usize, triples: &[Triple]) -> Row {
         twin_sd,
         best_mean,
         best_sd,
+        oracle_mean,
+        oracle_sd,
         gain_vs_twin_pct: pct(mpc_mean, twin_mean),
         gain_vs_best_pct: pct(mpc_mean, best_mean),
         mpc_speed_m_s: mean_sd(&rate(&|t| t.mpc.average_speed_m_s())).0,
@@ -98,11 +105,11 @@ pub fn summarise(n: usize, triples: &[Triple]) -> Row {
 pub fn markdown(s: &PaperSummary) -> String {
     let mut md =
         format!("Profit rate ($/h), mean ± standard deviation over {} runs of {} h; MPC solver `{}`.\n\n", s.runs, s.hours, s.solver);
-    md.push_str("| materials | MPC | constant twin | best constant | MPC vs twin | MPC vs best constant | MPC speed (m/s) | best speed (m/s) | solve median / p95 / max (ms) |\n");
-    md.push_str("|---|---|---|---|---|---|---|---|---|\n");
+    md.push_str("| materials | MPC | constant twin | best constant | oracle MPC (bound) | MPC vs twin | MPC vs best constant | MPC speed (m/s) | best speed (m/s) | solve median / p95 / max (ms) |\n");
+    md.push_str("|---|---|---|---|---|---|---|---|---|---|\n");
     for r in &s.rows {
         md.push_str(&format!(
-            "| {} | {:.2} ± {:.2} | {:.2} ± {:.2} | {:.2} ± {:.2} | {:+.1} % | {:+.1} % | {:.3} | {:.3} | {:.2} / {:.2} / {:.2} |\n",
+            "| {} | {:.2} ± {:.2} | {:.2} ± {:.2} | {:.2} ± {:.2} | {:.2} ± {:.2} | {:+.1} % | {:+.1} % | {:.3} | {:.3} | {:.2} / {:.2} / {:.2} |\n",
             r.materials,
             r.mpc_mean,
             r.mpc_sd,
@@ -110,6 +117,8 @@ pub fn markdown(s: &PaperSummary) -> String {
             r.twin_sd,
             r.best_mean,
             r.best_sd,
+            r.oracle_mean,
+            r.oracle_sd,
             r.gain_vs_twin_pct,
             r.gain_vs_best_pct,
             r.mpc_speed_m_s,
@@ -127,10 +136,10 @@ pub fn markdown(s: &PaperSummary) -> String {
 pub fn write_tables(s: &PaperSummary, dir: &Path) -> Result<()> {
     let w = |name: &str, text: String| crate::io::write_atomic(dir.join(name), text.as_bytes());
     w("table.md", markdown(s))?;
-    let mut csv = String::from("materials,runs,mpc_mean,mpc_sd,twin_mean,twin_sd,best_mean,best_sd,gain_vs_twin_pct,gain_vs_best_pct,mpc_speed_m_s,best_speed_m_s,solve_median_ms,solve_p95_ms,solve_max_ms,deadline_misses\n");
+    let mut csv = String::from("materials,runs,mpc_mean,mpc_sd,twin_mean,twin_sd,best_mean,best_sd,oracle_mean,oracle_sd,gain_vs_twin_pct,gain_vs_best_pct,mpc_speed_m_s,best_speed_m_s,solve_median_ms,solve_p95_ms,solve_max_ms,deadline_misses\n");
     for r in &s.rows {
         csv.push_str(&format!(
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
             r.materials,
             r.runs,
             r.mpc_mean,
@@ -139,6 +148,8 @@ pub fn write_tables(s: &PaperSummary, dir: &Path) -> Result<()> {
             r.twin_sd,
             r.best_mean,
             r.best_sd,
+            r.oracle_mean,
+            r.oracle_sd,
             r.gain_vs_twin_pct,
             r.gain_vs_best_pct,
             r.mpc_speed_m_s,
@@ -152,12 +163,22 @@ pub fn write_tables(s: &PaperSummary, dir: &Path) -> Result<()> {
     w("table.csv", csv)?;
     w("table.json", serde_json::to_string_pretty(s).expect("serialisable") + "\n")?;
     let mut tex = String::from(
-        "\\begin{tabular}{rrrrrr}\n\\hline\nmaterials & MPC (\\$/h) & twin (\\$/h) & best constant (\\$/h) & vs twin & vs best \\\\\n\\hline\n",
+        "\\begin{tabular}{rrrrrrr}\n\\hline\nmaterials & MPC (\\$/h) & twin (\\$/h) & best constant (\\$/h) & oracle MPC (\\$/h) & vs twin & vs best \\\\\n\\hline\n",
     );
     for r in &s.rows {
         tex.push_str(&format!(
-            "{} & ${:.2} \\pm {:.2}$ & ${:.2} \\pm {:.2}$ & ${:.2} \\pm {:.2}$ & ${:+.1}\\,\\%$ & ${:+.1}\\,\\%$ \\\\\n",
-            r.materials, r.mpc_mean, r.mpc_sd, r.twin_mean, r.twin_sd, r.best_mean, r.best_sd, r.gain_vs_twin_pct, r.gain_vs_best_pct
+            "{} & ${:.2} \\pm {:.2}$ & ${:.2} \\pm {:.2}$ & ${:.2} \\pm {:.2}$ & ${:.2} \\pm {:.2}$ & ${:+.1}\\,\\%$ & ${:+.1}\\,\\%$ \\\\\n",
+            r.materials,
+            r.mpc_mean,
+            r.mpc_sd,
+            r.twin_mean,
+            r.twin_sd,
+            r.best_mean,
+            r.best_sd,
+            r.oracle_mean,
+            r.oracle_sd,
+            r.gain_vs_twin_pct,
+            r.gain_vs_best_pct
         ));
     }
     tex.push_str("\\hline\n\\end{tabular}\n");
