@@ -21,6 +21,7 @@ pub mod instance;
 pub mod io;
 pub mod model;
 pub mod mpc;
+pub mod paper;
 pub mod perception;
 pub mod plant;
 pub mod report;

@@ -4,10 +4,13 @@ mod bench;
 mod common;
 mod estimate;
 mod infeed;
+mod paper;
 mod report;
 mod rollout;
+mod run;
 mod simulate;
 mod snapshot;
+mod solve;
 mod validate;
 
 use clap::{Parser, Subcommand};
@@ -42,6 +45,12 @@ pub enum Command {
     Report(report::Args),
     /// Run the Kalman filter over a recorded detection log (JSON Lines, COCO or YOLO).
     Estimate(estimate::Args),
+    /// Solve one MPC instance with a named solver.
+    Solve(solve::Args),
+    /// One closed-loop run of a controller.
+    Run(run::Args),
+    /// The paper's experiment: MPC vs constant twin vs best constant, tables and figures.
+    Paper(paper::Args),
 }
 
 /// Runs the command line; returns the process exit status.
@@ -67,5 +76,8 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Bench(a) => bench::run(a),
         Command::Report(a) => report::run(a),
         Command::Estimate(a) => estimate::run(a),
+        Command::Solve(a) => solve::run(a),
+        Command::Run(a) => run::run(a),
+        Command::Paper(a) => paper::run(a),
     }
 }
