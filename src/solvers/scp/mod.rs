@@ -1,0 +1,286 @@
+//! `scp-qp`, `scp-socp` and `scp-risk`: sequential convex programming with Clarabel
+//! (DESIGN.md section 6, `formulations/CONVEX.md`).
+//!
+//! Each iteration linearises the transport around the current plan's true trajectory,
+//! relaxes picking to linear constraints on per-volume picks, and solves one sparse
+//! conic subproblem inside a trust region on the speeds: a box with a proximal term
+//! (`scp-qp`) or a ball (`scp-socp`). The step is accepted by the ratio of the true
+//! improvement (scored on the nonlinear model by [`Problem::value`]) to the predicted
+//! one, and the region grows or shrinks accordingly.
+
+pub mod lin;
+pub mod risk;
+pub mod sparse;
+pub mod subproblem;
+
+use std::time::Instant;
+
+use serde::Deserialize;
+
+use crate::mpc::{Budget, Problem, SolveReport, Solver, Status};
+use lin::{plan_of, Layout, Nominal};
+pub use subproblem::{Form, RiskTerm, Subproblem, Trust};
+
+/// Settings of the SCP solvers (all optional in a suite or formulation).
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct ScpSettings {
+    /// Initial trust radius on each speed deviation (volumes per step).
+    pub radius: f64,
+    /// The solve stops when the radius falls below this (volumes per step).
+    pub radius_min: f64,
+    /// Largest trust radius (volumes per step).
+    pub radius_max: f64,
+    /// Proximal weight of `scp-qp`, relative: `weight = prox * |J| / (T-1)` ($ per (volume/step)^2).
+    pub prox: f64,
+    /// Clarabel's gap and feasibility tolerance.
+    pub tol: f64,
+    /// Smallest ratio of true to predicted improvement for accepting a step.
+    pub accept: f64,
+    /// Stop when the predicted improvement is below `rel_tol * (1 + |J|)`.
+    pub rel_tol: f64,
+    /// `scp-risk` only: how many standard deviations of the value are subtracted.
+    pub kappa: f64,
+}
+
+impl Default for ScpSettings {
+    fn default() -> Self {
+        ScpSettings { radius: 0.3, radius_min: 1e-3, radius_max: 2.0, prox: 0.01, tol: 1e-7, accept: 0.05, rel_tol: 1e-6, kappa: 1.0 }
+    }
+}
+
+/// Which SCP variant.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Variant {
+    /// Box trust region with proximal term: a QP per iteration.
+    Qp,
+    /// Ball trust region: an SOCP per iteration.
+    Socp,
+    /// Ball trust region and the value minus `kappa` standard deviations (start variance).
+    Risk,
+}
+
+/// Counters of the last solve, for benchmarks.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ScpStats {
+    /// Outer iterations (subproblems solved with the trust region).
+    pub iterations: usize,
+    /// Accepted steps.
+    pub accepted: usize,
+    /// Clarabel solves (including the reference solves at `d = 0`).
+    pub conic_solves: usize,
+    /// Clarabel interior-point iterations, summed.
+    pub conic_iterations: usize,
+    /// Time inside Clarabel (s).
+    pub conic_seconds: f64,
+    /// Total time of the solve (s).
+    pub total_seconds: f64,
+    /// Variables, rows and nonzeros of the subproblem.
+    pub size: (usize, usize, usize),
+}
+
+/// The SCP solver (all three variants).
+pub struct Scp {
+    /// Variant.
+    pub variant: Variant,
+    /// Settings.
+    pub settings: ScpSettings,
+    /// Variables of the subproblem (the condensed one unless testing).
+    pub form: Form,
+    /// Counters of the last solve.
+    pub stats: ScpStats,
+    sub: Option<Subproblem>,
+    nom: Nominal,
+    trial: Nominal,
+}
+
+impl Scp {
+    /// A solver of `variant` with `settings`.
+    pub fn new(variant: Variant, settings: ScpSettings) -> Self {
+        Scp {
+            variant,
+            settings,
+            form: Form::Condensed,
+            stats: ScpStats::default(),
+            sub: None,
+            nom: Nominal::default(),
+            trial: Nominal::default(),
+        }
+    }
+
+    /// From registry settings; `name` is the registered name.
+    pub fn from_settings(name: &str, variant: Variant, settings: &super::Settings) -> crate::Result<Self> {
+        let s: ScpSettings = super::parse_settings(name, settings)?;
+        let bad = |f: &str, why: &str| Err(crate::Error::invalid(format!("solver.{name}.{f}"), why.to_string()));
+        if !(s.radius.is_finite() && s.radius > 0.0) {
+            return bad("radius", "must be a positive number");
+        }
+        if !(s.radius_min.is_finite() && s.radius_min > 0.0 && s.radius_min <= s.radius && s.radius <= s.radius_max) {
+            return bad("radius_min", "need 0 < radius_min <= radius <= radius_max");
+        }
+        if !(s.prox.is_finite() && s.prox >= 0.0) {
+            return bad("prox", "must be a finite number >= 0");
+        }
+        if !(s.tol.is_finite() && s.tol > 0.0 && s.tol < 1e-2) {
+            return bad("tol", "must be in (0, 0.01)");
+        }
+        if !(s.accept.is_finite() && (0.0..1.0).contains(&s.accept)) {
+            return bad("accept", "must be in [0, 1)");
+        }
+        if !(s.rel_tol.is_finite() && s.rel_tol >= 0.0) {
+            return bad("rel_tol", "must be a finite number >= 0");
+        }
+        if !(s.kappa.is_finite() && s.kappa >= 0.0) {
+            return bad("kappa", "must be a finite number >= 0");
+        }
+        Ok(Scp::new(variant, s))
+    }
+
+    fn trust(&self, weight: f64) -> Trust {
+        match self.variant {
+            Variant::Qp => Trust::Box { weight },
+            _ => Trust::Ball,
+        }
+    }
+}
+
+impl Solver for Scp {
+    fn name(&self) -> &str {
+        match self.variant {
+            Variant::Qp => "scp-qp",
+            Variant::Socp => "scp-socp",
+            Variant::Risk => "scp-risk",
+        }
+    }
+
+    fn solve(&mut self, problem: &Problem, start: &[f64], budget: &Budget) -> SolveReport {
+        let t0 = Instant::now();
+        let mut ws = problem.workspace();
+        let t = problem.n_vars();
+        let mut plan = start.to_vec();
+        if plan.len() != t {
+            plan = vec![0.0; t];
+        }
+        problem.sanitize(&mut plan);
+        self.stats = ScpStats::default();
+        if t < 2 {
+            let mut rep = SolveReport::scored(problem, plan, Status::Converged, t0.elapsed(), &mut ws);
+            rep.iterations = 0;
+            return rep;
+        }
+        let lay = Layout::new(problem);
+        let risk = self.variant == Variant::Risk && problem.instance.start_variance.is_some();
+        let risk_rows = if risk { risk::rows(problem) } else { 0 };
+        let st = self.settings.clone();
+        let r0 = problem.speeds(&plan);
+        self.nom.compute(problem, &lay, &r0, &mut ws);
+        let weight = st.prox * self.nom.value.abs().max(1e-9) / (t - 1) as f64;
+        let rebuild = match &self.sub {
+            Some(s) => {
+                s.layout != lay
+                    || s.form != self.form
+                    || matches!(s.trust, Trust::Box { .. }) != matches!(self.trust(weight), Trust::Box { .. })
+                    || s.risk_rows() != risk_rows
+            }
+            None => true,
+        };
+        if rebuild {
+            self.sub = Some(Subproblem::new(lay.clone(), self.form, self.trust(weight), risk_rows, st.tol));
+        }
+        let mut sub = self.sub.take().expect("built above");
+        sub.trust = self.trust(weight);
+        let mut evaluations = 1;
+        let kappa = if risk { st.kappa } else { 0.0 };
+        let mut cur_obj = self.nom.value - if risk { kappa * risk::std_of(problem, &self.nom.r, &mut ws) } else { 0.0 };
+        let mut radius = st.radius;
+        let mut best_value = self.nom.value;
+        let mut iterations = 0;
+        let mut status = Status::BudgetReached;
+        let mut failures = 0usize;
+        let mut model0: Option<f64> = None;
+        let mut risk_term = RiskTerm::default();
+        'outer: while iterations < budget.max_iterations {
+            if t0.elapsed() >= budget.max_time {
+                status = Status::BudgetReached;
+                break;
+            }
+            let remaining = budget.max_time.saturating_sub(t0.elapsed()).as_secs_f64();
+            if model0.is_none() {
+                if risk {
+                    risk_term = risk::term(problem, &self.nom, st.kappa, &mut ws);
+                    evaluations += 2 * t;
+                }
+                sub.assemble(problem, &self.nom, radius, risk.then_some(&risk_term));
+                self.stats.size = (sub.n_vars(), sub.n_rows(), sub.nnz());
+                // Reference: the model's value at d = 0 (a tiny region).
+                sub.set_radius(1e-7);
+                let r = sub.solve(remaining);
+                self.stats.conic_solves += 1;
+                self.stats.conic_iterations += r.conic.iterations as usize;
+                self.stats.conic_seconds += r.conic.seconds;
+                model0 = Some(if r.value.is_finite() { r.value } else { cur_obj });
+                sub.set_radius(radius);
+            } else {
+                sub.set_radius(radius);
+            }
+            iterations += 1;
+            let r = sub.solve(remaining);
+            self.stats.conic_solves += 1;
+            self.stats.conic_iterations += r.conic.iterations as usize;
+            self.stats.conic_seconds += r.conic.seconds;
+            if !r.value.is_finite() {
+                failures += 1;
+                radius *= 0.25;
+                if radius < st.radius_min {
+                    status = Status::Failed(format!("clarabel: {:?} at every trust radius; best plan so far returned", r.conic.status));
+                    break 'outer;
+                }
+                continue;
+            }
+            let pred = r.value - model0.unwrap_or(cur_obj);
+            if pred <= st.rel_tol * (1.0 + cur_obj.abs()) {
+                status = Status::Converged;
+                break;
+            }
+            // Trial speeds: r_bar + d, realised through the clamped plan.
+            let mut rt = self.nom.r.clone();
+            rt[1..].iter_mut().zip(&r.d).for_each(|(a, d)| *a += d);
+            let trial_plan = plan_of(problem, &rt);
+            let rt = problem.speeds(&trial_plan);
+            self.trial.compute(problem, &lay, &rt, &mut ws);
+            evaluations += 1;
+            let trial_obj = self.trial.value - if risk { kappa * risk::std_of(problem, &self.trial.r, &mut ws) } else { 0.0 };
+            let actual = trial_obj - cur_obj;
+            let ratio = actual / pred;
+            let step = r.d.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+            if actual > 0.0 && ratio >= st.accept {
+                std::mem::swap(&mut self.nom, &mut self.trial);
+                plan = trial_plan;
+                best_value = self.nom.value;
+                cur_obj = trial_obj;
+                self.stats.accepted += 1;
+                model0 = None;
+                if ratio > 0.75 && step > 0.8 * radius {
+                    radius = (2.0 * radius).min(st.radius_max);
+                } else if ratio < 0.25 {
+                    radius *= 0.5;
+                }
+            } else {
+                radius = 0.5 * radius.min(step.max(st.radius_min));
+            }
+            if radius < st.radius_min {
+                status = Status::Converged;
+                break;
+            }
+        }
+        let _ = failures;
+        self.sub = Some(sub);
+        let mut rep = SolveReport::scored(problem, plan, status, t0.elapsed(), &mut ws);
+        debug_assert!((rep.value - best_value).abs() <= 1e-9 * (1.0 + best_value.abs()));
+        rep.iterations = iterations;
+        rep.evaluations = evaluations + 1;
+        self.stats.iterations = iterations;
+        self.stats.total_seconds = t0.elapsed().as_secs_f64();
+        rep
+    }
+}

@@ -1,0 +1,694 @@
+//! The SCP subproblem around a nominal trajectory, in two equivalent forms:
+//! [`Form::Condensed`] (the solver's: a few variables per step) and [`Form::FullState`]
+//! (every volume of every tracked material; the reference the condensed one is tested
+//! against). Both maximise the same linearised value, see `formulations/CONVEX.md`.
+
+#![allow(clippy::needless_range_loop)] // index-heavy numeric code reads clearer with indices
+
+use clarabel::solver::SupportedConeT;
+
+use super::lin::{boundary, discharge_weight, weight, Layout, Nominal};
+use super::sparse::{clarabel_settings, Assembly, Conic, ConicResult};
+use crate::model::InfeedMode;
+use crate::mpc::Problem;
+
+/// Which variables the subproblem carries.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Form {
+    /// Speeds, window contents, picks; upstream eliminated by forward sensitivities,
+    /// downstream and discharge by an adjoint sweep.
+    Condensed,
+    /// Speeds, the content of every volume of every tracked material, picks.
+    FullState,
+}
+
+/// Shape of the trust region on the speed deviations `d = r - r_bar`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Trust {
+    /// `|d_l| <= radius` with the proximal term `weight/2 |d|^2` (a QP).
+    Box {
+        /// Proximal weight ($ per (volume/step)^2).
+        weight: f64,
+    },
+    /// `|d|_2 <= radius` (a second-order cone).
+    Ball,
+}
+
+/// Optional risk term of `scp-risk`: maximise `value - kappa * |Sigma^1/2 (g0 + H d)|`,
+/// one second-order cone of dimension `1 + rows`.
+#[derive(Clone, Debug, Default)]
+pub struct RiskTerm {
+    /// Multiple `kappa` of the standard deviation subtracted.
+    pub kappa: f64,
+    /// Standard deviation of the value at `d = 0`, componentwise (`rows`).
+    pub g0: Vec<f64>,
+    /// Sensitivity of each component to each speed deviation, row-major `rows x (T-1)`.
+    pub h: Vec<f64>,
+}
+
+/// Result of one subproblem solve.
+#[derive(Clone, Debug)]
+pub struct SubResult {
+    /// Clarabel's result.
+    pub conic: ConicResult,
+    /// Predicted (linearised, relaxed-picking) value at the solution ($).
+    pub value: f64,
+    /// Speed deviations `d_1..d_{T-1}` (volumes per step).
+    pub d: Vec<f64>,
+    /// The maximised objective: value minus the proximal term ($).
+    pub objective: f64,
+}
+
+/// The subproblem with its fixed pattern and Clarabel solver.
+pub struct Subproblem {
+    /// Variables and pattern.
+    pub form: Form,
+    /// Trust region shape.
+    pub trust: Trust,
+    /// Layout it was built for.
+    pub layout: Layout,
+    /// Risk cone rows (0 without a risk term).
+    risk_rows: usize,
+    asm: Assembly,
+    conic: Option<Conic>,
+    xt_col: Vec<usize>,
+    pick0: usize,
+    pick_off: Vec<usize>,
+    per_step_picks: usize,
+    ncols: usize,
+    n_eq: usize,
+    n_ineq: usize,
+    trust_rows: (usize, usize),
+    tol: f64,
+    // Condensed-form caches, per tracked material: sensitivities and adjoints.
+    sens: Vec<f64>,
+    lam: Vec<f64>,
+    dcoef: Vec<f64>,
+}
+
+const NONE: usize = usize::MAX;
+
+impl Subproblem {
+    /// A subproblem for `layout` (its pattern is recorded on the first assembly).
+    pub fn new(layout: Layout, form: Form, trust: Trust, risk_rows: usize, tol: f64) -> Self {
+        let (n, m, t) = (layout.n, layout.m, layout.t);
+        let nd = t.saturating_sub(1);
+        let mut xt_col = vec![NONE; t * n * m];
+        let mut col = nd;
+        for l in 0..t {
+            for &i in &layout.tracked {
+                let (a, b) = match form {
+                    Form::FullState => (0, m),
+                    Form::Condensed => layout.window[i],
+                };
+                for j in a..b {
+                    xt_col[(l * n + i) * m + j] = col;
+                    col += 1;
+                }
+            }
+        }
+        let mut pick_off = Vec::new();
+        let mut per = 0;
+        for s in &layout.stations {
+            pick_off.push(per);
+            per += s.2 - s.1;
+        }
+        let pick0 = col;
+        // One more column, the standard-deviation epigraph, when there is a risk cone.
+        let ncols = pick0 + per * t + usize::from(risk_rows > 0);
+        Subproblem {
+            form,
+            trust,
+            layout,
+            risk_rows,
+            asm: Assembly::new(),
+            conic: None,
+            xt_col,
+            pick0,
+            pick_off,
+            per_step_picks: per,
+            ncols,
+            n_eq: 0,
+            n_ineq: 0,
+            trust_rows: (0, 0),
+            tol,
+            sens: Vec::new(),
+            lam: Vec::new(),
+            dcoef: Vec::new(),
+        }
+    }
+
+    /// Rows of the risk cone (0 without one).
+    pub fn risk_rows(&self) -> usize {
+        self.risk_rows
+    }
+
+    /// Number of variables.
+    pub fn n_vars(&self) -> usize {
+        self.ncols
+    }
+
+    /// Number of constraint rows of the last assembly.
+    pub fn n_rows(&self) -> usize {
+        self.asm.m
+    }
+
+    /// Structural nonzeros of `A`.
+    pub fn nnz(&self) -> usize {
+        self.asm.nnz()
+    }
+
+    #[inline]
+    fn xt(&self, l: usize, i: usize, j: usize) -> usize {
+        self.xt_col[(l * self.layout.n + i) * self.layout.m + j]
+    }
+
+    #[inline]
+    fn pick(&self, l: usize, k: usize, j: usize) -> usize {
+        self.pick0 + l * self.per_step_picks + self.pick_off[k] + (j - self.layout.stations[k].1)
+    }
+
+    /// Assembles the subproblem at the nominal trajectory with trust radius `radius`.
+    pub fn assemble(&mut self, p: &Problem, nom: &Nominal, radius: f64, risk: Option<&RiskTerm>) {
+        let lay = self.layout.clone();
+        let (n, m, t) = (lay.n, lay.m, lay.t);
+        let nd = t.saturating_sub(1);
+        let model = &p.instance.model;
+        let belt = &model.belt;
+        let econ = &model.economics;
+        let mode = belt.infeed_mode;
+        let inflow = p.inflow();
+        let x0 = &p.instance.start.x;
+        let term = p.instance.terminal.as_deref();
+        // Rows: equalities first, then inequalities, then cones.
+        let mut asm = std::mem::take(&mut self.asm);
+        let rows = self.count_rows(t);
+        asm.begin(rows, self.ncols);
+        let mut row = 0usize;
+        // value coefficient accumulation goes into asm.q as -c; constant into asm.constant.
+        if self.form == Form::Condensed {
+            self.prepare_condensed(p, nom);
+        }
+        // ---- equalities: transport of the carried volumes
+        for l in 0..t {
+            let (s, f) = nom.seg[l];
+            for &i in &lay.tracked {
+                let (a, b) = match self.form {
+                    Form::FullState => (0, m),
+                    Form::Condensed => lay.window[i],
+                };
+                let q_in = inflow[l * n + i];
+                for j in a..b {
+                    let c = self.xt(l, i, j);
+                    asm.a(row, c, 1.0);
+                    let (bnd, _) = boundary(mode, q_in, nom.r[l], s, f, j);
+                    let mut rhs = bnd;
+                    let lo = j as isize - lay.smax as isize;
+                    let hi = j as isize - lay.smin as isize;
+                    if l == 0 {
+                        for src in lo.max(0)..=hi {
+                            rhs += weight(j, src, s, f) * x0[i * m + src as usize];
+                        }
+                    } else {
+                        for src in lo.max(a as isize)..=hi {
+                            let srcu = src as usize;
+                            let w = weight(j, src, s, f);
+                            asm.a(row, self.xt(l - 1, i, srcu), -w);
+                            for k in lay.covering(i, srcu) {
+                                asm.a(row, self.pick(l - 1, k, srcu), w);
+                            }
+                        }
+                        let g = nom.g(p, l, i, j, m, n);
+                        if self.form == Form::Condensed && lo < a as isize {
+                            // Upstream sources: affine in d_1..d_{l-1} through the sensitivities.
+                            let ua = a;
+                            for col in 0..l {
+                                let mut v = if col == l - 1 { -g } else { 0.0 };
+                                for src in lo.max(0)..(a as isize).min(hi + 1) {
+                                    let w = weight(j, src, s, f);
+                                    if w != 0.0 && col + 1 < l {
+                                        v -= w * self.sens_at(i, ua, l, src as usize, col, nd);
+                                    }
+                                }
+                                asm.a(row, col, v);
+                            }
+                            for src in lo.max(0)..(a as isize).min(hi + 1) {
+                                rhs += weight(j, src, s, f) * nom.xb(l, i, src as usize, m, n);
+                            }
+                        } else {
+                            asm.a(row, l - 1, -g);
+                        }
+                    }
+                    asm.b[row] = rhs;
+                    row += 1;
+                }
+            }
+        }
+        self.n_eq = row;
+        // ---- picks
+        for l in 0..t {
+            for (k, st) in lay.stations.iter().enumerate() {
+                for j in st.1..st.2 {
+                    asm.a(row, self.pick(l, k, j), -1.0);
+                    row += 1;
+                }
+            }
+            for &i in &lay.tracked {
+                if !lay.targeted[i] {
+                    continue;
+                }
+                let (a, b) = lay.window[i];
+                for j in a..b {
+                    if lay.covering(i, j).next().is_none() {
+                        continue;
+                    }
+                    for k in lay.covering(i, j) {
+                        asm.a(row, self.pick(l, k, j), 1.0);
+                    }
+                    asm.a(row, self.xt(l, i, j), -1.0);
+                    row += 1;
+                }
+            }
+            for (k, st) in lay.stations.iter().enumerate() {
+                for j in st.1..st.2 {
+                    asm.a(row, self.pick(l, k, j), 1.0);
+                }
+                asm.b[row] = st.3;
+                row += 1;
+            }
+        }
+        // ---- speed bounds and rate limits on r_l = r_bar_l + d_l
+        for l in 1..t {
+            asm.a(row, l - 1, 1.0);
+            asm.b[row] = belt.r_max - nom.r[l];
+            row += 1;
+            asm.a(row, l - 1, -1.0);
+            asm.b[row] = nom.r[l] - belt.r_min;
+            row += 1;
+        }
+        for l in 0..t.saturating_sub(1) {
+            let du = nom.r[l + 1] - nom.r[l];
+            asm.a(row, l, 1.0);
+            if l > 0 {
+                asm.a(row, l - 1, -1.0);
+            }
+            asm.b[row] = belt.u_max - du;
+            row += 1;
+            asm.a(row, l, -1.0);
+            if l > 0 {
+                asm.a(row, l - 1, 1.0);
+            }
+            asm.b[row] = du - belt.u_min;
+            row += 1;
+        }
+        // ---- trust region
+        self.trust_rows = (row, if matches!(self.trust, Trust::Box { .. }) { 2 * nd } else { 1 });
+        match self.trust {
+            Trust::Box { .. } => {
+                for col in 0..nd {
+                    asm.a(row, col, 1.0);
+                    asm.b[row] = radius;
+                    row += 1;
+                    asm.a(row, col, -1.0);
+                    asm.b[row] = radius;
+                    row += 1;
+                }
+                self.n_ineq = row - self.n_eq;
+            }
+            Trust::Ball => {
+                self.n_ineq = row - self.n_eq;
+                asm.b[row] = radius;
+                row += 1;
+                for col in 0..nd {
+                    asm.a(row, col, -1.0);
+                    row += 1;
+                }
+            }
+        }
+        // ---- risk cone: (sigma, g0 + H d) in the second-order cone; sigma is the last
+        // column and costs kappa in the objective (see CONVEX.md).
+        if self.risk_rows > 0 {
+            let r = risk.expect("risk term given for a risk subproblem");
+            let tcol = self.ncols - 1;
+            asm.a(row, tcol, -1.0);
+            row += 1;
+            for k in 0..self.risk_rows {
+                for col in 0..nd {
+                    asm.a(row, col, -r.h[k * nd + col]);
+                }
+                asm.b[row] = r.g0[k];
+                row += 1;
+            }
+            asm.q[tcol] += r.kappa;
+        }
+        debug_assert_eq!(row, rows);
+        // ---- objective (value coefficients c; q = -c)
+        let c_add = |asm: &mut Assembly, col: usize, v: f64| asm.q[col] -= v;
+        for l in 0..t {
+            for (k, st) in lay.stations.iter().enumerate() {
+                for j in st.1..st.2 {
+                    c_add(&mut asm, self.pick(l, k, j), econ.price[st.0]);
+                }
+            }
+            let phi: f64 = inflow[l * n..(l + 1) * n].iter().sum();
+            match mode {
+                InfeedMode::Hopper => {
+                    asm.constant += econ.tipping_fee * phi * nom.r[l];
+                    if l > 0 {
+                        c_add(&mut asm, l - 1, econ.tipping_fee * phi);
+                    }
+                }
+                InfeedMode::Metered => asm.constant += econ.tipping_fee * phi,
+            }
+        }
+        match self.form {
+            Form::FullState => {
+                for &i in &lay.tracked {
+                    let o = if lay.targeted[i] { econ.opportunity_cost[i] } else { 0.0 };
+                    for l in 0..=t {
+                        // coefficient of x_l[j] (post-pick before step l)
+                        for j in 0..m {
+                            let mut coef = 0.0;
+                            if l < t {
+                                let (s, f) = nom.seg[l];
+                                coef -= o * discharge_weight(j, m, s, f);
+                            } else if let Some(w) = term {
+                                coef += w[i * m + j];
+                            }
+                            if coef == 0.0 {
+                                continue;
+                            }
+                            if l == 0 {
+                                asm.constant += coef * x0[i * m + j];
+                            } else {
+                                c_add(&mut asm, self.xt(l - 1, i, j), coef);
+                                for k in lay.covering(i, j) {
+                                    c_add(&mut asm, self.pick(l - 1, k, j), -coef);
+                                }
+                            }
+                        }
+                        if l >= 1 && l < t && o != 0.0 {
+                            let (s, _) = nom.seg[l];
+                            c_add(&mut asm, l - 1, -o * nom.xb(l, i, m - s - 1, m, n));
+                        }
+                    }
+                }
+            }
+            Form::Condensed => self.condensed_objective(p, nom, &mut asm),
+        }
+        if let Trust::Box { weight } = self.trust {
+            for col in 0..nd {
+                asm.p_diag[col] = weight;
+            }
+        }
+        asm.finish();
+        self.asm = asm;
+    }
+
+    fn count_rows(&self, t: usize) -> usize {
+        let lay = &self.layout;
+        let m = lay.m;
+        let mut eq = 0;
+        for &i in &lay.tracked {
+            let (a, b) = match self.form {
+                Form::FullState => (0, m),
+                Form::Condensed => lay.window[i],
+            };
+            eq += b - a;
+        }
+        let mut per = self.per_step_picks + lay.stations.len();
+        for &i in &lay.tracked {
+            if lay.targeted[i] {
+                let (a, b) = lay.window[i];
+                per += (a..b).filter(|&j| lay.covering(i, j).next().is_some()).count();
+            }
+        }
+        let nd = t.saturating_sub(1);
+        let trust = match self.trust {
+            Trust::Box { .. } => 2 * nd,
+            Trust::Ball => 1 + nd,
+        };
+        let risk = if self.risk_rows > 0 { 1 + self.risk_rows } else { 0 };
+        eq * t + per * t + 2 * nd + 2 * nd + trust + risk
+    }
+
+    #[inline]
+    fn sens_at(&self, i_slot: usize, a: usize, l: usize, src: usize, col: usize, nd: usize) -> f64 {
+        // sens layout for the material in slot `i_slot` is set by prepare_condensed; here
+        // i_slot is the material index and `a` its window start.
+        let base = self.sens_base(i_slot);
+        self.sens[base + (l * a + src) * nd + col]
+    }
+
+    fn sens_base(&self, i: usize) -> usize {
+        let (m, t) = (self.layout.m, self.layout.t);
+        let nd = t.saturating_sub(1);
+        let mut base = 0;
+        for &k in &self.layout.tracked {
+            if k == i {
+                return base;
+            }
+            let a = self.layout.window[k].0.min(m);
+            base += (t + 1) * a * nd;
+        }
+        base
+    }
+
+    /// Forward sensitivities `S_l = d x_l[0..a) / d d` of the upstream volumes of each
+    /// tracked material (no picking there, so the nominal is the linear model's).
+    fn prepare_condensed(&mut self, p: &Problem, nom: &Nominal) {
+        let lay = &self.layout;
+        let (n, m, t) = (lay.n, lay.m, lay.t);
+        let nd = t.saturating_sub(1);
+        let total: usize = lay.tracked.iter().map(|&i| (t + 1) * lay.window[i].0.min(m) * nd).sum();
+        self.sens.clear();
+        self.sens.resize(total, 0.0);
+        let mut base = 0;
+        for &i in &lay.tracked {
+            let a = lay.window[i].0.min(m);
+            for l in 0..t {
+                let (s, f) = nom.seg[l];
+                let (cur, next) = self.sens[base + l * a * nd..base + (l + 2) * a * nd].split_at_mut(a * nd);
+                for j in 0..a {
+                    let row = &mut next[j * nd..(j + 1) * nd];
+                    row.iter_mut().for_each(|v| *v = 0.0);
+                    for (src, w) in [(j as isize - s as isize, 1.0 - f), (j as isize - s as isize - 1, f)] {
+                        if src >= 0 && w != 0.0 {
+                            let from = &cur[src as usize * nd..(src as usize + 1) * nd];
+                            row[..l.min(nd)].iter_mut().zip(&from[..l.min(nd)]).for_each(|(o, v)| *o += w * v);
+                        }
+                    }
+                    if l >= 1 {
+                        row[l - 1] += nom.g(p, l, i, j, m, n);
+                    }
+                }
+            }
+            base += (t + 1) * a * nd;
+        }
+    }
+
+    /// Objective of the condensed form: adjoint over each material's downstream part,
+    /// sensitivities over its upstream part (see CONVEX.md, "condensing").
+    fn condensed_objective(&mut self, p: &Problem, nom: &Nominal, asm: &mut Assembly) {
+        let lay = self.layout.clone();
+        let (n, m, t) = (lay.n, lay.m, lay.t);
+        let nd = t.saturating_sub(1);
+        let econ = &p.instance.model.economics;
+        let mode = p.instance.model.belt.infeed_mode;
+        let x0 = &p.instance.start.x;
+        let term = p.instance.terminal.as_deref();
+        let inflow = p.inflow();
+        self.dcoef.clear();
+        self.dcoef.resize(nd, 0.0);
+        for &i in &lay.tracked {
+            let (a, b) = lay.window[i];
+            let a = a.min(m);
+            let o = if lay.targeted[i] { econ.opportunity_cost[i] } else { 0.0 };
+            let base = self.sens_base(i);
+            // adjoint over D = [b, m): lam[l][j - b], l = 0..=T
+            let dn = m - b;
+            self.lam.clear();
+            self.lam.resize((t + 1) * dn, 0.0);
+            if let Some(w) = term {
+                for j in b..m {
+                    self.lam[t * dn + j - b] = w[i * m + j];
+                }
+            }
+            for l in (0..t).rev() {
+                let (s, f) = nom.seg[l];
+                for j in b..m {
+                    let mut v = -o * discharge_weight(j, m, s, f);
+                    for (dst, w) in [(j + s, 1.0 - f), (j + s + 1, f)] {
+                        if dst < m && dst >= b {
+                            v += w * self.lam[(l + 1) * dn + dst - b];
+                        }
+                    }
+                    self.lam[l * dn + j - b] = v;
+                }
+            }
+            asm.constant += (b..m).map(|j| self.lam[j - b] * x0[i * m + j]).sum::<f64>();
+            for l in 0..t {
+                let (s, f) = nom.seg[l];
+                // kappa for sources j < b
+                for j in 0..b {
+                    let mut kap = -o * discharge_weight(j, m, s, f);
+                    for (dst, w) in [(j + s, 1.0 - f), (j + s + 1, f)] {
+                        if dst < m && dst >= b {
+                            kap += w * self.lam[(l + 1) * dn + dst - b];
+                        }
+                    }
+                    if kap == 0.0 {
+                        continue;
+                    }
+                    if l == 0 {
+                        asm.constant += kap * x0[i * m + j];
+                    } else if j >= a {
+                        asm.q[self.xt(l - 1, i, j)] -= kap;
+                        for k in lay.covering(i, j) {
+                            asm.q[self.pick(l - 1, k, j)] += kap;
+                        }
+                    } else {
+                        asm.constant += kap * nom.xb(l, i, j, m, n);
+                        let srow = &self.sens[base + (l * a + j) * nd..base + (l * a + j + 1) * nd];
+                        self.dcoef.iter_mut().zip(srow).for_each(|(dc, sv)| *dc += kap * sv);
+                    }
+                }
+                // boundary into D and the speed derivative of what lands in D
+                let q_in = inflow[l * n + i];
+                for j in b..m.min(lay.smax + 1) {
+                    let (bnd, _) = boundary(mode, q_in, nom.r[l], s, f, j);
+                    asm.constant += self.lam[(l + 1) * dn + j - b] * bnd;
+                }
+                if l >= 1 {
+                    let mut dv = 0.0;
+                    for j in b..m {
+                        let g = nom.g(p, l, i, j, m, n);
+                        dv += self.lam[(l + 1) * dn + j - b] * g;
+                    }
+                    dv -= o * nom.xb(l, i, m - s - 1, m, n);
+                    self.dcoef[l - 1] += dv;
+                }
+            }
+            // terminal on the window and upstream
+            if let Some(w) = term {
+                for j in 0..b {
+                    let wt = w[i * m + j];
+                    if wt == 0.0 {
+                        continue;
+                    }
+                    if j >= a {
+                        asm.q[self.xt(t - 1, i, j)] -= wt;
+                        for k in lay.covering(i, j) {
+                            asm.q[self.pick(t - 1, k, j)] += wt;
+                        }
+                    } else {
+                        asm.constant += wt * nom.xb(t, i, j, m, n);
+                        let srow = &self.sens[base + (t * a + j) * nd..base + (t * a + j + 1) * nd];
+                        self.dcoef.iter_mut().zip(srow).for_each(|(dc, sv)| *dc += wt * sv);
+                    }
+                }
+            }
+        }
+        for (col, v) in self.dcoef.iter().enumerate() {
+            asm.q[col] -= v;
+        }
+    }
+
+    /// Changes the trust radius of the last assembly (only `b` changes).
+    pub fn set_radius(&mut self, radius: f64) {
+        let (r0, k) = self.trust_rows;
+        self.asm.b[r0..r0 + k].iter_mut().for_each(|v| *v = radius);
+    }
+
+    /// Solves the last assembly.
+    pub fn solve(&mut self, time_limit_s: f64) -> SubResult {
+        if self.conic.is_none() {
+            let mut cones = vec![SupportedConeT::ZeroConeT(self.n_eq), SupportedConeT::NonnegativeConeT(self.n_ineq)];
+            if self.trust == Trust::Ball {
+                cones.push(SupportedConeT::SecondOrderConeT(self.layout.t.saturating_sub(1) + 1));
+            }
+            if self.risk_rows > 0 {
+                cones.push(SupportedConeT::SecondOrderConeT(1 + self.risk_rows));
+            }
+            self.conic = Some(Conic::new(cones, clarabel_settings(self.tol, 100, time_limit_s)));
+        }
+        let conic = self.conic.as_mut().expect("set above");
+        let res = conic.solve(&self.asm);
+        let nd = self.layout.t.saturating_sub(1);
+        let ok = res.usable() && conic.x.len() == self.ncols && conic.x.iter().all(|v| v.is_finite());
+        let (value, d) = if ok {
+            let lin: f64 = self.asm.q.iter().zip(&conic.x).map(|(a, b)| a * b).sum();
+            // With a risk cone this is the value minus kappa standard deviations.
+            (self.asm.constant - lin, conic.x[..nd].to_vec())
+        } else {
+            (f64::NAN, vec![0.0; nd])
+        };
+        let objective = self.asm.constant - res.obj;
+        SubResult { conic: res, value, d, objective }
+    }
+
+    /// The full solution vector of the last solve.
+    pub fn solution(&self) -> &[f64] {
+        self.conic.as_ref().map_or(&[], |c| &c.x)
+    }
+
+    /// The point of the nominal trajectory (`d = 0`, true proportional picks) in this
+    /// form's variables, for tests: it satisfies the equalities and its linear value is
+    /// the true `J`.
+    pub fn nominal_point(&self, p: &Problem, nom: &Nominal) -> Vec<f64> {
+        let lay = &self.layout;
+        let (n, m, t) = (lay.n, lay.m, lay.t);
+        let mut z = vec![0.0; self.ncols];
+        let mut ws = p.workspace();
+        ws.x.copy_from_slice(&p.instance.start.x);
+        for l in 0..t {
+            // pre-pick state: transport+infeed with zero capacity is what the true step sees
+            let mut xt = vec![0.0; n * m];
+            let (s, f) = nom.seg[l];
+            for i in 0..n {
+                for j in 0..m {
+                    let mut v = boundary(p.instance.model.belt.infeed_mode, p.inflow()[l * n + i], nom.r[l], s, f, j).0;
+                    for src in [j as isize - s as isize, j as isize - s as isize - 1] {
+                        if src >= 0 {
+                            v += weight(j, src, s, f) * nom.xb(l, i, src as usize, m, n);
+                        }
+                    }
+                    xt[i * m + j] = v;
+                }
+            }
+            for &i in &lay.tracked {
+                for j in 0..m {
+                    let c = self.xt(l, i, j);
+                    if c != NONE {
+                        z[c] = xt[i * m + j];
+                    }
+                }
+            }
+            // proportional picks, stations in order
+            for (k, st) in lay.stations.iter().enumerate() {
+                let load: f64 = (st.1..st.2).map(|j| xt[st.0 * m + j]).sum();
+                let frac = if load > st.3 { st.3 / load } else { 1.0 };
+                for j in st.1..st.2 {
+                    let pk = xt[st.0 * m + j] * frac;
+                    z[self.pick(l, k, j)] = pk;
+                    xt[st.0 * m + j] -= pk;
+                }
+            }
+        }
+        z
+    }
+
+    /// Residual of the equalities and value `c'z + const` at `z` (for tests).
+    pub fn check_point(&self, z: &[f64]) -> (f64, f64) {
+        let a = self.asm.a_matrix();
+        let mut az = vec![0.0; self.asm.m];
+        for c in 0..a.n {
+            for k in a.colptr[c]..a.colptr[c + 1] {
+                az[a.rowval[k]] += a.nzval[k] * z[c];
+            }
+        }
+        let res = (0..self.n_eq).map(|r| (az[r] - self.asm.b[r]).abs()).fold(0.0, f64::max);
+        let lin: f64 = self.asm.q.iter().zip(z).map(|(a, b)| a * b).sum();
+        (res, self.asm.constant - lin)
+    }
+}

@@ -1,0 +1,122 @@
+//! SCP: the condensed subproblem against the full-state reference, the nominal point,
+//! and the SCP solvers against reference searches.
+
+mod convex_util;
+
+use convex_util::{grid_search, random_instance, reference_multistart};
+use lcv::mpc::{Budget, Problem, Solver};
+use lcv::solvers::scp::lin::{Layout, Nominal};
+use lcv::solvers::scp::{Form, Scp, ScpSettings, Subproblem, Trust, Variant};
+
+fn nominal(p: &Problem) -> (Layout, Nominal) {
+    let lay = Layout::new(p);
+    let mut nom = Nominal::default();
+    let mut ws = p.workspace();
+    let u = vec![0.0; p.n_vars()];
+    let r = p.speeds(&u);
+    nom.compute(p, &lay, &r, &mut ws);
+    (lay, nom)
+}
+
+/// At d = 0 with the true proportional picks, both forms satisfy their equalities and
+/// their linear value is the true J (computed by the rollout, an independent route).
+#[test]
+fn nominal_point_is_feasible_and_scores_true_value() {
+    for seed in 0..12 {
+        let inst = random_instance(seed, 2, 9, 12);
+        let p = Problem::new(inst);
+        let (lay, nom) = nominal(&p);
+        for form in [Form::Condensed, Form::FullState] {
+            let mut sub = Subproblem::new(lay.clone(), form, Trust::Box { weight: 0.0 }, 0, 1e-8);
+            sub.assemble(&p, &nom, 0.5, None);
+            let z = sub.nominal_point(&p, &nom);
+            let (res, val) = sub.check_point(&z);
+            assert!(res < 1e-9, "seed {seed} {form:?}: equality residual {res}");
+            assert!((val - nom.value).abs() < 1e-9 * (1.0 + nom.value.abs()), "seed {seed} {form:?}: {val} vs J {}", nom.value);
+        }
+    }
+}
+
+/// The condensed subproblem has the same optimum as the full-state one, box and ball,
+/// on random instances (also at a nominal away from the start plan).
+#[test]
+fn condensed_equals_full_state() {
+    for seed in 0..10 {
+        let inst = random_instance(100 + seed, 2, 10, 14);
+        let p = Problem::new(inst);
+        let (lay, mut nom) = nominal(&p);
+        // a non-trivial nominal: speeds ramping up then down
+        let b = &p.instance.model.belt;
+        let mut u = vec![0.0; p.n_vars()];
+        for (l, v) in u.iter_mut().enumerate() {
+            *v = if l < p.n_vars() / 2 { b.u_max } else { b.u_min * 0.5 };
+        }
+        let r = p.speeds(&u);
+        let mut ws = p.workspace();
+        nom.compute(&p, &lay, &r, &mut ws);
+        for trust in [Trust::Box { weight: 0.01 }, Trust::Ball] {
+            let mut vals = Vec::new();
+            for form in [Form::Condensed, Form::FullState] {
+                let mut sub = Subproblem::new(lay.clone(), form, trust, 0, 1e-9);
+                sub.assemble(&p, &nom, 0.4, None);
+                let res = sub.solve(10.0);
+                assert!(res.conic.usable(), "seed {seed} {form:?} {trust:?}: {:?}", res.conic.status);
+                vals.push((res.value, res.objective, sub.n_vars()));
+            }
+            let (c, f) = (vals[0], vals[1]);
+            assert!(c.2 < f.2, "condensed has fewer variables");
+            let tol = 1e-6 * (1.0 + f.0.abs());
+            assert!((c.1 - f.1).abs() < tol, "seed {seed} {trust:?}: objective condensed {} vs full {}", c.1, f.1);
+            assert!((c.0 - f.0).abs() < 1e-4 * (1.0 + f.0.abs()), "seed {seed} {trust:?}: value condensed {} vs full {}", c.0, f.0);
+        }
+    }
+}
+
+fn scp(variant: Variant) -> Scp {
+    Scp::new(variant, ScpSettings::default())
+}
+
+/// Every SCP plan is finite, inside the bounds, scored on the true model, and never worse
+/// than its start plan.
+#[test]
+fn scp_plans_are_valid_and_monotone() {
+    for seed in 0..8 {
+        let inst = random_instance(200 + seed, 2, 10, 14);
+        let p = Problem::new(inst.clone());
+        let start = vec![0.0; p.n_vars()];
+        let mut ws = p.workspace();
+        let v0 = p.value(&start, &mut ws);
+        for variant in [Variant::Qp, Variant::Socp] {
+            let rep = scp(variant).solve(&p, &start, &Budget::default());
+            assert!(rep.plan.iter().all(|v| v.is_finite()));
+            inst.check_plan(&rep.plan).expect("plan within the rate limits");
+            assert_eq!(*rep.plan.last().unwrap(), 0.0);
+            assert!((p.value(&rep.plan, &mut ws) - rep.value).abs() < 1e-12);
+            assert!(rep.value >= v0 - 1e-12, "seed {seed} {variant:?}: {} < start {v0}", rep.value);
+        }
+    }
+}
+
+/// SCP's value is at least the best reference local solve's minus a small tolerance.
+/// The lead extends this with `bfgs-fd` once it is merged (replace
+/// `reference_multistart` by the registered solver).
+#[test]
+fn scp_at_least_bfgs_fd_reference() {
+    let mut worse = 0;
+    for seed in 0..6 {
+        let inst = random_instance(300 + seed, 2, 8, 10);
+        let p = Problem::new(inst);
+        let (grid_best, grid_plan, _) = grid_search(&p, 5);
+        let hold = vec![0.0; p.n_vars()];
+        let reference = reference_multistart(&p, &[hold.clone(), grid_plan.clone()], 60);
+        let a = scp(Variant::Qp).solve(&p, &hold, &Budget::default()).value;
+        let b = scp(Variant::Qp).solve(&p, &grid_plan, &Budget::default()).value;
+        let best = a.max(b);
+        assert!(best >= grid_best - 1e-12);
+        if best < reference - 0.01 * reference.abs().max(1.0) {
+            worse += 1;
+            eprintln!("seed {seed}: scp {best} reference {reference}");
+        }
+    }
+    assert!(worse == 0, "{worse} instances where SCP is more than 1 % below the reference");
+}
