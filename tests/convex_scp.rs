@@ -26,13 +26,19 @@ fn nominal_point_is_feasible_and_scores_true_value() {
         let inst = random_instance(seed, 2, 9, 12);
         let p = Problem::new(inst);
         let (lay, nom) = nominal(&p);
-        for form in [Form::Condensed, Form::FullState] {
-            let mut sub = Subproblem::new(lay.clone(), form, Trust::Box { weight: 0.0 }, 0, 1e-8);
-            sub.assemble(&p, &nom, 0.5, None);
-            let z = sub.nominal_point(&p, &nom);
-            let (res, val) = sub.check_point(&z);
-            assert!(res < 1e-9, "seed {seed} {form:?}: equality residual {res}");
-            assert!((val - nom.value).abs() < 1e-9 * (1.0 + nom.value.abs()), "seed {seed} {form:?}: {val} vs J {}", nom.value);
+        for picks in [false, true] {
+            for form in [Form::Condensed, Form::FullState, Form::Delay] {
+                let mut sub = Subproblem::new(lay.clone(), form, Trust::Box { weight: 0.0 }, 0, 1e-8, picks);
+                sub.assemble(&p, &nom, 0.5, None);
+                let z = sub.nominal_point(&p, &nom);
+                let (res, val) = sub.check_point(&z);
+                assert!(res < 1e-9, "seed {seed} {form:?} station picks {picks}: equality residual {res}");
+                assert!(
+                    (val - nom.value).abs() < 1e-9 * (1.0 + nom.value.abs()),
+                    "seed {seed} {form:?} station picks {picks}: {val} vs J {}",
+                    nom.value
+                );
+            }
         }
     }
 }
@@ -54,10 +60,12 @@ fn condensed_equals_full_state() {
         let r = p.speeds(&u);
         let mut ws = p.workspace();
         nom.compute(&p, &lay, &r, &mut ws);
-        for trust in [Trust::Box { weight: 0.01 }, Trust::Ball] {
+        for (trust, picks) in
+            [(Trust::Box { weight: 0.01 }, false), (Trust::Ball, false), (Trust::Box { weight: 0.01 }, true), (Trust::Ball, true)]
+        {
             let mut vals = Vec::new();
             for form in [Form::Condensed, Form::FullState] {
-                let mut sub = Subproblem::new(lay.clone(), form, trust, 0, 1e-9);
+                let mut sub = Subproblem::new(lay.clone(), form, trust, 0, 1e-9, picks);
                 sub.assemble(&p, &nom, 0.4, None);
                 let res = sub.solve(10.0);
                 assert!(res.conic.usable(), "seed {seed} {form:?} {trust:?}: {:?}", res.conic.status);

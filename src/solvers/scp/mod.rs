@@ -41,11 +41,50 @@ pub struct ScpSettings {
     pub rel_tol: f64,
     /// `scp-risk` only: how many standard deviations of the value are subtracted.
     pub kappa: f64,
+    /// Picks: `station` (one per station and step, nominal proportions, exact at the
+    /// linearisation point) or `volume` (one per volume: the looser relaxation).
+    pub picks: Picks,
+    /// Subproblem variables: `delay` (fast, upstream as a delay line), `condensed`
+    /// (exact condensed) or `full-state` (reference).
+    pub form: FormName,
+}
+
+/// Pick variables of the subproblem.
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "kebab-case")]
+pub enum Picks {
+    /// One per station and step.
+    Station,
+    /// One per station volume and step.
+    Volume,
+}
+
+/// Name of a subproblem form in settings.
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "kebab-case")]
+pub enum FormName {
+    /// [`Form::Delay`].
+    Delay,
+    /// [`Form::Condensed`].
+    Condensed,
+    /// [`Form::FullState`].
+    FullState,
 }
 
 impl Default for ScpSettings {
     fn default() -> Self {
-        ScpSettings { radius: 0.3, radius_min: 1e-3, radius_max: 2.0, prox: 0.01, tol: 1e-7, accept: 0.05, rel_tol: 1e-6, kappa: 1.0 }
+        ScpSettings {
+            radius: 0.3,
+            radius_min: 1e-3,
+            radius_max: 2.0,
+            prox: 0.01,
+            tol: 1e-7,
+            accept: 0.05,
+            rel_tol: 1e-6,
+            kappa: 1.0,
+            picks: Picks::Station,
+            form: FormName::Delay,
+        }
     }
 }
 
@@ -97,15 +136,12 @@ pub struct Scp {
 impl Scp {
     /// A solver of `variant` with `settings`.
     pub fn new(variant: Variant, settings: ScpSettings) -> Self {
-        Scp {
-            variant,
-            settings,
-            form: Form::Condensed,
-            stats: ScpStats::default(),
-            sub: None,
-            nom: Nominal::default(),
-            trial: Nominal::default(),
-        }
+        let form = match settings.form {
+            FormName::Delay => Form::Delay,
+            FormName::Condensed => Form::Condensed,
+            FormName::FullState => Form::FullState,
+        };
+        Scp { variant, settings, form, stats: ScpStats::default(), sub: None, nom: Nominal::default(), trial: Nominal::default() }
     }
 
     /// From registry settings; `name` is the registered name.
@@ -134,6 +170,15 @@ impl Scp {
             return bad("kappa", "must be a finite number >= 0");
         }
         Ok(Scp::new(variant, s))
+    }
+
+    /// Radius scale of the trust region: 1 for the box, `sqrt(T-1)` for the ball, so one
+    /// `radius` setting means a comparable region for both.
+    fn radius_scale(&self, t: usize) -> f64 {
+        match self.variant {
+            Variant::Qp => 1.0,
+            _ => ((t.max(2) - 1) as f64).sqrt(),
+        }
     }
 
     fn trust(&self, weight: f64) -> Trust {
@@ -181,18 +226,20 @@ impl Solver for Scp {
                     || s.form != self.form
                     || matches!(s.trust, Trust::Box { .. }) != matches!(self.trust(weight), Trust::Box { .. })
                     || s.risk_rows() != risk_rows
+                    || s.station_picks() != (st.picks == Picks::Station)
             }
             None => true,
         };
         if rebuild {
-            self.sub = Some(Subproblem::new(lay.clone(), self.form, self.trust(weight), risk_rows, st.tol));
+            self.sub = Some(Subproblem::new(lay.clone(), self.form, self.trust(weight), risk_rows, st.tol, st.picks == Picks::Station));
         }
         let mut sub = self.sub.take().expect("built above");
         sub.trust = self.trust(weight);
         let mut evaluations = 1;
         let kappa = if risk { st.kappa } else { 0.0 };
         let mut cur_obj = self.nom.value - if risk { kappa * risk::std_of(problem, &self.nom.r, &mut ws) } else { 0.0 };
-        let mut radius = st.radius;
+        let scale = self.radius_scale(t);
+        let mut radius = st.radius * scale;
         let mut best_value = self.nom.value;
         let mut iterations = 0;
         let mut status = Status::BudgetReached;
@@ -212,14 +259,21 @@ impl Solver for Scp {
                 }
                 sub.assemble(problem, &self.nom, radius, risk.then_some(&risk_term));
                 self.stats.size = (sub.n_vars(), sub.n_rows(), sub.nnz());
-                // Reference: the model's value at d = 0 (a tiny region).
-                sub.set_radius(1e-7);
-                let r = sub.solve(remaining);
-                self.stats.conic_solves += 1;
-                self.stats.conic_iterations += r.conic.iterations as usize;
-                self.stats.conic_seconds += r.conic.seconds;
-                model0 = Some(if r.value.is_finite() { r.value } else { cur_obj });
-                sub.set_radius(radius);
+                if st.picks == Picks::Station {
+                    // With station picks the model is exact at d = 0 (up to picking less
+                    // than the rule would, never better), so its value there is J.
+                    model0 = Some(cur_obj);
+                    sub.set_radius(radius);
+                } else {
+                    // Reference: the model's value at d = 0 (a tiny region).
+                    sub.set_radius(1e-7);
+                    let r = sub.solve(remaining);
+                    self.stats.conic_solves += 1;
+                    self.stats.conic_iterations += r.conic.iterations as usize;
+                    self.stats.conic_seconds += r.conic.seconds;
+                    model0 = Some(if r.value.is_finite() { r.value } else { cur_obj });
+                    sub.set_radius(radius);
+                }
             } else {
                 sub.set_radius(radius);
             }
@@ -231,7 +285,7 @@ impl Solver for Scp {
             if !r.value.is_finite() {
                 failures += 1;
                 radius *= 0.25;
-                if radius < st.radius_min {
+                if radius < st.radius_min * scale {
                     status = Status::Failed(format!("clarabel: {:?} at every trust radius; best plan so far returned", r.conic.status));
                     break 'outer;
                 }
@@ -252,7 +306,11 @@ impl Solver for Scp {
             let trial_obj = self.trial.value - if risk { kappa * risk::std_of(problem, &self.trial.r, &mut ws) } else { 0.0 };
             let actual = trial_obj - cur_obj;
             let ratio = actual / pred;
-            let step = r.d.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+            // Step length in the region's own norm.
+            let step = match self.variant {
+                Variant::Qp => r.d.iter().fold(0.0f64, |a, v| a.max(v.abs())),
+                _ => r.d.iter().map(|v| v * v).sum::<f64>().sqrt(),
+            };
             if actual > 0.0 && ratio >= st.accept {
                 std::mem::swap(&mut self.nom, &mut self.trial);
                 plan = trial_plan;
@@ -261,14 +319,14 @@ impl Solver for Scp {
                 self.stats.accepted += 1;
                 model0 = None;
                 if ratio > 0.75 && step > 0.8 * radius {
-                    radius = (2.0 * radius).min(st.radius_max);
+                    radius = (2.0 * radius).min(st.radius_max * scale);
                 } else if ratio < 0.25 {
                     radius *= 0.5;
                 }
             } else {
-                radius = 0.5 * radius.min(step.max(st.radius_min));
+                radius = 0.5 * radius.min(step.max(st.radius_min * scale));
             }
-            if radius < st.radius_min {
+            if radius < st.radius_min * scale {
                 status = Status::Converged;
                 break;
             }

@@ -1,7 +1,9 @@
 //! The SCP subproblem around a nominal trajectory, in two equivalent forms:
-//! [`Form::Condensed`] (the solver's: a few variables per step) and [`Form::FullState`]
+//! [`Form::Condensed`] (a few variables per step, exact) and [`Form::FullState`]
 //! (every volume of every tracked material; the reference the condensed one is tested
-//! against). Both maximise the same linearised value, see `formulations/CONVEX.md`.
+//! against), which maximise the same linearised value; and [`Form::Delay`], the fast
+//! default, which replaces the dense upstream sensitivities of the condensed form by one
+//! cumulative-displacement variable per step (see `formulations/CONVEX.md`).
 
 #![allow(clippy::needless_range_loop)] // index-heavy numeric code reads clearer with indices
 
@@ -20,6 +22,9 @@ pub enum Form {
     Condensed,
     /// Speeds, the content of every volume of every tracked material, picks.
     FullState,
+    /// As [`Form::Condensed`], but what arrives from upstream depends on the cumulative
+    /// displacement `e_l = sum_{l' <= l} d_l'` only (a delay line): sparse, approximate.
+    Delay,
 }
 
 /// Shape of the trust region on the speed deviations `d = r - r_bar`.
@@ -75,6 +80,8 @@ pub struct Subproblem {
     pick0: usize,
     pick_off: Vec<usize>,
     per_step_picks: usize,
+    station_picks: bool,
+    share: Vec<f64>,
     ncols: usize,
     n_eq: usize,
     n_ineq: usize,
@@ -90,16 +97,19 @@ const NONE: usize = usize::MAX;
 
 impl Subproblem {
     /// A subproblem for `layout` (its pattern is recorded on the first assembly).
-    pub fn new(layout: Layout, form: Form, trust: Trust, risk_rows: usize, tol: f64) -> Self {
+    /// `station_picks`: one pick variable per station and step, taken from its volumes in
+    /// the nominal proportions (exact at `d = 0`), instead of one per volume (the
+    /// relaxation of DESIGN.md section 6, which may pick from any volume).
+    pub fn new(layout: Layout, form: Form, trust: Trust, risk_rows: usize, tol: f64, station_picks: bool) -> Self {
         let (n, m, t) = (layout.n, layout.m, layout.t);
         let nd = t.saturating_sub(1);
         let mut xt_col = vec![NONE; t * n * m];
-        let mut col = nd;
+        let mut col = if form == Form::Delay { 2 * nd } else { nd };
         for l in 0..t {
             for &i in &layout.tracked {
                 let (a, b) = match form {
                     Form::FullState => (0, m),
-                    Form::Condensed => layout.window[i],
+                    Form::Condensed | Form::Delay => layout.window[i],
                 };
                 for j in a..b {
                     xt_col[(l * n + i) * m + j] = col;
@@ -114,8 +124,9 @@ impl Subproblem {
             per += s.2 - s.1;
         }
         let pick0 = col;
+        let per_cols = if station_picks { layout.stations.len() } else { per };
         // One more column, the standard-deviation epigraph, when there is a risk cone.
-        let ncols = pick0 + per * t + usize::from(risk_rows > 0);
+        let ncols = pick0 + per_cols * t + usize::from(risk_rows > 0);
         Subproblem {
             form,
             trust,
@@ -127,6 +138,8 @@ impl Subproblem {
             pick0,
             pick_off,
             per_step_picks: per,
+            station_picks,
+            share: vec![1.0; per * t],
             ncols,
             n_eq: 0,
             n_ineq: 0,
@@ -136,6 +149,11 @@ impl Subproblem {
             lam: Vec::new(),
             dcoef: Vec::new(),
         }
+    }
+
+    /// Whether picks are per station (else per volume).
+    pub fn station_picks(&self) -> bool {
+        self.station_picks
     }
 
     /// Rows of the risk cone (0 without one).
@@ -165,7 +183,59 @@ impl Subproblem {
 
     #[inline]
     fn pick(&self, l: usize, k: usize, j: usize) -> usize {
-        self.pick0 + l * self.per_step_picks + self.pick_off[k] + (j - self.layout.stations[k].1)
+        if self.station_picks {
+            self.pick0 + l * self.layout.stations.len() + k
+        } else {
+            self.pick0 + l * self.per_step_picks + self.pick_off[k] + (j - self.layout.stations[k].1)
+        }
+    }
+
+    /// Share of volume `j` in what station `k` picks at step `l` (1 for per-volume picks).
+    #[inline]
+    fn share(&self, l: usize, k: usize, j: usize) -> f64 {
+        if self.station_picks {
+            self.share[l * self.per_step_picks + self.pick_off[k] + (j - self.layout.stations[k].1)]
+        } else {
+            1.0
+        }
+    }
+
+    /// Nominal proportions of each station's pick over its volumes.
+    fn compute_shares(&mut self, p: &Problem, nom: &Nominal) {
+        let lay = &self.layout;
+        let (n, m, t) = (lay.n, lay.m, lay.t);
+        let mode = p.instance.model.belt.infeed_mode;
+        let mut xt = vec![0.0; m];
+        for l in 0..t {
+            let (s, f) = nom.seg[l];
+            for i in 0..n {
+                if !lay.targeted[i] {
+                    continue;
+                }
+                let (a, b) = lay.window[i];
+                for j in a..b {
+                    let mut v = boundary(mode, p.inflow()[l * n + i], nom.r[l], s, f, j).0;
+                    for src in [j as isize - s as isize, j as isize - s as isize - 1] {
+                        if src >= 0 {
+                            v += weight(j, src, s, f) * nom.xb(l, i, src as usize, m, n);
+                        }
+                    }
+                    xt[j] = v;
+                }
+                for (k, st) in lay.stations.iter().enumerate() {
+                    if st.0 != i {
+                        continue;
+                    }
+                    let load: f64 = (st.1..st.2).map(|j| xt[j]).sum();
+                    let frac = if load > st.3 { st.3 / load } else { 1.0 };
+                    for j in st.1..st.2 {
+                        let idx = l * self.per_step_picks + self.pick_off[k] + (j - st.1);
+                        self.share[idx] = if load > 0.0 { xt[j] / load } else { 1.0 / (st.2 - st.1) as f64 };
+                        xt[j] -= frac * xt[j];
+                    }
+                }
+            }
+        }
     }
 
     /// Assembles the subproblem at the nominal trajectory with trust radius `radius`.
@@ -186,8 +256,22 @@ impl Subproblem {
         asm.begin(rows, self.ncols);
         let mut row = 0usize;
         // value coefficient accumulation goes into asm.q as -c; constant into asm.constant.
-        if self.form == Form::Condensed {
+        if self.form != Form::FullState {
             self.prepare_condensed(p, nom);
+        }
+        if self.station_picks {
+            self.compute_shares(p, nom);
+        }
+        if self.form == Form::Delay {
+            // e_l - e_{l-1} - d_l = 0 (e_0 = 0): cumulative speed deviation.
+            for l in 1..t {
+                asm.a(row, nd + l - 1, 1.0);
+                if l > 1 {
+                    asm.a(row, nd + l - 2, -1.0);
+                }
+                asm.a(row, l - 1, -1.0);
+                row += 1;
+            }
         }
         // ---- equalities: transport of the carried volumes
         for l in 0..t {
@@ -195,7 +279,7 @@ impl Subproblem {
             for &i in &lay.tracked {
                 let (a, b) = match self.form {
                     Form::FullState => (0, m),
-                    Form::Condensed => lay.window[i],
+                    Form::Condensed | Form::Delay => lay.window[i],
                 };
                 let q_in = inflow[l * n + i];
                 for j in a..b {
@@ -215,7 +299,7 @@ impl Subproblem {
                             let w = weight(j, src, s, f);
                             asm.a(row, self.xt(l - 1, i, srcu), -w);
                             for k in lay.covering(i, srcu) {
-                                asm.a(row, self.pick(l - 1, k, srcu), w);
+                                asm.a(row, self.pick(l - 1, k, srcu), w * self.share(l - 1, k, srcu));
                             }
                         }
                         let g = nom.g(p, l, i, j, m, n);
@@ -235,6 +319,25 @@ impl Subproblem {
                             for src in lo.max(0)..(a as isize).min(hi + 1) {
                                 rhs += weight(j, src, s, f) * nom.xb(l, i, src as usize, m, n);
                             }
+                        } else if self.form == Form::Delay && lo < a as isize {
+                            // Delay line: upstream content moves with the cumulative
+                            // deviation e_{l-1}, at the average sensitivity.
+                            asm.a(row, l - 1, -g);
+                            if l >= 2 {
+                                let mut v = 0.0;
+                                for src in lo.max(0)..(a as isize).min(hi + 1) {
+                                    let w = weight(j, src, s, f);
+                                    if w != 0.0 {
+                                        let avg: f64 = (0..l - 1).map(|col| self.sens_at(i, a, l, src as usize, col, nd)).sum::<f64>()
+                                            / (l - 1) as f64;
+                                        v -= w * avg;
+                                    }
+                                }
+                                asm.a(row, nd + l - 2, v);
+                            }
+                            for src in lo.max(0)..(a as isize).min(hi + 1) {
+                                rhs += weight(j, src, s, f) * nom.xb(l, i, src as usize, m, n);
+                            }
                         } else {
                             asm.a(row, l - 1, -g);
                         }
@@ -247,6 +350,25 @@ impl Subproblem {
         self.n_eq = row;
         // ---- picks
         for l in 0..t {
+            if self.station_picks {
+                for (k, st) in lay.stations.iter().enumerate() {
+                    asm.a(row, self.pick(l, k, st.1), -1.0);
+                    row += 1;
+                    // P_k <= load seen by k: its volumes minus what earlier stations took
+                    asm.a(row, self.pick(l, k, st.1), 1.0);
+                    for j in st.1..st.2 {
+                        asm.a(row, self.xt(l, st.0, j), -1.0);
+                        for k2 in lay.covering(st.0, j).filter(|&k2| k2 < k) {
+                            asm.a(row, self.pick(l, k2, j), self.share(l, k2, j));
+                        }
+                    }
+                    row += 1;
+                    asm.a(row, self.pick(l, k, st.1), 1.0);
+                    asm.b[row] = st.3;
+                    row += 1;
+                }
+                continue;
+            }
             for (k, st) in lay.stations.iter().enumerate() {
                 for j in st.1..st.2 {
                     asm.a(row, self.pick(l, k, j), -1.0);
@@ -347,7 +469,7 @@ impl Subproblem {
         for l in 0..t {
             for (k, st) in lay.stations.iter().enumerate() {
                 for j in st.1..st.2 {
-                    c_add(&mut asm, self.pick(l, k, j), econ.price[st.0]);
+                    c_add(&mut asm, self.pick(l, k, j), econ.price[st.0] * self.share(l, k, j));
                 }
             }
             let phi: f64 = inflow[l * n..(l + 1) * n].iter().sum();
@@ -383,7 +505,7 @@ impl Subproblem {
                             } else {
                                 c_add(&mut asm, self.xt(l - 1, i, j), coef);
                                 for k in lay.covering(i, j) {
-                                    c_add(&mut asm, self.pick(l - 1, k, j), -coef);
+                                    c_add(&mut asm, self.pick(l - 1, k, j), -coef * self.share(l - 1, k, j));
                                 }
                             }
                         }
@@ -394,7 +516,7 @@ impl Subproblem {
                     }
                 }
             }
-            Form::Condensed => self.condensed_objective(p, nom, &mut asm),
+            Form::Condensed | Form::Delay => self.condensed_objective(p, nom, &mut asm),
         }
         if let Trust::Box { weight } = self.trust {
             for col in 0..nd {
@@ -409,16 +531,17 @@ impl Subproblem {
         let lay = &self.layout;
         let m = lay.m;
         let mut eq = 0;
+        let chain = if self.form == Form::Delay { t.saturating_sub(1) } else { 0 };
         for &i in &lay.tracked {
             let (a, b) = match self.form {
                 Form::FullState => (0, m),
-                Form::Condensed => lay.window[i],
+                Form::Condensed | Form::Delay => lay.window[i],
             };
             eq += b - a;
         }
-        let mut per = self.per_step_picks + lay.stations.len();
+        let mut per = if self.station_picks { 3 * lay.stations.len() } else { self.per_step_picks + lay.stations.len() };
         for &i in &lay.tracked {
-            if lay.targeted[i] {
+            if lay.targeted[i] && !self.station_picks {
                 let (a, b) = lay.window[i];
                 per += (a..b).filter(|&j| lay.covering(i, j).next().is_some()).count();
             }
@@ -429,7 +552,7 @@ impl Subproblem {
             Trust::Ball => 1 + nd,
         };
         let risk = if self.risk_rows > 0 { 1 + self.risk_rows } else { 0 };
-        eq * t + per * t + 2 * nd + 2 * nd + trust + risk
+        chain + eq * t + per * t + 2 * nd + 2 * nd + trust + risk
     }
 
     #[inline]
@@ -545,7 +668,7 @@ impl Subproblem {
                     } else if j >= a {
                         asm.q[self.xt(l - 1, i, j)] -= kap;
                         for k in lay.covering(i, j) {
-                            asm.q[self.pick(l - 1, k, j)] += kap;
+                            asm.q[self.pick(l - 1, k, j)] += kap * self.share(l - 1, k, j);
                         }
                     } else {
                         asm.constant += kap * nom.xb(l, i, j, m, n);
@@ -579,7 +702,7 @@ impl Subproblem {
                     if j >= a {
                         asm.q[self.xt(t - 1, i, j)] -= wt;
                         for k in lay.covering(i, j) {
-                            asm.q[self.pick(t - 1, k, j)] += wt;
+                            asm.q[self.pick(t - 1, k, j)] += wt * self.share(t - 1, k, j);
                         }
                     } else {
                         asm.constant += wt * nom.xb(t, i, j, m, n);
@@ -670,7 +793,11 @@ impl Subproblem {
                 let frac = if load > st.3 { st.3 / load } else { 1.0 };
                 for j in st.1..st.2 {
                     let pk = xt[st.0 * m + j] * frac;
-                    z[self.pick(l, k, j)] = pk;
+                    if self.station_picks {
+                        z[self.pick(l, k, j)] += pk;
+                    } else {
+                        z[self.pick(l, k, j)] = pk;
+                    }
                     xt[st.0 * m + j] -= pk;
                 }
             }
