@@ -1,0 +1,112 @@
+//! `relaxation`: soundness of the certified bound (property test on random small
+//! instances) and exactness where the relaxation has nothing to relax.
+
+mod convex_util;
+
+use convex_util::{grid_search, random_instance};
+use lcv::mpc::{Budget, Problem, Solver};
+use lcv::rng::Stream;
+use lcv::solvers::relaxation::{state_bounds, Relaxation};
+use lcv::solvers::scp::{Scp, ScpSettings, Variant};
+use proptest::prelude::*;
+
+fn random_plans(p: &Problem, seed: u64, count: usize) -> Vec<Vec<f64>> {
+    let mut g = Stream::new(seed, "plans");
+    let b = &p.instance.model.belt;
+    (0..count)
+        .map(|_| {
+            let mut u: Vec<f64> = (0..p.n_vars()).map(|_| b.u_min + (b.u_max - b.u_min) * g.uniform()).collect();
+            p.sanitize(&mut u);
+            u
+        })
+        .collect()
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 24, failure_persistence: None, ..ProptestConfig::default() })]
+
+    /// A bound below a feasible value is a bug: the bound must dominate the value of a
+    /// grid of piecewise-constant plans, random plans, every SCP plan and its own plan.
+    #[test]
+    fn bound_dominates_every_plan(seed in 0u64..1_000_000) {
+        let inst = random_instance(seed, 2, 7, 8);
+        let p = Problem::new(inst);
+        let hold = vec![0.0; p.n_vars()];
+        let mut relax = Relaxation::default();
+        let rep = relax.solve(&p, &hold, &Budget::default());
+        let bound = rep.bound.expect("hopper instance: relaxation solves");
+        prop_assert!(rep.plan.iter().all(|v| v.is_finite()));
+        p.instance.check_plan(&rep.plan).unwrap();
+        let mut best = rep.value;
+        let (grid_best, _, all) = grid_search(&p, 5);
+        best = best.max(grid_best);
+        let mut ws = p.workspace();
+        for u in random_plans(&p, seed, 40) {
+            let v = p.value(&u, &mut ws);
+            prop_assert!(v <= bound, "random plan {v} above bound {bound}");
+        }
+        for v in all {
+            prop_assert!(v <= bound, "grid plan {v} above bound {bound}");
+        }
+        for variant in [Variant::Qp, Variant::Socp] {
+            let r = Scp::new(variant, ScpSettings::default()).solve(&p, &hold, &Budget::default());
+            best = best.max(r.value);
+            prop_assert!(r.value <= bound, "{variant:?} {} above bound {bound}", r.value);
+        }
+        prop_assert!(rep.value <= bound);
+        prop_assert!(best <= bound);
+    }
+}
+
+/// Interval propagation contains the true trajectory of random plans.
+#[test]
+fn state_bounds_contain_true_trajectories() {
+    for seed in 0..20 {
+        let inst = random_instance(500 + seed, 2, 8, 10);
+        let p = Problem::new(inst);
+        let sb = state_bounds(&p);
+        let nm = p.instance.model.state_len();
+        for u in random_plans(&p, seed, 10) {
+            let tr = p.instance.score_traced(&u);
+            let mut ws = p.workspace();
+            ws.x.copy_from_slice(&p.instance.start.x);
+            let n = p.instance.model.n_materials();
+            for (l, r) in tr.r.iter().enumerate() {
+                assert!(*r >= sb.r[l].0 - 1e-12 && *r <= sb.r[l].1 + 1e-12);
+                ws.step(&p.instance.model, *r, &p.inflow()[l * n..(l + 1) * n]);
+                for k in 0..nm {
+                    let (lo, hi) = (sb.lo[(l + 1) * nm + k], sb.hi[(l + 1) * nm + k]);
+                    assert!(
+                        ws.x[k] >= lo - 1e-9 && ws.x[k] <= hi + 1e-9,
+                        "seed {seed} step {l} entry {k}: {} not in [{lo}, {hi}]",
+                        ws.x[k]
+                    );
+                }
+            }
+        }
+    }
+}
+
+/// At a fixed integer speed with stations that never saturate, nothing is relaxed: the
+/// bound equals the value of the only plan (hold), computed by the rollout.
+#[test]
+fn bound_is_exact_without_freedom() {
+    for seed in 0..6 {
+        let mut inst = random_instance(700 + seed, 2, 8, 10);
+        let b = &mut inst.model.belt;
+        b.r_min = 1.0;
+        b.r_max = 1.0;
+        for s in &mut b.stations {
+            s.capacity = 1e3;
+        }
+        inst.start.r = 1.0;
+        let p = Problem::new(inst);
+        let hold = vec![0.0; p.n_vars()];
+        let mut ws = p.workspace();
+        let v = p.value(&hold, &mut ws);
+        let rep = Relaxation::default().solve(&p, &hold, &Budget::default());
+        let bound = rep.bound.unwrap();
+        assert!(bound >= v, "seed {seed}: bound {bound} below {v}");
+        assert!(bound - v < 1e-5 * (1.0 + v.abs()), "seed {seed}: bound {bound} vs exact {v}");
+    }
+}
