@@ -10,6 +10,9 @@ use lcv::solvers::relaxation::Relaxation;
 use lcv::solvers::scp::{Form, Scp, ScpSettings, Variant};
 
 fn median(v: &mut [f64]) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
     v.sort_by(|a, b| a.partial_cmp(b).unwrap());
     let k = v.len();
     if k % 2 == 1 {
@@ -40,7 +43,12 @@ fn paper_scale_figures() {
         let mut line = format!("inst {k:2} hold {v_hold:9.4}");
         let mut best = v_hold;
         for variant in [Variant::Qp, Variant::Socp] {
-            let mut s = Scp::new(variant, ScpSettings::default());
+            if std::env::var("LCV_FIG_QP_ONLY").is_ok() && variant != Variant::Qp {
+                continue;
+            }
+            let settings: ScpSettings = std::env::var("LCV_FIG_SETTINGS")
+                .map_or_else(|_| ScpSettings::default(), |j| serde_json::from_str(&j).expect("settings JSON"));
+            let mut s = Scp::new(variant, settings);
             if let Ok(f) = std::env::var("LCV_FIG_FORM") {
                 s.form = match f.as_str() {
                     "full" => Form::FullState,

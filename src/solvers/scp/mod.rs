@@ -41,6 +41,9 @@ pub struct ScpSettings {
     pub rel_tol: f64,
     /// `scp-risk` only: how many standard deviations of the value are subtracted.
     pub kappa: f64,
+    /// Stop after an accepted step that was well predicted (ratio > 0.9) and ended inside
+    /// the region (shorter than half the radius).
+    pub interior_stop: bool,
     /// Picks: `station` (one per station and step, nominal proportions, exact at the
     /// linearisation point) or `volume` (one per volume: the looser relaxation).
     pub picks: Picks,
@@ -77,13 +80,14 @@ impl Default for ScpSettings {
             radius: 0.3,
             radius_min: 1e-3,
             radius_max: 2.0,
-            prox: 0.01,
-            tol: 1e-7,
+            prox: 0.1,
+            tol: 1e-6,
             accept: 0.05,
             rel_tol: 1e-6,
             kappa: 1.0,
             picks: Picks::Station,
             form: FormName::Delay,
+            interior_stop: true,
         }
     }
 }
@@ -318,6 +322,12 @@ impl Solver for Scp {
                 cur_obj = trial_obj;
                 self.stats.accepted += 1;
                 model0 = None;
+                if ratio > 0.9 && step < 0.5 * radius && st.interior_stop {
+                    // The model's optimum is inside the region and the model was right:
+                    // a new linearisation would predict (almost) nothing more.
+                    status = Status::Converged;
+                    break;
+                }
                 if ratio > 0.75 && step > 0.8 * radius {
                     radius = (2.0 * radius).min(st.radius_max * scale);
                 } else if ratio < 0.25 {
