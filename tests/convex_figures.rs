@@ -145,3 +145,83 @@ fn paper_scale_subproblem_profile() {
         }
     }
 }
+
+/// Open-loop Monte Carlo of the risk-aware plan against the risk-neutral one: true starts
+/// are sampled from the estimate's variance (`v = (0.3 x)^2 + 0.01`, truncated at 0),
+/// both plans are scored on each sampled start.
+#[test]
+#[ignore = "paper-scale Monte Carlo, about a minute"]
+fn risk_open_loop_monte_carlo() {
+    use lcv::instance::Instance;
+    use lcv::rng::Stream;
+    let count: usize = std::env::var("LCV_FIG_COUNT").ok().and_then(|v| v.parse().ok()).unwrap_or(6);
+    let kappa: f64 = std::env::var("LCV_FIG_KAPPA").ok().and_then(|v| v.parse().ok()).unwrap_or(1.0);
+    let samples = 200;
+    let budget = Budget { max_iterations: 100, max_time: Duration::from_secs(10) };
+    let (mut d_mean, mut d_p10) = (Vec::new(), Vec::new());
+    for (k, p) in instances(count).into_iter().enumerate() {
+        let mut inst: Instance = p.instance.clone();
+        inst.start_variance = Some(inst.start.x.iter().map(|x| (0.3 * x).powi(2) + 0.01).collect());
+        let p = Problem::new(inst.clone());
+        let hold = vec![0.0; p.n_vars()];
+        let neutral = Scp::new(Variant::Socp, ScpSettings::default()).solve(&p, &hold, &budget);
+        let risk = Scp::new(Variant::Risk, ScpSettings { kappa, ..ScpSettings::default() }).solve(&p, &neutral.plan, &budget);
+        let mut g = Stream::new(k as u64, "risk-mc");
+        let (mut vn, mut vr) = (Vec::new(), Vec::new());
+        for _ in 0..samples {
+            let mut s = inst.clone();
+            for (x, v) in s.start.x.iter_mut().zip(inst.start_variance.as_ref().unwrap()) {
+                *x = (*x + v.sqrt() * g.normal()).max(0.0);
+            }
+            let mut ws = lcv::model::Workspace::new(&s.model);
+            vn.push(s.score(&neutral.plan, &mut ws));
+            vr.push(s.score(&risk.plan, &mut ws));
+        }
+        let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+        let sd = |v: &[f64]| (v.iter().map(|x| (x - mean(v)).powi(2)).sum::<f64>() / (v.len() - 1) as f64).sqrt();
+        let p10 = |v: &mut Vec<f64>| {
+            v.sort_by(|a, b| a.partial_cmp(b).unwrap());
+            v[v.len() / 10]
+        };
+        let (mn, mr, sn, sr) = (mean(&vn), mean(&vr), sd(&vn), sd(&vr));
+        let (pn, pr) = (p10(&mut vn), p10(&mut vr));
+        d_mean.push(mr - mn);
+        d_p10.push(pr - pn);
+        let sp = |u: &[f64]| {
+            let r = p.speeds(u);
+            (r.iter().sum::<f64>() / r.len() as f64, r.iter().cloned().fold(f64::INFINITY, f64::min), r.iter().cloned().fold(0.0, f64::max))
+        };
+        eprintln!("inst {k}: speeds (mean, min, max) neutral {:?} risk {:?}", sp(&neutral.plan), sp(&risk.plan));
+        eprintln!(
+            "inst {k}: neutral mean {mn:.4} sd {sn:.4} p10 {pn:.4} ({:.0} ms) | risk(kappa {kappa}) mean {mr:.4} sd {sr:.4} p10 {pr:.4} ({:.0} ms, {:?})",
+            neutral.wall_time.as_secs_f64() * 1e3,
+            risk.wall_time.as_secs_f64() * 1e3,
+            risk.status
+        );
+    }
+    eprintln!("risk - neutral: median mean {:.4}, median p10 {:.4}", median(&mut d_mean), median(&mut d_p10));
+}
+
+/// Warm start as in a closed loop: solve the instance at step K from holding the speed,
+/// then the instance at step K+1 from the shifted plan; report the second solve.
+#[test]
+#[ignore = "paper-scale benchmark"]
+fn warm_start_figures() {
+    let count: usize = std::env::var("LCV_FIG_COUNT").ok().and_then(|v| v.parse().ok()).unwrap_or(10);
+    let f = Formulation::load("paper-3mat").unwrap();
+    let budget = Budget { max_iterations: 200, max_time: Duration::from_secs(5) };
+    for variant in [Variant::Qp, Variant::Socp] {
+        let (mut times, mut its) = (Vec::new(), Vec::new());
+        let mut s = Scp::new(variant, ScpSettings::default());
+        for k in 0..count {
+            let at = 120 + 97 * k;
+            let p0 = Problem::new(snapshot(&f, at, 0.3, f.seed + k as u64, Forecast::Mean).unwrap());
+            let p1 = Problem::new(snapshot(&f, at + 1, 0.3, f.seed + k as u64, Forecast::Mean).unwrap());
+            let r0 = s.solve(&p0, &vec![0.0; p0.n_vars()], &budget);
+            let r1 = s.solve(&p1, &Problem::shift_plan(&r0.plan), &budget);
+            times.push(r1.wall_time.as_secs_f64() * 1e3);
+            its.push(r1.iterations as f64);
+        }
+        eprintln!("{} warm-started: median time {:.1} ms, median iterations {}", s.name(), median(&mut times), median(&mut its));
+    }
+}

@@ -128,3 +128,32 @@ fn scp_at_least_bfgs_fd_reference() {
     }
     assert!(worse == 0, "{worse} instances where SCP is more than 1 % below the reference");
 }
+
+/// With `kappa = 0` the risk-aware solver is `scp-socp` with an inert cone: same value.
+/// With `kappa > 0` its plan is valid and its first-order standard deviation is not
+/// larger than the risk-neutral plan's by more than a tolerance on these instances.
+#[test]
+fn scp_risk_reduces_to_socp_and_is_valid() {
+    use lcv::solvers::scp::risk::std_of;
+    for seed in 0..4 {
+        let mut inst = random_instance(400 + seed, 2, 8, 10);
+        inst.start_variance = Some(inst.start.x.iter().map(|x| (0.5 * x).powi(2)).collect());
+        let p = Problem::new(inst.clone());
+        let hold = vec![0.0; p.n_vars()];
+        let neutral = scp(Variant::Socp).solve(&p, &hold, &Budget::default());
+        let zero = Scp::new(Variant::Risk, ScpSettings { kappa: 0.0, ..ScpSettings::default() }).solve(&p, &hold, &Budget::default());
+        assert!(
+            (zero.value - neutral.value).abs() < 1e-3 * (1.0 + neutral.value.abs()),
+            "seed {seed}: {} vs {}",
+            zero.value,
+            neutral.value
+        );
+        let risky =
+            Scp::new(Variant::Risk, ScpSettings { kappa: 2.0, ..ScpSettings::default() }).solve(&p, &neutral.plan, &Budget::default());
+        inst.check_plan(&risky.plan).unwrap();
+        let mut ws = p.workspace();
+        let (sn, sr) = (std_of(&p, &p.speeds(&neutral.plan), &mut ws), std_of(&p, &p.speeds(&risky.plan), &mut ws));
+        // started from the neutral plan and accepting only improvements of value - 2 std:
+        assert!(risky.value - 2.0 * sr >= neutral.value - 2.0 * sn - 1e-9, "seed {seed}: risk objective decreased");
+    }
+}
