@@ -24,7 +24,12 @@ fn median(v: &mut [f64]) -> f64 {
 
 fn instances(count: usize) -> Vec<Problem> {
     let f = Formulation::load("paper-3mat").unwrap();
-    (0..count).map(|k| Problem::new(snapshot(&f, 120 + 97 * k, 0.3, f.seed + k as u64, Forecast::Mean).unwrap())).collect()
+    let kind = match std::env::var("LCV_FIG_FORECAST").as_deref() {
+        Ok("oracle") => Forecast::Oracle,
+        Ok("persistence") => Forecast::Persistence,
+        _ => Forecast::Mean,
+    };
+    (0..count).map(|k| Problem::new(snapshot(&f, 120 + 97 * k, 0.3, f.seed + k as u64, kind).unwrap())).collect()
 }
 
 #[test]
