@@ -157,3 +157,46 @@ fn scp_risk_reduces_to_socp_and_is_valid() {
         assert!(risky.value - 2.0 * sr >= neutral.value - 2.0 * sn - 1e-9, "seed {seed}: risk objective decreased");
     }
 }
+
+/// Clarabel stopping early (iteration limit 1) shrinks the region down to the minimum and
+/// returns the start plan with a status saying so; never NaN, never out of bounds.
+#[test]
+fn clarabel_failure_returns_best_plan_with_status() {
+    let inst = random_instance(600, 2, 8, 10);
+    let p = Problem::new(inst.clone());
+    let start: Vec<f64> = (0..p.n_vars()).map(|l| if l % 2 == 0 { 0.1 } else { -0.1 }).collect();
+    let mut ws = p.workspace();
+    let mut s0 = start.clone();
+    p.sanitize(&mut s0);
+    let v0 = p.value(&s0, &mut ws);
+    for variant in [Variant::Qp, Variant::Socp] {
+        let mut s = Scp::new(variant, ScpSettings { ipm_max_iter: 1, ..ScpSettings::default() });
+        let rep = s.solve(&p, &start, &Budget::default());
+        assert!(matches!(rep.status, lcv::mpc::Status::Failed(_)), "{variant:?}: {:?}", rep.status);
+        assert!(rep.plan.iter().all(|v| v.is_finite()));
+        inst.check_plan(&rep.plan).unwrap();
+        assert!((rep.value - v0).abs() < 1e-12, "the start plan comes back");
+    }
+}
+
+/// The registry builds every convex solver and rejects bad settings naming the field.
+#[test]
+fn registry_builds_convex_solvers_and_rejects_bad_settings() {
+    for name in ["scp-qp", "scp-socp", "scp-risk", "relaxation"] {
+        let s = lcv::solvers::by_name(name).unwrap();
+        assert_eq!(s.name(), name);
+        assert!(lcv::solvers::SOLVERS.iter().any(|(n, _)| *n == name));
+    }
+    let mut bad = lcv::solvers::Settings::new();
+    bad.insert("radius".into(), serde_json::json!(-1.0));
+    let e = lcv::solvers::build("scp-qp", &bad).err().expect("negative radius rejected");
+    assert!(e.to_string().contains("solver.scp-qp.radius"), "{e}");
+    assert_eq!(e.exit_code(), 2);
+    let mut unknown = lcv::solvers::Settings::new();
+    unknown.insert("radious".into(), serde_json::json!(1.0));
+    assert!(lcv::solvers::build("scp-socp", &unknown).is_err());
+    let mut picks = lcv::solvers::Settings::new();
+    picks.insert("picks".into(), serde_json::json!("volume"));
+    picks.insert("form".into(), serde_json::json!("full-state"));
+    assert!(lcv::solvers::build("scp-qp", &picks).is_ok());
+}

@@ -41,6 +41,8 @@ pub struct ScpSettings {
     pub rel_tol: f64,
     /// `scp-risk` only: how many standard deviations of the value are subtracted.
     pub kappa: f64,
+    /// Clarabel's interior-point iteration limit per subproblem.
+    pub ipm_max_iter: u32,
     /// Stop after an accepted step that was well predicted (ratio > 0.9) and ended inside
     /// the region (shorter than half the radius).
     pub interior_stop: bool,
@@ -88,6 +90,7 @@ impl Default for ScpSettings {
             picks: Picks::Station,
             form: FormName::Delay,
             interior_stop: true,
+            ipm_max_iter: 100,
         }
     }
 }
@@ -170,6 +173,9 @@ impl Scp {
         if !(s.rel_tol.is_finite() && s.rel_tol >= 0.0) {
             return bad("rel_tol", "must be a finite number >= 0");
         }
+        if s.ipm_max_iter == 0 {
+            return bad("ipm_max_iter", "must be at least 1");
+        }
         if !(s.kappa.is_finite() && s.kappa >= 0.0) {
             return bad("kappa", "must be a finite number >= 0");
         }
@@ -238,6 +244,7 @@ impl Solver for Scp {
             self.sub = Some(Subproblem::new(lay.clone(), self.form, self.trust(weight), risk_rows, st.tol, st.picks == Picks::Station));
         }
         let mut sub = self.sub.take().expect("built above");
+        sub.ipm_max_iter = st.ipm_max_iter;
         sub.trust = self.trust(weight);
         let mut evaluations = 1;
         let kappa = if risk { st.kappa } else { 0.0 };

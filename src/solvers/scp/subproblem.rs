@@ -70,6 +70,8 @@ pub struct Subproblem {
     pub form: Form,
     /// Trust region shape.
     pub trust: Trust,
+    /// Clarabel's iteration limit (read when the solver is first set up).
+    pub ipm_max_iter: u32,
     /// Layout it was built for.
     pub layout: Layout,
     /// Risk cone rows (0 without a risk term).
@@ -130,6 +132,7 @@ impl Subproblem {
         Subproblem {
             form,
             trust,
+            ipm_max_iter: 100,
             layout,
             risk_rows,
             asm: Assembly::new(),
@@ -733,7 +736,7 @@ impl Subproblem {
             if self.risk_rows > 0 {
                 cones.push(SupportedConeT::SecondOrderConeT(1 + self.risk_rows));
             }
-            self.conic = Some(Conic::new(cones, clarabel_settings(self.tol, 100, time_limit_s)));
+            self.conic = Some(Conic::new(cones, clarabel_settings(self.tol, self.ipm_max_iter, time_limit_s)));
         }
         let conic = self.conic.as_mut().expect("set above");
         let res = conic.solve(&self.asm);
