@@ -366,7 +366,7 @@ impl Relaxation {
             asm.finish();
             let cones = vec![SupportedConeT::ZeroConeT(eq), SupportedConeT::NonnegativeConeT(ineq)];
             self.size = (ncols, rows_needed, asm.nnz());
-            let mut conic = Conic::new(cones, clarabel_settings(self.settings.tol, 200, time_limit_s));
+            let mut conic = Conic::new(cones, clarabel_settings(self.settings.tol, 200, time_limit_s, true));
             let res = conic.solve(&asm);
             self.conic_seconds = res.seconds;
             if !res.usable() {

@@ -127,8 +127,9 @@ impl Assembly {
 }
 
 /// Clarabel settings used by every convex solver here (chosen by measurement, see
-/// `formulations/CONVEX.md`): presolve off so values can be updated in place.
-pub fn clarabel_settings(tol: f64, max_iter: u32, time_limit_s: f64) -> DefaultSettings<f64> {
+/// `formulations/CONVEX.md`): presolve off so values can be updated in place;
+/// `refine` turns iterative refinement of the KKT solves on (the certified relaxation).
+pub fn clarabel_settings(tol: f64, max_iter: u32, time_limit_s: f64, refine: bool) -> DefaultSettings<f64> {
     DefaultSettings {
         verbose: false,
         presolve_enable: false,
@@ -139,6 +140,7 @@ pub fn clarabel_settings(tol: f64, max_iter: u32, time_limit_s: f64) -> DefaultS
         max_iter,
         time_limit: time_limit_s.max(1e-3),
         equilibrate_enable: true,
+        iterative_refinement_enable: refine,
         ..DefaultSettings::default()
     }
 }

@@ -736,7 +736,10 @@ impl Subproblem {
             if self.risk_rows > 0 {
                 cones.push(SupportedConeT::SecondOrderConeT(1 + self.risk_rows));
             }
-            self.conic = Some(Conic::new(cones, clarabel_settings(self.tol, self.ipm_max_iter, time_limit_s)));
+            // Iterative refinement off for the QP (measured: same iterations and values, about
+            // half the time); on with a second-order cone (without it Clarabel stalls).
+            let refine = self.trust == Trust::Ball || self.risk_rows > 0;
+            self.conic = Some(Conic::new(cones, clarabel_settings(self.tol, self.ipm_max_iter, time_limit_s, refine)));
         }
         let conic = self.conic.as_mut().expect("set above");
         let res = conic.solve(&self.asm);
