@@ -169,7 +169,9 @@ fn risk_open_loop_monte_carlo() {
         inst.start_variance = Some(inst.start.x.iter().map(|x| (0.3 * x).powi(2) + 0.01).collect());
         let p = Problem::new(inst.clone());
         let hold = vec![0.0; p.n_vars()];
-        let neutral = Scp::new(Variant::Socp, ScpSettings::default()).solve(&p, &hold, &budget);
+        let first = Scp::new(Variant::Socp, ScpSettings::default()).solve(&p, &hold, &budget);
+        // Both continue from the same converged neutral plan (a restart alone can improve).
+        let neutral = Scp::new(Variant::Socp, ScpSettings::default()).solve(&p, &first.plan, &budget);
         let risk = Scp::new(Variant::Risk, ScpSettings { kappa, ..ScpSettings::default() }).solve(&p, &neutral.plan, &budget);
         let mut g = Stream::new(k as u64, "risk-mc");
         let (mut vn, mut vr) = (Vec::new(), Vec::new());
