@@ -217,13 +217,19 @@ fn warm_start_figures() {
     let count: usize = std::env::var("LCV_FIG_COUNT").ok().and_then(|v| v.parse().ok()).unwrap_or(10);
     let f = Formulation::load("paper-3mat").unwrap();
     let budget = Budget { max_iterations: 200, max_time: Duration::from_secs(5) };
+    let kind = match std::env::var("LCV_FIG_FORECAST").as_deref() {
+        Ok("oracle") => Forecast::Oracle,
+        _ => Forecast::Mean,
+    };
     for variant in [Variant::Qp, Variant::Socp] {
         let (mut times, mut its) = (Vec::new(), Vec::new());
-        let mut s = Scp::new(variant, ScpSettings::default());
+        let settings: ScpSettings =
+            std::env::var("LCV_FIG_SETTINGS").map_or_else(|_| ScpSettings::default(), |j| serde_json::from_str(&j).expect("settings JSON"));
+        let mut s = Scp::new(variant, settings);
         for k in 0..count {
             let at = 120 + 97 * k;
-            let p0 = Problem::new(snapshot(&f, at, 0.3, f.seed + k as u64, Forecast::Mean).unwrap());
-            let p1 = Problem::new(snapshot(&f, at + 1, 0.3, f.seed + k as u64, Forecast::Mean).unwrap());
+            let p0 = Problem::new(snapshot(&f, at, 0.3, f.seed + k as u64, kind).unwrap());
+            let p1 = Problem::new(snapshot(&f, at + 1, 0.3, f.seed + k as u64, kind).unwrap());
             let r0 = s.solve(&p0, &vec![0.0; p0.n_vars()], &budget);
             let r1 = s.solve(&p1, &Problem::shift_plan(&r0.plan), &budget);
             times.push(r1.wall_time.as_secs_f64() * 1e3);

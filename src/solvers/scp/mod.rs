@@ -41,6 +41,9 @@ pub struct ScpSettings {
     pub rel_tol: f64,
     /// `scp-risk` only: how many standard deviations of the value are subtracted.
     pub kappa: f64,
+    /// Start each solve from the trust radius the previous solve ended with (times 4, at
+    /// most `radius`): the closed-loop warm start of the region.
+    pub keep_radius: bool,
     /// Clarabel's interior-point iteration limit per subproblem.
     pub ipm_max_iter: u32,
     /// Stop after an accepted step that was well predicted (ratio > 0.9) and ended inside
@@ -80,7 +83,7 @@ impl Default for ScpSettings {
     fn default() -> Self {
         ScpSettings {
             radius: 0.3,
-            radius_min: 1e-3,
+            radius_min: 1e-2,
             radius_max: 2.0,
             prox: 0.1,
             tol: 1e-6,
@@ -91,6 +94,7 @@ impl Default for ScpSettings {
             form: FormName::Delay,
             interior_stop: true,
             ipm_max_iter: 100,
+            keep_radius: false,
         }
     }
 }
@@ -136,6 +140,7 @@ pub struct Scp {
     /// Counters of the last solve.
     pub stats: ScpStats,
     sub: Option<Subproblem>,
+    last_radius: Option<f64>,
     nom: Nominal,
     trial: Nominal,
 }
@@ -148,7 +153,16 @@ impl Scp {
             FormName::Condensed => Form::Condensed,
             FormName::FullState => Form::FullState,
         };
-        Scp { variant, settings, form, stats: ScpStats::default(), sub: None, nom: Nominal::default(), trial: Nominal::default() }
+        Scp {
+            variant,
+            settings,
+            form,
+            stats: ScpStats::default(),
+            sub: None,
+            last_radius: None,
+            nom: Nominal::default(),
+            trial: Nominal::default(),
+        }
     }
 
     /// From registry settings; `name` is the registered name.
@@ -250,7 +264,12 @@ impl Solver for Scp {
         let kappa = if risk { st.kappa } else { 0.0 };
         let mut cur_obj = self.nom.value - if risk { kappa * risk::std_of(problem, &self.nom.r, &mut ws) } else { 0.0 };
         let scale = self.radius_scale(t);
-        let mut radius = st.radius * scale;
+        // In a closed loop the next solve starts from the region the last one ended with
+        // (times 4, at most the initial radius).
+        let mut radius = match (st.keep_radius, self.last_radius) {
+            (true, Some(r)) => (4.0 * r).clamp(st.radius_min * scale * 2.0, st.radius * scale),
+            _ => st.radius * scale,
+        };
         let mut best_value = self.nom.value;
         let mut iterations = 0;
         let mut status = Status::BudgetReached;
@@ -349,6 +368,7 @@ impl Solver for Scp {
             }
         }
         let _ = failures;
+        self.last_radius = Some(radius);
         self.sub = Some(sub);
         let mut rep = SolveReport::scored(problem, plan, status, t0.elapsed(), &mut ws);
         debug_assert!((rep.value - best_value).abs() <= 1e-9 * (1.0 + best_value.abs()));
