@@ -6,6 +6,8 @@ mod constant;
 mod multistart;
 mod panoc;
 pub mod quasi_newton;
+pub mod relaxation;
+pub mod scp;
 
 pub use baselines::{local_target, maximise_1d, BestConstant, LocalRule};
 pub use constant::ConstantSpeed;
@@ -32,6 +34,10 @@ pub const SOLVERS: &[(&str, &str)] = &[
     ("panoc", "OpEn's PANOC on the adjoint gradient over the box of speed changes"),
     ("best-constant", "the best fixed speed over the horizon (grid + golden section)"),
     ("local", "per-station feedback: the slowest speed at which no station overflows"),
+    ("scp-qp", "sequential convex programming, condensed QP subproblems in a box trust region (Clarabel)"),
+    ("scp-socp", "sequential convex programming, SOCP subproblems in a ball trust region (Clarabel)"),
+    ("scp-risk", "scp-socp maximising the value minus kappa standard deviations from the start variance"),
+    ("relaxation", "McCormick relaxation of the whole problem: a certified upper bound and a feasible plan"),
 ];
 
 /// Parses a solver's settings struct from `settings`, naming the solver in errors.
@@ -75,6 +81,10 @@ fn build_one(name: &str, settings: &Settings) -> Result<Box<dyn Solver>> {
             }
             Ok(Box::new(LocalRule))
         }
+        "scp-qp" => Ok(Box::new(scp::Scp::from_settings(name, scp::Variant::Qp, settings)?)),
+        "scp-socp" => Ok(Box::new(scp::Scp::from_settings(name, scp::Variant::Socp, settings)?)),
+        "scp-risk" => Ok(Box::new(scp::Scp::from_settings(name, scp::Variant::Risk, settings)?)),
+        "relaxation" => Ok(Box::new(relaxation::Relaxation::from_settings(settings)?)),
         _ => Err(Error::invalid(
             "solver",
             format!("`{name}` is not a solver; known: {}", SOLVERS.iter().map(|(n, _)| *n).collect::<Vec<_>>().join(", ")),

@@ -1,0 +1,202 @@
+//! SCP: the condensed subproblem against the full-state reference, the nominal point,
+//! and the SCP solvers against reference searches.
+
+mod convex_util;
+
+use convex_util::{grid_search, random_instance, reference_multistart};
+use lcv::mpc::{Budget, Problem, Solver};
+use lcv::solvers::scp::lin::{Layout, Nominal};
+use lcv::solvers::scp::{Form, Scp, ScpSettings, Subproblem, Trust, Variant};
+
+fn nominal(p: &Problem) -> (Layout, Nominal) {
+    let lay = Layout::new(p);
+    let mut nom = Nominal::default();
+    let mut ws = p.workspace();
+    let u = vec![0.0; p.n_vars()];
+    let r = p.speeds(&u);
+    nom.compute(p, &lay, &r, &mut ws);
+    (lay, nom)
+}
+
+/// At d = 0 with the true proportional picks, both forms satisfy their equalities and
+/// their linear value is the true J (computed by the rollout, an independent route).
+#[test]
+fn nominal_point_is_feasible_and_scores_true_value() {
+    for seed in 0..12 {
+        let inst = random_instance(seed, 2, 9, 12);
+        let p = Problem::new(inst);
+        let (lay, nom) = nominal(&p);
+        for picks in [false, true] {
+            for form in [Form::Condensed, Form::FullState, Form::Delay] {
+                let mut sub = Subproblem::new(lay.clone(), form, Trust::Box { weight: 0.0 }, 0, 1e-8, picks);
+                sub.assemble(&p, &nom, 0.5, None);
+                let z = sub.nominal_point(&p, &nom);
+                let (res, val) = sub.check_point(&z);
+                assert!(res < 1e-9, "seed {seed} {form:?} station picks {picks}: equality residual {res}");
+                assert!(
+                    (val - nom.value).abs() < 1e-9 * (1.0 + nom.value.abs()),
+                    "seed {seed} {form:?} station picks {picks}: {val} vs J {}",
+                    nom.value
+                );
+            }
+        }
+    }
+}
+
+/// The condensed subproblem has the same optimum as the full-state one, box and ball,
+/// on random instances (also at a nominal away from the start plan).
+#[test]
+fn condensed_equals_full_state() {
+    for seed in 0..10 {
+        let inst = random_instance(100 + seed, 2, 10, 14);
+        let p = Problem::new(inst);
+        let (lay, mut nom) = nominal(&p);
+        // a non-trivial nominal: speeds ramping up then down
+        let b = &p.instance.model.belt;
+        let mut u = vec![0.0; p.n_vars()];
+        for (l, v) in u.iter_mut().enumerate() {
+            *v = if l < p.n_vars() / 2 { b.u_max } else { b.u_min * 0.5 };
+        }
+        let r = p.speeds(&u);
+        let mut ws = p.workspace();
+        nom.compute(&p, &lay, &r, &mut ws);
+        for (trust, picks) in
+            [(Trust::Box { weight: 0.01 }, false), (Trust::Ball, false), (Trust::Box { weight: 0.01 }, true), (Trust::Ball, true)]
+        {
+            let mut vals = Vec::new();
+            for form in [Form::Condensed, Form::FullState] {
+                let mut sub = Subproblem::new(lay.clone(), form, trust, 0, 1e-9, picks);
+                sub.assemble(&p, &nom, 0.4, None);
+                let res = sub.solve(10.0);
+                assert!(res.conic.usable(), "seed {seed} {form:?} {trust:?}: {:?}", res.conic.status);
+                vals.push((res.value, res.objective, sub.n_vars()));
+            }
+            let (c, f) = (vals[0], vals[1]);
+            assert!(c.2 < f.2, "condensed has fewer variables");
+            let tol = 1e-6 * (1.0 + f.0.abs());
+            assert!((c.1 - f.1).abs() < tol, "seed {seed} {trust:?}: objective condensed {} vs full {}", c.1, f.1);
+            assert!((c.0 - f.0).abs() < 1e-4 * (1.0 + f.0.abs()), "seed {seed} {trust:?}: value condensed {} vs full {}", c.0, f.0);
+        }
+    }
+}
+
+fn scp(variant: Variant) -> Scp {
+    Scp::new(variant, ScpSettings::default())
+}
+
+/// Every SCP plan is finite, inside the bounds, scored on the true model, and never worse
+/// than its start plan.
+#[test]
+fn scp_plans_are_valid_and_monotone() {
+    for seed in 0..8 {
+        let inst = random_instance(200 + seed, 2, 10, 14);
+        let p = Problem::new(inst.clone());
+        let start = vec![0.0; p.n_vars()];
+        let mut ws = p.workspace();
+        let v0 = p.value(&start, &mut ws);
+        for variant in [Variant::Qp, Variant::Socp] {
+            let rep = scp(variant).solve(&p, &start, &Budget::default());
+            assert!(rep.plan.iter().all(|v| v.is_finite()));
+            inst.check_plan(&rep.plan).expect("plan within the rate limits");
+            assert_eq!(*rep.plan.last().unwrap(), 0.0);
+            assert!((p.value(&rep.plan, &mut ws) - rep.value).abs() < 1e-12);
+            assert!(rep.value >= v0 - 1e-12, "seed {seed} {variant:?}: {} < start {v0}", rep.value);
+        }
+    }
+}
+
+/// SCP's value is at least the best reference local solve's minus a small tolerance.
+/// The lead extends this with `bfgs-fd` once it is merged (replace
+/// `reference_multistart` by the registered solver).
+#[test]
+fn scp_at_least_bfgs_fd_reference() {
+    let mut worse = 0;
+    for seed in 0..6 {
+        let inst = random_instance(300 + seed, 2, 8, 10);
+        let p = Problem::new(inst);
+        let (grid_best, grid_plan, _) = grid_search(&p, 5);
+        let hold = vec![0.0; p.n_vars()];
+        let reference = reference_multistart(&p, &[hold.clone(), grid_plan.clone()], 60);
+        let a = scp(Variant::Qp).solve(&p, &hold, &Budget::default()).value;
+        let b = scp(Variant::Qp).solve(&p, &grid_plan, &Budget::default()).value;
+        let best = a.max(b);
+        assert!(best >= grid_best - 1e-12);
+        if best < reference - 0.01 * reference.abs().max(1.0) {
+            worse += 1;
+            eprintln!("seed {seed}: scp {best} reference {reference}");
+        }
+    }
+    assert!(worse == 0, "{worse} instances where SCP is more than 1 % below the reference");
+}
+
+/// With `kappa = 0` the risk-aware solver is `scp-socp` with an inert cone: same value.
+/// With `kappa > 0` its plan is valid and its first-order standard deviation is not
+/// larger than the risk-neutral plan's by more than a tolerance on these instances.
+#[test]
+fn scp_risk_reduces_to_socp_and_is_valid() {
+    use lcv::solvers::scp::risk::std_of;
+    for seed in 0..4 {
+        let mut inst = random_instance(400 + seed, 2, 8, 10);
+        inst.start_variance = Some(inst.start.x.iter().map(|x| (0.5 * x).powi(2)).collect());
+        let p = Problem::new(inst.clone());
+        let hold = vec![0.0; p.n_vars()];
+        let neutral = scp(Variant::Socp).solve(&p, &hold, &Budget::default());
+        let zero = Scp::new(Variant::Risk, ScpSettings { kappa: 0.0, ..ScpSettings::default() }).solve(&p, &hold, &Budget::default());
+        assert!(
+            (zero.value - neutral.value).abs() < 1e-3 * (1.0 + neutral.value.abs()),
+            "seed {seed}: {} vs {}",
+            zero.value,
+            neutral.value
+        );
+        let risky =
+            Scp::new(Variant::Risk, ScpSettings { kappa: 2.0, ..ScpSettings::default() }).solve(&p, &neutral.plan, &Budget::default());
+        inst.check_plan(&risky.plan).unwrap();
+        let mut ws = p.workspace();
+        let (sn, sr) = (std_of(&p, &p.speeds(&neutral.plan), &mut ws), std_of(&p, &p.speeds(&risky.plan), &mut ws));
+        // started from the neutral plan and accepting only improvements of value - 2 std:
+        assert!(risky.value - 2.0 * sr >= neutral.value - 2.0 * sn - 1e-9, "seed {seed}: risk objective decreased");
+    }
+}
+
+/// Clarabel stopping early (iteration limit 1) shrinks the region down to the minimum and
+/// returns the start plan with a status saying so; never NaN, never out of bounds.
+#[test]
+fn clarabel_failure_returns_best_plan_with_status() {
+    let inst = random_instance(600, 2, 8, 10);
+    let p = Problem::new(inst.clone());
+    let start: Vec<f64> = (0..p.n_vars()).map(|l| if l % 2 == 0 { 0.1 } else { -0.1 }).collect();
+    let mut ws = p.workspace();
+    let mut s0 = start.clone();
+    p.sanitize(&mut s0);
+    let v0 = p.value(&s0, &mut ws);
+    for variant in [Variant::Qp, Variant::Socp] {
+        let mut s = Scp::new(variant, ScpSettings { ipm_max_iter: 1, ..ScpSettings::default() });
+        let rep = s.solve(&p, &start, &Budget::default());
+        assert!(matches!(rep.status, lcv::mpc::Status::Failed(_)), "{variant:?}: {:?}", rep.status);
+        assert!(rep.plan.iter().all(|v| v.is_finite()));
+        inst.check_plan(&rep.plan).unwrap();
+        assert!((rep.value - v0).abs() < 1e-12, "the start plan comes back");
+    }
+}
+
+/// The registry builds every convex solver and rejects bad settings naming the field.
+#[test]
+fn registry_builds_convex_solvers_and_rejects_bad_settings() {
+    for name in ["scp-qp", "scp-socp", "scp-risk", "relaxation"] {
+        let s = lcv::solvers::by_name(name).unwrap();
+        assert_eq!(s.name(), name);
+        assert!(lcv::solvers::SOLVERS.iter().any(|(n, _)| *n == name));
+    }
+    let mut bad = lcv::solvers::Settings::new();
+    bad.insert("radius".into(), serde_json::json!(-1.0));
+    let e = lcv::solvers::build("scp-qp", &bad).err().expect("negative radius rejected");
+    assert!(e.to_string().contains("solver.scp-qp.radius"), "{e}");
+    assert_eq!(e.exit_code(), 2);
+    let mut unknown = lcv::solvers::Settings::new();
+    unknown.insert("radious".into(), serde_json::json!(1.0));
+    assert!(lcv::solvers::build("scp-socp", &unknown).is_err());
+    let mut picks = lcv::solvers::Settings::new();
+    picks.insert("picks".into(), serde_json::json!("volume"));
+    picks.insert("form".into(), serde_json::json!("full-state"));
+    assert!(lcv::solvers::build("scp-qp", &picks).is_ok());
+}
