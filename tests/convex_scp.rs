@@ -200,3 +200,21 @@ fn registry_builds_convex_solvers_and_rejects_bad_settings() {
     picks.insert("form".into(), serde_json::json!("full-state"));
     assert!(lcv::solvers::build("scp-qp", &picks).is_ok());
 }
+
+/// Extra constant-speed starts never return a worse plan than the given start alone, and
+/// the plan stays valid.
+#[test]
+fn extra_starts_keep_the_best_plan() {
+    for seed in 0..4 {
+        let inst = random_instance(800 + seed, 2, 8, 10);
+        let p = Problem::new(inst.clone());
+        let hold = vec![0.0; p.n_vars()];
+        let one = scp(Variant::Qp).solve(&p, &hold, &Budget::default());
+        let many = Scp::new(Variant::Qp, ScpSettings { extra_starts: 3, ..ScpSettings::default() }).solve(&p, &hold, &Budget::default());
+        inst.check_plan(&many.plan).unwrap();
+        let mut ws = p.workspace();
+        assert!((p.value(&many.plan, &mut ws) - many.value).abs() < 1e-12);
+        assert!(many.value >= one.value - 1e-12, "seed {seed}: {} < {}", many.value, one.value);
+        assert!(many.iterations >= one.iterations);
+    }
+}

@@ -44,6 +44,9 @@ pub struct ScpSettings {
     /// Start each solve from the trust radius the previous solve ended with (times 4, at
     /// most `radius`): the closed-loop warm start of the region.
     pub keep_radius: bool,
+    /// Extra SCP runs from constant-speed plans spread over `[r_min, r_max]`; the best plan
+    /// of all runs is returned (0: only the given start).
+    pub extra_starts: usize,
     /// Clarabel's interior-point iteration limit per subproblem.
     pub ipm_max_iter: u32,
     /// Stop after an accepted step that was well predicted (ratio > 0.9) and ended inside
@@ -95,6 +98,7 @@ impl Default for ScpSettings {
             interior_stop: true,
             ipm_max_iter: 100,
             keep_radius: false,
+            extra_starts: 0,
         }
     }
 }
@@ -223,6 +227,38 @@ impl Solver for Scp {
     }
 
     fn solve(&mut self, problem: &Problem, start: &[f64], budget: &Budget) -> SolveReport {
+        let t0 = Instant::now();
+        let mut best = self.solve_from(problem, start, budget);
+        let k = self.settings.extra_starts;
+        if k > 0 {
+            // Globalisation: also start from constant-speed plans spread over the speed range.
+            let b = &problem.instance.model.belt;
+            let (mut iters, mut evals) = (best.iterations, best.evaluations);
+            for s in 0..k {
+                let left = budget.max_time.saturating_sub(t0.elapsed());
+                if left.is_zero() {
+                    break;
+                }
+                let target = b.r_min + (b.r_max - b.r_min) * (s as f64 + 0.5) / k as f64;
+                let plan = super::ConstantSpeed::at(target).plan(problem);
+                let rep = self.solve_from(problem, &plan, &Budget { max_iterations: budget.max_iterations, max_time: left });
+                iters += rep.iterations;
+                evals += rep.evaluations;
+                if rep.value > best.value {
+                    best = rep;
+                }
+            }
+            best.iterations = iters;
+            best.evaluations = evals;
+            best.wall_time = t0.elapsed();
+        }
+        best
+    }
+}
+
+impl Scp {
+    /// One SCP run from the plan `start`.
+    fn solve_from(&mut self, problem: &Problem, start: &[f64], budget: &Budget) -> SolveReport {
         let t0 = Instant::now();
         let mut ws = problem.workspace();
         let t = problem.n_vars();
