@@ -110,3 +110,36 @@ fn bound_is_exact_without_freedom() {
         assert!(bound - v < 1e-5 * (1.0 + v.abs()), "seed {seed}: bound {bound} vs exact {v}");
     }
 }
+
+/// Degenerate shapes never panic and return valid plans: horizon 1 and 2, a fixed speed,
+/// a station covering the last volume.
+#[test]
+fn degenerate_instances_are_handled() {
+    use lcv::mpc::Status;
+    for (t, fixed) in [(1, false), (2, false), (6, true)] {
+        let mut inst = random_instance(900 + t as u64, 2, 6, t);
+        if fixed {
+            inst.model.belt.r_max = inst.model.belt.r_min;
+            inst.start.r = inst.model.belt.r_min;
+        }
+        inst.model.belt.stations[0].end = 6;
+        inst.validate().unwrap();
+        let p = Problem::new(inst.clone());
+        let hold = vec![0.0; p.n_vars()];
+        let mut ws = p.workspace();
+        let v = p.value(&hold, &mut ws);
+        for mut s in [
+            lcv::solvers::by_name("scp-qp").unwrap(),
+            lcv::solvers::by_name("scp-socp").unwrap(),
+            lcv::solvers::by_name("relaxation").unwrap(),
+        ] {
+            let rep = s.solve(&p, &hold, &Budget::default());
+            inst.check_plan(&rep.plan).unwrap();
+            assert!(rep.value.is_finite());
+            assert!(!matches!(rep.status, Status::Failed(_)) || rep.value == v, "{}: {:?}", s.name(), rep.status);
+            if let Some(b) = rep.bound {
+                assert!(b >= rep.value, "{}: bound {b} below {}", s.name(), rep.value);
+            }
+        }
+    }
+}
