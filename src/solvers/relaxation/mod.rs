@@ -29,11 +29,15 @@ pub struct RelaxationSettings {
     pub tol: f64,
     /// Relative safety margin added to the bound for the solver's tolerance.
     pub margin: f64,
+    /// The LP gets at least this much time whatever the solve's budget (s): a bound is
+    /// not a real-time controller, and the paper-scale LP takes 10-50 s. 0 enforces the
+    /// budget strictly.
+    pub min_time_s: f64,
 }
 
 impl Default for RelaxationSettings {
     fn default() -> Self {
-        RelaxationSettings { tol: 1e-8, margin: 1e-6 }
+        RelaxationSettings { tol: 1e-8, margin: 1e-6, min_time_s: 600.0 }
     }
 }
 
@@ -57,6 +61,9 @@ impl Relaxation {
         }
         if !(s.margin.is_finite() && s.margin >= 0.0) {
             return Err(crate::Error::invalid("solver.relaxation.margin", "must be a finite number >= 0"));
+        }
+        if !(s.min_time_s.is_finite() && s.min_time_s >= 0.0) {
+            return Err(crate::Error::invalid("solver.relaxation.min_time_s", "must be a finite number >= 0"));
         }
         Ok(Relaxation { settings: s, ..Default::default() })
     }
@@ -367,7 +374,7 @@ impl Relaxation {
             let cones = vec![SupportedConeT::ZeroConeT(eq), SupportedConeT::NonnegativeConeT(ineq)];
             self.size = (ncols, rows_needed, asm.nnz());
             let mut conic = Conic::new(cones, clarabel_settings(self.settings.tol, 200, time_limit_s, true));
-            let res = conic.solve(&asm);
+            let res = conic.solve(&asm, time_limit_s);
             self.conic_seconds = res.seconds;
             if !res.usable() {
                 return None;
@@ -400,7 +407,8 @@ impl Solver for Relaxation {
         }
         problem.sanitize(&mut start_plan);
         let start_value = problem.value(&start_plan, &mut ws);
-        let Some(b) = self.bound(problem, budget.max_time.as_secs_f64()) else {
+        let limit = budget.max_time.as_secs_f64().max(self.settings.min_time_s);
+        let Some(b) = self.bound(problem, limit) else {
             let why = if problem.instance.model.belt.infeed_mode != InfeedMode::Hopper {
                 "relaxation supports hopper infeed only; start plan returned"
             } else {

@@ -184,9 +184,17 @@ impl Conic {
     }
 
     /// Solves `min 1/2 x'Px + q'x  s.t.  Ax + s = b, s in cones` with the assembly's
-    /// current values.
-    pub fn solve(&mut self, asm: &Assembly) -> ConicResult {
+    /// current values, within `time_limit_s` seconds.
+    pub fn solve(&mut self, asm: &Assembly, time_limit_s: f64) -> ConicResult {
         let t0 = std::time::Instant::now();
+        self.settings.time_limit = time_limit_s.max(1e-3);
+        if let Some(s) = self.solver.as_mut() {
+            let mut st = s.settings().clone();
+            st.time_limit = self.settings.time_limit;
+            if s.update_settings(st).is_err() {
+                self.solver = None;
+            }
+        }
         let fresh = match self.solver.as_mut() {
             Some(s) => {
                 s.update_P(&asm.p_diag).is_err()

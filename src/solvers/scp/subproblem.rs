@@ -742,7 +742,7 @@ impl Subproblem {
             self.conic = Some(Conic::new(cones, clarabel_settings(self.tol, self.ipm_max_iter, time_limit_s, refine)));
         }
         let conic = self.conic.as_mut().expect("set above");
-        let res = conic.solve(&self.asm);
+        let res = conic.solve(&self.asm, time_limit_s);
         let nd = self.layout.t.saturating_sub(1);
         let ok = res.usable() && conic.x.len() == self.ncols && conic.x.iter().all(|v| v.is_finite());
         let (value, d) = if ok {
