@@ -382,7 +382,13 @@ impl Relaxation {
             let primal = asm.constant - res.obj;
             let dual = asm.constant - res.obj_dual;
             let raw = primal.max(dual);
-            let bound = raw + self.settings.margin * (1.0 + raw.abs());
+            // AlmostSolved means Clarabel's reduced tolerances (about 1e-4 relative) were met.
+            let margin = if res.status == clarabel::solver::SolverStatus::AlmostSolved {
+                self.settings.margin.max(1e-4)
+            } else {
+                self.settings.margin
+            };
+            let bound = raw + margin * (1.0 + raw.abs());
             let mut r = vec![r0; t];
             for l in 1..t {
                 r[l] = conic.x[c_r(l)];
