@@ -1,7 +1,8 @@
 //! The observer seam: what the controller is allowed to know about the belt. The closed
 //! loop hands the controller only what an [`Observer`] returns.
 
-use crate::error::{Error, Result};
+use crate::error::Result;
+use crate::estimation::CameraEstimator;
 use crate::formulation::Formulation;
 use crate::plant::Plant;
 
@@ -82,11 +83,28 @@ impl std::str::FromStr for ObserverKind {
     }
 }
 
+/// The camera, measurement vector and Kalman filter of `crate::estimation` as an observer:
+/// the controller sees the filter's estimate, never the plant's state.
+pub struct CameraObserver(pub CameraEstimator);
+
+impl Observer for CameraObserver {
+    fn observe(&mut self, plant: &dyn Plant, r: f64, infeed_forecast: &[f64]) -> &[f64] {
+        self.0.step(plant, r, infeed_forecast)
+    }
+
+    fn variance(&self) -> Option<Vec<f64>> {
+        Some(self.0.variance())
+    }
+
+    fn last_infeed(&self) -> Option<&[f64]> {
+        Some(self.0.last_infeed())
+    }
+}
+
 /// The observer of `kind` for formulation `f` and `seed`.
-pub fn build_observer(kind: ObserverKind, f: &Formulation, _seed: u64) -> Result<Box<dyn Observer>> {
+pub fn build_observer(kind: ObserverKind, f: &Formulation, seed: u64) -> Result<Box<dyn Observer>> {
     match kind {
         ObserverKind::Truth => Ok(Box::new(TruthObserver::new(f.materials.len(), f.belt.volumes))),
-        // Wiring: Ok(Box::new(CameraObserver(crate::estimation::CameraEstimator::new(f, seed)))).
-        ObserverKind::Camera => Err(Error::invalid("observer", "`camera` (camera + Kalman filter) is not available in this build yet")),
+        ObserverKind::Camera => Ok(Box::new(CameraObserver(CameraEstimator::new(f, seed)?))),
     }
 }
