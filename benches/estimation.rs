@@ -44,6 +44,17 @@ fn filter(c: &mut Criterion) {
         });
     }
     g.finish();
+    // The two halves at n*m = 4,000 (lambda = 20), to see where the time goes.
+    let (n, m, lambda) = (4usize, 1000usize, 20usize);
+    let f = line(n, m, lambda);
+    let model = f.model();
+    let mut ekf = Ekf::new(&model, &EstimationSpec::default(), &vec![0.5; n * m], 0.1, lambda);
+    let (phi, var, z) = (vec![0.5; n], vec![0.05; n], vec![0.4; n * lambda]);
+    let r = model.r_from_speed(0.3);
+    let mut g = c.benchmark_group("ekf_halves_nm4000_lambda20");
+    g.bench_function("predict", |b| b.iter(|| ekf.predict(r, &phi, &var)));
+    g.bench_function("update", |b| b.iter(|| ekf.update(0, lambda, &z)));
+    g.finish();
 }
 
 fn measurement(c: &mut Criterion) {

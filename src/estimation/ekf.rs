@@ -49,7 +49,8 @@ pub struct Ekf {
     // update scratch (sized for the largest window)
     s: Vec<f64>,
     s0: Vec<f64>,
-    d: Vec<f64>,
+    aa: Vec<f64>,
+    bb: Vec<f64>,
     kt: Vec<f64>,
     hp: Vec<f64>,
     y: Vec<f64>,
@@ -76,7 +77,7 @@ impl Ekf {
             m,
             x: x0.to_vec(),
             p,
-            tmp: vec![0.0; m * m],
+            tmp: vec![0.0; 2 * m],
             sumrow: vec![0.0; m],
             entry: vec![0.0; n * m],
             infeed_prior: vec![0.0; n],
@@ -85,7 +86,8 @@ impl Ekf {
             arrival_var: vec![noise.infeed_var_per_unit.unwrap_or(1.0); n],
             s: vec![0.0; l * l],
             s0: vec![0.0; l * l],
-            d: vec![0.0; l * m],
+            aa: vec![0.0; 2 * l * m],
+            bb: vec![0.0; 2 * l * m],
             kt: vec![0.0; l * m],
             hp: vec![0.0; l * m],
             y: vec![0.0; l],
@@ -187,33 +189,41 @@ impl Ekf {
                 let b = if j > s { f * src[j - s - 1] } else { 0.0 };
                 x[j] = a + b + e[j] * phi[i];
             }
-            // Covariance: T = L P (rows), then P = T L^T (columns).
-            for j in 0..m {
-                let row = &mut self.tmp[j * m..(j + 1) * m];
-                if j >= s {
-                    let pa = &p[(j - s) * m..(j - s + 1) * m];
-                    if j > s && f > 0.0 {
-                        let pb = &p[(j - s - 1) * m..(j - s) * m];
-                        for ((o, a), b) in row.iter_mut().zip(pa).zip(pb) {
-                            *o = w * a + f * b;
-                        }
-                    } else {
-                        for (o, a) in row.iter_mut().zip(pa) {
-                            *o = w * a;
-                        }
+            // Covariance P <- L P L^T in one in-place pass from the last row up: row j of
+            // the result reads only rows j-s and j-s-1 (not yet overwritten), combined as
+            // C = w P_{j-s} + f P_{j-s-1}, then shifted along the row: w C[k-s] + f C[k-s-1].
+            let (c, new) = self.tmp.split_at_mut(m);
+            let new = &mut new[..m];
+            for j in (0..m).rev() {
+                if j < s {
+                    p[j * m..(j + 1) * m].fill(0.0);
+                    continue;
+                }
+                let len = m - s;
+                let ra = j - s;
+                if j > s && f > 0.0 {
+                    let (head, tail) = p.split_at(ra * m);
+                    let (pb, pa) = (&head[(ra - 1) * m..(ra - 1) * m + len], &tail[..len]);
+                    for ((o, a), b) in c[..len].iter_mut().zip(pa).zip(pb) {
+                        *o = w * a + f * b;
                     }
                 } else {
-                    row.fill(0.0);
+                    for (o, a) in c[..len].iter_mut().zip(&p[ra * m..ra * m + len]) {
+                        *o = w * a;
+                    }
                 }
-            }
-            for a in 0..m {
-                let t = &self.tmp[a * m..(a + 1) * m];
-                let row = &mut p[a * m..(a + 1) * m];
-                for j in 0..m {
-                    let u = if j >= s { w * t[j - s] } else { 0.0 };
-                    let v = if j > s { f * t[j - s - 1] } else { 0.0 };
-                    row[j] = u + v;
+                new[..s].fill(0.0);
+                new[s] = w * c[0];
+                if f > 0.0 {
+                    for ((o, a), b) in new[s + 1..].iter_mut().zip(&c[1..len]).zip(&c[..len - 1]) {
+                        *o = w * a + f * b;
+                    }
+                } else {
+                    for (o, a) in new[s + 1..].iter_mut().zip(&c[1..len]) {
+                        *o = w * a;
+                    }
                 }
+                p[j * m..(j + 1) * m].copy_from_slice(new);
             }
             // Interpolation (discrete items move whole) and arrival (Poisson) noise.
             let interp = self.noise.interpolation_var * f * (1.0 - f);
@@ -404,22 +414,27 @@ impl Ekf {
             }
             // Joseph form (I - KH) P (I - KH)^T + K R K^T, expanded with S = H P H^T + R:
             // P - (HP)^T K^T + K D, D = S K^T - HP (zero for the exact gain; kept, so a
-            // rounded gain still gives the Joseph form's covariance). Two GEMMs of m x lambda x m.
+            // rounded gain still gives the Joseph form's covariance). One GEMM of
+            // m x 2 lambda x m: P += [HP; K^T]^T [-K^T; D].
             {
-                let d = &mut self.d[..l * m];
+                let (aa, bb) = (&mut self.aa[..2 * l * m], &mut self.bb[..2 * l * m]);
+                aa[..l * m].copy_from_slice(&self.hp[..l * m]);
+                aa[l * m..].copy_from_slice(kt);
+                let (neg_kt, d) = bb.split_at_mut(l * m);
+                for (o, v) in neg_kt.iter_mut().zip(kt.iter()) {
+                    *o = -v;
+                }
                 d.copy_from_slice(&self.hp[..l * m]);
                 let mut dv = DMatrixViewMut::from_slice_with_strides_mut(d, l, m, m, 1);
                 let s0 = DMatrixView::from_slice(&self.s0[..l * l], l, l);
                 let ktv = DMatrixView::from_slice_with_strides(kt, l, m, m, 1);
                 dv.gemm(1.0, &s0, &ktv, -1.0);
-                let hpt = DMatrixView::from_slice_with_strides(&self.hp[..l * m], m, l, 1, m);
-                let k = DMatrixView::from_slice_with_strides(kt, m, l, 1, m);
-                let dv = DMatrixView::from_slice_with_strides(&self.d[..l * m], l, m, m, 1);
+                let av = DMatrixView::from_slice_with_strides(aa, m, 2 * l, 1, m);
+                let bv = DMatrixView::from_slice_with_strides(bb, 2 * l, m, m, 1);
                 // `p` read column-major is P^T = P; the result read back row-major is the
                 // transpose of the (symmetric) update.
                 let mut pv = DMatrixViewMut::from_slice(p, m, m);
-                pv.gemm(-1.0, &hpt, &ktv, 1.0);
-                pv.gemm(1.0, &k, &dv, 1.0);
+                pv.gemm(1.0, &av, &bv, 1.0);
             }
             symmetrise(p, m);
             if self.noise.clamp_nonnegative {
