@@ -250,6 +250,42 @@ mod tests {
     use super::*;
 
     #[test]
+    fn exit_order_picks_the_item_nearest_the_discharge() {
+        let text = r#"
+name = "t"
+[belt]
+length_m = 4.0
+volumes = 16
+step_s = 1.0
+speed_min_m_s = 0.0
+speed_max_m_s = 0.5
+accel_max_m_s2 = 0.1
+[[materials]]
+name = "a"
+price = 1.0
+infeed_per_m = 0.0
+[[stations]]
+material = "a"
+start_m = 2.0
+end_m = 3.0
+capacity_per_min = 60.0
+[infeed]
+[mpc]
+horizon_steps = 10
+"#;
+        let f = Formulation::from_toml_str(text, "t").unwrap();
+        let mut plant = ItemPlant::new(&f, 1);
+        let item = |along_m: f64| Item { material: 0, along_m, across_m: 0.5, length_m: 0.1, width_m: 0.1, quantity: 1.0 };
+        plant.items.extend([item(2.1), item(2.8), item(1.5)]);
+        // One pick per step (60/min at 1 s); the belt stands still.
+        let acc = plant.step(0.0, &[0.0]).clone();
+        assert_eq!(acc.picked, vec![1.0]);
+        assert_eq!(acc.load, vec![2.0]);
+        let left: Vec<f64> = plant.items.iter().map(|it| it.along_m).collect();
+        assert!(left.contains(&2.1) && left.contains(&1.5) && !left.contains(&2.8), "{left:?}");
+    }
+
+    #[test]
     fn poisson_mean_and_variance() {
         let mut rng = Stream::new(3, "p");
         for mean in [0.3, 4.0, 80.0] {
