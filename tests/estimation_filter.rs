@@ -402,3 +402,25 @@ fn detections_are_corrected_for_recall_and_confusion() {
     assert_abs_diff_eq!(x[m], want[1], epsilon = 1e-5);
     assert_abs_diff_eq!(x[1], 0.0, epsilon = 1e-5);
 }
+
+#[test]
+fn repeated_frames_of_one_step_are_averaged() {
+    // Two frames within one step showing 2 and 4 items in volume 0 update like one frame of 3.
+    let f = small("[camera]\nfirst_volume = 0\nvolumes = 2\nmiss_rate = 0.0\nfalse_positives_per_frame = 0.0\nscore_sd = 0.0\n");
+    let frame = |k: usize| lcv::perception::Frame {
+        frame: 1,
+        time_s: 1.0,
+        coords: lcv::perception::Coords::Belt,
+        speed_m_s: None,
+        detections: (0..k).map(|_| lcv::perception::Detection { class: 0, score: 0.9, bbox: [0.05, 0.1, 0.1, 0.1] }).collect(),
+    };
+    let mut a = CameraEstimator::new(&f, 1).unwrap();
+    let mut b = CameraEstimator::new(&f, 1).unwrap();
+    let xa = a.step_frames(0.8, &[1.0, 0.5], &[frame(2), frame(4)]).to_vec();
+    let xb = b.step_frames(0.8, &[1.0, 0.5], &[frame(3)]).to_vec();
+    for (p, q) in xa.iter().zip(&xb) {
+        assert_abs_diff_eq!(p, q, epsilon = 1e-12);
+    }
+    assert_eq!(a.variance(), b.variance());
+    assert_eq!(a.rejections().accepted, 6);
+}

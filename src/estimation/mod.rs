@@ -142,22 +142,27 @@ impl CameraEstimator {
         self.ekf.x()
     }
 
-    /// Predicts one step at speed `r` with the forecast `infeed_forecast`, then updates with
-    /// every frame given (already in time order; none: prediction only). For recorded logs.
+    /// Predicts one step at speed `r` with the forecast `infeed_forecast`, then updates once
+    /// with the mean measurement vector of the frames given (a camera faster than the step
+    /// sees the same items several times: their frames are not independent measurements, so
+    /// they are averaged and `R` is kept). No frame: prediction only. For recorded logs.
     pub fn step_frames(&mut self, r: f64, infeed_forecast: &[f64], frames: &[Frame]) -> &[f64] {
         self.ekf.predict(r, infeed_forecast, &self.infeed_var);
         self.steps += 1;
-        for fr in frames {
-            self.z.iter_mut().for_each(|v| *v = 0.0);
-            self.space.accumulate(fr, &mut self.z, &mut self.rejections);
-            self.correct_detections();
-            self.apply(Some(fr));
+        if frames.is_empty() {
+            return self.ekf.x();
         }
+        self.z.iter_mut().for_each(|v| *v = 0.0);
+        for fr in frames {
+            self.space.accumulate(fr, &mut self.z, &mut self.rejections);
+        }
+        let k = frames.len() as f64;
+        self.z.iter_mut().for_each(|v| *v /= k);
+        self.correct_detections();
+        self.apply(frames.last());
         self.ekf.x()
     }
 
-    /// Detection counts to quantities: `z' = (z - fp_share) / recall`, the expected
-    /// false-positive share per volume removed and the detector's misses made up.
     /// With a confusion matrix `C`, the reported shares per volume are `C^T` times the true
     /// ones: they are unmixed by `(C^T)^-1`.
     fn correct_detections(&mut self) {
