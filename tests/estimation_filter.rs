@@ -153,12 +153,22 @@ fn prediction_covariance_matches_finite_difference_jacobian() {
 fn joseph_update_matches_the_textbook_formula() {
     // lambda = 3 takes nalgebra's small-matrix path, lambda = 7 its GEMM path.
     for (first, lambda) in [(2, 3), (1, 7)] {
-        joseph_case(first, lambda);
+        joseph_case(&small(""), first, lambda);
     }
 }
 
-fn joseph_case(first: usize, lambda: usize) {
-    let f = small("");
+#[test]
+fn joseph_update_of_a_long_belt_matches_the_textbook_formula() {
+    // 300 volumes: the update takes the blocked symmetric path (blocks of 128).
+    let f = Formulation::from_toml_str(
+        "name = \"long\"\n[belt]\nlength_m = 75.0\nvolumes = 300\nstep_s = 1.0\nspeed_min_m_s = 0.1\nspeed_max_m_s = 0.5\naccel_max_m_s2 = 0.02\n[[materials]]\nname = \"a\"\nprice = 1.0\ninfeed_per_m = 2.0\n[[materials]]\nname = \"b\"\nprice = 1.0\ninfeed_per_m = 1.0\n[infeed]\n[mpc]\nhorizon_steps = 10\n",
+        "long",
+    )
+    .unwrap();
+    joseph_case(&f, 130, 12);
+}
+
+fn joseph_case(f: &Formulation, first: usize, lambda: usize) {
     let model = f.model();
     let m = model.n_volumes();
     let x0 = random_state(&model, 4);

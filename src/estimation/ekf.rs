@@ -434,14 +434,54 @@ impl Ekf {
                 // `p` read column-major is P^T = P; the result read back row-major is the
                 // transpose of the (symmetric) update.
                 let mut pv = DMatrixViewMut::from_slice(p, m, m);
-                pv.gemm(1.0, &av, &bv, 1.0);
+                if m < 2 * NB {
+                    pv.gemm(1.0, &av, &bv, 1.0);
+                } else {
+                    // The result is symmetric: only blocks on and above the block diagonal of
+                    // the view (on and below it in `p`'s row-major order), then mirrored.
+                    for r0 in (0..m).step_by(NB) {
+                        let rb = NB.min(m - r0);
+                        for c0 in (r0..m).step_by(NB) {
+                            let cb = NB.min(m - c0);
+                            pv.view_mut((r0, c0), (rb, cb)).gemm(1.0, &av.rows(r0, rb), &bv.columns(c0, cb), 1.0);
+                        }
+                    }
+                }
             }
-            symmetrise(p, m);
+            if m < 2 * NB {
+                symmetrise(p, m);
+            } else {
+                mirror_lower(p, m);
+            }
             if self.noise.clamp_nonnegative {
                 x.iter_mut().for_each(|v| *v = v.max(0.0));
             }
         }
         refused
+    }
+}
+
+/// Block size of the blocked symmetric update.
+const NB: usize = 128;
+
+/// After the blocked update (fresh blocks on and below the block diagonal of row-major
+/// `p`): copies them above, averages within diagonal blocks, clears negative diagonal round-off.
+fn mirror_lower(p: &mut [f64], m: usize) {
+    for bi in (0..m).step_by(NB) {
+        for bj in (bi..m).step_by(NB) {
+            for a in bi..(bi + NB).min(m) {
+                for b in (a + 1).max(bj)..(bj + NB).min(m) {
+                    let v = if bi == bj { 0.5 * (p[a * m + b] + p[b * m + a]) } else { p[b * m + a] };
+                    p[a * m + b] = v;
+                    p[b * m + a] = v;
+                }
+            }
+        }
+    }
+    for a in 0..m {
+        if p[a * m + a] < 0.0 {
+            p[a * m + a] = 0.0;
+        }
     }
 }
 
