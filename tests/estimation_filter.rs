@@ -153,12 +153,22 @@ fn prediction_covariance_matches_finite_difference_jacobian() {
 fn joseph_update_matches_the_textbook_formula() {
     // lambda = 3 takes nalgebra's small-matrix path, lambda = 7 its GEMM path.
     for (first, lambda) in [(2, 3), (1, 7)] {
-        joseph_case(first, lambda);
+        joseph_case(&small(""), first, lambda);
     }
 }
 
-fn joseph_case(first: usize, lambda: usize) {
-    let f = small("");
+#[test]
+fn joseph_update_of_a_long_belt_matches_the_textbook_formula() {
+    // 300 volumes: the update takes the blocked symmetric path (blocks of 128).
+    let f = Formulation::from_toml_str(
+        "name = \"long\"\n[belt]\nlength_m = 75.0\nvolumes = 300\nstep_s = 1.0\nspeed_min_m_s = 0.1\nspeed_max_m_s = 0.5\naccel_max_m_s2 = 0.02\n[[materials]]\nname = \"a\"\nprice = 1.0\ninfeed_per_m = 2.0\n[[materials]]\nname = \"b\"\nprice = 1.0\ninfeed_per_m = 1.0\n[infeed]\n[mpc]\nhorizon_steps = 10\n",
+        "long",
+    )
+    .unwrap();
+    joseph_case(&f, 130, 12);
+}
+
+fn joseph_case(f: &Formulation, first: usize, lambda: usize) {
     let model = f.model();
     let m = model.n_volumes();
     let x0 = random_state(&model, 4);
@@ -401,4 +411,26 @@ fn detections_are_corrected_for_recall_and_confusion() {
     assert_abs_diff_eq!(x[0], want[0], epsilon = 1e-5);
     assert_abs_diff_eq!(x[m], want[1], epsilon = 1e-5);
     assert_abs_diff_eq!(x[1], 0.0, epsilon = 1e-5);
+}
+
+#[test]
+fn repeated_frames_of_one_step_are_averaged() {
+    // Two frames within one step showing 2 and 4 items in volume 0 update like one frame of 3.
+    let f = small("[camera]\nfirst_volume = 0\nvolumes = 2\nmiss_rate = 0.0\nfalse_positives_per_frame = 0.0\nscore_sd = 0.0\n");
+    let frame = |k: usize| lcv::perception::Frame {
+        frame: 1,
+        time_s: 1.0,
+        coords: lcv::perception::Coords::Belt,
+        speed_m_s: None,
+        detections: (0..k).map(|_| lcv::perception::Detection { class: 0, score: 0.9, bbox: [0.05, 0.1, 0.1, 0.1] }).collect(),
+    };
+    let mut a = CameraEstimator::new(&f, 1).unwrap();
+    let mut b = CameraEstimator::new(&f, 1).unwrap();
+    let xa = a.step_frames(0.8, &[1.0, 0.5], &[frame(2), frame(4)]).to_vec();
+    let xb = b.step_frames(0.8, &[1.0, 0.5], &[frame(3)]).to_vec();
+    for (p, q) in xa.iter().zip(&xb) {
+        assert_abs_diff_eq!(p, q, epsilon = 1e-12);
+    }
+    assert_eq!(a.variance(), b.variance());
+    assert_eq!(a.rejections().accepted, 6);
 }
