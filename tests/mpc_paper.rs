@@ -49,7 +49,7 @@ fn bad_input_is_named_with_exit_code_2() {
         (vec!["paper", "--materials", "7", "--out", "/tmp/never-lcv"], "--materials"),
         (vec!["run", "--controller", "mpc:nope"], "solver"),
         (vec!["run", "--controller", "constant:9"], "--controller"),
-        (vec!["run", "--observer", "camera", "--hours", "0.01"], "observer"),
+        (vec!["run", "--observer", "eyes", "--hours", "0.01"], "--observer"),
         (vec!["run", "--settings", "[1]"], "--settings"),
     ] {
         let out = lcv(&args);

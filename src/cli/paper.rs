@@ -28,8 +28,8 @@ pub struct Args {
     /// Plant (`lcv` or `items`); default each formulation's.
     #[arg(long, value_parser = parse_plant)]
     pub plant: Option<PlantKind>,
-    /// What the MPC sees: `truth` or `camera`.
-    #[arg(long, default_value = "truth")]
+    /// What the MPC sees: `camera` (camera + Kalman filter, the default) or `truth`.
+    #[arg(long, default_value = "camera")]
     pub observer: ObserverKind,
     /// Also run the sensitivity sweep (surge intensity, price spread, capacity) on paper-3mat.
     #[arg(long)]

@@ -24,8 +24,8 @@ pub struct Args {
     /// Plant (`lcv` or `items`); default the formulation's.
     #[arg(long, value_parser = parse_plant)]
     pub plant: Option<PlantKind>,
-    /// What the controller sees: `truth` or `camera`.
-    #[arg(long, default_value = "truth")]
+    /// What the controller sees: `camera` (camera + Kalman filter, the default) or `truth`.
+    #[arg(long, default_value = "camera")]
     pub observer: ObserverKind,
     /// Forecast (`mean`, `persistence`, `blend`, `zero`, `oracle`); default the formulation's.
     #[arg(long, value_parser = super::snapshot::parse_forecast)]
