@@ -130,7 +130,7 @@ fn run_report_shard_merge_from_the_command_line() {
     let rows = |dir: &PathBuf| std::fs::read_to_string(dir.join("results.csv")).unwrap().lines().count();
     assert_eq!(rows(&merged), rows(&out));
     assert_eq!(rows(&out), 1 + 2 * 2);
-    // A closed-loop suite in a build without the runner: a clear error, not a panic.
+    // A closed-loop suite runs through the control module's closed loop.
     let cl = d.join("cl.toml");
     std::fs::write(
         &cl,
@@ -138,7 +138,8 @@ fn run_report_shard_merge_from_the_command_line() {
     )
     .unwrap();
     let (code, _, err) = lcv(&["bench", "--suite", cl.to_str().unwrap(), "--out", d.join("cl").to_str().unwrap()]);
-    assert_eq!(code, 1);
-    assert!(err.contains("not available in this build"), "{err}");
+    assert_eq!(code, 0, "{err}");
+    let csv = std::fs::read_to_string(d.join("cl").join("closed_loop.csv")).unwrap();
+    assert!(csv.lines().any(|l| l.contains(",local,")), "{csv}");
     let _ = std::fs::remove_dir_all(d);
 }

@@ -40,10 +40,45 @@ pub struct ClosedLoopJob<'a> {
 /// Runs one closed loop and returns its log (see the module documentation for the contract).
 pub type ClosedLoopRunner = fn(&ClosedLoopJob<'_>) -> Result<RunLog>;
 
-/// The closed-loop runner of this build: none yet. After merging `crate::control`'s
-/// runner, return `Some(the_runner)` here.
+/// The closed-loop runner of this build: [`control_runner`].
 pub fn default_runner() -> Option<ClosedLoopRunner> {
-    None
+    Some(control_runner)
+}
+
+/// Runs a harness job with `crate::control`'s closed loop, behind the camera and Kalman
+/// filter (`oracle-mpc` sees the truth). The job's budget becomes the formulation's
+/// `mpc.max_iterations` / `mpc.max_time_ms`; the controller's settings go to its solver,
+/// except `speed_m_s` of `constant`, which is its speed.
+pub fn control_runner(job: &ClosedLoopJob<'_>) -> Result<RunLog> {
+    use crate::control::{run, ControllerSpec as Ctl, ObserverKind, RunConfig};
+    let mut f = job.formulation.clone();
+    f.mpc.max_iterations = Some(job.budget.max_iterations);
+    f.mpc.max_time_ms = Some(job.budget.max_time.as_secs_f64() * 1000.0);
+    let spec = job.controller;
+    let mut settings = spec.settings.clone();
+    let field = |x: &str| format!("closed_loop.controllers[{}].{x}", spec.label());
+    let controller = match spec.name.as_str() {
+        "constant" => {
+            let v = match settings.remove("speed_m_s") {
+                Some(v) => v.as_f64().ok_or_else(|| Error::invalid(field("settings.speed_m_s"), format!("{v} is not a speed")))?,
+                None => f.initial_speed_m_s(),
+            };
+            Ctl::parse(&format!("constant:{v}"), &f)?
+        }
+        "mpc" | "oracle-mpc" => {
+            let arg = spec.solver.as_deref().map(|s| format!(":{s}")).unwrap_or_default();
+            Ctl::parse(&format!("{}{arg}", spec.name), &f)?
+        }
+        other => Ctl::parse(other, &f)?,
+    };
+    if !settings.is_empty() && !matches!(controller, Ctl::Mpc(_) | Ctl::OracleMpc(_)) {
+        let k = settings.keys().next().cloned().unwrap_or_default();
+        return Err(Error::invalid(field(&format!("settings.{k}")), "this controller takes no settings"));
+    }
+    let mut cfg = RunConfig::new(&f, controller, job.steps, job.seed);
+    cfg.observer = ObserverKind::Camera;
+    cfg.solver_settings = settings;
+    run(&cfg)
 }
 
 /// Columns of the closed-loop results: one row per (formulation, seed, controller).
