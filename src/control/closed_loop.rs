@@ -183,6 +183,8 @@ pub fn run(cfg: &RunConfig) -> Result<RunLog> {
             let last = observer.last_infeed().unwrap_or(&setup.mean);
             setup.forecast_into(forecast_kind, last, Some((&infeed, k)), &mut fc);
             problem.set_start(&x_hat, r);
+            // The estimate's uncertainty, for risk-aware solvers (`scp-risk`).
+            problem.instance.start_variance = observer.variance();
             problem.set_forecast_flat(&fc);
             let start = Problem::shift_plan(&plan);
             let rep = s.solve(&problem, &start, &setup.budget);
