@@ -40,6 +40,9 @@ pub struct Args {
     /// Skip the per-solve timing table of every solver.
     #[arg(long)]
     pub no_timings: bool,
+    /// Only rewrite README.md from the tables already in --out (no runs).
+    #[arg(long)]
+    pub readme_only: bool,
     /// No progress bars.
     #[arg(long)]
     pub quiet: bool,
@@ -60,6 +63,7 @@ pub fn run(a: Args) -> Result<()> {
         sweep: a.sweep,
         sweep_runs: a.sweep_runs,
         timings: !a.no_timings,
+        readme_only: a.readme_only,
     };
     let s = run_paper(&cfg)?;
     print!("{}", crate::paper::tables_markdown(&s));

@@ -11,7 +11,7 @@ mod timing;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::control::{run_many, ControllerSpec, ObserverKind, RunConfig, RunLog};
 use crate::error::{Error, Result};
@@ -45,6 +45,24 @@ pub struct PaperConfig {
     pub sweep_runs: usize,
     /// Measure the per-solve times of every solver first (one thread, a few seconds).
     pub timings: bool,
+    /// Only rewrite `README.md` from the tables already in `out` (no runs).
+    pub readme_only: bool,
+}
+
+/// Rewrites `README.md` in `cfg.out` from `table.json`, `solvers.json` and `sweep.md` of an
+/// earlier run there.
+pub fn rewrite_readme(cfg: &PaperConfig) -> Result<PaperSummary> {
+    let out = &cfg.out;
+    let read = |name: &str| crate::io::read_text(out.join(name));
+    let table = read("table.json")?;
+    let summary: PaperSummary = serde_json::from_str(&table).map_err(|e| Error::parse(out.join("table.json").display().to_string(), e))?;
+    let timings: Option<Vec<TimingRow>> = read("solvers.json").ok().and_then(|t| serde_json::from_str(&t).ok());
+    let sweep_md = read("sweep.md").ok();
+    let cfg =
+        PaperConfig { runs: summary.runs, hours: summary.hours, solver: summary.solver.clone(), sweep: sweep_md.is_some(), ..cfg.clone() };
+    let inputs = readme::ReadmeInputs { cfg: &cfg, summary: &summary, timings: timings.as_deref(), sweep: sweep_md.as_deref() };
+    write(out, "README.md", &readme::readme(&inputs, out))?;
+    Ok(summary)
 }
 
 /// The three runs of one seed: MPC, its constant twin and the best constant speed.
@@ -94,7 +112,7 @@ pub fn experiment(f: &Formulation, cfg: &PaperConfig, label: &str) -> Result<Vec
 }
 
 /// Machine-readable summary of a whole `lcv paper` run.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct PaperSummary {
     /// Runs per material count.
     pub runs: usize,
@@ -112,6 +130,9 @@ pub struct PaperSummary {
 
 /// Runs the experiment and writes every output into `cfg.out`.
 pub fn run(cfg: &PaperConfig) -> Result<PaperSummary> {
+    if cfg.readme_only {
+        return rewrite_readme(cfg);
+    }
     if cfg.runs == 0 {
         return Err(Error::invalid("--runs", "must be at least 1"));
     }

@@ -29,14 +29,15 @@ fn paper_gain(n: usize) -> Option<f64> {
 }
 
 /// Reads `wall_time_s` and the rows' gains from another run's `table.json`.
-fn other_run(dir: &Path) -> Option<(f64, usize, String)> {
+fn other_run(dir: &Path) -> Option<(f64, usize, String, bool)> {
     let text = std::fs::read_to_string(dir.join("table.json")).ok()?;
     let v: serde_json::Value = serde_json::from_str(&text).ok()?;
     let mut gains = String::new();
     for r in v["rows"].as_array()? {
         let _ = write!(gains, "{} materials {:+.1} %; ", r["materials"].as_u64()?, r["gain_vs_twin_pct"].as_f64()?);
     }
-    Some((v["wall_time_s"].as_f64()?, v["runs"].as_u64()? as usize, gains.trim_end_matches("; ").to_string()))
+    let has_oracle = v["rows"][0].get("oracle_mean").is_some();
+    Some((v["wall_time_s"].as_f64()?, v["runs"].as_u64()? as usize, gains.trim_end_matches("; ").to_string(), has_oracle))
 }
 
 /// The README text.
@@ -80,15 +81,29 @@ pub fn readme(inp: &ReadmeInputs<'_>, out: &Path) -> String {
         let p = paper_gain(r.materials).map_or("-".to_string(), |g| format!("about +{g:.0} %"));
         let _ = writeln!(md, "| {} | {p} | {:+.1} % | {:+.1} % |", r.materials, r.gain_vs_twin_pct, r.gain_vs_best_pct);
     }
-    let max_gain = s.rows.iter().map(|r| r.gain_vs_twin_pct).fold(f64::NEG_INFINITY, f64::max);
+    let near: Vec<String> = s
+        .rows
+        .iter()
+        .filter(|r| paper_gain(r.materials).is_some_and(|g| r.gain_vs_twin_pct >= 0.5 * g))
+        .map(|r| r.materials.to_string())
+        .collect();
     let _ = writeln!(
         md,
         "\n{}\n",
-        if max_gain < 20.0 {
-            "The gains measured here are far below the paper's. The formulations were not tuned to \
-             reach them (their parameters are cited in `formulations/*.toml`)."
+        if near.len() == s.rows.len() {
+            "The gains over the twin are of the order the paper reports.".to_string()
+        } else if near.is_empty() {
+            "The gains over the twin are well below the paper's at every material count. The \
+             formulations were not tuned to reach them (their parameters are cited in \
+             `formulations/*.toml`)."
+                .to_string()
         } else {
-            "The gains are of the order the paper reports."
+            format!(
+                "The gain over the twin reaches at least half the paper's figure only for {} \
+                 materials; elsewhere it is well below. The formulations were not tuned to reach \
+                 the paper's numbers (their parameters are cited in `formulations/*.toml`).",
+                near.join(", ")
+            )
         }
     );
     for r in &s.rows {
@@ -127,24 +142,31 @@ pub fn readme(inp: &ReadmeInputs<'_>, out: &Path) -> String {
     let _ = writeln!(md, "## Run time\n");
     let _ = writeln!(
         md,
-        "This run: {:.1} s of wall time on {} threads for {} closed-loop MPC runs plus {} twin and \
-         best-constant runs (solver `{}`; per-step solve times in the table). The machine is \
-         shared with other jobs, so times are upper bounds.",
+        "This run: {:.1} s of wall time on {} threads for {n} closed-loop MPC runs, {n} oracle-MPC \
+         runs and {} twin and best-constant runs (solver `{}`; per-step solve times in the \
+         table; the sweep is not included). The machine was shared with other jobs (load \
+         average about 4 on 2 cores during the runs), so times are upper bounds.",
         s.wall_time_s,
         s.threads,
-        s.rows.iter().map(|r| r.runs).sum::<usize>(),
         2 * s.rows.iter().map(|r| r.runs).sum::<usize>(),
-        s.solver
+        s.solver,
+        n = s.rows.iter().map(|r| r.runs).sum::<usize>(),
     );
     let fd_dir = out.join("bfgs-fd");
     if cfg.solver != "bfgs-fd" {
         match other_run(&fd_dir) {
-            Some((t, runs, gains)) => {
+            Some((t, runs, gains, has_oracle)) => {
                 let _ = writeln!(
                     md,
-                    "\nWith the paper's solver, `lcv paper --solver bfgs-fd --runs {runs} --out {}`: {t:.1} s \
-                     (gains over the twin: {gains}; tables in [bfgs-fd/](bfgs-fd/table.md)).",
-                    fd_dir.display()
+                    "\nWith the paper's solver, `lcv paper --solver bfgs-fd --runs {runs} --no-timings --out {}`: \
+                     {t:.1} s (gains over the twin: {gains}; tables in [bfgs-fd/](bfgs-fd/table.md)){}",
+                    fd_dir.display(),
+                    if has_oracle {
+                        "."
+                    } else {
+                        ". That run was made by a build before the oracle-MPC column existed, so it \
+                         has no oracle runs: its time is for the MPC runs and their twins only."
+                    }
                 );
             }
             None => {

@@ -4,7 +4,7 @@
 
 use std::time::Duration;
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::error::Result;
 use crate::formulation::{Forecast, Formulation};
@@ -13,7 +13,7 @@ use crate::mpc::{Budget, Problem};
 use crate::solvers::{build, Settings};
 
 /// One solver's line.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct TimingRow {
     /// Solver name.
     pub solver: String,
