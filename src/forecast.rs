@@ -25,20 +25,32 @@ pub struct ForecastInputs<'a> {
 pub fn forecast(kind: Forecast, input: &ForecastInputs<'_>, horizon: usize) -> Vec<Vec<f64>> {
     let n = input.mean.len();
     (0..horizon)
-        .map(|l| match kind {
-            Forecast::Mean => input.mean.to_vec(),
-            Forecast::Persistence => input.last.to_vec(),
-            Forecast::Zero => vec![0.0; n],
-            Forecast::Blend => {
-                let w = (-(l as f64) / input.blend_steps.max(1e-12)).exp();
-                input.mean.iter().zip(input.last).map(|(m, x)| m + (x - m) * w).collect()
-            }
-            Forecast::Oracle => match input.truth {
-                Some((s, from)) => s.at((from + l).min(s.steps() - 1)).to_vec(),
-                None => input.mean.to_vec(),
-            },
+        .map(|l| {
+            let mut row = vec![0.0; n];
+            fill_row(kind, input, l, &mut row);
+            row
         })
         .collect()
+}
+
+/// Writes step `l` of the forecast of `kind` into `row` (one value per material), without
+/// allocating: what [`forecast`] returns as row `l`.
+pub fn fill_row(kind: Forecast, input: &ForecastInputs<'_>, l: usize, row: &mut [f64]) {
+    match kind {
+        Forecast::Mean => row.copy_from_slice(input.mean),
+        Forecast::Persistence => row.copy_from_slice(input.last),
+        Forecast::Zero => row.fill(0.0),
+        Forecast::Blend => {
+            let w = (-(l as f64) / input.blend_steps.max(1e-12)).exp();
+            for ((o, m), x) in row.iter_mut().zip(input.mean).zip(input.last) {
+                *o = m + (x - m) * w;
+            }
+        }
+        Forecast::Oracle => match input.truth {
+            Some((s, from)) => row.copy_from_slice(s.at((from + l).min(s.steps() - 1))),
+            None => row.copy_from_slice(input.mean),
+        },
+    }
 }
 
 #[cfg(test)]

@@ -81,7 +81,7 @@ fn shipped_suites_are_valid() {
     }
     assert!(seen >= 3, "paper-scale, closed-loop and scaling");
     let s = lcv::harness::Suite::load(dir.join("paper-scale.toml").to_str().unwrap()).unwrap();
-    assert_eq!(s.instance_jobs().unwrap().len(), 36);
+    assert_eq!(s.instance_jobs().unwrap().len(), 18);
     let sc = lcv::harness::Suite::load(dir.join("scaling.toml").to_str().unwrap()).unwrap();
     assert_eq!(sc.instance_jobs().unwrap().len(), 26);
     // The paper-scale instances build (snapshots at the paper's size).

@@ -3,6 +3,7 @@
 //! Everything is allocated once; each step only overwrites the start and the forecast.
 
 use crate::error::Result;
+use crate::forecast::{fill_row, ForecastInputs};
 use crate::formulation::{Forecast, Formulation};
 use crate::infeed::InfeedSeries;
 use crate::instance::{Instance, INSTANCE_SCHEMA};
@@ -73,23 +74,9 @@ impl MpcSetup {
     /// estimated infeed, `truth` the true series and the step the horizon starts at (only
     /// `oracle` reads it; without it `oracle` falls back to `mean`).
     pub fn forecast_into(&self, kind: Forecast, last: &[f64], truth: Option<(&InfeedSeries, usize)>, out: &mut [f64]) {
-        let n = self.mean.len();
-        for (l, row) in out.chunks_exact_mut(n).enumerate() {
-            match kind {
-                Forecast::Mean => row.copy_from_slice(&self.mean),
-                Forecast::Persistence => row.copy_from_slice(last),
-                Forecast::Zero => row.fill(0.0),
-                Forecast::Blend => {
-                    let w = (-(l as f64) / self.blend_steps.max(1e-12)).exp();
-                    for ((o, m), x) in row.iter_mut().zip(&self.mean).zip(last) {
-                        *o = m + (x - m) * w;
-                    }
-                }
-                Forecast::Oracle => match truth {
-                    Some((s, from)) => row.copy_from_slice(s.at((from + l).min(s.steps() - 1))),
-                    None => row.copy_from_slice(&self.mean),
-                },
-            }
+        let input = ForecastInputs { mean: &self.mean, last, truth, blend_steps: self.blend_steps };
+        for (l, row) in out.chunks_exact_mut(self.mean.len()).enumerate() {
+            fill_row(kind, &input, l, row);
         }
     }
 }

@@ -120,13 +120,13 @@ pub fn readme(inp: &ReadmeInputs<'_>, out: &Path) -> String {
     }
     let _ = writeln!(
         md,
-        "\nReading: the twin is only as good as the MPC's own average speed, so when the MPC \
-         runs near the top speed the twin does too and the paper's comparison shows little. The \
-         best constant speed is the stronger baseline. The oracle MPC shows what knowing the \
-         surges ahead is worth: with the `mean` forecast and the rate limits (0.02 m/s^2, 20 s \
-         from the slowest to the top speed) the MPC sees a surge only once it is on the belt, \
-         too late to slow down for it; a slower constant speed hedges against surges it cannot \
-         see. The gain grows when the station capacity binds (sweep below, if run).\n"
+        "\nReading: the twin runs at the MPC run's own average speed, so it is only as strong as \
+that choice; the best constant speed in hindsight is the stronger baseline, and both are \
+in the table. The oracle MPC (true state and true future infeed) bounds what knowing the \
+surges ahead is worth: with the `mean` forecast the MPC reacts to a surge once the camera \
+has seen it, and the rate limits (0.02 m/s^2, 20 s from the slowest to the top speed) bound \
+how fast it can slow down for it. The sweep below (if run) shows how the gain depends on \
+surge intensity, price spread and station capacity."
     );
     let _ = writeln!(md, "## Figures\n");
     for r in &s.rows {
@@ -144,8 +144,8 @@ pub fn readme(inp: &ReadmeInputs<'_>, out: &Path) -> String {
         md,
         "This run: {:.1} s of wall time on {} threads for {n} closed-loop MPC runs, {n} oracle-MPC \
          runs and {} twin and best-constant runs (solver `{}`; per-step solve times in the \
-         table; the sweep is not included). The machine was shared with other jobs (load \
-         average about 4 on 2 cores during the runs), so times are upper bounds.",
+         table; the sweep is not included), measured on this 2-core machine; other jobs \
+         running at the same time would inflate it.",
         s.wall_time_s,
         s.threads,
         2 * s.rows.iter().map(|r| r.runs).sum::<usize>(),
@@ -228,5 +228,7 @@ on the same infeed realisation (same seed).\n\
 - The MPC plans with the `mean` forecast and no terminal value (the paper); the other \
 forecasts and the `expected` terminal value are options (`lcv run --forecast \
 --terminal`).\n\
-- The controller sees the true binned state (`--observer truth`) until the camera and \
-Kalman filter are wired in; the paper's MPC works on the filter's estimate.\n";
+- The MPC sees only what the camera and the Kalman filter make of the belt \
+(`--observer camera`, the default), as in the paper; `--observer truth` hands it the true \
+binned state instead. The oracle MPC always sees the true state and the true future \
+infeed.\n";
