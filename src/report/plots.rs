@@ -12,6 +12,29 @@ fn err<E: std::fmt::Display>(e: E) -> Error {
     Error::Failed(format!("plot: {e}"))
 }
 
+/// A chart with linear `f64` axes on an SVG string.
+type LinearChart<'a, 'b> =
+    ChartContext<'a, SVGBackend<'b>, Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>>;
+
+/// Draws one solver's curve in its palette colour, with its legend entry.
+fn draw_curve(chart: &mut LinearChart<'_, '_>, pts: Vec<(f64, f64)>, idx: usize, label: &str) -> Result<()> {
+    let color = Palette99::pick(idx).to_rgba();
+    chart
+        .draw_series(LineSeries::new(pts, color.stroke_width(2)))
+        .map_err(err)?
+        .label(label)
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+    Ok(())
+}
+
+/// Draws the legend box of a chart at `pos`.
+fn draw_legend<'a, DB: DrawingBackend + 'a, CT: plotters::coord::CoordTranslate>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    pos: SeriesLabelPosition,
+) -> Result<()> {
+    chart.configure_series_labels().position(pos).background_style(WHITE.mix(0.8)).border_style(BLACK).draw().map_err(err)
+}
+
 /// A step curve through the empirical distribution of `xs` (finite values), from 0 to
 /// its final fraction, over `[x0, x1]`.
 fn ecdf_steps(xs: &[f64], n_total: usize, x0: f64, x1: f64) -> Vec<(f64, f64)> {
@@ -60,20 +83,9 @@ pub(super) fn performance_profiles(ol: &OpenLoop, k: usize) -> Result<String> {
                 prev = rho;
             }
             pts.push((x1, prev));
-            let color = Palette99::pick(s_idx).to_rgba();
-            chart
-                .draw_series(LineSeries::new(pts, color.stroke_width(2)))
-                .map_err(err)?
-                .label(label.as_str())
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+            draw_curve(&mut chart, pts, s_idx, label)?;
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::LowerRight)
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()
-            .map_err(err)?;
+        draw_legend(&mut chart, SeriesLabelPosition::LowerRight)?;
         root.present().map_err(err)?;
     }
     Ok(s)
@@ -98,20 +110,9 @@ pub(super) fn gaps(ol: &OpenLoop) -> Result<String> {
         for (s_idx, label) in ol.solvers.iter().enumerate() {
             let g: Vec<f64> = ol.cells.iter().map(|r| r[s_idx].as_ref().map_or(f64::INFINITY, |c| 100.0 * c.gap_best)).collect();
             let pts = ecdf_steps(&g, g.len(), 0.0, x1);
-            let color = Palette99::pick(s_idx).to_rgba();
-            chart
-                .draw_series(LineSeries::new(pts, color.stroke_width(2)))
-                .map_err(err)?
-                .label(label.as_str())
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+            draw_curve(&mut chart, pts, s_idx, label)?;
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::LowerRight)
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()
-            .map_err(err)?;
+        draw_legend(&mut chart, SeriesLabelPosition::LowerRight)?;
         root.present().map_err(err)?;
     }
     Ok(s)
@@ -170,13 +171,7 @@ pub(super) fn scaling(ol: &OpenLoop) -> Result<String> {
                 chart.draw_series(LineSeries::new(line, color.stroke_width(1))).map_err(err)?;
             }
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperLeft)
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()
-            .map_err(err)?;
+        draw_legend(&mut chart, SeriesLabelPosition::UpperLeft)?;
         root.present().map_err(err)?;
     }
     Ok(s)
