@@ -3,7 +3,7 @@
 
 use std::time::Duration;
 
-use lcv::control::{run, ControllerSpec, RunConfig, RunLog};
+use lcv::control::{run, run_capturing, ControllerSpec, RunConfig, RunLog};
 use lcv::formulation::{Forecast, Formulation, Terminal};
 use lcv::instance::snapshot;
 use lcv::mpc::{Budget, Problem};
@@ -31,6 +31,27 @@ fn same_seed_same_numbers() {
         |l: &RunLog| l.steps.iter().map(|s| (s.speed_m_s, s.value, s.loads.clone(), s.picked.clone(), s.iterations)).collect::<Vec<_>>();
     assert_eq!(key(&a), key(&b));
     assert_ne!(key(&a), key(&c), "another seed must give another infeed");
+}
+
+#[test]
+fn captured_solves_are_the_ones_the_loop_posed() {
+    let f = Formulation::load("paper-2mat").unwrap();
+    let cfg = RunConfig::new(&f, mpc(), 60, 4);
+    let (log, caps) = run_capturing(&cfg, &[10, 30, 500]).unwrap();
+    // Capturing changes nothing (but the wall times), and steps past the run are skipped.
+    let key = |l: &RunLog| l.steps.iter().map(|s| (s.speed_m_s, s.value, s.iterations)).collect::<Vec<_>>();
+    assert_eq!(key(&log), key(&run(&cfg).unwrap()));
+    assert_eq!(caps.iter().map(|c| c.step).collect::<Vec<_>>(), vec![10, 30]);
+    let model = f.model();
+    let mut solver = build("lbfgs-adjoint", &Settings::new()).unwrap();
+    for c in &caps {
+        // The start speed is the speed the plant ran at that step.
+        assert!((model.speed_from_r(c.problem.instance.start.r) - log.steps[c.step].speed_m_s).abs() < 1e-12);
+        // Re-solving from the captured start reproduces the loop's next speed.
+        let rep = solver.solve(&c.problem, &c.start, &lcv::mpc::Budget::default());
+        let next = model.belt.next_speed(c.problem.instance.start.r, rep.plan[0]);
+        assert!((model.speed_from_r(next) - log.steps[c.step + 1].speed_m_s).abs() < 1e-12);
+    }
 }
 
 #[test]

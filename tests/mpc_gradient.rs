@@ -84,3 +84,28 @@ fn adjoint_matches_central_differences() {
     // Kinks are rare: almost every component must have been checked.
     assert!(total.1 as f64 >= 0.9 * total.0 as f64, "only {} of {} components were smooth", total.1, total.0);
 }
+
+#[test]
+fn recorded_pass_then_sweep_equals_the_one_call_gradient() {
+    use lcv::mpc::gradient::{gradient_of_recorded, value_recorded};
+    for seed in 1..4 {
+        let p = random_problem("paper-3mat", seed, seed == 2, seed == 3);
+        let t = p.n_vars();
+        let b = &p.instance.model.belt;
+        let mut s = Stream::new(seed, "recorded-plan");
+        let u: Vec<f64> = (0..t).map(|_| b.u_min + (b.u_max - b.u_min) * s.uniform()).collect();
+        let other: Vec<f64> = u.iter().map(|v| 0.5 * v).collect();
+        let mut gw = GradWorkspace::new(&p);
+        let (mut g1, mut g2) = (vec![0.0; t], vec![0.0; t]);
+        let v1 = value_and_gradient(&p, &u, &mut gw, &mut g1);
+        // Another plan's pass in between, then the recorded pass of `u` and its sweep.
+        let _ = value_recorded(&p, &other, &mut gw);
+        let v2 = value_recorded(&p, &u, &mut gw);
+        gradient_of_recorded(&p, &mut gw, &mut g2);
+        assert_eq!(v1, v2);
+        assert_eq!(g1, g2);
+        // And the value is the core rollout's.
+        let v0 = p.value(&u, &mut p.workspace());
+        assert!((v2 - v0).abs() <= 1e-10 * v0.abs().max(1.0), "{v2} vs {v0}");
+    }
+}

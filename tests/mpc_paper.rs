@@ -39,6 +39,41 @@ fn paper_writes_every_output() {
         .collect();
     assert_eq!(rates.len(), 2);
     assert!((mean - (rates[0] + rates[1]) / 2.0).abs() < 1e-9 * mean.abs().max(1.0));
+    // Without --oracle there is no oracle column value and no oracle run.
+    assert!(json["rows"][0]["oracle_mean"].is_null());
+    assert!(!runs.contains("oracle-mpc"));
+    assert!(json["protocol_time_s"].as_f64().unwrap() > 0.0);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn paper_oracle_runs_only_when_asked_and_are_timed_apart() {
+    let dir = std::env::temp_dir().join(format!("lcv-paper-oracle-{}", std::process::id()));
+    let out = lcv(&[
+        "paper",
+        "--runs",
+        "2",
+        "--hours",
+        "0.02",
+        "--materials",
+        "2",
+        "--quiet",
+        "--no-timings",
+        "--oracle",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("table.json")).unwrap()).unwrap();
+    let runs = std::fs::read_to_string(dir.join("runs.csv")).unwrap();
+    let oracle: Vec<f64> =
+        runs.lines().filter(|l| l.contains(",oracle-mpc:")).map(|l| l.split(',').nth(3).unwrap().parse().unwrap()).collect();
+    assert_eq!(oracle.len(), 2);
+    let mean = json["rows"][0]["oracle_mean"].as_f64().unwrap();
+    assert!((mean - (oracle[0] + oracle[1]) / 2.0).abs() < 1e-9 * mean.abs().max(1.0));
+    let (total, protocol, extra) =
+        (json["wall_time_s"].as_f64().unwrap(), json["protocol_time_s"].as_f64().unwrap(), json["oracle_time_s"].as_f64().unwrap());
+    assert!(protocol > 0.0 && extra > 0.0 && protocol + extra <= total + 1e-6, "{protocol} + {extra} vs {total}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

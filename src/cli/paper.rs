@@ -34,6 +34,10 @@ pub struct Args {
     /// Also run the sensitivity sweep (surge intensity, price spread, capacity) on paper-3mat.
     #[arg(long)]
     pub sweep: bool,
+    /// Also run the oracle MPC (true state and true future infeed) per seed: a bound on what
+    /// perfect knowledge is worth, timed apart from the paper's protocol.
+    #[arg(long)]
+    pub oracle: bool,
     /// Runs per variant of the sweep.
     #[arg(long, default_value_t = 5)]
     pub sweep_runs: usize,
@@ -64,6 +68,7 @@ pub fn run(a: Args) -> Result<()> {
         sweep_runs: a.sweep_runs,
         timings: !a.no_timings,
         readme_only: a.readme_only,
+        oracle: a.oracle,
     };
     let s = run_paper(&cfg)?;
     print!("{}", crate::paper::tables_markdown(&s));

@@ -144,6 +144,26 @@ pub fn best_constant_speed(cfg: &RunConfig) -> Result<f64> {
 
 /// Runs one closed loop and returns its log.
 pub fn run(cfg: &RunConfig) -> Result<RunLog> {
+    Ok(run_capturing(cfg, &[])?.0)
+}
+
+/// One MPC solve as the closed loop posed it: the problem (estimate, forecast, variance)
+/// and the start plan it handed the solver (the previous plan shifted).
+#[derive(Clone, Debug)]
+pub struct CapturedSolve {
+    /// The step of the run.
+    pub step: usize,
+    /// The problem of that step.
+    pub problem: Problem,
+    /// The warm start the closed loop gave the solver.
+    pub start: Vec<f64>,
+}
+
+/// [`run`], also returning the MPC solves posed at the steps in `capture` (ascending or
+/// not; steps without a solve, or past the run, are skipped): the instances of a
+/// warm-started timing protocol.
+pub fn run_capturing(cfg: &RunConfig, capture: &[usize]) -> Result<(RunLog, Vec<CapturedSolve>)> {
+    let mut captured = Vec::new();
     let f = &cfg.formulation;
     let model = f.model();
     let belt = model.belt.clone();
@@ -187,6 +207,9 @@ pub fn run(cfg: &RunConfig) -> Result<RunLog> {
             problem.instance.start_variance = observer.variance();
             problem.set_forecast_flat(&fc);
             let start = Problem::shift_plan(&plan);
+            if capture.contains(&k) {
+                captured.push(CapturedSolve { step: k, problem: problem.clone(), start: start.clone() });
+            }
             let rep = s.solve(&problem, &start, &setup.budget);
             u0 = rep.plan[0];
             plan = rep.plan;
@@ -220,7 +243,7 @@ pub fn run(cfg: &RunConfig) -> Result<RunLog> {
             r = belt.next_speed(r, u0);
         }
     }
-    Ok(log)
+    Ok((log, captured))
 }
 
 /// Runs every configuration in parallel (rayon), with a progress bar on stderr unless

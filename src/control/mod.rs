@@ -5,6 +5,6 @@ mod closed_loop;
 mod log;
 mod observer;
 
-pub use closed_loop::{best_constant_speed, run, run_many, ControllerSpec, RunConfig};
+pub use closed_loop::{best_constant_speed, run, run_capturing, run_many, CapturedSolve, ControllerSpec, RunConfig};
 pub use log::{RunLog, StepLog};
 pub use observer::{build_observer, Observer, ObserverKind, TruthObserver};

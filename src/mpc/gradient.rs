@@ -123,6 +123,27 @@ pub fn value_and_gradient(problem: &Problem, u: &[f64], gw: &mut GradWorkspace, 
     value
 }
 
+/// `J(u)` by the recording forward pass alone (the same value as [`Problem::value`]); a
+/// following [`gradient_of_recorded`] gives its gradient without a second rollout. A line
+/// search that evaluates its trial points this way pays only the sweep at the accepted one.
+pub fn value_recorded(problem: &Problem, u: &[f64], gw: &mut GradWorkspace) -> f64 {
+    if !gw.fits(problem) {
+        *gw = GradWorkspace::new(problem);
+    }
+    let inst = &problem.instance;
+    debug_assert_eq!(u.len(), problem.n_vars());
+    forward(&inst.model, &inst.start.x, inst.start.r, u, problem.inflow(), inst.terminal.as_deref(), gw)
+}
+
+/// `dJ/du` (into `grad`) at the plan of the last [`value_recorded`] call on `gw` for this
+/// problem: the reverse sweep only.
+pub fn gradient_of_recorded(problem: &Problem, gw: &mut GradWorkspace, grad: &mut [f64]) {
+    debug_assert!(gw.fits(problem));
+    debug_assert_eq!(grad.len(), problem.n_vars());
+    let inst = &problem.instance;
+    backward(&inst.model, problem.inflow(), inst.terminal.as_deref(), gw, grad);
+}
+
 /// The recording forward pass; returns `J`.
 fn forward(model: &Model, x0: &[f64], r0: f64, u: &[f64], inflow: &[f64], terminal: Option<&[f64]>, gw: &mut GradWorkspace) -> f64 {
     let (n, m, nm) = (model.n_materials(), model.n_volumes(), gw.nm);
@@ -227,9 +248,7 @@ fn transport_backward(x: &[f64], gy: &[f64], gx: &mut [f64], s: usize, f: f64, u
     // dy_j/dr = x[j-s-1] - x[j-s] for j > s; up - x[0] at j = s; plus the moving `up`.
     let mut d = 0.0;
     if s < m {
-        for ((g, a), b) in gy[s + 1..].iter().zip(&x[..m - s - 1]).zip(&x[1..m - s]) {
-            d += g * (a - b);
-        }
+        d += diff_dot(&gy[s + 1..], &x[..m - s - 1], &x[1..m - s]);
         d += gy[s] * (up - x[0] + f * dup);
         // d out / dr = x[m-s-1].
         d += c_out * x[m - s - 1];
@@ -238,6 +257,24 @@ fn transport_backward(x: &[f64], gy: &[f64], gx: &mut [f64], s: usize, f: f64, u
         d += dup * gy[..s.min(m)].iter().sum::<f64>();
     }
     d
+}
+
+/// `sum g_j (a_j - b_j)` over equal-length slices, with four independent accumulators: a
+/// single running sum is one long chain of dependent additions (the sweep's bottleneck);
+/// four chains let the additions overlap.
+#[inline]
+fn diff_dot(g: &[f64], a: &[f64], b: &[f64]) -> f64 {
+    let n = g.len().min(a.len()).min(b.len());
+    let (g, a, b) = (&g[..n], &a[..n], &b[..n]);
+    let mut acc = [0.0f64; 4];
+    let (gc, ac, bc) = (g.chunks_exact(4), a.chunks_exact(4), b.chunks_exact(4));
+    let rest: f64 = gc.remainder().iter().zip(ac.remainder()).zip(bc.remainder()).map(|((g, a), b)| g * (a - b)).sum();
+    for ((g, a), b) in gc.zip(ac).zip(bc) {
+        for l in 0..4 {
+            acc[l] += g[l] * (a[l] - b[l]);
+        }
+    }
+    (acc[0] + acc[1]) + (acc[2] + acc[3]) + rest
 }
 
 /// The reverse sweep over the recorded pass.

@@ -128,12 +128,10 @@ pub fn write_run_figures(f: &Formulation, t: &Triple, out: &Path, n: usize) -> R
         &format!("paper-{n}mat, seed {}: accumulated value", t.mpc.seed),
         "time (s)",
         "value ($)",
-        &[
-            ("MPC".into(), acc(&t.mpc)),
-            ("constant twin".into(), acc(&t.twin)),
-            ("best constant".into(), acc(&t.best)),
-            ("oracle MPC (bound)".into(), acc(&t.oracle)),
-        ],
+        &[("MPC".into(), acc(&t.mpc)), ("constant twin".into(), acc(&t.twin)), ("best constant".into(), acc(&t.best))]
+            .into_iter()
+            .chain(t.oracle.as_ref().map(|o| ("oracle MPC (bound)".into(), acc(o))))
+            .collect::<Vec<_>>(),
     )
 }
 
@@ -162,9 +160,12 @@ pub fn profit_rate_chart(rows: &[Row], path: &Path) -> Result<()> {
             ("MPC", |r| (r.mpc_mean, r.mpc_sd), -0.24),
             ("constant twin", |r| (r.twin_mean, r.twin_sd), -0.08),
             ("best constant", |r| (r.best_mean, r.best_sd), 0.08),
-            ("oracle MPC (bound)", |r| (r.oracle_mean, r.oracle_sd), 0.24),
+            ("oracle MPC (bound)", |r| (r.oracle_mean.unwrap_or(f64::NAN), r.oracle_sd.unwrap_or(0.0)), 0.24),
         ];
         for (k, (label, get, off)) in groups.iter().enumerate() {
+            if rows.iter().any(|r| !get(r).0.is_finite()) {
+                continue;
+            }
             let c = COLOURS[k];
             let pts: Vec<(f64, f64, f64)> = rows
                 .iter()

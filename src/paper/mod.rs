@@ -47,6 +47,9 @@ pub struct PaperConfig {
     pub timings: bool,
     /// Only rewrite `README.md` from the tables already in `out` (no runs).
     pub readme_only: bool,
+    /// Also run the oracle MPC (true state and true future infeed) per seed: a bound, timed
+    /// apart from the paper's protocol.
+    pub oracle: bool,
 }
 
 /// Rewrites `README.md` in `cfg.out` from `table.json`, `solvers.json` and `sweep.md` of an
@@ -74,12 +77,22 @@ pub struct Triple {
     pub twin: RunLog,
     /// The best constant speed in hindsight.
     pub best: RunLog,
-    /// MPC with the true state and the true future infeed (a bound, not a controller).
-    pub oracle: RunLog,
+    /// MPC with the true state and the true future infeed (a bound, not a controller), when run.
+    pub oracle: Option<RunLog>,
 }
 
-/// Runs MPC, oracle MPC, twin and best constant for `runs` seeds (`f.seed + i`) of `f`, in parallel.
-pub fn experiment(f: &Formulation, cfg: &PaperConfig, label: &str) -> Result<Vec<Triple>> {
+/// Wall times of one [`experiment`] (s).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct ExperimentTimes {
+    /// The paper's protocol: MPC runs, twins and best constants.
+    pub protocol_s: f64,
+    /// The oracle-MPC runs (0 when not run).
+    pub oracle_s: f64,
+}
+
+/// Runs MPC, twin and best constant (and, with `cfg.oracle`, the oracle MPC) for `runs`
+/// seeds (`f.seed + i`) of `f`, in parallel; the oracle runs are timed apart.
+pub fn experiment(f: &Formulation, cfg: &PaperConfig, label: &str) -> Result<(Vec<Triple>, ExperimentTimes)> {
     if !(cfg.hours.is_finite() && cfg.hours > 0.0 && cfg.hours <= 1000.0) {
         return Err(Error::invalid("--hours", format!("{} must be in (0, 1000]", cfg.hours)));
     }
@@ -91,24 +104,35 @@ pub fn experiment(f: &Formulation, cfg: &PaperConfig, label: &str) -> Result<Vec
         rc.observer = cfg.observer;
         rc
     };
-    let mut mpc_cfgs: Vec<RunConfig> = (0..cfg.runs).map(|i| base(ControllerSpec::Mpc(cfg.solver.clone()), i)).collect();
-    mpc_cfgs.extend((0..cfg.runs).map(|i| base(ControllerSpec::OracleMpc(cfg.solver.clone()), i)));
-    let mut mpc: Vec<RunLog> = run_many(&mpc_cfgs, cfg.quiet, &format!("{label} mpc")).into_iter().collect::<Result<_>>()?;
-    let oracle = mpc.split_off(cfg.runs);
+    let t0 = Instant::now();
+    let mpc_cfgs: Vec<RunConfig> = (0..cfg.runs).map(|i| base(ControllerSpec::Mpc(cfg.solver.clone()), i)).collect();
+    let mpc: Vec<RunLog> = run_many(&mpc_cfgs, cfg.quiet, &format!("{label} mpc")).into_iter().collect::<Result<_>>()?;
     let mut others = Vec::with_capacity(2 * cfg.runs);
     for (i, log) in mpc.iter().enumerate() {
         others.push(base(ControllerSpec::Constant(model.r_from_speed(log.average_speed_m_s())), i));
         others.push(base(ControllerSpec::BestConstant, i));
     }
     let mut rest = run_many(&others, cfg.quiet, &format!("{label} twins")).into_iter();
-    mpc.into_iter()
+    let protocol_s = t0.elapsed().as_secs_f64();
+    let t1 = Instant::now();
+    let mut oracle: Vec<Option<RunLog>> = vec![None; cfg.runs];
+    if cfg.oracle {
+        let oracle_cfgs: Vec<RunConfig> = (0..cfg.runs).map(|i| base(ControllerSpec::OracleMpc(cfg.solver.clone()), i)).collect();
+        for (slot, log) in oracle.iter_mut().zip(run_many(&oracle_cfgs, cfg.quiet, &format!("{label} oracle"))) {
+            *slot = Some(log?);
+        }
+    }
+    let times = ExperimentTimes { protocol_s, oracle_s: t1.elapsed().as_secs_f64() };
+    let triples = mpc
+        .into_iter()
         .zip(oracle)
         .map(|(m, oracle)| {
             let twin = rest.next().expect("one twin per run")?;
             let best = rest.next().expect("one best-constant per run")?;
             Ok(Triple { mpc: m, twin, best, oracle })
         })
-        .collect()
+        .collect::<Result<Vec<_>>>()?;
+    Ok((triples, times))
 }
 
 /// Machine-readable summary of a whole `lcv paper` run.
@@ -122,8 +146,14 @@ pub struct PaperSummary {
     pub solver: String,
     /// Rows of the table.
     pub rows: Vec<Row>,
-    /// Wall time of the whole experiment (s).
+    /// Wall time of the whole experiment (s): the protocol plus the oracle runs.
     pub wall_time_s: f64,
+    /// Wall time of the paper's protocol alone: MPC runs, twins, best constants (s).
+    #[serde(default)]
+    pub protocol_time_s: f64,
+    /// Wall time of the oracle-MPC runs (s), when run.
+    #[serde(default)]
+    pub oracle_time_s: Option<f64>,
     /// Worker threads used.
     pub threads: usize,
 }
@@ -150,20 +180,21 @@ pub fn run(cfg: &PaperConfig) -> Result<PaperSummary> {
         None
     };
     let t0 = Instant::now();
+    let (mut protocol_s, mut oracle_s) = (0.0, 0.0);
     let mut rows = Vec::new();
     let mut runs_csv = String::from("materials,seed,controller,profit_rate_per_h,average_speed_m_s\n");
     for &n in &cfg.materials {
         let name = format!("paper-{n}mat");
         let f =
             Formulation::load(&name).map_err(|_| Error::invalid("--materials", format!("no built-in formulation `{name}` (2, 3 or 4)")))?;
-        let triples = experiment(&f, cfg, &name)?;
+        let (triples, times) = experiment(&f, cfg, &name)?;
+        protocol_s += times.protocol_s;
+        oracle_s += times.oracle_s;
         for t in &triples {
-            for (kind, l) in [
-                (t.mpc.controller.as_str(), &t.mpc),
-                ("constant-twin", &t.twin),
-                ("best-constant", &t.best),
-                (t.oracle.controller.as_str(), &t.oracle),
-            ] {
+            let oracle = t.oracle.as_ref().map(|o| (o.controller.as_str(), o));
+            for (kind, l) in
+                [(t.mpc.controller.as_str(), &t.mpc), ("constant-twin", &t.twin), ("best-constant", &t.best)].into_iter().chain(oracle)
+            {
                 runs_csv.push_str(&format!("{n},{},{kind},{},{}\n", l.seed, l.profit_rate(), l.average_speed_m_s()));
             }
         }
@@ -177,6 +208,8 @@ pub fn run(cfg: &PaperConfig) -> Result<PaperSummary> {
         solver: cfg.solver.clone(),
         rows,
         wall_time_s: t0.elapsed().as_secs_f64(),
+        protocol_time_s: protocol_s,
+        oracle_time_s: cfg.oracle.then_some(oracle_s),
         threads: rayon::current_num_threads(),
     };
     write(out, "runs.csv", &runs_csv)?;
@@ -233,8 +266,8 @@ fn sweep(cfg: &PaperConfig) -> Result<(String, String)> {
     let mut csv = String::from("factor,value,mpc_per_h,twin_per_h,best_constant_per_h,gain_vs_twin_pct,gain_vs_best_pct\n");
     for (factor, value, f) in &variants {
         f.validate()?;
-        let sub = PaperConfig { runs: cfg.sweep_runs.max(1), ..cfg.clone() };
-        let triples = experiment(f, &sub, &format!("sweep {factor}={value}"))?;
+        let sub = PaperConfig { runs: cfg.sweep_runs.max(1), oracle: false, ..cfg.clone() };
+        let (triples, _) = experiment(f, &sub, &format!("sweep {factor}={value}"))?;
         let r = summarise(3, &triples);
         md.push_str(&format!(
             "| {factor} | {value} | {:.2} | {:.2} | {:.2} | {:+.1} % | {:+.1} % |\n",

@@ -28,16 +28,18 @@ fn paper_gain(n: usize) -> Option<f64> {
     }
 }
 
-/// Reads `wall_time_s` and the rows' gains from another run's `table.json`.
-fn other_run(dir: &Path) -> Option<(f64, usize, String, bool)> {
+/// Another run's protocol time (s; the whole wall time for files written before the split),
+/// runs per material count, material counts and gains, from its `table.json`.
+fn other_run(dir: &Path) -> Option<(f64, usize, usize, String)> {
     let text = std::fs::read_to_string(dir.join("table.json")).ok()?;
     let v: serde_json::Value = serde_json::from_str(&text).ok()?;
     let mut gains = String::new();
-    for r in v["rows"].as_array()? {
+    let rows = v["rows"].as_array()?;
+    for r in rows {
         let _ = write!(gains, "{} materials {:+.1} %; ", r["materials"].as_u64()?, r["gain_vs_twin_pct"].as_f64()?);
     }
-    let has_oracle = v["rows"][0].get("oracle_mean").is_some();
-    Some((v["wall_time_s"].as_f64()?, v["runs"].as_u64()? as usize, gains.trim_end_matches("; ").to_string(), has_oracle))
+    let t = v.get("protocol_time_s").and_then(|t| t.as_f64()).filter(|t| *t > 0.0).or_else(|| v["wall_time_s"].as_f64())?;
+    Some((t, v["runs"].as_u64()? as usize, rows.len(), gains.trim_end_matches("; ").to_string()))
 }
 
 /// The README text.
@@ -48,12 +50,13 @@ pub fn readme(inp: &ReadmeInputs<'_>, out: &Path) -> String {
     let _ = writeln!(md, "# Reproduction of the paper's simulated experiment\n");
     let _ = writeln!(
         md,
-        "This directory is written by one command, `lcv paper --out {}{}` (this file, the tables \
+        "This directory is written by one command, `lcv paper --out {}{}{}` (this file, the tables \
          and the figures; rerun it to regenerate everything). The paper is Maier, Sriganesh, \
          Travers, \"Longitudinal Control Volumes\"; the model and every reading of it are fixed \
          in DESIGN.md. Settings of this run: {} runs of {} h per material count, MPC solver \
          `{}`, observer `{:?}`{}.\n",
         out.display(),
+        if cfg.oracle { " --oracle" } else { "" },
         if cfg.sweep { " --sweep" } else { "" },
         cfg.runs,
         cfg.hours,
@@ -107,23 +110,25 @@ pub fn readme(inp: &ReadmeInputs<'_>, out: &Path) -> String {
         }
     );
     for r in &s.rows {
+        let oracle = match r.oracle_mean {
+            Some(o) => format!(
+                "; the oracle MPC (true state and true future infeed) earns {o:.2} $/h, {:+.1} % over the MPC",
+                100.0 * (o / r.mpc_mean - 1.0)
+            ),
+            None => String::new(),
+        };
         let _ = writeln!(
             md,
-            "- {} materials: the MPC runs at {:.3} m/s on average, the best constant speed is {:.3} m/s; \
-             the oracle MPC (true state and true future infeed) earns {:.2} $/h, {:+.1} % over the MPC.",
-            r.materials,
-            r.mpc_speed_m_s,
-            r.best_speed_m_s,
-            r.oracle_mean,
-            100.0 * (r.oracle_mean / r.mpc_mean - 1.0)
+            "- {} materials: the MPC runs at {:.3} m/s on average, the best constant speed is {:.3} m/s{oracle}.",
+            r.materials, r.mpc_speed_m_s, r.best_speed_m_s,
         );
     }
     let _ = writeln!(
         md,
         "\nReading: the twin runs at the MPC run's own average speed, so it is only as strong as \
 that choice; the best constant speed in hindsight is the stronger baseline, and both are \
-in the table. The oracle MPC (true state and true future infeed) bounds what knowing the \
-surges ahead is worth: with the `mean` forecast the MPC reacts to a surge once the camera \
+in the table. The oracle MPC (true state and true future infeed, run with `--oracle`) bounds \
+what knowing the surges ahead is worth: with the `mean` forecast the MPC reacts to a surge once the camera \
 has seen it, and the rate limits (0.02 m/s^2, 20 s from the slowest to the top speed) bound \
 how fast it can slow down for it. The sweep below (if run) shows how the gain depends on \
 surge intensity, price spread and station capacity."
@@ -142,31 +147,38 @@ surge intensity, price spread and station capacity."
     let _ = writeln!(md, "## Run time\n");
     let _ = writeln!(
         md,
-        "This run: {:.1} s of wall time on {} threads for {n} closed-loop MPC runs, {n} oracle-MPC \
-         runs and {} twin and best-constant runs (solver `{}`; per-step solve times in the \
-         table; the sweep is not included), measured on this 2-core machine; other jobs \
-         running at the same time would inflate it.",
-        s.wall_time_s,
+        "This run: {:.1} s of wall time on {} threads for the paper's protocol ({n} closed-loop MPC \
+         runs and {} twin and best-constant runs; solver `{}`; per-step solve times in the \
+         table){}; the sweep and the timing table are not included. Measured on this 2-core \
+         machine; other jobs running at the same time would inflate it. Target (the issue): at \
+         most 600 s for the protocol with the default solver.",
+        s.protocol_time_s,
         s.threads,
         2 * s.rows.iter().map(|r| r.runs).sum::<usize>(),
         s.solver,
+        match s.oracle_time_s {
+            Some(o) =>
+                format!(", then {o:.1} s for the {n} oracle-MPC runs (`--oracle`)", n = s.rows.iter().map(|r| r.runs).sum::<usize>()),
+            None => String::new(),
+        },
         n = s.rows.iter().map(|r| r.runs).sum::<usize>(),
     );
     let fd_dir = out.join("bfgs-fd");
     if cfg.solver != "bfgs-fd" {
         match other_run(&fd_dir) {
-            Some((t, runs, gains, has_oracle)) => {
+            Some((t, runs, counts, gains)) => {
+                let full = t * cfg.runs as f64 / runs.max(1) as f64;
                 let _ = writeln!(
                     md,
                     "\nWith the paper's solver, `lcv paper --solver bfgs-fd --runs {runs} --no-timings --out {}`: \
-                     {t:.1} s (gains over the twin: {gains}; tables in [bfgs-fd/](bfgs-fd/table.md)){}",
+                     {t:.1} s for the protocol at {runs} runs per material count ({} MPC runs; gains over \
+                     the twin: {gains}; tables in [bfgs-fd/](bfgs-fd/table.md)). The runs are independent, so \
+                     at {} runs it would take about {full:.0} s ({:.1} h): a linear extrapolation, not a \
+                     measurement.",
                     fd_dir.display(),
-                    if has_oracle {
-                        "."
-                    } else {
-                        ". That run was made by a build before the oracle-MPC column existed, so it \
-                         has no oracle runs: its time is for the MPC runs and their twins only."
-                    }
+                    runs * counts,
+                    cfg.runs,
+                    full / 3600.0,
                 );
             }
             None => {
@@ -178,25 +190,37 @@ surge intensity, price spread and station capacity."
         let _ = writeln!(md, "\n## Solvers at paper scale\n");
         let _ = writeln!(
             md,
-            "One solve each on the same 20 instances of `paper-3mat` (n = 3, m = 40, T = 100; \
-             snapshots at steps 60, 180, ... of constant-speed runs, mean forecast), from the hold \
-             plan, one thread; also `cargo bench --bench solvers`.\n\n{}",
+            "One solve each on the same 20 instances of `paper-3mat` (n = 3, m = 40, T = 100), one \
+             thread, the fastest of 3 repetitions, budget 200 iterations; also `cargo bench --bench solvers`. \
+             Two protocols: *cold*, snapshots at steps 60, 180, ... of constant-speed runs (mean \
+             forecast), every solver from the hold plan `u = 0`; *warm*, the solves the closed-loop \
+             MPC (`lbfgs-adjoint`, camera + filter, seed 1) posed at the same steps, every solver \
+             from the start that closed loop handed its solver (its previous plan shifted), which \
+             is how an MPC solver is used.\n\n{}",
             super::timing_markdown(t)
         );
-        let exact: Vec<&TimingRow> = t.iter().filter(|r| r.solver.ends_with("-adjoint")).collect();
-        if let Some(best) = exact.iter().max_by(|a, b| a.speedup_vs_bfgs_fd.total_cmp(&b.speedup_vs_bfgs_fd)) {
-            let _ = writeln!(
-                md,
-                "Targets: the fastest exact-gradient solver at least 30x faster than `bfgs-fd` at a \
-                 value within 0.1 %, median at most 2 ms. Measured: `{}` {:.1}x, median {:.3} ms, \
-                 worst value gap {:+.3} %: {}.\n",
-                best.solver,
-                best.speedup_vs_bfgs_fd,
-                best.median_ms,
-                best.worst_gap_pct,
-                if best.speedup_vs_bfgs_fd >= 30.0 && best.median_ms <= 2.0 && best.worst_gap_pct >= -0.1 { "met" } else { "not met" }
-            );
+        for protocol in ["cold", "warm"] {
+            let exact: Vec<&TimingRow> = t.iter().filter(|r| r.protocol == protocol && r.solver.ends_with("-adjoint")).collect();
+            if let Some(best) = exact.iter().max_by(|a, b| a.speedup_vs_bfgs_fd.total_cmp(&b.speedup_vs_bfgs_fd)) {
+                let met = best.speedup_vs_bfgs_fd >= 30.0 && best.median_ms <= 2.0 && best.worst_gap_pct >= -0.1;
+                let _ = writeln!(
+                    md,
+                    "- {protocol}: fastest exact-gradient solver `{}`, {:.1}x `bfgs-fd`, median {:.3} ms, \
+                     mean value gap {:+.3} %, worst {:+.3} %: targets {}.",
+                    best.solver,
+                    best.speedup_vs_bfgs_fd,
+                    best.median_ms,
+                    best.mean_gap_pct,
+                    best.worst_gap_pct,
+                    if met { "met" } else { "not met" }
+                );
+            }
         }
+        let _ = writeln!(
+            md,
+            "\nTargets (the issue): the fastest exact-gradient solver at least 30x faster than `bfgs-fd` \
+             at a value within 0.1 % (read strictly here: on every instance), median at most 2 ms.\n"
+        );
     }
     if let Some(sw) = inp.sweep {
         let _ = writeln!(md, "## Sensitivity (DESIGN.md section 7)\n\n{sw}");

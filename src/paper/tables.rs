@@ -27,10 +27,12 @@ pub struct Row {
     pub best_mean: f64,
     /// Standard deviation of the best constant's profit rate ($/h).
     pub best_sd: f64,
-    /// Oracle MPC (true state, true future infeed; a bound): mean ($/h).
-    pub oracle_mean: f64,
-    /// Standard deviation of the oracle MPC's profit rate ($/h).
-    pub oracle_sd: f64,
+    /// Oracle MPC (true state, true future infeed; a bound): mean ($/h), when run (`--oracle`).
+    #[serde(default)]
+    pub oracle_mean: Option<f64>,
+    /// Standard deviation of the oracle MPC's profit rate ($/h), when run.
+    #[serde(default)]
+    pub oracle_sd: Option<f64>,
     /// `100 (mpc_mean / twin_mean - 1)` (%): the paper's relative improvement.
     pub gain_vs_twin_pct: f64,
     /// `100 (mpc_mean / best_mean - 1)` (%).
@@ -76,7 +78,14 @@ pub fn summarise(n: usize, triples: &[Triple]) -> Row {
     let (mpc_mean, mpc_sd) = mean_sd(&rate(&|t| t.mpc.profit_rate()));
     let (twin_mean, twin_sd) = mean_sd(&rate(&|t| t.twin.profit_rate()));
     let (best_mean, best_sd) = mean_sd(&rate(&|t| t.best.profit_rate()));
-    let (oracle_mean, oracle_sd) = mean_sd(&rate(&|t| t.oracle.profit_rate()));
+    let oracle: Option<Vec<f64>> = triples.iter().map(|t| t.oracle.as_ref().map(|o| o.profit_rate())).collect();
+    let (oracle_mean, oracle_sd) = match oracle {
+        Some(v) if !v.is_empty() => {
+            let (m, s) = mean_sd(&v);
+            (Some(m), Some(s))
+        }
+        _ => (None, None),
+    };
     let mut times: Vec<f64> = triples.iter().flat_map(|t| t.mpc.steps.iter().map(|s| s.solve_time_s * 1e3)).collect();
     let pct = |a: f64, b: f64| if b.abs() > 0.0 { 100.0 * (a / b - 1.0) } else { f64::NAN };
     Row {
@@ -109,7 +118,7 @@ pub fn markdown(s: &PaperSummary) -> String {
     md.push_str("|---|---|---|---|---|---|---|---|---|---|\n");
     for r in &s.rows {
         md.push_str(&format!(
-            "| {} | {:.2} ± {:.2} | {:.2} ± {:.2} | {:.2} ± {:.2} | {:.2} ± {:.2} | {:+.1} % | {:+.1} % | {:.3} | {:.3} | {:.2} / {:.2} / {:.2} |\n",
+            "| {} | {:.2} ± {:.2} | {:.2} ± {:.2} | {:.2} ± {:.2} | {} | {:+.1} % | {:+.1} % | {:.3} | {:.3} | {:.2} / {:.2} / {:.2} |\n",
             r.materials,
             r.mpc_mean,
             r.mpc_sd,
@@ -117,8 +126,7 @@ pub fn markdown(s: &PaperSummary) -> String {
             r.twin_sd,
             r.best_mean,
             r.best_sd,
-            r.oracle_mean,
-            r.oracle_sd,
+            oracle_cell(r, "±", "not run"),
             r.gain_vs_twin_pct,
             r.gain_vs_best_pct,
             r.mpc_speed_m_s,
@@ -128,8 +136,27 @@ pub fn markdown(s: &PaperSummary) -> String {
             r.solve_max_ms
         ));
     }
-    md.push_str(&format!("\nWall time of the experiment: {:.1} s on {} threads.\n", s.wall_time_s, s.threads));
+    md.push_str(&format!("\n{}\n", wall_time_line(s)));
     md
+}
+
+/// The run-time sentence of the table: the paper's protocol, then the oracle runs if any.
+pub fn wall_time_line(s: &PaperSummary) -> String {
+    match s.oracle_time_s {
+        Some(o) => format!(
+            "Wall time: {:.1} s on {} threads for the MPC runs, twins and best constants; {:.1} s more for the oracle-MPC runs.",
+            s.protocol_time_s, s.threads, o
+        ),
+        None => format!("Wall time: {:.1} s on {} threads for the MPC runs, twins and best constants.", s.protocol_time_s, s.threads),
+    }
+}
+
+/// `mean sep sd` of the oracle column, or `missing` when the oracle was not run.
+fn oracle_cell(r: &Row, sep: &str, missing: &str) -> String {
+    match (r.oracle_mean, r.oracle_sd) {
+        (Some(m), Some(s)) => format!("{m:.2} {sep} {s:.2}"),
+        _ => missing.to_string(),
+    }
 }
 
 /// Writes `table.md`, `table.csv`, `table.json`, `table.tex` into `dir`.
@@ -148,8 +175,8 @@ pub fn write_tables(s: &PaperSummary, dir: &Path) -> Result<()> {
             r.twin_sd,
             r.best_mean,
             r.best_sd,
-            r.oracle_mean,
-            r.oracle_sd,
+            r.oracle_mean.map_or(String::new(), |v| v.to_string()),
+            r.oracle_sd.map_or(String::new(), |v| v.to_string()),
             r.gain_vs_twin_pct,
             r.gain_vs_best_pct,
             r.mpc_speed_m_s,
@@ -167,7 +194,7 @@ pub fn write_tables(s: &PaperSummary, dir: &Path) -> Result<()> {
     );
     for r in &s.rows {
         tex.push_str(&format!(
-            "{} & ${:.2} \\pm {:.2}$ & ${:.2} \\pm {:.2}$ & ${:.2} \\pm {:.2}$ & ${:.2} \\pm {:.2}$ & ${:+.1}\\,\\%$ & ${:+.1}\\,\\%$ \\\\\n",
+            "{} & ${:.2} \\pm {:.2}$ & ${:.2} \\pm {:.2}$ & ${:.2} \\pm {:.2}$ & {} & ${:+.1}\\,\\%$ & ${:+.1}\\,\\%$ \\\\\n",
             r.materials,
             r.mpc_mean,
             r.mpc_sd,
@@ -175,8 +202,10 @@ pub fn write_tables(s: &PaperSummary, dir: &Path) -> Result<()> {
             r.twin_sd,
             r.best_mean,
             r.best_sd,
-            r.oracle_mean,
-            r.oracle_sd,
+            match (r.oracle_mean, r.oracle_sd) {
+                (Some(m), Some(s)) => format!("${m:.2} \\pm {s:.2}$"),
+                _ => "--".to_string(),
+            },
             r.gain_vs_twin_pct,
             r.gain_vs_best_pct
         ));

@@ -1,11 +1,14 @@
 //! Per-solve time of every solver at paper scale (n = 3, m = 40, T = 100) on the same
 //! instances, and the ratio to `bfgs-fd` (the table of the README and of
-//! `cargo bench --bench solvers`).
+//! `cargo bench --bench solvers`), under two protocols: *cold* (snapshots of constant-speed
+//! runs, every solver from the hold plan) and *warm* (the solves a closed-loop MPC posed,
+//! every solver from the start the closed loop gave: the previous plan shifted).
 
 use std::time::Duration;
 
 use serde::{Deserialize, Serialize};
 
+use crate::control::{run_capturing, ControllerSpec, ObserverKind, RunConfig};
 use crate::error::Result;
 use crate::formulation::{Forecast, Formulation};
 use crate::instance::snapshot;
@@ -15,6 +18,9 @@ use crate::solvers::{build, Settings};
 /// One solver's line.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct TimingRow {
+    /// `cold` (from the hold plan) or `warm` (from the closed loop's shifted plan).
+    #[serde(default = "cold")]
+    pub protocol: String,
     /// Solver name.
     pub solver: String,
     /// Median wall time of one solve (ms).
@@ -36,29 +42,57 @@ pub fn instances() -> Result<Vec<Problem>> {
     (0..20).map(|k| Ok(Problem::new(snapshot(&f, 60 + 120 * k, [0.15, 0.3, 0.45][k % 3], 1, Forecast::Mean)?))).collect()
 }
 
+fn cold() -> String {
+    "cold".into()
+}
+
+/// The warm instances: the solves a closed-loop MPC (`lbfgs-adjoint`, camera + filter,
+/// `paper-3mat`, seed 1) posed at steps 60, 180, ..., 2340, each with the start plan the
+/// closed loop handed its solver.
+pub fn warm_instances() -> Result<Vec<(Problem, Vec<f64>)>> {
+    let f = Formulation::load("paper-3mat")?;
+    let steps: Vec<usize> = (0..20).map(|k| 60 + 120 * k).collect();
+    let mut cfg = RunConfig::new(&f, ControllerSpec::Mpc(crate::solvers::DEFAULT_SOLVER.into()), steps[19] + 1, 1);
+    cfg.observer = ObserverKind::Camera;
+    let (_, caps) = run_capturing(&cfg, &steps)?;
+    Ok(caps.into_iter().map(|c| (c.problem, c.start)).collect())
+}
+
 fn quantile(v: &mut [f64], q: f64) -> f64 {
     v.sort_by(f64::total_cmp);
     let k = ((q * v.len() as f64).ceil() as usize).clamp(1, v.len());
     v[k - 1]
 }
 
-/// Solves every instance with every solver from the hold plan (`u = 0`), budget 200
-/// iterations and 10 s, one thread, the fastest of 3 repetitions; `bfgs-fd` first (the
-/// reference).
+/// Solves every instance of both protocols with every solver, budget 200 iterations and
+/// 10 s, one thread, the fastest of 3 repetitions; `bfgs-fd` first (the reference). Rows:
+/// the cold protocol's, then the warm one's.
 pub fn solver_timings(solvers: &[&str]) -> Result<Vec<TimingRow>> {
-    let probs = instances()?;
+    let cold: Vec<(Problem, Vec<f64>)> = instances()?
+        .into_iter()
+        .map(|p| {
+            let hold = vec![0.0; p.n_vars()];
+            (p, hold)
+        })
+        .collect();
+    let mut rows = protocol_timings("cold", &cold, solvers)?;
+    rows.extend(protocol_timings("warm", &warm_instances()?, solvers)?);
+    Ok(rows)
+}
+
+fn protocol_timings(protocol: &str, probs: &[(Problem, Vec<f64>)], solvers: &[&str]) -> Result<Vec<TimingRow>> {
     let budget = Budget { max_iterations: 200, max_time: Duration::from_secs(10) };
     let mut raw = Vec::new();
     for name in std::iter::once(&"bfgs-fd").chain(solvers.iter().filter(|s| **s != "bfgs-fd")) {
         let mut s = build(name, &Settings::new())?;
         let (mut t, mut v) = (Vec::new(), Vec::new());
-        for p in &probs {
+        for (p, start) in probs {
             // The fastest of 3 identical solves: the machine is shared, the solvers are
             // deterministic, so the minimum is the least disturbed measurement.
             let mut best = f64::INFINITY;
             let mut value = 0.0;
             for _ in 0..3 {
-                let rep = s.solve(p, &vec![0.0; p.n_vars()], &budget);
+                let rep = s.solve(p, start, &budget);
                 best = best.min(rep.wall_time.as_secs_f64() * 1e3);
                 value = rep.value;
             }
@@ -75,6 +109,7 @@ pub fn solver_timings(solvers: &[&str]) -> Result<Vec<TimingRow>> {
             let gaps: Vec<f64> = v.iter().zip(&ref_values).map(|(a, r)| 100.0 * (a - r) / r.abs().max(1e-12)).collect();
             let median_ms = quantile(&mut t, 0.5);
             TimingRow {
+                protocol: protocol.to_string(),
                 solver,
                 median_ms,
                 p95_ms: quantile(&mut t, 0.95),
@@ -88,11 +123,11 @@ pub fn solver_timings(solvers: &[&str]) -> Result<Vec<TimingRow>> {
 
 /// The timing table in Markdown.
 pub fn timing_markdown(rows: &[TimingRow]) -> String {
-    let mut s = String::from("| solver | median (ms) | p95 (ms) | speed-up vs bfgs-fd (medians) | mean value gap to bfgs-fd | worst gap |\n|---|---|---|---|---|---|\n");
+    let mut s = String::from("| start | solver | median (ms) | p95 (ms) | speed-up vs bfgs-fd (medians) | mean value gap to bfgs-fd | worst gap |\n|---|---|---|---|---|---|---|\n");
     for r in rows {
         s.push_str(&format!(
-            "| {} | {:.3} | {:.3} | {:.1}x | {:+.3} % | {:+.3} % |\n",
-            r.solver, r.median_ms, r.p95_ms, r.speedup_vs_bfgs_fd, r.mean_gap_pct, r.worst_gap_pct
+            "| {} | {} | {:.3} | {:.3} | {:.1}x | {:+.3} % | {:+.3} % |\n",
+            r.protocol, r.solver, r.median_ms, r.p95_ms, r.speedup_vs_bfgs_fd, r.mean_gap_pct, r.worst_gap_pct
         ));
     }
     s

@@ -28,7 +28,7 @@ use std::time::Instant;
 use serde::Deserialize;
 
 use crate::model::Workspace;
-use crate::mpc::gradient::{value_and_gradient, GradWorkspace};
+use crate::mpc::gradient::{gradient_of_recorded, value_and_gradient, value_recorded, GradWorkspace};
 use crate::mpc::{Budget, Problem, SolveReport, Solver, Status};
 
 /// How the gradient is computed.
@@ -132,6 +132,9 @@ struct Buffers {
     head: usize,
     best: Vec<f64>,
     pert: Vec<f64>,
+    /// `Some(J(un))` when `gw` holds the recorded forward pass of `un` (the line search's
+    /// accepted trial), so its gradient needs the reverse sweep only.
+    recorded: Option<f64>,
 }
 
 /// Counters of one solve.
@@ -201,6 +204,7 @@ impl QuasiNewton {
                     head: 0,
                     best: vec![0.0; t],
                     pert: vec![0.0; t],
+                    recorded: None,
                 }
             }
         }
@@ -235,8 +239,14 @@ impl Buffers {
         c.gradients += 1;
         match kind {
             GradientKind::Adjoint => {
-                c.evaluations += 1;
-                let v = value_and_gradient(problem, &self.un, &mut self.gw, &mut self.gn);
+                let v = if let Some(v) = self.recorded.take() {
+                    // The line search's accepted trial: its pass is recorded, sweep only.
+                    gradient_of_recorded(problem, &mut self.gw, &mut self.gn);
+                    v
+                } else {
+                    c.evaluations += 1;
+                    value_and_gradient(problem, &self.un, &mut self.gw, &mut self.gn)
+                };
                 self.gn.iter_mut().for_each(|g| *g = -*g);
                 -v
             }
@@ -378,6 +388,7 @@ impl QuasiNewton {
         let t = b.t;
         project(problem, s.normalise, &mut b.u, &mut b.lo, &mut b.hi);
         b.un.copy_from_slice(&b.u);
+        b.recorded = None;
         let mut f = b.value_grad(problem, self.gradient, s.fd_step * range, c);
         b.g.copy_from_slice(&b.gn);
         b.clear_memory();
@@ -421,7 +432,13 @@ impl QuasiNewton {
                     b.un[k] = b.u[k] + a * b.d[k];
                 }
                 project(problem, s.normalise, &mut b.un, &mut b.lo, &mut b.hi);
-                let fn_ = -problem.value(&b.un, &mut b.ws);
+                let fn_ = if self.gradient == GradientKind::Adjoint {
+                    let v = value_recorded(problem, &b.un, &mut b.gw);
+                    b.recorded = Some(v);
+                    -v
+                } else {
+                    -problem.value(&b.un, &mut b.ws)
+                };
                 c.evaluations += 1;
                 let lin: f64 = (0..t).map(|k| b.g[k] * (b.un[k] - b.u[k])).sum();
                 if fn_ <= f + s.armijo_c1 * lin && fn_ <= f {
@@ -443,6 +460,7 @@ impl QuasiNewton {
                 };
             }
             let Some(_) = accepted else {
+                b.recorded = None;
                 // No decrease along the quasi-Newton path: one steepest-descent try left
                 // when memory was in use, else a stationary point for this method.
                 if b.n_pairs > 0 {
