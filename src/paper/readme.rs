@@ -151,7 +151,7 @@ surge intensity, price spread and station capacity."
          runs and {} twin and best-constant runs; solver `{}`; per-step solve times in the \
          table){}; the sweep and the timing table are not included. Measured on this 2-core \
          machine; other jobs running at the same time would inflate it. Target (the issue): at \
-         most 600 s for the protocol with the default solver.",
+         most 600 s for the protocol with the default solver{}.",
         s.protocol_time_s,
         s.threads,
         2 * s.rows.iter().map(|r| r.runs).sum::<usize>(),
@@ -160,6 +160,15 @@ surge intensity, price spread and station capacity."
             Some(o) =>
                 format!(", then {o:.1} s for the {n} oracle-MPC runs (`--oracle`)", n = s.rows.iter().map(|r| r.runs).sum::<usize>()),
             None => String::new(),
+        },
+        if cfg.runs == 30 && cfg.hours == 1.0 && cfg.solver == crate::solvers::DEFAULT_SOLVER && s.rows.len() == 3 {
+            if s.protocol_time_s <= 600.0 {
+                ": met"
+            } else {
+                ": not met"
+            }
+        } else {
+            " (this run is not the full protocol, so the target does not apply)"
         },
         n = s.rows.iter().map(|r| r.runs).sum::<usize>(),
     );
@@ -190,13 +199,14 @@ surge intensity, price spread and station capacity."
         let _ = writeln!(md, "\n## Solvers at paper scale\n");
         let _ = writeln!(
             md,
-            "One solve each on the same 20 instances of `paper-3mat` (n = 3, m = 40, T = 100), one \
-             thread, the fastest of 3 repetitions, budget 200 iterations; also `cargo bench --bench solvers`. \
-             Two protocols: *cold*, snapshots at steps 60, 180, ... of constant-speed runs (mean \
-             forecast), every solver from the hold plan `u = 0`; *warm*, the solves the closed-loop \
-             MPC (`lbfgs-adjoint`, camera + filter, seed 1) posed at the same steps, every solver \
-             from the start that closed loop handed its solver (its previous plan shifted), which \
-             is how an MPC solver is used.\n\n{}",
+            "One solve each, every solver on the same instances of `paper-3mat` (n = 3, m = 40, \
+             T = 100), one thread, the fastest of 3 repetitions, budget 200 iterations; also \
+             `cargo bench --bench solvers`. Two protocols: *cold*, 20 snapshots at steps 60, 180, \
+             ..., 2340 of constant-speed runs (mean forecast), every solver from the hold plan \
+             `u = 0`; *warm*, the 60 solves the closed-loop MPC (`lbfgs-adjoint`, camera + filter, \
+             seed 1) posed at steps 30, 90, ..., 3570, every solver from the start that closed \
+             loop handed its solver (its previous plan shifted), which is how an MPC solver is \
+             used.\n\n{}",
             super::timing_markdown(t)
         );
         for protocol in ["cold", "warm"] {

@@ -29,6 +29,12 @@ pub struct TimingRow {
     pub p95_ms: f64,
     /// `bfgs-fd`'s median over this solver's median.
     pub speedup_vs_bfgs_fd: f64,
+    /// Mean wall time of one solve (ms).
+    #[serde(default)]
+    pub mean_ms: f64,
+    /// `bfgs-fd`'s total time over this solver's (the ratio of the means).
+    #[serde(default)]
+    pub speedup_means: f64,
     /// Mean of `100 (J - J_bfgs-fd) / |J_bfgs-fd|` over the instances (%).
     pub mean_gap_pct: f64,
     /// Smallest such gap (%): the worst instance.
@@ -47,12 +53,13 @@ fn cold() -> String {
 }
 
 /// The warm instances: the solves a closed-loop MPC (`lbfgs-adjoint`, camera + filter,
-/// `paper-3mat`, seed 1) posed at steps 60, 180, ..., 2340, each with the start plan the
-/// closed loop handed its solver.
+/// `paper-3mat`, seed 1) posed at steps 30, 90, ..., 3570 of one hour (60 instances: their
+/// difficulty varies with what the belt carries, so fewer make a noisy median), each with
+/// the start plan the closed loop handed its solver.
 pub fn warm_instances() -> Result<Vec<(Problem, Vec<f64>)>> {
     let f = Formulation::load("paper-3mat")?;
-    let steps: Vec<usize> = (0..20).map(|k| 60 + 120 * k).collect();
-    let mut cfg = RunConfig::new(&f, ControllerSpec::Mpc(crate::solvers::DEFAULT_SOLVER.into()), steps[19] + 1, 1);
+    let steps: Vec<usize> = (0..60).map(|k| 30 + 60 * k).collect();
+    let mut cfg = RunConfig::new(&f, ControllerSpec::Mpc(crate::solvers::DEFAULT_SOLVER.into()), steps[59] + 1, 1);
     cfg.observer = ObserverKind::Camera;
     let (_, caps) = run_capturing(&cfg, &steps)?;
     Ok(caps.into_iter().map(|c| (c.problem, c.start)).collect())
@@ -102,13 +109,18 @@ fn protocol_timings(protocol: &str, probs: &[(Problem, Vec<f64>)], solvers: &[&s
         raw.push((name.to_string(), t, v));
     }
     let ref_median = quantile(&mut raw[0].1.clone(), 0.5);
+    let mean = |t: &[f64]| t.iter().sum::<f64>() / t.len().max(1) as f64;
+    let ref_mean = mean(&raw[0].1);
     let ref_values = raw[0].2.clone();
     Ok(raw
         .into_iter()
         .map(|(solver, mut t, v)| {
             let gaps: Vec<f64> = v.iter().zip(&ref_values).map(|(a, r)| 100.0 * (a - r) / r.abs().max(1e-12)).collect();
             let median_ms = quantile(&mut t, 0.5);
+            let mean_ms = mean(&t);
             TimingRow {
+                mean_ms,
+                speedup_means: ref_mean / mean_ms.max(1e-9),
                 protocol: protocol.to_string(),
                 solver,
                 median_ms,
@@ -123,11 +135,11 @@ fn protocol_timings(protocol: &str, probs: &[(Problem, Vec<f64>)], solvers: &[&s
 
 /// The timing table in Markdown.
 pub fn timing_markdown(rows: &[TimingRow]) -> String {
-    let mut s = String::from("| start | solver | median (ms) | p95 (ms) | speed-up vs bfgs-fd (medians) | mean value gap to bfgs-fd | worst gap |\n|---|---|---|---|---|---|---|\n");
+    let mut s = String::from("| start | solver | median (ms) | p95 (ms) | mean (ms) | speed-up vs bfgs-fd (medians) | (means) | mean value gap to bfgs-fd | worst gap |\n|---|---|---|---|---|---|---|---|---|\n");
     for r in rows {
         s.push_str(&format!(
-            "| {} | {} | {:.3} | {:.3} | {:.1}x | {:+.3} % | {:+.3} % |\n",
-            r.protocol, r.solver, r.median_ms, r.p95_ms, r.speedup_vs_bfgs_fd, r.mean_gap_pct, r.worst_gap_pct
+            "| {} | {} | {:.3} | {:.3} | {:.3} | {:.1}x | {:.1}x | {:+.3} % | {:+.3} % |\n",
+            r.protocol, r.solver, r.median_ms, r.p95_ms, r.mean_ms, r.speedup_vs_bfgs_fd, r.speedup_means, r.mean_gap_pct, r.worst_gap_pct
         ));
     }
     s

@@ -66,6 +66,16 @@ pub struct QnSettings {
     /// Forward-difference step (volumes per step per step): `sqrt(machine epsilon)`
     /// times the rate range, the classic choice for forward differences.
     pub fd_step: f64,
+    /// Stall test: stop when the last `stall_window` iterations together improved `f` by
+    /// less than `stall_tol * max(1, |f|)` (0 turns it off; off by default for `bfgs-fd`,
+    /// the paper's method). At a kink of `J` (a station exactly at capacity, a speed on its
+    /// limit) the quasi-Newton steps zigzag with tiny gains that the per-iteration `ftol`
+    /// test never catches. Chosen by measurement (`lcv run`, paper-3mat, seeds 1-4, 0.5 h):
+    /// window 10 at 1e-6 cut the closed loop's solve time by about a fifth at the same
+    /// mean profit rate (138.90 against 138.88 $/h); window 5 cut it by 44 % at -0.2 %.
+    pub stall_window: usize,
+    /// Relative improvement over `stall_window` iterations below which the solve stops.
+    pub stall_tol: f64,
     /// L-BFGS memory (pairs); ignored by the full-memory solvers.
     pub memory: usize,
     /// Cut every change to what the speed limits let through (see [`project`]). Off by
@@ -92,6 +102,8 @@ impl Default for QnSettings {
             ftol: 1e-10,
             fd_step: f64::EPSILON.sqrt(),
             memory: 8,
+            stall_window: 10,
+            stall_tol: 1e-6,
             restarts: 0,
             normalise: false,
             interpolate: false,
@@ -132,6 +144,8 @@ struct Buffers {
     head: usize,
     best: Vec<f64>,
     pert: Vec<f64>,
+    /// `f` after each of the last iterations (a ring of `stall_window` values).
+    f_hist: Vec<f64>,
     /// `Some(J(un))` when `gw` holds the recorded forward pass of `un` (the line search's
     /// accepted trial), so its gradient needs the reverse sweep only.
     recorded: Option<f64>,
@@ -155,6 +169,9 @@ impl QuasiNewton {
     pub fn bfgs_fd(settings: &super::Settings) -> crate::Result<Self> {
         let mut s: QnSettings = super::parse_settings("bfgs-fd", settings)?;
         s.memory = 0;
+        if !settings.contains_key("stall_window") {
+            s.stall_window = 0;
+        }
         Ok(Self::new("bfgs-fd", GradientKind::ForwardDifference, Memory::Full, s))
     }
 
@@ -204,6 +221,7 @@ impl QuasiNewton {
                     head: 0,
                     best: vec![0.0; t],
                     pert: vec![0.0; t],
+                    f_hist: Vec::new(),
                     recorded: None,
                 }
             }
@@ -389,6 +407,8 @@ impl QuasiNewton {
         project(problem, s.normalise, &mut b.u, &mut b.lo, &mut b.hi);
         b.un.copy_from_slice(&b.u);
         b.recorded = None;
+        b.f_hist.clear();
+        b.f_hist.resize(s.stall_window, f64::INFINITY);
         let mut f = b.value_grad(problem, self.gradient, s.fd_step * range, c);
         b.g.copy_from_slice(&b.gn);
         b.clear_memory();
@@ -486,6 +506,16 @@ impl QuasiNewton {
             if improvement <= s.ftol * f.abs().max(1.0) {
                 done = true;
                 break;
+            }
+            if s.stall_window > 0 {
+                // f_hist[it % w] holds f from w iterations ago once the ring is full.
+                let w = s.stall_window;
+                let slot = it % w;
+                if it > w && b.f_hist[slot] - f <= s.stall_tol * f.abs().max(1.0) {
+                    done = true;
+                    break;
+                }
+                b.f_hist[slot] = f;
             }
         }
         project(problem, s.normalise, &mut b.u, &mut b.lo, &mut b.hi);
