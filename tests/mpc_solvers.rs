@@ -134,3 +134,22 @@ fn unknown_solver_and_bad_settings_are_named() {
     let e = build("lbfgs-adjoint", &s).err().unwrap().to_string();
     assert!(e.contains("lbfgs-adjoint") && e.contains("armijo"), "{e}");
 }
+
+#[test]
+fn stall_test_stops_a_solve_that_gains_too_little() {
+    let f = Formulation::load("paper-3mat").unwrap();
+    let p = Problem::new(snapshot(&f, 600, 0.3, 2, Forecast::Mean).unwrap());
+    let budget = Budget { max_iterations: 200, max_time: Duration::from_secs(10) };
+    let hold = vec![0.0; p.n_vars()];
+    let solve = |json: &str| {
+        let settings: Settings = serde_json::from_str(json).unwrap();
+        build("lbfgs-adjoint", &settings).unwrap().solve(&p, &hold, &budget)
+    };
+    // Window 1 with a tolerance no gain can meet: the test fires at the second iteration.
+    let stalled = solve(r#"{"stall_window": 1, "stall_tol": 1e9}"#);
+    assert_eq!(stalled.iterations, 2);
+    // Off, the same solve runs on and ends with at least as good a plan.
+    let free = solve(r#"{"stall_window": 0}"#);
+    assert!(free.iterations > 2, "{} iterations", free.iterations);
+    assert!(free.value >= stalled.value - 1e-12, "{} vs {}", free.value, stalled.value);
+}

@@ -14,8 +14,11 @@
 //!    `s.y > 1e-10 |s| |y|` fails.
 //!
 //! Stops when the projected gradient step `|P(u - g) - u|_inf` falls below `pg_tol` times
-//! the rate range, when one iteration improves `f` by less than `ftol * max(1, |f|)`, or
-//! on the budget.
+//! the rate range, when one iteration improves `f` by less than `ftol * max(1, |f|)`, when
+//! the last `stall_window` iterations together improved it by less than
+//! `stall_tol * max(1, |f|)` (not for `bfgs-fd`), or on the budget. The line search scores
+//! its trials with the adjoint's recording forward pass, so the accepted trial's gradient
+//! costs the reverse sweep only.
 //!
 //! Bounds are handled by projection onto the box `[u_min, u_max]` (the paper). DESIGN.md
 //! section 5 suggests reparametrising by the speeds, since the clamp of `r` makes `J` flat
