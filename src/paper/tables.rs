@@ -126,7 +126,7 @@ pub fn markdown(s: &PaperSummary) -> String {
             r.twin_sd,
             r.best_mean,
             r.best_sd,
-            oracle_cell(r, "±", "not run"),
+            oracle_cell(r, |m, s| format!("{m:.2} ± {s:.2}"), "not run"),
             r.gain_vs_twin_pct,
             r.gain_vs_best_pct,
             r.mpc_speed_m_s,
@@ -141,7 +141,7 @@ pub fn markdown(s: &PaperSummary) -> String {
 }
 
 /// The run-time sentence of the table: the paper's protocol, then the oracle runs if any.
-pub fn wall_time_line(s: &PaperSummary) -> String {
+fn wall_time_line(s: &PaperSummary) -> String {
     match s.oracle_time_s {
         Some(o) => format!(
             "Wall time: {:.1} s on {} threads for the MPC runs, twins and best constants; {:.1} s more for the oracle-MPC runs.",
@@ -151,10 +151,10 @@ pub fn wall_time_line(s: &PaperSummary) -> String {
     }
 }
 
-/// `mean sep sd` of the oracle column, or `missing` when the oracle was not run.
-fn oracle_cell(r: &Row, sep: &str, missing: &str) -> String {
+/// The oracle column's cell: `cell(mean, sd)`, or `missing` when the oracle was not run.
+fn oracle_cell(r: &Row, cell: impl Fn(f64, f64) -> String, missing: &str) -> String {
     match (r.oracle_mean, r.oracle_sd) {
-        (Some(m), Some(s)) => format!("{m:.2} {sep} {s:.2}"),
+        (Some(m), Some(s)) => cell(m, s),
         _ => missing.to_string(),
     }
 }
@@ -202,10 +202,7 @@ pub fn write_tables(s: &PaperSummary, dir: &Path) -> Result<()> {
             r.twin_sd,
             r.best_mean,
             r.best_sd,
-            match (r.oracle_mean, r.oracle_sd) {
-                (Some(m), Some(s)) => format!("${m:.2} \\pm {s:.2}$"),
-                _ => "--".to_string(),
-            },
+            oracle_cell(r, |m, s| format!("${m:.2} \\pm {s:.2}$"), "--"),
             r.gain_vs_twin_pct,
             r.gain_vs_best_pct
         ));
