@@ -6,7 +6,7 @@
 mod figures;
 mod readme;
 mod tables;
-mod timing;
+pub mod timing;
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -18,7 +18,7 @@ use crate::error::{Error, Result};
 use crate::formulation::{Formulation, PlantKind};
 
 pub use tables::{markdown as tables_markdown, mean_sd, summarise, Row};
-pub use timing::{instances, solver_timings, timing_markdown, TimingRow};
+pub use timing::{instances, solver_timings, timing_markdown, warm_instances, TimingRow};
 
 /// What `lcv paper` runs.
 #[derive(Clone, Debug)]

@@ -48,6 +48,15 @@ pub fn instances() -> Result<Vec<Problem>> {
     (0..20).map(|k| Ok(Problem::new(snapshot(&f, 60 + 120 * k, [0.15, 0.3, 0.45][k % 3], 1, Forecast::Mean)?))).collect()
 }
 
+/// The label of the perturbed reference: `bfgs-fd` with its forward-difference step
+/// multiplied by [`REFERENCE_STEP_FACTOR`]. Its gap to `bfgs-fd` is the reference method's
+/// own spread: what an arbitrary constant of the method (or, as measured, the summation
+/// order of its matrix products) moves its value by on each instance.
+pub const PERTURBED_REFERENCE: &str = "bfgs-fd (h x 1.05)";
+
+/// The factor applied to `bfgs-fd`'s forward-difference step in [`PERTURBED_REFERENCE`].
+pub const REFERENCE_STEP_FACTOR: f64 = 1.05;
+
 fn cold() -> String {
     "cold".into()
 }
@@ -90,8 +99,13 @@ pub fn solver_timings(solvers: &[&str]) -> Result<Vec<TimingRow>> {
 fn protocol_timings(protocol: &str, probs: &[(Problem, Vec<f64>)], solvers: &[&str]) -> Result<Vec<TimingRow>> {
     let budget = Budget { max_iterations: 200, max_time: Duration::from_secs(10) };
     let mut raw = Vec::new();
-    for name in std::iter::once(&"bfgs-fd").chain(solvers.iter().filter(|s| **s != "bfgs-fd")) {
-        let mut s = build(name, &Settings::new())?;
+    let mut lines: Vec<(String, &str, Settings)> = vec![("bfgs-fd".into(), "bfgs-fd", Settings::new())];
+    let mut perturbed = Settings::new();
+    perturbed.insert("fd_step".into(), (REFERENCE_STEP_FACTOR * f64::EPSILON.sqrt()).into());
+    lines.push((PERTURBED_REFERENCE.into(), "bfgs-fd", perturbed));
+    lines.extend(solvers.iter().filter(|s| **s != "bfgs-fd").map(|s| (s.to_string(), *s, Settings::new())));
+    for (label, name, settings) in &lines {
+        let mut s = build(name, settings)?;
         let (mut t, mut v) = (Vec::new(), Vec::new());
         for (p, start) in probs {
             // The fastest of 3 identical solves: the machine is shared, the solvers are
@@ -106,7 +120,7 @@ fn protocol_timings(protocol: &str, probs: &[(Problem, Vec<f64>)], solvers: &[&s
             t.push(best);
             v.push(value);
         }
-        raw.push((name.to_string(), t, v));
+        raw.push((label.clone(), t, v));
     }
     let ref_median = quantile(&mut raw[0].1.clone(), 0.5);
     let mean = |t: &[f64]| t.iter().sum::<f64>() / t.len().max(1) as f64;

@@ -152,6 +152,9 @@ struct Buffers {
     /// `Some(J(un))` when `gw` holds the recorded forward pass of `un` (the line search's
     /// accepted trial), so its gradient needs the reverse sweep only.
     recorded: Option<f64>,
+    /// `s` and `y` of the full-memory update (`T` each).
+    sv: Vec<f64>,
+    yv: Vec<f64>,
 }
 
 /// Counters of one solve.
@@ -226,6 +229,8 @@ impl QuasiNewton {
                     pert: vec![0.0; t],
                     f_hist: Vec::new(),
                     recorded: None,
+                    sv: vec![0.0; t],
+                    yv: vec![0.0; t],
                 }
             }
         }
@@ -252,6 +257,24 @@ pub fn project(problem: &Problem, normalise: bool, u: &mut [f64], lo: &mut [f64]
         u[k] = v;
         r = b.next_speed(r, v);
     }
+}
+
+/// `a . b` with four independent accumulators: the dense BFGS products are sums of `T`
+/// terms, and one running sum is a chain of `T` dependent additions (measured on the cold
+/// timing instances: `bfgs-adjoint`'s time per iteration fell by about a quarter).
+#[inline]
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let n = a.len().min(b.len());
+    let (a, b) = (&a[..n], &b[..n]);
+    let mut acc = [0.0f64; 4];
+    let (ac, bc) = (a.chunks_exact(4), b.chunks_exact(4));
+    let rest: f64 = ac.remainder().iter().zip(bc.remainder()).map(|(x, y)| x * y).sum();
+    for (x, y) in ac.zip(bc) {
+        for l in 0..4 {
+            acc[l] += x[l] * y[l];
+        }
+    }
+    (acc[0] + acc[1]) + (acc[2] + acc[3]) + rest
 }
 
 impl Buffers {
@@ -302,8 +325,7 @@ impl Buffers {
         match memory {
             Memory::Full if self.n_pairs > 0 => {
                 for i in 0..t {
-                    let row = &self.h[i * t..(i + 1) * t];
-                    self.d[i] = -row.iter().zip(&self.g).map(|(a, b)| a * b).sum::<f64>();
+                    self.d[i] = -dot(&self.h[i * t..(i + 1) * t], &self.g);
                 }
             }
             Memory::Full => self.d.iter_mut().zip(&self.g).for_each(|(d, g)| *d = -scale * g),
@@ -355,20 +377,23 @@ impl Buffers {
                     self.h.fill(0.0);
                     (0..t).for_each(|i| self.h[i * t + i] = g0);
                 }
-                // H+ = H - rho (s Hy' + Hy s') + (rho^2 y'Hy + rho) s s'.
-                for i in 0..t {
-                    let row = &self.h[i * t..(i + 1) * t];
-                    self.hy[i] = (0..t).map(|j| row[j] * (self.gn[j] - self.g[j])).sum();
+                // H+ = H - rho (s Hy' + Hy s') + (rho^2 y'Hy + rho) s s', row by row as
+                // `row += a Hy + b s` with `a = -rho s_i`, `b = c s_i - rho (Hy)_i`: plain
+                // slice arithmetic, and every long sum through `dot`.
+                for k in 0..t {
+                    self.sv[k] = self.un[k] - self.u[k];
+                    self.yv[k] = self.gn[k] - self.g[k];
                 }
-                let yhy: f64 = (0..t).map(|i| (self.gn[i] - self.g[i]) * self.hy[i]).sum();
+                for i in 0..t {
+                    self.hy[i] = dot(&self.h[i * t..(i + 1) * t], &self.yv);
+                }
+                let yhy = dot(&self.yv, &self.hy);
                 let c = rho * rho * yhy + rho;
                 for i in 0..t {
-                    let si = self.un[i] - self.u[i];
-                    let hyi = self.hy[i];
+                    let (a, b) = (-rho * self.sv[i], c * self.sv[i] - rho * self.hy[i]);
                     let row = &mut self.h[i * t..(i + 1) * t];
-                    for (j, h) in row.iter_mut().enumerate() {
-                        let sj = self.un[j] - self.u[j];
-                        *h += -rho * (si * self.hy[j] + hyi * sj) + c * si * sj;
+                    for ((h, hy), sj) in row.iter_mut().zip(&self.hy).zip(&self.sv) {
+                        *h += a * hy + b * sj;
                     }
                 }
                 self.n_pairs = 1;
@@ -578,5 +603,22 @@ impl Solver for QuasiNewton {
         rep.wall_time = t0.elapsed();
         self.mem = Some(b);
         rep
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::dot;
+
+    #[test]
+    fn dot_matches_the_plain_sum() {
+        for n in [0usize, 1, 3, 4, 7, 100, 101] {
+            let a: Vec<f64> = (0..n).map(|k| (k as f64 * 0.37).sin()).collect();
+            let b: Vec<f64> = (0..n).map(|k| 1.0 + (k as f64 * 0.11).cos()).collect();
+            let plain: f64 = a.iter().zip(&b).map(|(x, y)| x * y).sum();
+            assert!((dot(&a, &b) - plain).abs() <= 1e-12 * (1.0 + plain.abs()), "n = {n}");
+        }
+        // Unequal lengths: the common prefix.
+        assert_eq!(dot(&[1.0, 2.0, 3.0], &[4.0, 5.0]), 14.0);
     }
 }
