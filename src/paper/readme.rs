@@ -214,7 +214,10 @@ surge intensity, price spread and station capacity."
             md,
             "\nTargets (the issue): the fastest exact-gradient solver at least 30x faster than `bfgs-fd` \
              at a value within 0.1 %, median at most 2 ms. Our readings: the speed-up is the ratio of \
-             medians; the value is the mean gap over the instances, because single instances are \
+             medians (the table also gives the ratio of the means, i.e. of the total times, and \
+             the geometric mean of the per-instance ratios; the three differ because easy \
+             instances, where both methods spend their time in the line search, are many and \
+             hard ones, where the difference gradient dominates, are few); the value is the mean gap over the instances, because single instances are \
              not reproducible to 0.1 % by the reference itself (the row `{}` is `bfgs-fd` with its \
              difference step times {}; its worst gap, in the lines above, is how far an arbitrary \
              constant of the reference moves it on one instance); the MPC's per-solve time is the warm \
@@ -299,6 +302,7 @@ mod tests {
             speedup_vs_bfgs_fd: speedup,
             mean_ms: median_ms,
             speedup_means: speedup,
+            speedup_geomean: speedup,
             mean_gap_pct: mean_gap,
             worst_gap_pct: worst_gap,
         }

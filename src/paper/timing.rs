@@ -35,6 +35,10 @@ pub struct TimingRow {
     /// `bfgs-fd`'s total time over this solver's (the ratio of the means).
     #[serde(default)]
     pub speedup_means: f64,
+    /// Geometric mean over the instances of `bfgs-fd`'s time over this solver's, instance
+    /// by instance.
+    #[serde(default)]
+    pub speedup_geomean: f64,
     /// Mean of `100 (J - J_bfgs-fd) / |J_bfgs-fd|` over the instances (%).
     pub mean_gap_pct: f64,
     /// Smallest such gap (%): the worst instance.
@@ -98,16 +102,22 @@ pub fn solver_timings(solvers: &[&str]) -> Result<Vec<TimingRow>> {
 
 fn protocol_timings(protocol: &str, probs: &[(Problem, Vec<f64>)], solvers: &[&str]) -> Result<Vec<TimingRow>> {
     let budget = Budget { max_iterations: 200, max_time: Duration::from_secs(10) };
-    let mut raw = Vec::new();
+    let mut raw: Vec<(String, Vec<f64>, Vec<f64>)> = Vec::new();
     let mut lines: Vec<(String, &str, Settings)> = vec![("bfgs-fd".into(), "bfgs-fd", Settings::new())];
     let mut perturbed = Settings::new();
     perturbed.insert("fd_step".into(), (REFERENCE_STEP_FACTOR * f64::EPSILON.sqrt()).into());
     lines.push((PERTURBED_REFERENCE.into(), "bfgs-fd", perturbed));
     lines.extend(solvers.iter().filter(|s| **s != "bfgs-fd").map(|s| (s.to_string(), *s, Settings::new())));
+    let mut built = Vec::with_capacity(lines.len());
     for (label, name, settings) in &lines {
-        let mut s = build(name, settings)?;
-        let (mut t, mut v) = (Vec::new(), Vec::new());
-        for (p, start) in probs {
+        built.push(build(name, settings)?);
+        raw.push((label.clone(), Vec::with_capacity(probs.len()), Vec::with_capacity(probs.len())));
+    }
+    // Instance by instance, every solver in turn: a slow spell of the shared machine then
+    // hits all solvers of that instance alike instead of a whole solver's run, which keeps
+    // the ratios to `bfgs-fd` steadier between runs than solver-by-solver timing.
+    for (p, start) in probs {
+        for (s, (_, t, v)) in built.iter_mut().zip(raw.iter_mut()) {
             // The fastest of 3 identical solves: the machine is shared, the solvers are
             // deterministic, so the minimum is the least disturbed measurement.
             let mut best = f64::INFINITY;
@@ -120,19 +130,27 @@ fn protocol_timings(protocol: &str, probs: &[(Problem, Vec<f64>)], solvers: &[&s
             t.push(best);
             v.push(value);
         }
-        raw.push((label.clone(), t, v));
     }
+    Ok(rows_of(protocol, raw))
+}
+
+/// The rows of one protocol from `(label, times in ms, values)` per solver, the reference
+/// (`bfgs-fd`) first: medians, means, the three speed-up statistics and the value gaps.
+fn rows_of(protocol: &str, raw: Vec<(String, Vec<f64>, Vec<f64>)>) -> Vec<TimingRow> {
     let ref_median = quantile(&mut raw[0].1.clone(), 0.5);
     let mean = |t: &[f64]| t.iter().sum::<f64>() / t.len().max(1) as f64;
     let ref_mean = mean(&raw[0].1);
     let ref_values = raw[0].2.clone();
-    Ok(raw
-        .into_iter()
+    let ref_times = raw[0].1.clone();
+    raw.into_iter()
         .map(|(solver, mut t, v)| {
             let gaps: Vec<f64> = v.iter().zip(&ref_values).map(|(a, r)| 100.0 * (a - r) / r.abs().max(1e-12)).collect();
+            let log_ratios: Vec<f64> = ref_times.iter().zip(&t).map(|(r, x)| (r.max(1e-6) / x.max(1e-6)).ln()).collect();
+            let speedup_geomean = mean(&log_ratios).exp();
             let median_ms = quantile(&mut t, 0.5);
             let mean_ms = mean(&t);
             TimingRow {
+                speedup_geomean,
                 mean_ms,
                 speedup_means: ref_mean / mean_ms.max(1e-9),
                 protocol: protocol.to_string(),
@@ -144,17 +162,46 @@ fn protocol_timings(protocol: &str, probs: &[(Problem, Vec<f64>)], solvers: &[&s
                 worst_gap_pct: gaps.iter().cloned().fold(f64::INFINITY, f64::min),
             }
         })
-        .collect())
+        .collect()
 }
 
 /// The timing table in Markdown.
 pub fn timing_markdown(rows: &[TimingRow]) -> String {
-    let mut s = String::from("| start | solver | median (ms) | p95 (ms) | mean (ms) | speed-up vs bfgs-fd (medians) | (means) | mean value gap to bfgs-fd | worst gap |\n|---|---|---|---|---|---|---|---|---|\n");
+    let mut s = String::from("| start | solver | median (ms) | p95 (ms) | mean (ms) | speed-up vs bfgs-fd (medians) | (means) | (geometric mean per instance) | mean value gap to bfgs-fd | worst gap |\n|---|---|---|---|---|---|---|---|---|---|\n");
     for r in rows {
         s.push_str(&format!(
-            "| {} | {} | {:.3} | {:.3} | {:.3} | {:.1}x | {:.1}x | {:+.3} % | {:+.3} % |\n",
-            r.protocol, r.solver, r.median_ms, r.p95_ms, r.mean_ms, r.speedup_vs_bfgs_fd, r.speedup_means, r.mean_gap_pct, r.worst_gap_pct
+            "| {} | {} | {:.3} | {:.3} | {:.3} | {:.1}x | {:.1}x | {:.1}x | {:+.3} % | {:+.3} % |\n",
+            r.protocol,
+            r.solver,
+            r.median_ms,
+            r.p95_ms,
+            r.mean_ms,
+            r.speedup_vs_bfgs_fd,
+            r.speedup_means,
+            r.speedup_geomean,
+            r.mean_gap_pct,
+            r.worst_gap_pct
         ));
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::rows_of;
+
+    #[test]
+    fn speed_up_statistics_by_hand() {
+        let raw = vec![("bfgs-fd".to_string(), vec![1.0, 4.0], vec![10.0, 20.0]), ("fast".to_string(), vec![0.5, 1.0], vec![9.9, 20.0])];
+        let rows = rows_of("cold", raw);
+        let (r, f) = (&rows[0], &rows[1]);
+        assert_eq!((r.speedup_vs_bfgs_fd, r.speedup_means, r.speedup_geomean, r.mean_gap_pct), (1.0, 1.0, 1.0, 0.0));
+        // Nearest-rank median of two values is the smaller: 1 / 0.5.
+        assert!((f.speedup_vs_bfgs_fd - 2.0).abs() < 1e-12);
+        // Means 2.5 / 0.75; per instance 2 and 4, geometric mean sqrt(8).
+        assert!((f.speedup_means - 2.5 / 0.75).abs() < 1e-12);
+        assert!((f.speedup_geomean - 8f64.sqrt()).abs() < 1e-12);
+        // Gaps -1 % and 0 %.
+        assert!((f.mean_gap_pct + 0.5).abs() < 1e-9 && (f.worst_gap_pct + 1.0).abs() < 1e-9);
+    }
 }
