@@ -6,7 +6,7 @@
 mod figures;
 mod readme;
 mod tables;
-pub mod timing;
+mod timing;
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
