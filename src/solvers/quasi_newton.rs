@@ -25,6 +25,13 @@
 //! in `u_k` wherever a speed bound is active; a first version of that (a prefix-sum face
 //! projection in `u`) was tried and gave worse plans than the box on the paper's instances,
 //! so it is not offered here.
+//!
+//! Also measured and dropped (paper-3mat timing instances and closed loop): a softplus
+//! smoothing of the picking `min` with continuation (better worst-case values, but 2x
+//! slower cold and 6x warm); the speeds' metric `H0 = D^-1 D^-T` as L-BFGS's initial matrix
+//! (with the box on `u`, 8-10 trials per iteration); starting each line search from twice
+//! the previous accepted step (a third of the warm solve time, but -0.6 % closed-loop
+//! profit on every seed tried: it stops early, which the per-solve protocol does not see).
 
 use std::time::Instant;
 
