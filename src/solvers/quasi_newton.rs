@@ -30,7 +30,7 @@
 //! smoothing of the picking `min` with continuation (better worst-case values, but 2x
 //! slower cold and 6x warm); the speeds' metric `H0 = D^-1 D^-T` as L-BFGS's initial matrix
 //! (with the box on `u`, 8-10 trials per iteration); starting each line search from twice
-//! the previous accepted step (a third of the warm solve time, but -0.6 % closed-loop
+//! the previous accepted step (the warm median fell to about a third, but -0.6 % closed-loop
 //! profit on every seed tried: it stops early, which the per-solve protocol does not see).
 
 use std::time::Instant;
