@@ -1,5 +1,5 @@
 //! Formulation files: the TOML a user edits, its validation, and its resolution into the
-//! per-step [`Model`], initial [`State`] and infeed (schema in `formulations/README.md`).
+//! per-step [`Model`](crate::model::Model), initial [`State`](crate::model::State) and infeed (schema in `formulations/README.md`).
 
 mod builtin;
 mod perception;

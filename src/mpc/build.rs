@@ -55,7 +55,8 @@ impl MpcSetup {
     }
 
     /// A problem of this setup on an empty belt at speed `r` with the mean forecast; the
-    /// closed loop then updates it in place with [`Self::update`].
+    /// closed loop then updates it in place with [`Problem::set_start`] and
+    /// [`Self::forecast_into`].
     pub fn problem(&self, name: &str, r: f64) -> Problem {
         let (n, m) = (self.model.n_materials(), self.model.n_volumes());
         Problem::new(Instance {
