@@ -109,31 +109,32 @@ impl Belt {
         (r + u).clamp(self.r_min, self.r_max)
     }
 
-    /// One step in place: transport at speed `r`, infeed `inflow` (per material: density
-    /// per volume for [`InfeedMode::Hopper`], units per step for [`InfeedMode::Metered`]),
-    /// then picking. `x` is the material-major state (`n*m`), `scratch` holds at least `m`
-    /// values. Fills `acc` and returns the step value `R_k`.
-    pub fn step(&self, econ: &Economics, x: &mut [f64], r: f64, inflow: &[f64], scratch: &mut [f64], acc: &mut StepAccount) -> f64 {
+    /// One step from the state `x` into `y` (both material-major, `n*m`): transport at
+    /// speed `r`, infeed `inflow` (per material: density per volume for
+    /// [`InfeedMode::Hopper`], units per step for [`InfeedMode::Metered`]), then picking.
+    /// Writing into a second buffer spares the copy an in-place shift needs. Fills `acc`
+    /// and returns the step value `R_k` ($).
+    pub fn step(&self, econ: &Economics, x: &[f64], y: &mut [f64], r: f64, inflow: &[f64], acc: &mut StepAccount) -> f64 {
         let m = self.volumes;
         debug_assert!((0.0..=m as f64).contains(&r), "speed {r} outside [0, {m}]");
         let (s, f) = split_speed(r);
         let mut value = 0.0;
-        for (i, xi) in x.chunks_exact_mut(m).enumerate() {
+        for (i, (xi, yi)) in x.chunks_exact(m).zip(y.chunks_exact_mut(m)).enumerate() {
             let (upstream, entered) = match self.infeed_mode {
                 InfeedMode::Hopper => (inflow[i], r * inflow[i]),
                 InfeedMode::Metered if r > 0.0 => (inflow[i] / r, inflow[i]),
                 InfeedMode::Metered => (0.0, inflow[i]),
             };
-            let out = transport(xi, s, f, upstream, &mut scratch[..m]);
+            let out = transport(xi, yi, s, f, upstream);
             if self.infeed_mode == InfeedMode::Metered && r == 0.0 {
-                xi[0] += inflow[i];
+                yi[0] += inflow[i];
             }
             acc.infeed[i] = entered;
             acc.discharged[i] = out;
             value += econ.tipping_fee * entered;
         }
         for (k, st) in self.stations.iter().enumerate() {
-            let xs = &mut x[st.material * m + st.first..st.material * m + st.end];
+            let xs = &mut y[st.material * m + st.first..st.material * m + st.end];
             let load: f64 = xs.iter().sum();
             let picked = load.min(st.capacity);
             if load > st.capacity {
@@ -156,27 +157,26 @@ impl Belt {
     }
 }
 
-/// Transport of one material block `x` (length `m`) by `s + f` volumes with `upstream`
-/// density entering at the infeed; returns the quantity carried past volume `m-1`.
+/// Transport of one material block `x` (length `m`) into `y` by `s + f` volumes with
+/// `upstream` density entering at the infeed; returns the quantity carried past volume `m-1`.
 ///
-/// `x_new[j] = (1-f) x[j-s] + f x[j-s-1]`, with `x[<0] = upstream`.
+/// `y[j] = (1-f) x[j-s] + f x[j-s-1]`, with `x[<0] = upstream`.
 #[inline]
-fn transport(x: &mut [f64], s: usize, f: f64, upstream: f64, scratch: &mut [f64]) -> f64 {
+fn transport(x: &[f64], y: &mut [f64], s: usize, f: f64, upstream: f64) -> f64 {
     let m = x.len();
     let w = 1.0 - f;
     // What leaves: x[i] moves to i+s (weight w) and i+s+1 (weight f).
     let tail = |from: usize| -> f64 { x[from.min(m)..].iter().sum() };
     let out = w * tail(m.saturating_sub(s)) + if f > 0.0 { f * tail(m.saturating_sub(s + 1)) } else { 0.0 };
     if s >= m {
-        x.fill(upstream);
+        y.fill(upstream);
         return out;
     }
-    scratch.copy_from_slice(x);
     // j in s+1..m: both sources on the belt.
-    for ((o, a), b) in x[s + 1..].iter_mut().zip(&scratch[1..m - s]).zip(&scratch[..m - s - 1]) {
+    for ((o, a), b) in y[s + 1..].iter_mut().zip(&x[1..m - s]).zip(&x[..m - s - 1]) {
         *o = w * a + f * b;
     }
-    x[s] = w * scratch[0] + f * upstream;
-    x[..s].fill(upstream);
+    y[s] = w * x[0] + f * upstream;
+    y[..s].fill(upstream);
     out
 }

@@ -9,7 +9,8 @@ use super::{Model, State, StepAccount};
 pub struct Workspace {
     /// The state being advanced (material-major, `n*m`).
     pub x: Vec<f64>,
-    scratch: Vec<f64>,
+    /// The state being written by a step; swapped with `x` after it.
+    next: Vec<f64>,
     /// The account of the last step.
     pub acc: StepAccount,
 }
@@ -19,7 +20,7 @@ impl Workspace {
     pub fn new(model: &Model) -> Self {
         Workspace {
             x: vec![0.0; model.state_len()],
-            scratch: vec![0.0; model.n_volumes()],
+            next: vec![0.0; model.state_len()],
             acc: StepAccount::new(model.n_materials(), model.belt.stations.len()),
         }
     }
@@ -28,7 +29,9 @@ impl Workspace {
     /// returns the step value and leaves the account in `self.acc`.
     #[inline]
     pub fn step(&mut self, model: &Model, r: f64, inflow: &[f64]) -> f64 {
-        model.belt.step(&model.economics, &mut self.x, r, inflow, &mut self.scratch, &mut self.acc)
+        let v = model.belt.step(&model.economics, &self.x, &mut self.next, r, inflow, &mut self.acc);
+        std::mem::swap(&mut self.x, &mut self.next);
+        v
     }
 }
 

@@ -46,7 +46,8 @@ pub struct GradWorkspace {
     pre_len: usize,
     /// Loads per step and station (`T*S`, units).
     loads: Vec<f64>,
-    /// Adjoint of the state, and the adjoint of one material block before transport.
+    /// Adjoint of the state after a step, and the adjoint before its transport (`n*m`
+    /// each; swapped after every step of the sweep).
     lam: Vec<f64>,
     gx: Vec<f64>,
 }
@@ -74,7 +75,7 @@ impl GradWorkspace {
             pre_len: len,
             loads: vec![0.0; t * model.belt.stations.len()],
             lam: vec![0.0; nm],
-            gx: vec![0.0; model.n_volumes()],
+            gx: vec![0.0; nm],
         }
     }
 
@@ -236,45 +237,43 @@ fn transport_backward(x: &[f64], gy: &[f64], gx: &mut [f64], s: usize, f: f64, u
     let m = x.len();
     let w = 1.0 - f;
     // gx[a] = w G(a+s) + f G(a+s+1), G(p) = gy[p] on the belt, c_out past its end.
+    let mut d = 0.0;
     if s >= m {
         gx.fill(c_out);
     } else {
-        for ((g, a), b) in gx[..m - s - 1].iter_mut().zip(&gy[s..m - 1]).zip(&gy[s + 1..]) {
-            *g = w * a + f * b;
+        // One pass for both: gx[a] = w gy[a+s] + f gy[a+s+1] and, for dy_j/dr =
+        // x[j-s-1] - x[j-s] (j = a+s+1 > s), the sum of gy[a+s+1] (x[a] - x[a+1]),
+        // accumulated in four independent chains, then the remainder: one running sum
+        // would be a single chain of dependent additions, the sweep's bottleneck.
+        let n = m - s - 1;
+        let (g0, g1) = (&gy[s..m - 1], &gy[s + 1..m]);
+        let (x0, x1) = (&x[..n], &x[1..n + 1]);
+        let out = &mut gx[..n];
+        let mut acc = [0.0f64; 4];
+        let full = n - n % 4;
+        for a in (0..full).step_by(4) {
+            for l in 0..4 {
+                let i = a + l;
+                out[i] = w * g0[i] + f * g1[i];
+                acc[l] += g1[i] * (x0[i] - x1[i]);
+            }
         }
-        gx[m - s - 1] = w * gy[m - 1] + f * c_out;
-        gx[m - s..].fill(c_out);
-    }
-    // dy_j/dr = x[j-s-1] - x[j-s] for j > s; up - x[0] at j = s; plus the moving `up`.
-    let mut d = 0.0;
-    if s < m {
-        d += diff_dot(&gy[s + 1..], &x[..m - s - 1], &x[1..m - s]);
+        let mut rest = 0.0;
+        for i in full..n {
+            out[i] = w * g0[i] + f * g1[i];
+            rest += g1[i] * (x0[i] - x1[i]);
+        }
+        d += (acc[0] + acc[1]) + (acc[2] + acc[3]) + rest;
+        gx[n] = w * gy[m - 1] + f * c_out;
+        gx[n + 1..].fill(c_out);
+        // dy_s/dr = up - x[0], plus the moving `up`; d out / dr = x[m-s-1].
         d += gy[s] * (up - x[0] + f * dup);
-        // d out / dr = x[m-s-1].
-        d += c_out * x[m - s - 1];
+        d += c_out * x[n];
     }
     if dup != 0.0 {
         d += dup * gy[..s.min(m)].iter().sum::<f64>();
     }
     d
-}
-
-/// `sum g_j (a_j - b_j)` over equal-length slices, with four independent accumulators: a
-/// single running sum is one long chain of dependent additions (the sweep's bottleneck);
-/// four chains let the additions overlap.
-#[inline]
-fn diff_dot(g: &[f64], a: &[f64], b: &[f64]) -> f64 {
-    let n = g.len().min(a.len()).min(b.len());
-    let (g, a, b) = (&g[..n], &a[..n], &b[..n]);
-    let mut acc = [0.0f64; 4];
-    let (gc, ac, bc) = (g.chunks_exact(4), a.chunks_exact(4), b.chunks_exact(4));
-    let rest: f64 = gc.remainder().iter().zip(ac.remainder()).zip(bc.remainder()).map(|((g, a), b)| g * (a - b)).sum();
-    for ((g, a), b) in gc.zip(ac).zip(bc) {
-        for l in 0..4 {
-            acc[l] += g[l] * (a[l] - b[l]);
-        }
-    }
-    (acc[0] + acc[1]) + (acc[2] + acc[3]) + rest
 }
 
 /// The reverse sweep over the recorded pass.
@@ -315,10 +314,10 @@ fn backward(model: &Model, inflow: &[f64], terminal: Option<&[f64]>, gw: &mut Gr
             let gy = &gw.lam[i * m..(i + 1) * m];
             let c_out = if model.is_targeted(i) { -econ.opportunity_cost[i] } else { 0.0 };
             let (up, _, dup, dentered) = infeed_terms(belt.infeed_mode, r, q[i]);
-            g_r += transport_backward(xi, gy, &mut gw.gx, s, f, up, dup, c_out);
+            g_r += transport_backward(xi, gy, &mut gw.gx[i * m..(i + 1) * m], s, f, up, dup, c_out);
             g_r += econ.tipping_fee * dentered;
-            gw.lam[i * m..(i + 1) * m].copy_from_slice(&gw.gx);
         }
+        std::mem::swap(&mut gw.lam, &mut gw.gx);
         // On a bound the derivative passes only towards the inside (the one-sided
         // derivative in the direction that can improve J); strictly clamped, J is flat.
         let through = match gw.clamp[k] {
