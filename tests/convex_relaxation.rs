@@ -3,10 +3,11 @@
 
 mod convex_util;
 
-use convex_util::{grid_search, random_instance};
+use convex_util::{grid_search, random_instance, random_metered_instance};
+use lcv::instance::Instance;
 use lcv::mpc::{Budget, Problem, Solver};
 use lcv::rng::Stream;
-use lcv::solvers::relaxation::{state_bounds, Relaxation};
+use lcv::solvers::relaxation::{metered_share, state_bounds, Relaxation};
 use lcv::solvers::scp::{Scp, ScpSettings, Variant};
 use proptest::prelude::*;
 
@@ -22,39 +23,85 @@ fn random_plans(p: &Problem, seed: u64, count: usize) -> Vec<Vec<f64>> {
         .collect()
 }
 
+/// Checks that the relaxation's bound of `inst` dominates the value of a grid of
+/// piecewise-constant plans, random plans, both SCP plans and its own plan.
+fn check_bound_dominates(inst: Instance, seed: u64) -> Result<(), TestCaseError> {
+    let p = Problem::new(inst);
+    let hold = vec![0.0; p.n_vars()];
+    let mut relax = Relaxation::default();
+    let rep = relax.solve(&p, &hold, &Budget::default());
+    let bound = rep.bound.unwrap_or_else(|| {
+        panic!(
+            "the relaxation solves: {:?} r_min {} r_max {} r0 {}",
+            rep.status, p.instance.model.belt.r_min, p.instance.model.belt.r_max, p.instance.start.r
+        )
+    });
+    prop_assert!(rep.plan.iter().all(|v| v.is_finite()));
+    p.instance.check_plan(&rep.plan).unwrap();
+    let mut best = rep.value;
+    let (grid_best, _, all) = grid_search(&p, 5);
+    best = best.max(grid_best);
+    let mut ws = p.workspace();
+    for u in random_plans(&p, seed, 40) {
+        let v = p.value(&u, &mut ws);
+        prop_assert!(v <= bound, "random plan {v} above bound {bound}");
+    }
+    for v in all {
+        prop_assert!(v <= bound, "grid plan {v} above bound {bound}");
+    }
+    for variant in [Variant::Qp, Variant::Socp] {
+        let r = Scp::new(variant, ScpSettings::default()).solve(&p, &hold, &Budget::default());
+        best = best.max(r.value);
+        prop_assert!(r.value <= bound, "{variant:?} {} above bound {bound}", r.value);
+    }
+    prop_assert!(rep.value <= bound);
+    prop_assert!(best <= bound);
+    Ok(())
+}
+
 proptest! {
     #![proptest_config(ProptestConfig { cases: 24, failure_persistence: None, ..ProptestConfig::default() })]
 
-    /// A bound below a feasible value is a bug: the bound must dominate the value of a
-    /// grid of piecewise-constant plans, random plans, every SCP plan and its own plan.
+    /// A bound below a feasible value is a bug: the bound must dominate the value of every
+    /// plan tried (hopper infeed).
     #[test]
     fn bound_dominates_every_plan(seed in 0u64..1_000_000) {
-        let inst = random_instance(seed, 2, 7, 8);
-        let p = Problem::new(inst);
-        let hold = vec![0.0; p.n_vars()];
-        let mut relax = Relaxation::default();
-        let rep = relax.solve(&p, &hold, &Budget::default());
-        let bound = rep.bound.expect("hopper instance: relaxation solves");
-        prop_assert!(rep.plan.iter().all(|v| v.is_finite()));
-        p.instance.check_plan(&rep.plan).unwrap();
-        let mut best = rep.value;
-        let (grid_best, _, all) = grid_search(&p, 5);
-        best = best.max(grid_best);
-        let mut ws = p.workspace();
-        for u in random_plans(&p, seed, 40) {
-            let v = p.value(&u, &mut ws);
-            prop_assert!(v <= bound, "random plan {v} above bound {bound}");
+        check_bound_dominates(random_instance(seed, 2, 7, 8), seed)?;
+    }
+
+    /// The same with a metered feeder, whose share of the feed per volume (`q / r` over
+    /// the first `r` volumes) is relaxed by McCormick envelopes on `share * r`.
+    #[test]
+    fn metered_bound_dominates_every_plan(seed in 0u64..1_000_000) {
+        let mut inst = random_metered_instance(seed, 2, 7, 8);
+        if seed % 4 == 0 {
+            // The belt may stop: at r = 0 all of the feed lands in volume 0.
+            inst.model.belt.r_min = 0.0;
         }
-        for v in all {
-            prop_assert!(v <= bound, "grid plan {v} above bound {bound}");
+        check_bound_dominates(inst, seed)?;
+    }
+}
+
+/// The metered share of the feed per volume is what the model's step puts there: a step
+/// of an empty belt with only material fed.
+#[test]
+fn metered_share_matches_the_step() {
+    use lcv::model::{InfeedMode, Workspace};
+    let mut inst = random_metered_instance(42, 1, 6, 4);
+    inst.model.belt.stations.clear();
+    inst.model.belt.r_min = 0.0;
+    inst.model.belt.infeed_mode = InfeedMode::Metered;
+    let model = &inst.model;
+    for r in [0.0, 0.3, 1.0, 1.25, 2.0, 2.7, 3.0, 5.5] {
+        let mut ws = Workspace::new(model);
+        ws.x.fill(0.0);
+        ws.step(model, r, &[2.0]);
+        let total: f64 = (0..6).map(|j| metered_share(j, r)).sum();
+        assert!((total - 1.0).abs() < 1e-12, "r = {r}: shares sum to {total}");
+        for j in 0..6 {
+            let want = 2.0 * metered_share(j, r);
+            assert!((ws.x[j] - want).abs() < 1e-12, "r = {r}, volume {j}: step {} vs share {want}", ws.x[j]);
         }
-        for variant in [Variant::Qp, Variant::Socp] {
-            let r = Scp::new(variant, ScpSettings::default()).solve(&p, &hold, &Budget::default());
-            best = best.max(r.value);
-            prop_assert!(r.value <= bound, "{variant:?} {} above bound {bound}", r.value);
-        }
-        prop_assert!(rep.value <= bound);
-        prop_assert!(best <= bound);
     }
 }
 
@@ -62,7 +109,10 @@ proptest! {
 #[test]
 fn state_bounds_contain_true_trajectories() {
     for seed in 0..20 {
-        let inst = random_instance(500 + seed, 2, 8, 10);
+        let mut inst = if seed % 2 == 0 { random_instance(500 + seed, 2, 8, 10) } else { random_metered_instance(500 + seed, 2, 8, 10) };
+        if seed % 4 == 3 {
+            inst.model.belt.r_min = 0.0;
+        }
         let p = Problem::new(inst);
         let sb = state_bounds(&p);
         let nm = p.instance.model.state_len();
@@ -92,14 +142,19 @@ fn state_bounds_contain_true_trajectories() {
 #[test]
 fn bound_is_exact_without_freedom() {
     for seed in 0..6 {
-        let mut inst = random_instance(700 + seed, 2, 8, 10);
+        // Hopper at r = 1; metered at r = 1 and r = 2 (shares 1, and 1/2 + 1/2).
+        let (mut inst, r) = match seed % 3 {
+            0 => (random_instance(700 + seed, 2, 8, 10), 1.0),
+            1 => (random_metered_instance(700 + seed, 2, 8, 10), 1.0),
+            _ => (random_metered_instance(700 + seed, 2, 8, 10), 2.0),
+        };
         let b = &mut inst.model.belt;
-        b.r_min = 1.0;
-        b.r_max = 1.0;
+        b.r_min = r;
+        b.r_max = r;
         for s in &mut b.stations {
             s.capacity = 1e3;
         }
-        inst.start.r = 1.0;
+        inst.start.r = r;
         let p = Problem::new(inst);
         let hold = vec![0.0; p.n_vars()];
         let mut ws = p.workspace();

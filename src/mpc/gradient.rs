@@ -232,6 +232,7 @@ fn transport_forward(x: &[f64], y: &mut [f64], s: usize, f: f64, up: f64) -> f64
 /// value of a unit discharged), writes the adjoint of `x` into `gx` and returns the
 /// derivative of the value in `r` through `y`, the discharge and `up` (`dup = d up/dr`).
 #[allow(clippy::too_many_arguments)]
+#[allow(clippy::needless_range_loop)] // lane `l` indexes the accumulators and the slices alike
 #[inline]
 fn transport_backward(x: &[f64], gy: &[f64], gx: &mut [f64], s: usize, f: f64, up: f64, dup: f64, c_out: f64) -> f64 {
     let m = x.len();

@@ -49,6 +49,14 @@ pub fn random_instance(seed: u64, n: usize, m: usize, t: usize) -> Instance {
     inst
 }
 
+/// [`random_instance`] with a metered feeder: the forecast is read as units per step.
+pub fn random_metered_instance(seed: u64, n: usize, m: usize, t: usize) -> Instance {
+    let mut inst = random_instance(seed, n, m, t);
+    inst.model.belt.infeed_mode = InfeedMode::Metered;
+    inst.validate().expect("random metered instance is valid");
+    inst
+}
+
 /// Plans that ramp as fast as allowed to speed `a` for the first `split` steps, then to `b`.
 pub fn two_level_plan(p: &Problem, a: f64, b: f64, split: usize) -> Vec<f64> {
     let belt = &p.instance.model.belt;

@@ -98,25 +98,31 @@ pub fn state_bounds(p: &Problem) -> StateBounds {
         let (rl, rh) = r[l];
         let (s_lo, s_hi) = (rl.floor() as isize, rh.ceil() as isize);
         for i in 0..n {
-            let (q, qd) = match b.infeed_mode {
-                InfeedMode::Hopper => (p.inflow()[l * n + i], p.inflow()[l * n + i]),
-                // metered density q/r over the reachable speeds (volume 0 may hold all of q)
-                InfeedMode::Metered => {
-                    let q = p.inflow()[l * n + i];
-                    (q / rh.max(1.0), q / rl.clamp(1e-12, 1.0))
-                }
-            };
+            let q = p.inflow()[l * n + i];
             for j in 0..m {
+                // Sources on the belt, and whether the infeed can be one.
                 let (mut a, mut c) = (f64::INFINITY, f64::NEG_INFINITY);
+                let mut fed = false;
                 for src in j as isize - s_hi..=j as isize - s_lo {
-                    let (vl, vh) = if src < 0 {
-                        (q.min(qd), q.max(qd))
-                    } else {
-                        (lo[l * nm + i * m + src as usize], hi[l * nm + i * m + src as usize])
-                    };
-                    a = a.min(vl);
-                    c = c.max(vh);
+                    if src < 0 {
+                        fed = true;
+                        continue;
+                    }
+                    a = a.min(lo[l * nm + i * m + src as usize]);
+                    c = c.max(hi[l * nm + i * m + src as usize]);
                 }
+                let (a, c) = match b.infeed_mode {
+                    // The infeed density is one more source of the interpolation.
+                    InfeedMode::Hopper if fed => (a.min(q), c.max(q)),
+                    InfeedMode::Hopper => (a, c),
+                    // What the belt brings (weights at most 1, all of them on the belt
+                    // only when the feed cannot reach `j`) plus the feed's share.
+                    InfeedMode::Metered => {
+                        let (alo, ahi) = share_bounds(j, rl, rh);
+                        let belt_lo = if fed { 0.0 } else { a };
+                        (belt_lo + q * alo, c.max(0.0) + q * ahi)
+                    }
+                };
                 tlo[i * m + j] = a.max(0.0);
                 thi[i * m + j] = c.max(0.0);
             }
@@ -136,6 +142,30 @@ pub fn state_bounds(p: &Problem) -> StateBounds {
     StateBounds { lo, hi, r }
 }
 
+/// Share of a metered step's feed `q` that lands in volume `j` at speed `r` (DESIGN.md
+/// section 2: density `q / r` over the first `r` volumes, all of `q` in volume 0 at
+/// `r <= 1`): `min(1, max(0, r - j)) / r`.
+pub fn metered_share(j: usize, r: f64) -> f64 {
+    if r <= 1.0 {
+        return if j == 0 { 1.0 } else { 0.0 };
+    }
+    (r - j as f64).clamp(0.0, 1.0) / r
+}
+
+/// Bounds of [`metered_share`] over `r` in `[rl, rh]`: it is monotone between the points
+/// `j` and `j + 1`, so its extremes are at the ends of the interval or at those points.
+fn share_bounds(j: usize, rl: f64, rh: f64) -> (f64, f64) {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for r in [rl, rh, j as f64, j as f64 + 1.0] {
+        if r >= rl && r <= rh {
+            let a = metered_share(j, r);
+            lo = lo.min(a);
+            hi = hi.max(a);
+        }
+    }
+    (lo, hi)
+}
+
 /// The relaxation's optimum and speeds.
 pub struct Bound {
     /// Upper bound on `J` ($), including the tolerance margin.
@@ -151,9 +181,7 @@ impl Relaxation {
     pub fn bound(&mut self, p: &Problem, time_limit_s: f64) -> Option<Bound> {
         let model = &p.instance.model;
         let belt = &model.belt;
-        if belt.infeed_mode != InfeedMode::Hopper {
-            return None;
-        }
+        let metered = belt.infeed_mode == InfeedMode::Metered;
         let econ = &model.economics;
         let lay = Layout::new(p);
         let (n, m, t) = (lay.n, lay.m, lay.t);
@@ -187,7 +215,12 @@ impl Relaxation {
             .collect();
         let p0 = z0 + nd * ns * ntr * m;
         let c_p = |l: usize, k: usize, j: usize| p0 + l * per_pick + pick_off[k] + (j - lay.stations[k].1);
-        let ncols = p0 + t * per_pick;
+        // Metered infeed: the share `a_{l,j}` of `q_l` that lands in volume `j`, for the
+        // volumes a step can reach (`j < ceil(r_max)`), steps 1..T-1.
+        let na = if metered { (belt.r_max.ceil() as usize).clamp(1, m) } else { 0 };
+        let a0 = p0 + t * per_pick;
+        let c_a = |l: usize, j: usize| a0 + (l - 1) * na + j;
+        let ncols = a0 + nd * na;
         let slot = |i: usize| tr.iter().position(|&v| v == i);
         // Exact first step: transport at r_0 of the known start.
         let r0 = p.instance.start.r;
@@ -207,6 +240,9 @@ impl Relaxation {
                 }
             };
             for l in 1..t {
+                if na > 0 {
+                    push_eq((0..na).map(|j| (c_a(l, j), 1.0)).collect(), 1.0);
+                }
                 push_eq((s_lo..=s_hi).map(|s| (c_w(l, s), 1.0)).collect(), 1.0);
                 let mut e: Vec<(usize, f64)> = (s_lo..=s_hi).map(|s| (c_w(l, s), s as f64)).collect();
                 e.push((c_r(l), -1.0));
@@ -214,9 +250,18 @@ impl Relaxation {
             }
             for (k, &i) in tr.iter().enumerate() {
                 let q0 = p.inflow()[i];
+                // Upstream density of the known first step (DESIGN.md section 2).
+                let up0 = match belt.infeed_mode {
+                    InfeedMode::Hopper => q0,
+                    InfeedMode::Metered if r0 > 0.0 => q0 / r0,
+                    InfeedMode::Metered => 0.0,
+                };
                 for j in 0..m {
-                    let src = |d: usize| if j >= d { p.instance.start.x[i * m + j - d] } else { q0 };
-                    let v = (1.0 - f0) * src(s0) + if f0 > 0.0 { f0 * src(s0 + 1) } else { 0.0 };
+                    let src = |d: usize| if j >= d { p.instance.start.x[i * m + j - d] } else { up0 };
+                    let mut v = (1.0 - f0) * src(s0) + if f0 > 0.0 { f0 * src(s0 + 1) } else { 0.0 };
+                    if metered && r0 == 0.0 && j == 0 {
+                        v += q0;
+                    }
                     push_eq(vec![(c_xt(0, k, j), 1.0)], v);
                 }
                 for l in 1..t {
@@ -229,9 +274,12 @@ impl Relaxation {
                         for s in s_lo..=s_hi {
                             if j >= s {
                                 e.push((c_z(l, s, k, j - s), -1.0));
-                            } else {
+                            } else if !metered {
                                 e.push((c_w(l, s), -q));
                             }
+                        }
+                        if j < na {
+                            e.push((c_a(l, j), -q));
                         }
                         push_eq(e, 0.0);
                     }
@@ -263,6 +311,20 @@ impl Relaxation {
                 }
                 push(vec![(c_r(l), 1.0)], rh);
                 push(vec![(c_r(l), -1.0)], -rl);
+                for j in 0..na {
+                    // v = a r = sum_{s > j} w_s, a in [a_lo, a_hi], r in [rl, rh].
+                    let (alo, ahi) = share_bounds(j, rl, rh);
+                    push(vec![(c_a(l, j), 1.0)], ahi);
+                    push(vec![(c_a(l, j), -1.0)], -alo);
+                    let v = |sign: f64| (s_lo.max(j + 1)..=s_hi).map(move |s| (c_w(l, s), sign));
+                    let (a, r) = (c_a(l, j), c_r(l));
+                    // v >= alo r + rl a - alo rl,  v >= ahi r + rh a - ahi rh
+                    push([(r, alo), (a, rl)].into_iter().chain(v(-1.0)).collect(), alo * rl);
+                    push([(r, ahi), (a, rh)].into_iter().chain(v(-1.0)).collect(), ahi * rh);
+                    // v <= ahi r + rl a - ahi rl,  v <= alo r + rh a - alo rh
+                    push([(r, -ahi), (a, -rl)].into_iter().chain(v(1.0)).collect(), -ahi * rl);
+                    push([(r, -alo), (a, -rh)].into_iter().chain(v(1.0)).collect(), -alo * rh);
+                }
             }
             for l in 0..nd {
                 // u_l = r_{l+1} - r_l
@@ -340,7 +402,10 @@ impl Relaxation {
                     }
                 }
                 let phi: f64 = p.inflow()[l * n..(l + 1) * n].iter().sum();
-                if l == 0 {
+                if metered {
+                    // A metered feeder delivers `q` whatever the speed.
+                    asm.constant += econ.tipping_fee * phi;
+                } else if l == 0 {
                     asm.constant += econ.tipping_fee * phi * r0;
                 } else {
                     asm.q[c_r(l)] -= econ.tipping_fee * phi;
@@ -415,11 +480,7 @@ impl Solver for Relaxation {
         let start_value = problem.value(&start_plan, &mut ws);
         let limit = budget.max_time.as_secs_f64().max(self.settings.min_time_s);
         let Some(b) = self.bound(problem, limit) else {
-            let why = if problem.instance.model.belt.infeed_mode != InfeedMode::Hopper {
-                "relaxation supports hopper infeed only; start plan returned"
-            } else {
-                "clarabel did not solve the relaxation; start plan returned"
-            };
+            let why = "clarabel did not solve the relaxation; start plan returned";
             return SolveReport::scored(problem, start_plan, Status::Failed(why.into()), t0.elapsed(), &mut ws);
         };
         let plan = plan_of(problem, &b.r);
