@@ -3,6 +3,21 @@
 //! `cargo bench --bench solvers`), under two protocols: *cold* (snapshots of constant-speed
 //! runs, every solver from the hold plan) and *warm* (the solves a closed-loop MPC posed,
 //! every solver from the start the closed loop gave: the previous plan shifted).
+//!
+//! What bounds the speed-up. Every quasi-Newton solver here shares the step kernel and the
+//! line search; only the gradient differs. At this size (`cargo bench --bench solvers`) a
+//! rollout costs about 7 us, the adjoint's recording forward pass about 8 us and its
+//! reverse sweep about 12 us, so one `bfgs-fd` gradient (`T` = 100 rollouts) is about 35
+//! adjoint gradients. But an iteration also pays `k` line-search trials of one rollout each,
+//! for both methods alike, so at equal iterations the speed-up is about
+//! `(100 + k) 7 / (20 + 8 k)`: 35x at `k = 0`, 20x at `k = 2`, 12x at `k = 5`. The cold
+//! solves average about 2.8 trials per iteration (measured: about 0.75 ms per `bfgs-fd`
+//! iteration, 36 us per `lbfgs-adjoint` one), and the warm ones, which start next to a
+//! capacity kink, 4-9 in the median solve; so 30x by medians needs fewer trials per
+//! iteration (or fewer iterations) than `bfgs-fd`, not a faster gradient. Until commit
+//! 3e739f1 the rollout that `bfgs-fd` uses copied each material block before shifting it
+//! and cost 13 us, twice the adjoint's forward pass; the ratios published before that
+//! commit were inflated by up to that factor.
 
 use std::time::Duration;
 

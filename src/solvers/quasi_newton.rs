@@ -32,6 +32,14 @@
 //! (with the box on `u`, 8-10 trials per iteration); starting each line search from twice
 //! the previous accepted step (the warm median fell to about a third, but -0.6 % closed-loop
 //! profit on every seed tried: it stops early, which the per-solve protocol does not see).
+//! Measured later and dropped for the same reason (closed loop `lcv run --formulation
+//! paper-3mat --controller mpc:lbfgs-adjoint --hours 0.5`, seeds 11-14): at most 12
+//! halvings per line search instead of 40 (cold median 4.6 -> 2.3 ms, but -2.7 to -5.3 %
+//! profit: the many tiny steps that carry a plan across a capacity kink matter over a
+//! run); a bisection on the exponent of the step after 4 or 8 plain halvings (closed-loop
+//! median solve time 15-42 % lower, profit -0.03 to -0.5 % on all four seeds, no gain in the
+//! per-solve protocol); a nonmonotone Armijo test against the worst of the last 3, 5 or
+//! 10 values (fewer trials per iteration but more iterations, and worse plans).
 
 use std::time::Instant;
 
