@@ -30,7 +30,7 @@ fn every_shipped_formulation_validates_by_path_and_by_name() {
             seen += 1;
         }
     }
-    assert!(seen >= 5, "expected the five shipped formulations, found {seen}");
+    assert!(seen >= 6, "expected the six shipped formulations, found {seen}");
 }
 
 /// paper-3mat with one substitution applied.

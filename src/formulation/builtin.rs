@@ -5,6 +5,7 @@ pub const DEFAULT_FORMULATION: &str = "paper-3mat";
 
 const BUILTIN: &[(&str, &str)] = &[
     ("paper-2mat", include_str!("../../formulations/paper-2mat.toml")),
+    ("paper-2mat-metered", include_str!("../../formulations/paper-2mat-metered.toml")),
     ("paper-3mat", include_str!("../../formulations/paper-3mat.toml")),
     ("paper-4mat", include_str!("../../formulations/paper-4mat.toml")),
     ("lab-2mat", include_str!("../../formulations/lab-2mat.toml")),
