@@ -17,6 +17,21 @@ pub enum InfeedMode {
     Metered,
 }
 
+impl InfeedMode {
+    /// The upstream density that transport shifts in at speed `r` (units per volume) and
+    /// the quantity that enters in the step (units), for the infeed value `q` (density
+    /// for [`InfeedMode::Hopper`], units per step for [`InfeedMode::Metered`]). A metered
+    /// feed at `r = 0` has no density: all of `q` is added to volume 0.
+    #[inline]
+    pub fn feed(self, r: f64, q: f64) -> (f64, f64) {
+        match self {
+            InfeedMode::Hopper => (q, r * q),
+            InfeedMode::Metered if r > 0.0 => (q / r, q),
+            InfeedMode::Metered => (0.0, q),
+        }
+    }
+}
+
 /// A sort station in per-step units.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -120,11 +135,7 @@ impl Belt {
         let (s, f) = split_speed(r);
         let mut value = 0.0;
         for (i, (xi, yi)) in x.chunks_exact(m).zip(y.chunks_exact_mut(m)).enumerate() {
-            let (upstream, entered) = match self.infeed_mode {
-                InfeedMode::Hopper => (inflow[i], r * inflow[i]),
-                InfeedMode::Metered if r > 0.0 => (inflow[i] / r, inflow[i]),
-                InfeedMode::Metered => (0.0, inflow[i]),
-            };
+            let (upstream, entered) = self.infeed_mode.feed(r, inflow[i]);
             let out = transport(xi, yi, s, f, upstream);
             if self.infeed_mode == InfeedMode::Metered && r == 0.0 {
                 yi[0] += inflow[i];

@@ -101,10 +101,11 @@ fn branch(r: f64, r_max: f64) -> (usize, f64) {
 /// derivatives in `r`: `(up, entered, d up/dr, d entered/dr)`.
 #[inline]
 fn infeed_terms(mode: InfeedMode, r: f64, q: f64) -> (f64, f64, f64, f64) {
+    let (up, entered) = mode.feed(r, q);
     match mode {
-        InfeedMode::Hopper => (q, r * q, 0.0, q),
-        InfeedMode::Metered if r > 0.0 => (q / r, q, -q / (r * r), 0.0),
-        InfeedMode::Metered => (0.0, q, 0.0, 0.0),
+        InfeedMode::Hopper => (up, entered, 0.0, q),
+        InfeedMode::Metered if r > 0.0 => (up, entered, -q / (r * r), 0.0),
+        InfeedMode::Metered => (up, entered, 0.0, 0.0),
     }
 }
 

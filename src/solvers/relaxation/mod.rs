@@ -251,11 +251,7 @@ impl Relaxation {
             for (k, &i) in tr.iter().enumerate() {
                 let q0 = p.inflow()[i];
                 // Upstream density of the known first step (DESIGN.md section 2).
-                let up0 = match belt.infeed_mode {
-                    InfeedMode::Hopper => q0,
-                    InfeedMode::Metered if r0 > 0.0 => q0 / r0,
-                    InfeedMode::Metered => 0.0,
-                };
+                let up0 = belt.infeed_mode.feed(r0, q0).0;
                 for j in 0..m {
                     let src = |d: usize| if j >= d { p.instance.start.x[i * m + j - d] } else { up0 };
                     let mut v = (1.0 - f0) * src(s0) + if f0 > 0.0 { f0 * src(s0 + 1) } else { 0.0 };
