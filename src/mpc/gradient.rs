@@ -233,49 +233,50 @@ fn transport_forward(x: &[f64], y: &mut [f64], s: usize, f: f64, up: f64) -> f64
 /// value of a unit discharged), writes the adjoint of `x` into `gx` and returns the
 /// derivative of the value in `r` through `y`, the discharge and `up` (`dup = d up/dr`).
 #[allow(clippy::too_many_arguments)]
-#[allow(clippy::needless_range_loop)] // lane `l` indexes the accumulators and the slices alike
 #[inline]
 fn transport_backward(x: &[f64], gy: &[f64], gx: &mut [f64], s: usize, f: f64, up: f64, dup: f64, c_out: f64) -> f64 {
     let m = x.len();
     let w = 1.0 - f;
     // gx[a] = w G(a+s) + f G(a+s+1), G(p) = gy[p] on the belt, c_out past its end.
-    let mut d = 0.0;
     if s >= m {
         gx.fill(c_out);
     } else {
-        // One pass for both: gx[a] = w gy[a+s] + f gy[a+s+1] and, for dy_j/dr =
-        // x[j-s-1] - x[j-s] (j = a+s+1 > s), the sum of gy[a+s+1] (x[a] - x[a+1]),
-        // accumulated in four independent chains, then the remainder: one running sum
-        // would be a single chain of dependent additions, the sweep's bottleneck.
-        let n = m - s - 1;
-        let (g0, g1) = (&gy[s..m - 1], &gy[s + 1..m]);
-        let (x0, x1) = (&x[..n], &x[1..n + 1]);
-        let out = &mut gx[..n];
-        let mut acc = [0.0f64; 4];
-        let full = n - n % 4;
-        for a in (0..full).step_by(4) {
-            for l in 0..4 {
-                let i = a + l;
-                out[i] = w * g0[i] + f * g1[i];
-                acc[l] += g1[i] * (x0[i] - x1[i]);
-            }
+        for ((g, a), b) in gx[..m - s - 1].iter_mut().zip(&gy[s..m - 1]).zip(&gy[s + 1..]) {
+            *g = w * a + f * b;
         }
-        let mut rest = 0.0;
-        for i in full..n {
-            out[i] = w * g0[i] + f * g1[i];
-            rest += g1[i] * (x0[i] - x1[i]);
-        }
-        d += (acc[0] + acc[1]) + (acc[2] + acc[3]) + rest;
-        gx[n] = w * gy[m - 1] + f * c_out;
-        gx[n + 1..].fill(c_out);
-        // dy_s/dr = up - x[0], plus the moving `up`; d out / dr = x[m-s-1].
+        gx[m - s - 1] = w * gy[m - 1] + f * c_out;
+        gx[m - s..].fill(c_out);
+    }
+    // dy_j/dr = x[j-s-1] - x[j-s] for j > s; up - x[0] at j = s; plus the moving `up`.
+    let mut d = 0.0;
+    if s < m {
+        d += diff_dot(&gy[s + 1..], &x[..m - s - 1], &x[1..m - s]);
         d += gy[s] * (up - x[0] + f * dup);
-        d += c_out * x[n];
+        // d out / dr = x[m-s-1].
+        d += c_out * x[m - s - 1];
     }
     if dup != 0.0 {
         d += dup * gy[..s.min(m)].iter().sum::<f64>();
     }
     d
+}
+
+/// `sum g_j (a_j - b_j)` over equal-length slices, with four independent accumulators: a
+/// single running sum is one long chain of dependent additions (the sweep's bottleneck);
+/// four chains let the additions overlap.
+#[inline]
+fn diff_dot(g: &[f64], a: &[f64], b: &[f64]) -> f64 {
+    let n = g.len().min(a.len()).min(b.len());
+    let (g, a, b) = (&g[..n], &a[..n], &b[..n]);
+    let mut acc = [0.0f64; 4];
+    let (gc, ac, bc) = (g.chunks_exact(4), a.chunks_exact(4), b.chunks_exact(4));
+    let rest: f64 = gc.remainder().iter().zip(ac.remainder()).zip(bc.remainder()).map(|((g, a), b)| g * (a - b)).sum();
+    for ((g, a), b) in gc.zip(ac).zip(bc) {
+        for l in 0..4 {
+            acc[l] += g[l] * (a[l] - b[l]);
+        }
+    }
+    (acc[0] + acc[1]) + (acc[2] + acc[3]) + rest
 }
 
 /// The reverse sweep over the recorded pass.
