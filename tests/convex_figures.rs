@@ -238,3 +238,49 @@ fn warm_start_figures() {
         eprintln!("{} warm-started: median time {:.1} ms, median iterations {}", s.name(), median(&mut times), median(&mut its));
     }
 }
+
+/// The SCP rows of the tolerance table in `formulations/CONVEX.md`: median time (best of
+/// 3 per instance) and value gap to `bfgs-fd` from the same start on the paper's timing
+/// instances, cold (20 snapshots, hold start) and warm (60 closed-loop solves with the
+/// closed loop's start plans). Solver `LCV_FIG_SOLVER` (default `scp-qp`) with settings
+/// `LCV_FIG_SETTINGS` (JSON).
+#[test]
+#[ignore = "paper-scale benchmark, a few minutes"]
+fn scp_protocol_figures() {
+    let name = std::env::var("LCV_FIG_SOLVER").unwrap_or_else(|_| "scp-qp".into());
+    let settings: lcv::solvers::Settings =
+        std::env::var("LCV_FIG_SETTINGS").map_or_else(|_| Default::default(), |j| serde_json::from_str(&j).expect("settings JSON"));
+    let budget = Budget { max_iterations: 200, max_time: Duration::from_secs(10) };
+    let cold: Vec<(Problem, Vec<f64>)> = lcv::paper::instances()
+        .unwrap()
+        .into_iter()
+        .map(|p| {
+            let hold = vec![0.0; p.n_vars()];
+            (p, hold)
+        })
+        .collect();
+    for (label, set) in [("cold", cold), ("warm", lcv::paper::warm_instances().unwrap())] {
+        let mut fd = lcv::solvers::build("bfgs-fd", &Default::default()).unwrap();
+        let mut s = lcv::solvers::build(&name, &settings).unwrap();
+        let (mut times, mut gaps) = (Vec::new(), Vec::new());
+        for (p, start) in &set {
+            let reference = fd.solve(p, start, &budget).value;
+            let mut best = f64::INFINITY;
+            let mut value = f64::NAN;
+            for _ in 0..3 {
+                let rep = s.solve(p, start, &budget);
+                best = best.min(rep.wall_time.as_secs_f64());
+                value = rep.value;
+            }
+            times.push(best);
+            gaps.push(100.0 * (value - reference) / reference.abs());
+        }
+        let mean = gaps.iter().sum::<f64>() / gaps.len() as f64;
+        let worst = gaps.iter().copied().fold(f64::INFINITY, f64::min);
+        println!(
+            "{name} {label}: median {:.2} ms, mean gap to bfgs-fd {mean:+.3} %, worst {worst:+.3} % ({} instances)",
+            1e3 * median(&mut times),
+            set.len()
+        );
+    }
+}

@@ -80,6 +80,45 @@ fn condensed_equals_full_state() {
     }
 }
 
+/// First-order consistency: in a tiny box the exact subproblems (condensed and full
+/// state, station picks) predict the true improvement of their own step, `J(r_bar + d*) -
+/// J(r_bar)` from two rollouts, to 0.1 %. Saturated stations split their pick over their
+/// volumes by the proportional rule; the linearised split (the default) has the rule's
+/// derivatives, the frozen nominal shares do not (they fail this test on these seeds).
+#[test]
+fn subproblem_predicts_the_true_first_order_change() {
+    let mut checked = 0;
+    for seed in 0..12 {
+        let inst = random_instance(500 + seed, 2, 10, 14);
+        let p = Problem::new(inst);
+        let (lay, mut nom) = nominal(&p);
+        // a nominal with non-integer speeds away from the bounds: a gentle ramp
+        let b = &p.instance.model.belt;
+        let mut u: Vec<f64> = (0..p.n_vars()).map(|l| if l < p.n_vars() / 2 { 0.3 * b.u_max } else { 0.2 * b.u_min }).collect();
+        p.sanitize(&mut u);
+        let r = p.speeds(&u);
+        if r.iter().any(|v| (v - v.round()).abs() < 1e-3 || *v < b.r_min + 1e-3 || *v > b.r_max - 1e-3) {
+            continue; // a speed at a kink of the interpolation or at a bound
+        }
+        let mut ws = p.workspace();
+        nom.compute(&p, &lay, &r, &mut ws);
+        for form in [Form::Condensed, Form::FullState] {
+            let mut sub = Subproblem::new(lay.clone(), form, Trust::Box { weight: 0.0 }, 0, 1e-10, true);
+            sub.assemble(&p, &nom, 1e-6, None);
+            let res = sub.solve(10.0);
+            assert!(res.conic.usable(), "seed {seed} {form:?}: {:?}", res.conic.status);
+            let pred = res.value - nom.value;
+            let mut rt = nom.r.clone();
+            rt[1..].iter_mut().zip(&res.d).for_each(|(a, d)| *a += d);
+            let plan = lcv::solvers::scp::lin::plan_of(&p, &rt);
+            let act = p.value(&plan, &mut ws) - nom.value;
+            assert!((pred - act).abs() <= 1e-3 * pred.abs() + 1e-11, "seed {seed} {form:?}: predicted {pred:e}, true {act:e}");
+            checked += 1;
+        }
+    }
+    assert!(checked >= 12, "only {checked} cases checked");
+}
+
 fn scp(variant: Variant) -> Scp {
     Scp::new(variant, ScpSettings::default())
 }
@@ -108,7 +147,7 @@ fn scp_plans_are_valid_and_monotone() {
 /// SCP's value is at least that of the paper's solver `bfgs-fd` (and of a finite-difference
 /// multistart reference) from the same start, minus 1 %.
 #[test]
-#[ignore = "known shortfall (issue 5 open): on seed 5 SCP, even with 3 extra starts, ends 1.7 % below bfgs-fd"]
+#[ignore = "known shortfall (issue 5 open): on seed 5 SCP, even with 3 extra starts, ends 4.6 % below bfgs-fd: it stops 0.011 below an integer speed, where the interpolation has a kink its linearisation cannot see past"]
 fn scp_at_least_bfgs_fd_reference() {
     let mut worse = 0;
     for seed in 0..6 {

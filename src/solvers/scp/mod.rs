@@ -55,6 +55,9 @@ pub struct ScpSettings {
     /// Picks: `station` (one per station and step, nominal proportions, exact at the
     /// linearisation point) or `volume` (one per volume: the looser relaxation).
     pub picks: Picks,
+    /// Delay form: also bound the cumulative displacement `e_l = sum d` by
+    /// `e_factor * radius` (volumes; 0: off), where the linearised arrivals stay valid.
+    pub e_factor: f64,
     /// Subproblem variables: `delay` (fast, upstream as a delay line), `condensed`
     /// (exact condensed) or `full-state` (reference).
     pub form: FormName,
@@ -89,9 +92,9 @@ impl Default for ScpSettings {
             radius_min: 1e-2,
             radius_max: 2.0,
             prox: 0.1,
-            tol: 1e-6,
+            tol: 1e-4,
             accept: 0.05,
-            rel_tol: 1e-6,
+            rel_tol: 1e-3,
             kappa: 1.0,
             picks: Picks::Station,
             form: FormName::Delay,
@@ -99,6 +102,7 @@ impl Default for ScpSettings {
             ipm_max_iter: 100,
             keep_radius: false,
             extra_starts: 0,
+            e_factor: 3.0,
         }
     }
 }
@@ -287,6 +291,7 @@ impl Scp {
                     || matches!(s.trust, Trust::Box { .. }) != matches!(self.trust(weight), Trust::Box { .. })
                     || s.risk_rows() != risk_rows
                     || s.station_picks() != (st.picks == Picks::Station)
+                    || (s.e_factor > 0.0) != (st.e_factor > 0.0)
             }
             None => true,
         };
@@ -294,6 +299,8 @@ impl Scp {
             self.sub = Some(Subproblem::new(lay.clone(), self.form, self.trust(weight), risk_rows, st.tol, st.picks == Picks::Station));
         }
         let mut sub = self.sub.take().expect("built above");
+        // In the region's own units (the ball's radius is scaled by sqrt(T-1)).
+        sub.e_factor = st.e_factor / self.radius_scale(t);
         sub.ipm_max_iter = st.ipm_max_iter;
         sub.trust = self.trust(weight);
         let mut evaluations = 1;
@@ -373,10 +380,18 @@ impl Scp {
             let actual = trial_obj - cur_obj;
             let ratio = actual / pred;
             // Step length in the region's own norm.
-            let step = match self.variant {
+            let mut step = match self.variant {
                 Variant::Qp => r.d.iter().fold(0.0f64, |a, v| a.max(v.abs())),
                 _ => r.d.iter().map(|v| v * v).sum::<f64>().sqrt(),
             };
+            if sub.e_factor > 0.0 && self.form == Form::Delay {
+                // The displacement bound counts too: the step in units of the d radius.
+                let mut e = 0.0f64;
+                for v in &r.d {
+                    e += v;
+                    step = step.max(e.abs() / sub.e_factor);
+                }
+            }
             if actual > 0.0 && ratio >= st.accept {
                 std::mem::swap(&mut self.nom, &mut self.trial);
                 plan = trial_plan;

@@ -83,7 +83,15 @@ pub struct Subproblem {
     pick_off: Vec<usize>,
     per_step_picks: usize,
     station_picks: bool,
+    /// With station picks: split each station's pick over its volumes by the
+    /// linearised proportional rule (first-order exact) instead of the nominal shares.
+    pub linear_split: bool,
+    /// Delay form: also bound the cumulative displacement, `|e_l| <= e_factor * radius`
+    /// (volumes; 0: no such rows; whether it is 0 is fixed per pattern).
+    pub e_factor: f64,
+    e_rows_at: usize,
     share: Vec<f64>,
+    frac: Vec<f64>,
     ncols: usize,
     n_eq: usize,
     n_ineq: usize,
@@ -126,6 +134,7 @@ impl Subproblem {
             per += s.2 - s.1;
         }
         let pick0 = col;
+        let n_stations = layout.stations.len();
         let per_cols = if station_picks { layout.stations.len() } else { per };
         // One more column, the standard-deviation epigraph, when there is a risk cone.
         let ncols = pick0 + per_cols * t + usize::from(risk_rows > 0);
@@ -142,7 +151,11 @@ impl Subproblem {
             pick_off,
             per_step_picks: per,
             station_picks,
+            linear_split: true,
+            e_factor: 0.0,
+            e_rows_at: 0,
             share: vec![1.0; per * t],
+            frac: vec![1.0; n_stations * t],
             ncols,
             n_eq: 0,
             n_ineq: 0,
@@ -152,6 +165,10 @@ impl Subproblem {
             lam: Vec::new(),
             dcoef: Vec::new(),
         }
+    }
+
+    fn e_rows(&self) -> bool {
+        self.form == Form::Delay && self.e_factor > 0.0
     }
 
     /// Whether picks are per station (else per volume).
@@ -203,6 +220,33 @@ impl Subproblem {
         }
     }
 
+    /// Emits `scale` times the pick that station `k` takes from volume `j` at step `l`, as
+    /// a linear expression in the subproblem's columns, through `out(column, coefficient)`.
+    ///
+    /// Per-volume picks: the pick column itself. Station picks with nominal shares:
+    /// `share_j P_k`. With the linearised split (the default): the proportional rule
+    /// `pick_j = x_j P / L` linearised at the nominal point,
+    /// `share_j P_k + frac_k (x_j - share_j L)`, where `x_j` is what station `k` sees in
+    /// volume `j` (the carried content minus earlier stations' picks, recursively),
+    /// `L = sum_j x_j` and `frac_k = P_bar / L_bar`; it equals the nominal shares at
+    /// `d = 0` and has the rule's first derivatives (CONVEX.md, "station picks").
+    fn emit_pick(&self, l: usize, k: usize, j: usize, scale: f64, out: &mut dyn FnMut(usize, f64)) {
+        out(self.pick(l, k, j), scale * self.share(l, k, j));
+        if !(self.station_picks && self.linear_split) {
+            return;
+        }
+        let st = self.layout.stations[k];
+        let fr = scale * self.frac[l * self.layout.stations.len() + k];
+        let sh = self.share(l, k, j);
+        for j2 in st.1..st.2 {
+            let c = fr * (f64::from(u8::from(j2 == j)) - sh);
+            out(self.xt(l, st.0, j2), c);
+            for k2 in self.layout.covering(st.0, j2).filter(|&k2| k2 < k) {
+                self.emit_pick(l, k2, j2, -c, out);
+            }
+        }
+    }
+
     /// Nominal proportions of each station's pick over its volumes.
     fn compute_shares(&mut self, p: &Problem, nom: &Nominal) {
         let lay = &self.layout;
@@ -231,6 +275,7 @@ impl Subproblem {
                     }
                     let load: f64 = (st.1..st.2).map(|j| xt[j]).sum();
                     let frac = if load > st.3 { st.3 / load } else { 1.0 };
+                    self.frac[l * lay.stations.len() + k] = frac;
                     for j in st.1..st.2 {
                         let idx = l * self.per_step_picks + self.pick_off[k] + (j - st.1);
                         self.share[idx] = if load > 0.0 { xt[j] / load } else { 1.0 / (st.2 - st.1) as f64 };
@@ -302,7 +347,7 @@ impl Subproblem {
                             let w = weight(j, src, s, f);
                             asm.a(row, self.xt(l - 1, i, srcu), -w);
                             for k in lay.covering(i, srcu) {
-                                asm.a(row, self.pick(l - 1, k, srcu), w * self.share(l - 1, k, srcu));
+                                self.emit_pick(l - 1, k, srcu, w, &mut |c, v| asm.a(row, c, v));
                             }
                         }
                         let g = nom.g(p, l, i, j, m, n);
@@ -362,7 +407,7 @@ impl Subproblem {
                     for j in st.1..st.2 {
                         asm.a(row, self.xt(l, st.0, j), -1.0);
                         for k2 in lay.covering(st.0, j).filter(|&k2| k2 < k) {
-                            asm.a(row, self.pick(l, k2, j), self.share(l, k2, j));
+                            self.emit_pick(l, k2, j, 1.0, &mut |c, v| asm.a(row, c, v));
                         }
                     }
                     row += 1;
@@ -426,6 +471,18 @@ impl Subproblem {
             asm.b[row] = du - belt.u_min;
             row += 1;
         }
+        // ---- displacement bound |e_l| <= e_factor * radius (delay form)
+        self.e_rows_at = row;
+        if self.e_rows() {
+            for col in nd..2 * nd {
+                asm.a(row, col, 1.0);
+                asm.b[row] = radius * self.e_factor;
+                row += 1;
+                asm.a(row, col, -1.0);
+                asm.b[row] = radius * self.e_factor;
+                row += 1;
+            }
+        }
         // ---- trust region
         self.trust_rows = (row, if matches!(self.trust, Trust::Box { .. }) { 2 * nd } else { 1 });
         match self.trust {
@@ -472,7 +529,7 @@ impl Subproblem {
         for l in 0..t {
             for (k, st) in lay.stations.iter().enumerate() {
                 for j in st.1..st.2 {
-                    c_add(&mut asm, self.pick(l, k, j), econ.price[st.0] * self.share(l, k, j));
+                    self.emit_pick(l, k, j, econ.price[st.0], &mut |c, v| c_add(&mut asm, c, v));
                 }
             }
             let phi: f64 = inflow[l * n..(l + 1) * n].iter().sum();
@@ -508,7 +565,7 @@ impl Subproblem {
                             } else {
                                 c_add(&mut asm, self.xt(l - 1, i, j), coef);
                                 for k in lay.covering(i, j) {
-                                    c_add(&mut asm, self.pick(l - 1, k, j), -coef * self.share(l - 1, k, j));
+                                    self.emit_pick(l - 1, k, j, -coef, &mut |c, v| c_add(&mut asm, c, v));
                                 }
                             }
                         }
@@ -553,7 +610,7 @@ impl Subproblem {
         let trust = match self.trust {
             Trust::Box { .. } => 2 * nd,
             Trust::Ball => 1 + nd,
-        };
+        } + if self.e_rows() { 2 * nd } else { 0 };
         let risk = if self.risk_rows > 0 { 1 + self.risk_rows } else { 0 };
         chain + eq * t + per * t + 2 * nd + 2 * nd + trust + risk
     }
@@ -671,7 +728,7 @@ impl Subproblem {
                     } else if j >= a {
                         asm.q[self.xt(l - 1, i, j)] -= kap;
                         for k in lay.covering(i, j) {
-                            asm.q[self.pick(l - 1, k, j)] += kap * self.share(l - 1, k, j);
+                            self.emit_pick(l - 1, k, j, kap, &mut |c, v| asm.q[c] += v);
                         }
                     } else {
                         asm.constant += kap * nom.xb(l, i, j, m, n);
@@ -705,7 +762,7 @@ impl Subproblem {
                     if j >= a {
                         asm.q[self.xt(t - 1, i, j)] -= wt;
                         for k in lay.covering(i, j) {
-                            asm.q[self.pick(t - 1, k, j)] += wt * self.share(t - 1, k, j);
+                            self.emit_pick(t - 1, k, j, wt, &mut |c, v| asm.q[c] += v);
                         }
                     } else {
                         asm.constant += wt * nom.xb(t, i, j, m, n);
@@ -724,6 +781,10 @@ impl Subproblem {
     pub fn set_radius(&mut self, radius: f64) {
         let (r0, k) = self.trust_rows;
         self.asm.b[r0..r0 + k].iter_mut().for_each(|v| *v = radius);
+        if self.e_rows() {
+            let (e0, ne) = (self.e_rows_at, 2 * self.layout.t.saturating_sub(1));
+            self.asm.b[e0..e0 + ne].iter_mut().for_each(|v| *v = radius * self.e_factor);
+        }
     }
 
     /// Solves the last assembly.
