@@ -102,7 +102,7 @@ impl Default for ScpSettings {
             ipm_max_iter: 100,
             keep_radius: false,
             extra_starts: 0,
-            e_factor: 3.0,
+            e_factor: 10.0,
         }
     }
 }
