@@ -156,6 +156,13 @@ pub(super) fn open_loop(meta: &Meta, ol: &OpenLoop, rows: usize, scaling: bool) 
             .collect();
         let _ = writeln!(out, "| {label} | {} |", cells.join(" | "));
     }
+    let _ = writeln!(out, "\nPer-solve wall time over the instances (each instance's median over the repetitions, failures included).\n");
+    let _ = writeln!(out, "| solver | median | p95 | max |");
+    let _ = writeln!(out, "| --- | ---: | ---: | ---: |");
+    for (s, label) in ol.solvers.iter().enumerate() {
+        let t: Vec<f64> = ol.cells.iter().filter_map(|r| r[s].as_ref().map(|c| c.time_s)).collect();
+        let _ = writeln!(out, "| {label} | {} | {} | {} |", secs(quantile(&t, 0.5)), secs(quantile(&t, 0.95)), secs(quantile(&t, 1.0)));
+    }
     let _ = writeln!(out, "\n## Value gaps\n");
     let _ = writeln!(out, "Gap to the best value found, over the instances. Figure: [gaps.svg](gaps.svg).\n");
     let _ = writeln!(out, "| solver | min | median | p90 | max |");
