@@ -90,7 +90,7 @@ fn optimisers_reach_the_brute_force_optimum() {
         let best = brute_force(&p);
         let hold = p.value(&[0.0; 12], &mut p.workspace());
         assert!(best > hold + 1e-3, "the instance must reward acting ({best} vs hold {hold})");
-        for name in ["bfgs-fd", "bfgs-adjoint", "lbfgs-adjoint", "panoc"] {
+        for name in ["bfgs-fd", "bfgs-adjoint", "lbfgs-adjoint", "panoc", "lbfgsb"] {
             let mut s = build(name, &starts(5)).unwrap();
             let rep = s.solve(&p, &[0.0; 12], &budget);
             assert!(rep.status.is_ok(), "{name}: {:?}", rep.status);
@@ -152,4 +152,28 @@ fn stall_test_stops_a_solve_that_gains_too_little() {
     let free = solve(r#"{"stall_window": 0}"#);
     assert!(free.iterations > 2, "{} iterations", free.iterations);
     assert!(free.value >= stalled.value - 1e-12, "{} vs {}", free.value, stalled.value);
+}
+
+/// `lbfgsb` (the external L-BFGS-B): a zero time budget ends at the start plan with
+/// `BudgetReached`; an iteration budget of 1 returns a plan at least as good as the start,
+/// inside the bounds; bad settings are named.
+#[test]
+fn lbfgsb_budgets_and_settings() {
+    let f = Formulation::load("paper-3mat").unwrap();
+    let p = Problem::new(snapshot(&f, 600, 0.3, 2, Forecast::Mean).unwrap());
+    let hold = vec![0.0; p.n_vars()];
+    let v_hold = p.value(&hold, &mut p.workspace());
+    let mut s = build("lbfgsb", &Settings::new()).unwrap();
+    let none = s.solve(&p, &hold, &Budget { max_iterations: 200, max_time: Duration::ZERO });
+    assert_eq!(none.status, lcv::mpc::Status::BudgetReached);
+    assert_eq!(none.value, v_hold);
+    let one = s.solve(&p, &hold, &Budget { max_iterations: 1, max_time: Duration::from_secs(10) });
+    assert!(one.status.is_ok(), "{:?}", one.status);
+    assert!(one.value >= v_hold, "{} < hold {v_hold}", one.value);
+    let full = s.solve(&p, &hold, &Budget { max_iterations: 200, max_time: Duration::from_secs(10) });
+    assert!(full.value > one.value, "200 iterations {} vs 1 iteration {}", full.value, one.value);
+    let mut bad = Settings::new();
+    bad.insert("memory".into(), serde_json::json!(0));
+    let e = build("lbfgsb", &bad).err().unwrap().to_string();
+    assert!(e.contains("lbfgsb.memory"), "{e}");
 }

@@ -172,7 +172,7 @@ pub fn run(cfg: &PaperConfig) -> Result<PaperSummary> {
     let out = &cfg.out;
     std::fs::create_dir_all(out).map_err(|e| Error::io(out.display().to_string(), e))?;
     let timings = if cfg.timings {
-        let rows = solver_timings(&["bfgs-fd", "bfgs-adjoint", "lbfgs-adjoint", "panoc", "best-constant", "local"])?;
+        let rows = solver_timings(&["bfgs-fd", "bfgs-adjoint", "lbfgs-adjoint", "panoc", "lbfgsb", "best-constant", "local"])?;
         write(out, "solvers.md", &timing_markdown(&rows))?;
         write(out, "solvers.json", &(serde_json::to_string_pretty(&rows).expect("serialisable") + "\n"))?;
         Some(rows)

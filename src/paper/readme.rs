@@ -206,7 +206,11 @@ surge intensity, price spread and station capacity."
              `u = 0`; *warm*, the 60 solves the closed-loop MPC (`lbfgs-adjoint`, camera + filter, \
              seed 1) posed at steps 30, 90, ..., 3570, every solver from the start that closed \
              loop handed its solver (its previous plan shifted), which is how an MPC solver is \
-             used.\n\n{}",
+             used. `panoc` (OpEn) and `lbfgsb` (crate `rcompat-lbfgsb`, R's L-BFGS-B) are \
+             the outside peers on the same cost and adjoint gradient as `lbfgs-adjoint`; \
+             `lbfgsb` stops earlier, and in closed loop that cost profit against \
+             `lbfgs-adjoint` on every seed we ran (the runs are listed in \
+             `src/solvers/lbfgsb.rs`), so `lbfgs-adjoint` stays the MPC's solver.\n\n{}",
             super::timing_markdown(t)
         );
         md.push_str(&timing_verdicts(t));
@@ -262,13 +266,19 @@ forecasts and the `expected` terminal value are options (`lcv run --forecast \
 binned state instead. The oracle MPC always sees the true state and the true future \
 infeed.\n";
 
+/// Whether a timing row's solver works on the exact (adjoint) gradient: ours and the two
+/// external ones (`panoc`, `lbfgsb`).
+fn exact_gradient(solver: &str) -> bool {
+    solver.ends_with("-adjoint") || solver == "panoc" || solver == "lbfgsb"
+}
+
 /// One line per protocol: the fastest exact-gradient solver (by the ratio of medians) and
 /// whether it meets the issue's targets: at least 30x `bfgs-fd`, a median of at most 2 ms,
 /// and a mean value gap to `bfgs-fd` of at least -0.1 %.
 fn timing_verdicts(t: &[TimingRow]) -> String {
     let mut out = String::new();
     for protocol in ["cold", "warm"] {
-        let exact: Vec<&TimingRow> = t.iter().filter(|r| r.protocol == protocol && r.solver.ends_with("-adjoint")).collect();
+        let exact: Vec<&TimingRow> = t.iter().filter(|r| r.protocol == protocol && exact_gradient(&r.solver)).collect();
         let spread = t.iter().find(|r| r.protocol == protocol && r.solver == super::timing::PERTURBED_REFERENCE);
         if let Some(best) = exact.iter().max_by(|a, b| a.speedup_vs_bfgs_fd.total_cmp(&b.speedup_vs_bfgs_fd)) {
             let met = best.speedup_vs_bfgs_fd >= 30.0 && best.median_ms <= 2.0 && best.mean_gap_pct >= -0.1;
@@ -330,5 +340,13 @@ mod tests {
         // A mean gap below -0.1 % fails the value target.
         let bad = [row("cold", "bfgs-fd", 150.0, 1.0, 0.0, 0.0), row("cold", "lbfgs-adjoint", 1.0, 150.0, -0.2, -0.2)];
         assert!(timing_verdicts(&bad).ends_with("targets not met.\n"));
+        // The outside peers on the adjoint gradient count; baselines do not.
+        let peers = [
+            row("cold", "bfgs-fd", 150.0, 1.0, 0.0, 0.0),
+            row("cold", "lbfgs-adjoint", 4.0, 37.0, 0.0, 0.0),
+            row("cold", "lbfgsb", 3.0, 50.0, 0.0, 0.0),
+            row("cold", "best-constant", 0.3, 500.0, -0.5, -5.0),
+        ];
+        assert!(timing_verdicts(&peers).starts_with("- cold: fastest exact-gradient solver `lbfgsb`"), "{}", timing_verdicts(&peers));
     }
 }

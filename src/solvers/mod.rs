@@ -3,6 +3,7 @@
 
 mod baselines;
 mod constant;
+mod lbfgsb;
 mod multistart;
 mod panoc;
 pub mod quasi_newton;
@@ -11,6 +12,7 @@ pub mod scp;
 
 pub use baselines::{local_target, maximise_1d, BestConstant, LocalRule};
 pub use constant::ConstantSpeed;
+pub use lbfgsb::Lbfgsb;
 pub use multistart::MultiStart;
 pub use panoc::Panoc;
 pub use quasi_newton::QuasiNewton;
@@ -32,6 +34,7 @@ pub const SOLVERS: &[(&str, &str)] = &[
     ("bfgs-adjoint", "BFGS on the exact adjoint gradient, box projection"),
     ("lbfgs-adjoint", "L-BFGS on the exact adjoint gradient, box projection (default)"),
     ("panoc", "OpEn's PANOC on the adjoint gradient over the box of speed changes"),
+    ("lbfgsb", "rcompat-lbfgsb's L-BFGS-B (R's optim semantics) on the adjoint gradient over the box of speed changes"),
     ("best-constant", "the best fixed speed over the horizon (grid + golden section)"),
     ("local", "per-station feedback: the slowest speed at which no station overflows"),
     ("scp-qp", "sequential convex programming, condensed QP subproblems in a box trust region (Clarabel)"),
@@ -74,6 +77,7 @@ fn build_one(name: &str, settings: &Settings) -> Result<Box<dyn Solver>> {
         "bfgs-adjoint" => Ok(Box::new(QuasiNewton::bfgs_adjoint(settings)?)),
         "lbfgs-adjoint" => Ok(Box::new(QuasiNewton::lbfgs_adjoint(settings)?)),
         "panoc" => Ok(Box::new(Panoc::from_settings(settings)?)),
+        "lbfgsb" => Ok(Box::new(Lbfgsb::from_settings(settings)?)),
         "best-constant" => Ok(Box::new(BestConstant::from_settings(settings)?)),
         "local" => {
             if let Some(k) = settings.keys().next() {

@@ -1,0 +1,182 @@
+//! `lbfgsb`: L-BFGS-B from outside the toolkit (crate `rcompat-lbfgsb`, a pure-Rust
+//! implementation of R's `optim(method = "L-BFGS-B")`) on the same cost `-J` and exact
+//! adjoint gradient as `lbfgs-adjoint`, with the box `[u_min, u_max]` handled by its
+//! generalised Cauchy point and subspace minimisation instead of our projection.
+//!
+//! The crate takes the value and the gradient as two closures; it asks for both at the
+//! same point, so the value is computed with the adjoint's recording forward pass and
+//! the gradient at that point then costs the reverse sweep only. The crate has no wall
+//! time limit: past the budget's deadline the value closure returns NaN, which ends the
+//! run with an error, and the best plan evaluated so far is returned with
+//! [`Status::BudgetReached`]. R's codes map to statuses: 0 (converged) to `Converged`,
+//! 1 (iteration limit) to `BudgetReached`, 52 (the line search found no decrease, the
+//! usual end at a kink of `J`) to `Converged` with the best plan evaluated: it is a
+//! stationary point as far as the method can tell, as when our own line search gives up.
+//!
+//! Measured against `lbfgs-adjoint` (the comparison the MPC issue asks for). Per solve, on
+//! the paper's timing instances (`lcv paper`, `paper/solvers.md`; scratch runs at the
+//! defaults): cold median 4.4 ms against 4.6 ms but a mean value gap to `bfgs-fd` of
+//! -0.18 % against +0.01 %; warm 0.5-0.6 ms against 1.2 ms at -0.02 % against +0.01 %.
+//! In closed loop (`lcv run --formulation paper-3mat --controller mpc:lbfgsb --hours 0.5`,
+//! seeds 11-18) it earned 1.0-2.6 % less than `lcv run ... mpc:lbfgs-adjoint` on every
+//! seed (mean -1.5 %) at a median solve of 0.6-0.9 ms against 0.6-1.8 ms: it stops
+//! earlier, as our own solver does with fewer line-search halvings. A tighter `factr`
+//! narrows but does not close the gap (seeds 11-14: `1e5` -0.8 %, `1e3` -0.5 % on average,
+//! below on all four, with solves then slower than `lcv`'s own). So the defaults stay R's
+//! and `lbfgs-adjoint` stays the MPC's default solver.
+
+use std::cell::RefCell;
+use std::time::Instant;
+
+use rcompat_lbfgsb::{optim_lbfgsb_with_gradient, Bounds, OptimControl};
+use serde::Deserialize;
+
+use crate::mpc::gradient::{gradient_of_recorded, value_and_gradient, value_recorded, GradWorkspace};
+use crate::mpc::{Budget, Problem, SolveReport, Solver, Status};
+
+/// Settings of `lbfgsb` (R's controls of the same names).
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LbfgsbSettings {
+    /// Limited-memory pairs (`lmm`; 8, as `lbfgs-adjoint`'s `memory`).
+    pub memory: usize,
+    /// Stop when one iteration reduces `f` by less than `factr` machine epsilons,
+    /// relative (`factr`; R's default 1e7, about 2.2e-9).
+    pub factr: f64,
+    /// Stop when the projected gradient's largest entry is below this ($ per volume/step
+    /// per step; `pgtol`; 0, R's default: off).
+    pub pgtol: f64,
+}
+
+impl Default for LbfgsbSettings {
+    fn default() -> Self {
+        LbfgsbSettings { memory: 8, factr: 1e7, pgtol: 0.0 }
+    }
+}
+
+/// L-BFGS-B over the box of speed changes.
+pub struct Lbfgsb {
+    settings: LbfgsbSettings,
+}
+
+impl Lbfgsb {
+    /// From settings (`memory`, `factr`, `pgtol`).
+    pub fn from_settings(settings: &super::Settings) -> crate::Result<Self> {
+        let s: LbfgsbSettings = super::parse_settings("lbfgsb", settings)?;
+        if s.memory == 0 {
+            return Err(crate::Error::invalid("solver.lbfgsb.memory", "must be at least 1"));
+        }
+        if !(s.factr.is_finite() && s.factr >= 0.0) {
+            return Err(crate::Error::invalid("solver.lbfgsb.factr", format!("{} must be finite and at least 0", s.factr)));
+        }
+        if !(s.pgtol.is_finite() && s.pgtol >= 0.0) {
+            return Err(crate::Error::invalid("solver.lbfgsb.pgtol", format!("{} must be finite and at least 0", s.pgtol)));
+        }
+        Ok(Lbfgsb { settings: s })
+    }
+}
+
+/// State shared by the two closures.
+struct Shared {
+    gw: GradWorkspace,
+    /// The point whose forward pass `gw` holds, with its `J`.
+    recorded: Vec<f64>,
+    has_recorded: bool,
+    /// The best point evaluated and its `J`.
+    best: Vec<f64>,
+    best_value: f64,
+    evaluations: usize,
+    gradients: usize,
+    out_of_time: bool,
+}
+
+impl Solver for Lbfgsb {
+    fn name(&self) -> &str {
+        "lbfgsb"
+    }
+
+    fn solve(&mut self, problem: &Problem, start: &[f64], budget: &Budget) -> SolveReport {
+        let t0 = Instant::now();
+        let deadline = t0 + budget.max_time;
+        let t = problem.n_vars();
+        let mut lo = vec![problem.lower(); t];
+        let mut hi = vec![problem.upper(); t];
+        if t > 0 {
+            lo[t - 1] = 0.0;
+            hi[t - 1] = 0.0;
+        }
+        let mut u: Vec<f64> = start.to_vec();
+        u.resize(t, 0.0);
+        problem.sanitize(&mut u);
+        let mut ws = problem.workspace();
+        let v0 = problem.value(&u, &mut ws);
+        let shared = RefCell::new(Shared {
+            gw: GradWorkspace::new(problem),
+            recorded: vec![0.0; t],
+            has_recorded: false,
+            best: u.clone(),
+            best_value: v0,
+            evaluations: 1,
+            gradients: 0,
+            out_of_time: false,
+        });
+        let value = |x: &[f64]| -> f64 {
+            let mut s = shared.borrow_mut();
+            if Instant::now() >= deadline {
+                s.out_of_time = true;
+                return f64::NAN;
+            }
+            let sh = &mut *s;
+            let j = value_recorded(problem, x, &mut sh.gw);
+            sh.recorded.copy_from_slice(x);
+            sh.has_recorded = true;
+            sh.evaluations += 1;
+            if j > sh.best_value {
+                sh.best_value = j;
+                sh.best.copy_from_slice(x);
+            }
+            -j
+        };
+        let gradient = |x: &[f64]| -> Vec<f64> {
+            let mut s = shared.borrow_mut();
+            let sh = &mut *s;
+            let mut g = vec![0.0; x.len()];
+            if sh.has_recorded && sh.recorded.as_slice() == x {
+                gradient_of_recorded(problem, &mut sh.gw, &mut g);
+            } else {
+                let j = value_and_gradient(problem, x, &mut sh.gw, &mut g);
+                sh.evaluations += 1;
+                if j > sh.best_value {
+                    sh.best_value = j;
+                    sh.best.copy_from_slice(x);
+                }
+            }
+            sh.gradients += 1;
+            g.iter_mut().for_each(|v| *v = -*v);
+            g
+        };
+        let mut control = OptimControl::default_for_dimension(t);
+        control.maxit = budget.max_iterations.max(1);
+        control.lmm = self.settings.memory;
+        control.factr = self.settings.factr;
+        control.pgtol = self.settings.pgtol;
+        let outcome = Bounds::new(lo, hi).and_then(|b| optim_lbfgsb_with_gradient(u.clone(), b, value, gradient, control));
+        let sh = shared.into_inner();
+        let iterations = outcome.as_ref().map_or(sh.gradients, |r| r.counts.gradient);
+        let status = match &outcome {
+            Ok(r) if r.convergence == 1 => Status::BudgetReached,
+            Ok(_) => Status::Converged,
+            // Past the deadline our NaN ends the run (as the initial or a later value).
+            Err(_) if sh.out_of_time => Status::BudgetReached,
+            Err(e) => Status::Failed(format!("lbfgsb: {e}")),
+        };
+        // The best point evaluated (the crate's answer is among them).
+        let mut rep = SolveReport::scored(problem, sh.best, status, t0.elapsed(), &mut ws);
+        // The crate does not report iterations; each of its iterations takes one gradient.
+        rep.iterations = iterations;
+        rep.evaluations = sh.evaluations + 1;
+        rep.gradient_evaluations = sh.gradients;
+        rep.wall_time = t0.elapsed();
+        rep
+    }
+}
