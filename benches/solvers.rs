@@ -12,8 +12,7 @@ use lcv::paper::{instances, solver_timings, timing_markdown};
 use lcv::solvers::{build, Settings};
 
 fn main() {
-    let rows =
-        solver_timings(&["bfgs-fd", "bfgs-adjoint", "lbfgs-adjoint", "panoc", "best-constant", "local"]).expect("built-in instances");
+    let rows = solver_timings(lcv::paper::TIMED_SOLVERS).expect("built-in instances");
     print!("{}", timing_markdown(&rows));
     let probs = instances().expect("built-in instances");
     let mut c = Criterion::default().configure_from_args().sample_size(20);

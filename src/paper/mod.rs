@@ -18,7 +18,7 @@ use crate::error::{Error, Result};
 use crate::formulation::{Formulation, PlantKind};
 
 pub use tables::{markdown as tables_markdown, mean_sd, summarise, Row};
-pub use timing::{instances, solver_timings, timing_markdown, warm_instances, TimingRow};
+pub use timing::{instances, solver_timings, timing_markdown, warm_instances, TimingRow, TIMED_SOLVERS};
 
 /// What `lcv paper` runs.
 #[derive(Clone, Debug)]
@@ -172,7 +172,7 @@ pub fn run(cfg: &PaperConfig) -> Result<PaperSummary> {
     let out = &cfg.out;
     std::fs::create_dir_all(out).map_err(|e| Error::io(out.display().to_string(), e))?;
     let timings = if cfg.timings {
-        let rows = solver_timings(&["bfgs-fd", "bfgs-adjoint", "lbfgs-adjoint", "panoc", "lbfgsb", "best-constant", "local"])?;
+        let rows = solver_timings(TIMED_SOLVERS)?;
         write(out, "solvers.md", &timing_markdown(&rows))?;
         write(out, "solvers.json", &(serde_json::to_string_pretty(&rows).expect("serialisable") + "\n"))?;
         Some(rows)

@@ -99,6 +99,9 @@ fn quantile(v: &mut [f64], q: f64) -> f64 {
     v[k - 1]
 }
 
+/// The solvers of the paper's timing table (`bfgs-fd`, the reference, is always timed).
+pub const TIMED_SOLVERS: &[&str] = &["bfgs-fd", "bfgs-adjoint", "lbfgs-adjoint", "panoc", "lbfgsb", "best-constant", "local"];
+
 /// Solves every instance of both protocols with every solver, budget 200 iterations and
 /// 10 s, one thread, the fastest of 3 repetitions; `bfgs-fd` first (the reference). Rows:
 /// the cold protocol's, then the warm one's.
