@@ -263,3 +263,38 @@ fn extra_starts_keep_the_best_plan() {
         assert!(many.iterations >= one.iterations);
     }
 }
+
+/// `gain_stop`: negative is rejected naming the field; a huge value stops every solve
+/// after its first accepted step, with a valid plan no worse than the start; off (0), the
+/// same solve takes at least as many accepted steps and ends at least as well.
+#[test]
+fn gain_stop_ends_after_a_small_accepted_step() {
+    let mut bad = lcv::solvers::Settings::new();
+    bad.insert("gain_stop".into(), serde_json::json!(-1.0));
+    let e = lcv::solvers::build("scp-qp", &bad).err().expect("negative gain_stop rejected");
+    assert!(e.to_string().contains("solver.scp-qp.gain_stop"), "{e}");
+    let (mut checked, mut longer) = (0, 0);
+    for seed in 0..6 {
+        let inst = random_instance(400 + seed, 2, 10, 14);
+        let p = Problem::new(inst.clone());
+        let start = vec![0.0; p.n_vars()];
+        let v0 = p.value(&start, &mut p.workspace());
+        let mut eager = Scp::new(Variant::Qp, ScpSettings { gain_stop: 1e9, ..ScpSettings::default() });
+        let a = eager.solve(&p, &start, &Budget::default());
+        let mut free = scp(Variant::Qp);
+        let b = free.solve(&p, &start, &Budget::default());
+        inst.check_plan(&a.plan).expect("plan within the rate limits");
+        assert!(a.value >= v0 - 1e-12);
+        assert!(eager.stats.accepted <= 1, "seed {seed}: {} accepted steps", eager.stats.accepted);
+        if eager.stats.accepted == 1 {
+            checked += 1;
+            assert!(free.stats.accepted >= 1);
+            longer += usize::from(free.stats.accepted > 1);
+            // The first iterations are identical, so the free run's plan is at least as good.
+            assert!(b.value >= a.value - 1e-12, "seed {seed}: {} < {}", b.value, a.value);
+        }
+    }
+    assert!(checked >= 3, "only {checked} seeds took a step");
+    // Without the stop some solve goes on: the setting is what ended the eager ones.
+    assert!(longer >= 1, "no free solve took a second step");
+}

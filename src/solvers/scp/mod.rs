@@ -52,6 +52,10 @@ pub struct ScpSettings {
     /// Stop after an accepted step that was well predicted (ratio > 0.9) and ended inside
     /// the region (shorter than half the radius).
     pub interior_stop: bool,
+    /// Stop after an accepted step whose true gain was at most `gain_stop * rel_tol *
+    /// (1 + |J|)` (0: off, the default). Measured in `formulations/CONVEX.md`: at 2-3 it
+    /// halves the closed-loop solve time for about 0.2 % less profit.
+    pub gain_stop: f64,
     /// Picks: `station` (one per station and step, nominal proportions, exact at the
     /// linearisation point) or `volume` (one per volume: the looser relaxation).
     pub picks: Picks,
@@ -99,6 +103,7 @@ impl Default for ScpSettings {
             picks: Picks::Station,
             form: FormName::Delay,
             interior_stop: true,
+            gain_stop: 0.0,
             ipm_max_iter: 100,
             keep_radius: false,
             extra_starts: 0,
@@ -191,6 +196,9 @@ impl Scp {
         }
         if !(s.accept.is_finite() && (0.0..1.0).contains(&s.accept)) {
             return bad("accept", "must be in [0, 1)");
+        }
+        if !(s.gain_stop.is_finite() && s.gain_stop >= 0.0) {
+            return bad("gain_stop", "must be a finite number >= 0");
         }
         if !(s.rel_tol.is_finite() && s.rel_tol >= 0.0) {
             return bad("rel_tol", "must be a finite number >= 0");
@@ -399,6 +407,12 @@ impl Scp {
                 cur_obj = trial_obj;
                 self.stats.accepted += 1;
                 model0 = None;
+                if st.gain_stop > 0.0 && actual <= st.gain_stop * st.rel_tol * (1.0 + cur_obj.abs()) {
+                    // The step was accepted but gained little: another linearisation
+                    // would most likely gain as little (the `gain_stop` setting).
+                    status = Status::Converged;
+                    break;
+                }
                 if ratio > 0.9 && step < 0.5 * radius && st.interior_stop {
                     // The model's optimum is inside the region and the model was right:
                     // a new linearisation would predict (almost) nothing more.
