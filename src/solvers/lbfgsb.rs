@@ -79,7 +79,7 @@ impl Lbfgsb {
 /// State shared by the two closures.
 struct Shared {
     gw: GradWorkspace,
-    /// The point whose forward pass `gw` holds, with its `J`.
+    /// The point whose forward pass `gw` holds (valid once `has_recorded`).
     recorded: Vec<f64>,
     has_recorded: bool,
     /// The best point evaluated and its `J`.
@@ -88,6 +88,17 @@ struct Shared {
     evaluations: usize,
     gradients: usize,
     out_of_time: bool,
+}
+
+impl Shared {
+    /// Counts an evaluation of `J` at `x` and keeps `x` if it is the best so far.
+    fn offer(&mut self, x: &[f64], j: f64) {
+        self.evaluations += 1;
+        if j > self.best_value {
+            self.best_value = j;
+            self.best.copy_from_slice(x);
+        }
+    }
 }
 
 impl Solver for Lbfgsb {
@@ -130,11 +141,7 @@ impl Solver for Lbfgsb {
             let j = value_recorded(problem, x, &mut sh.gw);
             sh.recorded.copy_from_slice(x);
             sh.has_recorded = true;
-            sh.evaluations += 1;
-            if j > sh.best_value {
-                sh.best_value = j;
-                sh.best.copy_from_slice(x);
-            }
+            sh.offer(x, j);
             -j
         };
         let gradient = |x: &[f64]| -> Vec<f64> {
@@ -145,11 +152,7 @@ impl Solver for Lbfgsb {
                 gradient_of_recorded(problem, &mut sh.gw, &mut g);
             } else {
                 let j = value_and_gradient(problem, x, &mut sh.gw, &mut g);
-                sh.evaluations += 1;
-                if j > sh.best_value {
-                    sh.best_value = j;
-                    sh.best.copy_from_slice(x);
-                }
+                sh.offer(x, j);
             }
             sh.gradients += 1;
             g.iter_mut().for_each(|v| *v = -*v);
