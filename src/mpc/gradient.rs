@@ -349,6 +349,36 @@ mod tests {
         Problem::new(snapshot(&f, at, f.initial_speed_m_s(), seed, Forecast::Oracle).unwrap())
     }
 
+    /// `transport_backward` against two independent routes on random data: the adjoint
+    /// identity `<gx, dx> = <gy, L dx> + c_out d(out)` (the transport is linear in `x`) and
+    /// a central difference in `r` of `<gy, y(r)> + c_out out(r)` with `up` moving at `dup`.
+    #[test]
+    fn transport_backward_matches_the_forward_map() {
+        let mut rng = Stream::new(7, "transport-adjoint");
+        for m in [1usize, 2, 5, 9, 40] {
+            for s in 0..m + 2 {
+                let f = 0.1 + 0.8 * rng.uniform();
+                let x: Vec<f64> = (0..m).map(|_| rng.uniform()).collect();
+                let gy: Vec<f64> = (0..m).map(|_| rng.uniform() - 0.5).collect();
+                let (up, dup, c_out) = (rng.uniform(), rng.uniform() - 0.5, rng.uniform() - 0.5);
+                let mut gx = vec![0.0; m];
+                let d = transport_backward(&x, &gy, &mut gx, s, f, up, dup, c_out);
+                let value = |x: &[f64], f: f64, up: f64| {
+                    let mut y = vec![0.0; m];
+                    let out = transport_forward(x, &mut y, s, f, up);
+                    gy.iter().zip(&y).map(|(a, b)| a * b).sum::<f64>() + c_out * out
+                };
+                let dx: Vec<f64> = (0..m).map(|_| rng.uniform() - 0.5).collect();
+                let lin = value(&dx, f, 0.0);
+                let adj: f64 = gx.iter().zip(&dx).map(|(a, b)| a * b).sum();
+                assert!((lin - adj).abs() <= 1e-12, "m {m} s {s}: {lin} vs {adj}");
+                let h = 1e-6;
+                let fd = (value(&x, f + h, up + dup * h) - value(&x, f - h, up - dup * h)) / (2.0 * h);
+                assert!((fd - d).abs() <= 1e-8, "m {m} s {s}: d {d} vs central difference {fd}");
+            }
+        }
+    }
+
     #[test]
     fn forward_matches_core_rollout() {
         for (name, term) in [("paper-3mat", false), ("paper-2mat", true), ("lab-2mat", false)] {
