@@ -177,3 +177,40 @@ fn lbfgsb_budgets_and_settings() {
     let e = build("lbfgsb", &bad).err().unwrap().to_string();
     assert!(e.contains("lbfgsb.memory"), "{e}");
 }
+
+/// Seeding (`seed`): from the hold plan `auto` starts the iterations at the best plan of the
+/// coarse constant-speed search (recomputed here with `maximise_1d` and the same grid),
+/// from any other start it keeps the start; `always` seeds that one too; `never` never.
+/// With no iterations allowed, the returned plan is the start the iterations would take.
+#[test]
+fn seeding_starts_from_the_best_constant_speed_when_it_is_worth_more() {
+    use lcv::solvers::quasi_newton::{SEED_GRID, SEED_REFINE};
+    use lcv::solvers::{maximise_1d, ConstantSpeed};
+    let f = Formulation::load("paper-3mat").unwrap();
+    let p = Problem::new(snapshot(&f, 600, 0.15, 2, Forecast::Mean).unwrap());
+    let mut ws = p.workspace();
+    let b = &p.instance.model.belt;
+    let (r, v_seed, _) =
+        maximise_1d(b.r_min, b.r_max, SEED_GRID, SEED_REFINE, |r| p.value(&ConstantSpeed::at(r).plan(&p), &mut p.workspace()));
+    let hold = vec![0.0; p.n_vars()];
+    let v_hold = p.value(&hold, &mut ws);
+    assert!(v_seed > v_hold * 1.01, "the instance must reward the seed: {v_seed} vs hold {v_hold}");
+    let mut nudged = hold.clone();
+    nudged[0] = 1e-3;
+    let v_nudged = p.value(&nudged, &mut ws);
+    let none = Budget { max_iterations: 0, max_time: Duration::from_secs(10) };
+    let solve = |seed: &str, start: &[f64]| {
+        let settings: Settings = serde_json::from_str(&format!(r#"{{"seed": "{seed}"}}"#)).unwrap();
+        build("lbfgs-adjoint", &settings).unwrap().solve(&p, start, &none)
+    };
+    let auto = solve("auto", &hold);
+    assert!((auto.value - v_seed).abs() <= 1e-12 * v_seed.abs(), "auto from hold: {} vs seed {v_seed}", auto.value);
+    assert!((p.speeds(&auto.plan).last().unwrap() - r).abs() <= 1e-9, "the seed plan ramps to the searched speed {r}");
+    assert_eq!(solve("never", &hold).value, v_hold);
+    assert_eq!(solve("auto", &nudged).value, v_nudged);
+    assert!((solve("always", &nudged).value - v_seed.max(v_nudged)).abs() <= 1e-12 * v_seed.abs());
+    // `bfgs-fd` is the paper's method: it never seeds unless asked.
+    assert_eq!(build("bfgs-fd", &Settings::new()).unwrap().solve(&p, &hold, &none).value, v_hold);
+    let e = build("lbfgs-adjoint", &serde_json::from_str(r#"{"seed": "sometimes"}"#).unwrap()).err().unwrap().to_string();
+    assert!(e.contains("lbfgs-adjoint") && e.contains("sometimes") && e.contains("always"), "{e}");
+}

@@ -20,6 +20,19 @@
 //! its trials with the adjoint's recording forward pass, so the accepted trial's gradient
 //! costs the reverse sweep only.
 //!
+//! Seeding (`seed`, see [`Seed`]): before the iterations, `bfgs-adjoint` and `lbfgs-adjoint`
+//! try the best plan of a coarse search over constant speeds (15 rollouts) when the start
+//! is the hold plan, and start from it when it is worth more. Measured on the 20 cold
+//! timing instances (`src/paper/timing.rs`): the cold median of `lbfgs-adjoint` fell from
+//! about 5 ms to about 2 ms and that of `bfgs-adjoint` from about 4 ms to about 2 ms, with
+//! mean value gaps to `bfgs-fd` of +0.05 % and +0.04 % (were +0.01 % and -0.05 %); in
+//! closed loop (`lcv run --formulation paper-3mat --controller mpc:lbfgs-adjoint --hours
+//! 0.5`, seeds 11-18, where only a solve from an all-zero plan is seeded) the profit rate
+//! changed by -0.05 % on average (from -0.49 % to +0.56 % by seed: the size of the loop's
+//! sensitivity to any change of a solve). `seed = "always"` (also from a shifted plan)
+//! changed it by -0.18 % on seeds 11-14, so it is not the default. `bfgs-fd` does not
+//! seed: it is the paper's method.
+//!
 //! Bounds are handled by projection onto the box `[u_min, u_max]` (the paper). DESIGN.md
 //! section 5 suggests reparametrising by the speeds, since the clamp of `r` makes `J` flat
 //! in `u_k` wherever a speed bound is active; a first version of that (a prefix-sum face
@@ -108,7 +121,32 @@ pub struct QnSettings {
     /// Extra solves from nearby plans (the best plan with its first quarter shifted up or
     /// down by a quarter of the rate range), the best kept: a way out of capacity kinks.
     pub restarts: usize,
+    /// When to seed the solve with the best constant-speed plan (see [`Seed`]).
+    pub seed: Seed,
 }
+
+/// Seeding a solve with the best constant speed: a coarse one-dimensional search over
+/// constant-speed plans (each ramping to its speed as fast as the rate limits allow: a
+/// grid of [`SEED_GRID`] speeds over `[r_min, r_max]`, then [`SEED_REFINE`] golden-section
+/// steps: [`SEED_GRID`]` + `[`SEED_REFINE`]` + 3` rollouts with the start's own), and the quasi-Newton
+/// iterations start from that plan when it is worth more than the given start.
+#[derive(Clone, Copy, Debug, Default, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "kebab-case")]
+pub enum Seed {
+    /// Only when the start is the hold plan (every change 0: the caller has no plan, as in
+    /// a first solve or a cold start). The default of `bfgs-adjoint` and `lbfgs-adjoint`.
+    #[default]
+    Auto,
+    /// Before every solve (also from a shifted previous plan).
+    Always,
+    /// Never: the given start as it is (the paper's method, `bfgs-fd`).
+    Never,
+}
+
+/// Grid points of the seeding search (see [`Seed`]).
+pub const SEED_GRID: usize = 7;
+/// Golden-section steps of the seeding search (see [`Seed`]).
+pub const SEED_REFINE: usize = 5;
 
 impl Default for QnSettings {
     fn default() -> Self {
@@ -123,6 +161,7 @@ impl Default for QnSettings {
             stall_window: 10,
             stall_tol: 1e-6,
             restarts: 0,
+            seed: Seed::Auto,
             normalise: false,
             interpolate: false,
         }
@@ -192,6 +231,9 @@ impl QuasiNewton {
         s.memory = 0;
         if !settings.contains_key("stall_window") {
             s.stall_window = 0;
+        }
+        if !settings.contains_key("seed") {
+            s.seed = Seed::Never;
         }
         Ok(Self::new("bfgs-fd", GradientKind::ForwardDifference, Memory::Full, s))
     }
@@ -566,6 +608,32 @@ impl QuasiNewton {
     }
 }
 
+/// Replaces `b.u` by the best constant-speed plan of the coarse search of [`Seed`] when
+/// that plan is worth more; returns the rollouts spent.
+fn seed_with_best_constant(problem: &Problem, b: &mut Buffers) -> usize {
+    let belt = &problem.instance.model.belt;
+    let r0 = problem.instance.start.r;
+    let ramp = |r: f64, plan: &mut [f64]| {
+        let target = r.clamp(belt.r_min, belt.r_max);
+        let mut speed = r0;
+        for v in plan.iter_mut() {
+            *v = (target - speed).clamp(belt.u_min, belt.u_max);
+            speed = belt.next_speed(speed, *v);
+        }
+    };
+    let (ws, pert) = (&mut b.ws, &mut b.pert);
+    let (r, v, evals) = super::maximise_1d(belt.r_min, belt.r_max, SEED_GRID, SEED_REFINE, |r| {
+        ramp(r, pert);
+        problem.value(pert, ws)
+    });
+    b.un.copy_from_slice(&b.u);
+    problem.sanitize(&mut b.un);
+    if v > problem.value(&b.un, &mut b.ws) {
+        ramp(r, &mut b.u);
+    }
+    evals + 1
+}
+
 impl Solver for QuasiNewton {
     fn name(&self) -> &str {
         self.name
@@ -589,6 +657,14 @@ impl Solver for QuasiNewton {
             return rep;
         }
         b.u.copy_from_slice(start);
+        let seeded = match self.settings.seed {
+            Seed::Never => false,
+            Seed::Always => true,
+            Seed::Auto => start.iter().all(|v| *v == 0.0),
+        };
+        if seeded {
+            c.evaluations += seed_with_best_constant(problem, &mut b);
+        }
         let (mut best_f, mut converged) = self.local_solve(problem, &mut b, budget, t0, budget.max_iterations, &mut c);
         b.best.copy_from_slice(&b.u);
         let belt = &problem.instance.model.belt;
