@@ -206,11 +206,17 @@ surge intensity, price spread and station capacity."
              `u = 0`; *warm*, the 60 solves the closed-loop MPC (`lbfgs-adjoint`, camera + filter, \
              seed 1) posed at steps 30, 90, ..., 3570, every solver from the start that closed \
              loop handed its solver (its previous plan shifted), which is how an MPC solver is \
-             used. `panoc` (OpEn) and `lbfgsb` (crate `rcompat-lbfgsb`, R's L-BFGS-B) are \
+             used. `bfgs-adjoint` and `lbfgs-adjoint` seed a solve from the hold plan with \
+             the best plan of a coarse constant-speed search (15 rollouts, counted in their time; \
+             `seed` in `src/solvers/quasi_newton.rs`), so in the cold protocol they start from \
+             that plan when it is worth more; the row `{}` is the paper's solver with the same \
+             seed, which separates the two savings. A warm start is seeded only when it is all \
+             zero (the previous plan held the speed throughout). `panoc` (OpEn) and `lbfgsb` (crate `rcompat-lbfgsb`, R's L-BFGS-B) are \
              the outside peers on the same cost and adjoint gradient as `lbfgs-adjoint`; \
              `lbfgsb` stops earlier, and in closed loop that cost profit against \
              `lbfgs-adjoint` on every seed we ran (the runs are listed in \
              `src/solvers/lbfgsb.rs`), so `lbfgs-adjoint` stays the MPC's solver.\n\n{}",
+            super::timing::SEEDED_REFERENCE,
             super::timing_markdown(t)
         );
         md.push_str(&timing_verdicts(t));

@@ -76,6 +76,12 @@ pub const PERTURBED_REFERENCE: &str = "bfgs-fd (h x 1.05)";
 /// The factor applied to `bfgs-fd`'s forward-difference step in [`PERTURBED_REFERENCE`].
 pub const REFERENCE_STEP_FACTOR: f64 = 1.05;
 
+/// The label of `bfgs-fd` with the seeding of `bfgs-adjoint` and `lbfgs-adjoint` (a
+/// coarse constant-speed search before a solve from the hold plan, see
+/// [`crate::solvers::quasi_newton::Seed`]): the row that separates what the seed saves from
+/// what the exact gradient saves.
+pub const SEEDED_REFERENCE: &str = "bfgs-fd (seeded)";
+
 fn cold() -> String {
     "cold".into()
 }
@@ -125,6 +131,9 @@ fn protocol_timings(protocol: &str, probs: &[(Problem, Vec<f64>)], solvers: &[&s
     let mut perturbed = Settings::new();
     perturbed.insert("fd_step".into(), (REFERENCE_STEP_FACTOR * f64::EPSILON.sqrt()).into());
     lines.push((PERTURBED_REFERENCE.into(), "bfgs-fd", perturbed));
+    let mut seeded = Settings::new();
+    seeded.insert("seed".into(), "auto".into());
+    lines.push((SEEDED_REFERENCE.into(), "bfgs-fd", seeded));
     lines.extend(solvers.iter().filter(|s| **s != "bfgs-fd").map(|s| (s.to_string(), *s, Settings::new())));
     let mut built = Vec::with_capacity(lines.len());
     for (label, name, settings) in &lines {
