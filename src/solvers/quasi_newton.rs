@@ -23,9 +23,10 @@
 //! Seeding (`seed`, see [`Seed`]): before the iterations, `bfgs-adjoint` and `lbfgs-adjoint`
 //! try the best plan of a coarse search over constant speeds (15 rollouts) when the start
 //! is the hold plan, and start from it when it is worth more. Measured on the 20 cold
-//! timing instances (`src/paper/timing.rs`): the cold median of `lbfgs-adjoint` fell from
-//! about 5 ms to about 2 ms and that of `bfgs-adjoint` from about 4 ms to about 2 ms, with
-//! mean value gaps to `bfgs-fd` of +0.05 % and +0.04 % (were +0.01 % and -0.05 %); in
+//! timing instances (`src/paper/timing.rs`, `paper/README.md`): the cold median of
+//! `lbfgs-adjoint` fell from 5.2 to 2.4 ms and that of `bfgs-adjoint` from 4.2 to 3.4 ms,
+//! with mean value gaps to `bfgs-fd` of +0.05 % and +0.04 % (were +0.01 % and -0.05 %); the
+//! same seed makes `bfgs-fd` itself 1.9x faster there (the row `bfgs-fd (seeded)`); in
 //! closed loop (`lcv run --formulation paper-3mat --controller mpc:lbfgs-adjoint --hours
 //! 0.5`, seeds 11-18, where only a solve from an all-zero plan is seeded) the profit rate
 //! changed by -0.05 % on average (from -0.49 % to +0.56 % by seed: the size of the loop's
