@@ -6,7 +6,7 @@ mod convex_util;
 use convex_util::{grid_search, random_instance, reference_multistart};
 use lcv::mpc::{Budget, Problem, Solver};
 use lcv::solvers::scp::lin::{Layout, Nominal};
-use lcv::solvers::scp::{Form, Scp, ScpSettings, Subproblem, Trust, Variant};
+use lcv::solvers::scp::{Form, Scp, ScpSettings, Subproblem, Trust, Variant, Warmup};
 
 fn nominal(p: &Problem) -> (Layout, Nominal) {
     let lay = Layout::new(p);
@@ -119,8 +119,13 @@ fn subproblem_predicts_the_true_first_order_change() {
     assert!(checked >= 12, "only {checked} cases checked");
 }
 
+/// The SCP loop alone (no warm-up): most tests here check its own properties.
+fn core() -> ScpSettings {
+    ScpSettings { warmup: Warmup::None, ..ScpSettings::default() }
+}
+
 fn scp(variant: Variant) -> Scp {
-    Scp::new(variant, ScpSettings::default())
+    Scp::new(variant, core())
 }
 
 /// Every SCP plan is finite, inside the bounds, scored on the true model, and never worse
@@ -144,34 +149,56 @@ fn scp_plans_are_valid_and_monotone() {
     }
 }
 
-/// SCP's value is at least that of the paper's solver `bfgs-fd` (and of a finite-difference
-/// multistart reference) from the same start, minus 1 %.
+/// `scp-qp` as registered (with its `lbfgs-adjoint` warm-up) reaches at least the value of
+/// the paper's solver `bfgs-fd` and of a finite-difference multistart reference from the
+/// same start, minus 1 %. The SCP loop alone falls short here: on seed 5 it stops 0.011
+/// below an integer speed, where the interpolation has a kink its linearisation cannot
+/// see past, 4.6 % below `bfgs-fd` (`formulations/CONVEX.md`, known limitation); that
+/// case is checked too, so the test shows what the warm-up adds.
 #[test]
-#[ignore = "known shortfall (issue 5 open): on seed 5 SCP, even with 3 extra starts, ends 4.6 % below bfgs-fd: it stops 0.011 below an integer speed, where the interpolation has a kink its linearisation cannot see past"]
 fn scp_at_least_bfgs_fd_reference() {
-    let mut worse = 0;
+    let mut core_short = 0;
     for seed in 0..6 {
         let inst = random_instance(300 + seed, 2, 8, 10);
         let p = Problem::new(inst);
-        let (grid_best, grid_plan, _) = grid_search(&p, 5);
+        let (_, grid_plan, _) = grid_search(&p, 5);
         let hold = vec![0.0; p.n_vars()];
         let multistart = reference_multistart(&p, &[hold.clone(), grid_plan.clone()], 60);
         let bfgs_fd = lcv::solvers::by_name("bfgs-fd").unwrap().solve(&p, &hold, &Budget::default()).value;
         let reference = multistart.max(bfgs_fd);
-        let a = scp(Variant::Qp).solve(&p, &hold, &Budget::default()).value;
-        let b = scp(Variant::Qp).solve(&p, &grid_plan, &Budget::default()).value;
-        // SCP is a local method too: with three extra constant-speed starts (its
-        // `extra_starts` setting) it must not fall behind the paper's solver.
-        let with_starts = Scp::new(Variant::Qp, ScpSettings { extra_starts: 3, ..ScpSettings::default() });
-        let c = { with_starts }.solve(&p, &hold, &Budget::default()).value;
-        let best = a.max(b).max(c);
-        assert!(best >= grid_best - 1e-12);
-        if best < reference - 0.01 * reference.abs().max(1.0) {
-            worse += 1;
-            eprintln!("seed {seed}: scp {best} reference {reference}");
-        }
+        let registered = lcv::solvers::by_name("scp-qp").unwrap().solve(&p, &hold, &Budget::default()).value;
+        assert!(
+            registered >= reference - 0.01 * reference.abs().max(1.0),
+            "seed {seed}: scp-qp {registered} more than 1 % below the reference {reference}"
+        );
+        let alone = scp(Variant::Qp).solve(&p, &hold, &Budget::default()).value;
+        core_short += usize::from(alone < reference - 0.01 * reference.abs().max(1.0));
     }
-    assert!(worse == 0, "{worse} instances where SCP is more than 1 % below the reference");
+    assert!(core_short >= 1, "the SCP loop alone met the reference everywhere: the known shortfall is gone, update the docs");
+}
+
+/// With `warmup = "lbfgs-adjoint"` SCP starts from the shooting solver's plan and only
+/// accepts steps that raise the true value, so it ends at least at what `lbfgs-adjoint`
+/// alone reaches from the same start; the report counts both solvers' work.
+#[test]
+fn scp_after_warmup_is_at_least_the_warmup() {
+    for seed in 0..6 {
+        let p = Problem::new(random_instance(300 + seed, 2, 8, 10));
+        let hold = vec![0.0; p.n_vars()];
+        let alone = lcv::solvers::by_name("lbfgs-adjoint").unwrap().solve(&p, &hold, &Budget::default());
+        let mut s = Scp::new(Variant::Qp, ScpSettings { warmup: Warmup::LbfgsAdjoint, ..ScpSettings::default() });
+        let both = s.solve(&p, &hold, &Budget::default());
+        assert!(both.status.is_ok(), "seed {seed}: {:?}", both.status);
+        assert!(both.value >= alone.value - 1e-12 * alone.value.abs().max(1.0), "seed {seed}: {} < {}", both.value, alone.value);
+        assert!(
+            both.iterations >= alone.iterations && both.evaluations > alone.evaluations,
+            "seed {seed}: counts must include the warm-up"
+        );
+        assert!(s.stats.warmup_seconds > 0.0 && s.stats.warmup_seconds <= both.wall_time.as_secs_f64());
+    }
+    let bad = serde_json::from_str(r#"{"warmup": "newton"}"#).unwrap();
+    let e = lcv::solvers::build("scp-qp", &bad).err().unwrap().to_string();
+    assert!(e.contains("scp-qp") && e.contains("newton"), "{e}");
 }
 
 /// With `kappa = 0` the risk-aware solver is `scp-socp` with an inert cone: same value.
@@ -186,15 +213,14 @@ fn scp_risk_reduces_to_socp_and_is_valid() {
         let p = Problem::new(inst.clone());
         let hold = vec![0.0; p.n_vars()];
         let neutral = scp(Variant::Socp).solve(&p, &hold, &Budget::default());
-        let zero = Scp::new(Variant::Risk, ScpSettings { kappa: 0.0, ..ScpSettings::default() }).solve(&p, &hold, &Budget::default());
+        let zero = Scp::new(Variant::Risk, ScpSettings { kappa: 0.0, ..core() }).solve(&p, &hold, &Budget::default());
         assert!(
             (zero.value - neutral.value).abs() < 1e-3 * (1.0 + neutral.value.abs()),
             "seed {seed}: {} vs {}",
             zero.value,
             neutral.value
         );
-        let risky =
-            Scp::new(Variant::Risk, ScpSettings { kappa: 2.0, ..ScpSettings::default() }).solve(&p, &neutral.plan, &Budget::default());
+        let risky = Scp::new(Variant::Risk, ScpSettings { kappa: 2.0, ..core() }).solve(&p, &neutral.plan, &Budget::default());
         inst.check_plan(&risky.plan).unwrap();
         let mut ws = p.workspace();
         let (sn, sr) = (std_of(&p, &p.speeds(&neutral.plan), &mut ws), std_of(&p, &p.speeds(&risky.plan), &mut ws));
@@ -215,7 +241,7 @@ fn clarabel_failure_returns_best_plan_with_status() {
     p.sanitize(&mut s0);
     let v0 = p.value(&s0, &mut ws);
     for variant in [Variant::Qp, Variant::Socp] {
-        let mut s = Scp::new(variant, ScpSettings { ipm_max_iter: 1, ..ScpSettings::default() });
+        let mut s = Scp::new(variant, ScpSettings { ipm_max_iter: 1, ..core() });
         let rep = s.solve(&p, &start, &Budget::default());
         assert!(matches!(rep.status, lcv::mpc::Status::Failed(_)), "{variant:?}: {:?}", rep.status);
         assert!(rep.plan.iter().all(|v| v.is_finite()));
@@ -255,7 +281,7 @@ fn extra_starts_keep_the_best_plan() {
         let p = Problem::new(inst.clone());
         let hold = vec![0.0; p.n_vars()];
         let one = scp(Variant::Qp).solve(&p, &hold, &Budget::default());
-        let many = Scp::new(Variant::Qp, ScpSettings { extra_starts: 3, ..ScpSettings::default() }).solve(&p, &hold, &Budget::default());
+        let many = Scp::new(Variant::Qp, ScpSettings { extra_starts: 3, ..core() }).solve(&p, &hold, &Budget::default());
         inst.check_plan(&many.plan).unwrap();
         let mut ws = p.workspace();
         assert!((p.value(&many.plan, &mut ws) - many.value).abs() < 1e-12);
@@ -279,7 +305,7 @@ fn gain_stop_ends_after_a_small_accepted_step() {
         let p = Problem::new(inst.clone());
         let start = vec![0.0; p.n_vars()];
         let v0 = p.value(&start, &mut p.workspace());
-        let mut eager = Scp::new(Variant::Qp, ScpSettings { gain_stop: 1e9, ..ScpSettings::default() });
+        let mut eager = Scp::new(Variant::Qp, ScpSettings { gain_stop: 1e9, ..core() });
         let a = eager.solve(&p, &start, &Budget::default());
         let mut free = scp(Variant::Qp);
         let b = free.solve(&p, &start, &Budget::default());

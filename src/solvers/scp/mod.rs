@@ -6,7 +6,8 @@
 //! conic subproblem inside a trust region on the speeds: a box with a proximal term
 //! (`scp-qp`) or a ball (`scp-socp`). The step is accepted by the ratio of the true
 //! improvement (scored on the nonlinear model by [`Problem::value`]) to the predicted
-//! one, and the region grows or shrinks accordingly.
+//! one, and the region grows or shrinks accordingly. By default an `lbfgs-adjoint` solve
+//! runs first and SCP starts from its plan ([`Warmup`]).
 
 pub mod lin;
 pub mod risk;
@@ -65,6 +66,25 @@ pub struct ScpSettings {
     /// Subproblem variables: `delay` (fast, upstream as a delay line), `condensed`
     /// (exact condensed) or `full-state` (reference).
     pub form: FormName,
+    /// A shooting solve before the SCP iterations (see [`Warmup`]).
+    pub warmup: Warmup,
+}
+
+/// What runs before the SCP iterations: their linearisation point is then the warm-up's
+/// plan instead of the start. Measured in `formulations/CONVEX.md` (section "Warm-up"):
+/// with `lbfgs-adjoint` first, the cold paper-scale median of `scp-qp` fell from 99 to
+/// 38 ms and that of `scp-socp` from 296 to 44 ms at the same values, and in closed loop
+/// `scp-qp` solved faster and earned more on every seed tried.
+#[derive(Clone, Copy, Debug, Default, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "kebab-case")]
+pub enum Warmup {
+    /// Nothing: SCP from the start plan.
+    None,
+    /// `lbfgs-adjoint` (default settings, the same budget) from the start plan, then SCP
+    /// from its plan: the shooting solver does the cheap part of the ascent (a few
+    /// milliseconds), the convex subproblems the rest. The default.
+    #[default]
+    LbfgsAdjoint,
 }
 
 /// Pick variables of the subproblem.
@@ -108,6 +128,7 @@ impl Default for ScpSettings {
             keep_radius: false,
             extra_starts: 0,
             e_factor: 10.0,
+            warmup: Warmup::LbfgsAdjoint,
         }
     }
 }
@@ -136,6 +157,8 @@ pub struct ScpStats {
     pub conic_iterations: usize,
     /// Time inside Clarabel (s).
     pub conic_seconds: f64,
+    /// Time of the warm-up solve (s; 0 without one).
+    pub warmup_seconds: f64,
     /// Total time of the solve (s).
     pub total_seconds: f64,
     /// Variables, rows and nonzeros of the subproblem.
@@ -156,6 +179,7 @@ pub struct Scp {
     last_radius: Option<f64>,
     nom: Nominal,
     trial: Nominal,
+    warm: Option<super::QuasiNewton>,
 }
 
 impl Scp {
@@ -166,6 +190,10 @@ impl Scp {
             FormName::Condensed => Form::Condensed,
             FormName::FullState => Form::FullState,
         };
+        let warm = match settings.warmup {
+            Warmup::None => None,
+            Warmup::LbfgsAdjoint => Some(super::QuasiNewton::lbfgs_adjoint(&super::Settings::new()).expect("default settings are valid")),
+        };
         Scp {
             variant,
             settings,
@@ -175,6 +203,7 @@ impl Scp {
             last_radius: None,
             nom: Nominal::default(),
             trial: Nominal::default(),
+            warm,
         }
     }
 
@@ -240,7 +269,21 @@ impl Solver for Scp {
 
     fn solve(&mut self, problem: &Problem, start: &[f64], budget: &Budget) -> SolveReport {
         let t0 = Instant::now();
-        let mut best = self.solve_from(problem, start, budget);
+        let mut best = match self.warm.as_mut() {
+            Some(qn) => {
+                let w = qn.solve(problem, start, budget);
+                let left = Budget { max_iterations: budget.max_iterations, max_time: budget.max_time.saturating_sub(t0.elapsed()) };
+                let warmup_seconds = t0.elapsed().as_secs_f64();
+                let mut rep = self.solve_from(problem, &w.plan, &left);
+                self.stats.warmup_seconds = warmup_seconds;
+                rep.iterations += w.iterations;
+                rep.evaluations += w.evaluations;
+                rep.gradient_evaluations += w.gradient_evaluations;
+                rep.wall_time = t0.elapsed();
+                rep
+            }
+            None => self.solve_from(problem, start, budget),
+        };
         let k = self.settings.extra_starts;
         if k > 0 {
             // Globalisation: also start from constant-speed plans spread over the speed range.
