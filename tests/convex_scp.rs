@@ -307,7 +307,7 @@ fn gain_stop_ends_after_a_small_accepted_step() {
         let v0 = p.value(&start, &mut p.workspace());
         let mut eager = Scp::new(Variant::Qp, ScpSettings { gain_stop: 1e9, ..core() });
         let a = eager.solve(&p, &start, &Budget::default());
-        let mut free = scp(Variant::Qp);
+        let mut free = Scp::new(Variant::Qp, ScpSettings { gain_stop: 0.0, ..core() });
         let b = free.solve(&p, &start, &Budget::default());
         inst.check_plan(&a.plan).expect("plan within the rate limits");
         assert!(a.value >= v0 - 1e-12);

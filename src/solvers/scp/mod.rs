@@ -54,8 +54,9 @@ pub struct ScpSettings {
     /// the region (shorter than half the radius).
     pub interior_stop: bool,
     /// Stop after an accepted step whose true gain was at most `gain_stop * rel_tol *
-    /// (1 + |J|)` (0: off, the default). Measured in `formulations/CONVEX.md`: at 2-3 it
-    /// halves the closed-loop solve time for about 0.2 % less profit.
+    /// (1 + |J|)` (0: off). Default 2, measured in `formulations/CONVEX.md`: with the
+    /// warm-up, about a third less solve time in closed loop at the same profit within the
+    /// loop's noise (-0.06 % on average over the closed-loop suite).
     pub gain_stop: f64,
     /// Picks: `station` (one per station and step, nominal proportions, exact at the
     /// linearisation point) or `volume` (one per volume: the looser relaxation).
@@ -123,7 +124,7 @@ impl Default for ScpSettings {
             picks: Picks::Station,
             form: FormName::Delay,
             interior_stop: true,
-            gain_stop: 0.0,
+            gain_stop: 2.0,
             ipm_max_iter: 100,
             keep_radius: false,
             extra_starts: 0,
