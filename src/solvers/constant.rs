@@ -37,16 +37,21 @@ impl ConstantSpeed {
 
     /// The plan of speed changes for `problem`.
     pub fn plan(&self, problem: &Problem) -> Vec<f64> {
+        let mut plan = vec![0.0; problem.n_vars()];
+        self.fill(problem, &mut plan);
+        plan
+    }
+
+    /// Writes the plan of speed changes for `problem` into `plan` (no allocation; its
+    /// length is the horizon).
+    pub fn fill(&self, problem: &Problem, plan: &mut [f64]) {
         let belt = &problem.instance.model.belt;
         let mut r = problem.instance.start.r;
         let target = self.target_r.unwrap_or(r).clamp(belt.r_min, belt.r_max);
-        (0..problem.n_vars())
-            .map(|_| {
-                let du = (target - r).clamp(belt.u_min, belt.u_max);
-                r = belt.next_speed(r, du);
-                du
-            })
-            .collect()
+        for du in plan.iter_mut() {
+            *du = (target - r).clamp(belt.u_min, belt.u_max);
+            r = belt.next_speed(r, *du);
+        }
     }
 }
 

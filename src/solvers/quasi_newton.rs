@@ -613,24 +613,15 @@ impl QuasiNewton {
 /// that plan is worth more; returns the rollouts spent.
 fn seed_with_best_constant(problem: &Problem, b: &mut Buffers) -> usize {
     let belt = &problem.instance.model.belt;
-    let r0 = problem.instance.start.r;
-    let ramp = |r: f64, plan: &mut [f64]| {
-        let target = r.clamp(belt.r_min, belt.r_max);
-        let mut speed = r0;
-        for v in plan.iter_mut() {
-            *v = (target - speed).clamp(belt.u_min, belt.u_max);
-            speed = belt.next_speed(speed, *v);
-        }
-    };
     let (ws, pert) = (&mut b.ws, &mut b.pert);
     let (r, v, evals) = super::maximise_1d(belt.r_min, belt.r_max, SEED_GRID, SEED_REFINE, |r| {
-        ramp(r, pert);
+        super::ConstantSpeed::at(r).fill(problem, pert);
         problem.value(pert, ws)
     });
     b.un.copy_from_slice(&b.u);
     problem.sanitize(&mut b.un);
     if v > problem.value(&b.un, &mut b.ws) {
-        ramp(r, &mut b.u);
+        super::ConstantSpeed::at(r).fill(problem, &mut b.u);
     }
     evals + 1
 }

@@ -74,8 +74,8 @@ pub struct ScpSettings {
 /// What runs before the SCP iterations: their linearisation point is then the warm-up's
 /// plan instead of the start. Measured in `formulations/CONVEX.md` (section "Warm-up"):
 /// with `lbfgs-adjoint` first, the cold paper-scale median of `scp-qp` fell from 99 to
-/// 38 ms and that of `scp-socp` from 296 to 44 ms at the same values, and in closed loop
-/// `scp-qp` solved faster and earned more on every seed tried.
+/// 38 ms and that of `scp-socp` from 296 to 44 ms at the same values; in closed loop
+/// `scp-qp` solved faster at the same profit within the loop's run-to-run noise.
 #[derive(Clone, Copy, Debug, Default, Deserialize, PartialEq, Eq)]
 #[serde(rename_all = "kebab-case")]
 pub enum Warmup {
