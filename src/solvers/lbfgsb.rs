@@ -17,6 +17,8 @@
 //! the paper's timing instances (`lcv paper`, `paper/solvers.md`; scratch runs at the
 //! defaults): cold median 4.4 ms against 4.6 ms but a mean value gap to `bfgs-fd` of
 //! -0.18 % against +0.01 %; warm 0.5-0.6 ms against 1.2 ms at -0.02 % against +0.01 %.
+//! (Measured before `lbfgs-adjoint` seeded its solves from the hold plan, commit 03b6613;
+//! since then its cold median is 2.4 ms against 5.9 ms for `lbfgsb` in `paper/solvers.md`.)
 //! In closed loop (`lcv run --formulation paper-3mat --controller mpc:lbfgsb --hours 0.5`,
 //! seeds 11-18) it earned 1.0-2.6 % less than `lcv run ... mpc:lbfgs-adjoint` on every
 //! seed (mean -1.5 %) at a median solve of 0.6-0.9 ms against 0.6-1.8 ms: it stops
