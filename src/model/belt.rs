@@ -71,7 +71,9 @@ pub struct Belt {
 /// Shift and interpolation weight of a fractional speed: `r = s + f`, `0 <= f < 1`.
 #[inline]
 pub(crate) fn split_speed(r: f64) -> (usize, f64) {
-    let s = r.floor();
+    // r >= 0, so the truncating cast is the floor (and needs no call to libm's `floor`,
+    // which the baseline x86-64 target has no instruction for).
+    let s = (r as usize) as f64;
     (s as usize, r - s)
 }
 

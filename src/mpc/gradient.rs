@@ -28,6 +28,18 @@ enum Clamp {
     Strict,
 }
 
+/// A station as the passes use it: its slice `lo..hi` of the flat state, where its
+/// record starts in a step's block of `pre`, its capacity (units per step) and the price of
+/// what it picks ($ per unit).
+#[derive(Clone, Copy, Debug)]
+struct Pick {
+    lo: usize,
+    hi: usize,
+    pre: usize,
+    capacity: f64,
+    price: f64,
+}
+
 /// Working memory of [`value_and_gradient`] for one problem size, allocated once.
 #[derive(Clone, Debug)]
 pub struct GradWorkspace {
@@ -41,8 +53,6 @@ pub struct GradWorkspace {
     clamp: Vec<Clamp>,
     /// The slice each station saw before it picked, per step (`T * sum of widths`).
     pre: Vec<f64>,
-    /// Offsets of each station's slice in a step's block of `pre`.
-    pre_off: Vec<usize>,
     pre_len: usize,
     /// Loads per step and station (`T*S`, units).
     loads: Vec<f64>,
@@ -50,6 +60,12 @@ pub struct GradWorkspace {
     /// each; swapped after every step of the sweep).
     lam: Vec<f64>,
     gx: Vec<f64>,
+    /// Whether some station targets material `i` (its discharge is then "missed").
+    targeted: Vec<bool>,
+    /// Upstream density of each material in the step being taken (`n`).
+    up: Vec<f64>,
+    /// The stations, in order.
+    picks: Vec<Pick>,
 }
 
 impl GradWorkspace {
@@ -71,11 +87,25 @@ impl GradWorkspace {
             r: vec![0.0; t],
             clamp: vec![Clamp::Free; t],
             pre: vec![0.0; t * len],
-            pre_off,
             pre_len: len,
             loads: vec![0.0; t * model.belt.stations.len()],
             lam: vec![0.0; nm],
             gx: vec![0.0; nm],
+            targeted: (0..model.n_materials()).map(|i| model.is_targeted(i)).collect(),
+            up: vec![0.0; model.n_materials()],
+            picks: model
+                .belt
+                .stations
+                .iter()
+                .zip(&pre_off)
+                .map(|(st, &pre)| Pick {
+                    lo: st.material * model.n_volumes() + st.first,
+                    hi: st.material * model.n_volumes() + st.end,
+                    pre,
+                    capacity: st.capacity,
+                    price: model.economics.price[st.material],
+                })
+                .collect(),
         }
     }
 
@@ -89,7 +119,8 @@ impl GradWorkspace {
 /// branch `(r - 1, 1)` (same value) gives the derivative that matters.
 #[inline]
 fn branch(r: f64, r_max: f64) -> (usize, f64) {
-    let s = r.floor();
+    // r >= 0, so the truncating cast is the floor (and needs no call to libm's `floor`).
+    let s = (r as usize) as f64;
     if r == s && r >= r_max && r >= 1.0 {
         (s as usize - 1, 1.0)
     } else {
@@ -161,33 +192,55 @@ fn forward(model: &Model, x0: &[f64], r0: f64, u: &[f64], inflow: &[f64], termin
         let q = &inflow[k * n..(k + 1) * n];
         let (s, f) = branch(r, belt.r_max);
         let mut value = 0.0;
+        // Each x[a] sends w to a+s and f to a+s+1; past m-1 it is discharged. What leaves
+        // is read off `cur` before the shift, then all blocks shift in one pass (a block's
+        // first s+1 entries, which read upstream of it, are rewritten after).
+        let w = 1.0 - f;
         for i in 0..n {
             let x = &cur[i * m..(i + 1) * m];
-            let y = &mut next[i * m..(i + 1) * m];
             let (up, entered, _, _) = infeed_terms(belt.infeed_mode, r, q[i]);
-            // Each x[a] sends w to a+s and f to a+s+1; past m-1 it is discharged.
-            let out = transport_forward(x, y, s, f, up);
-            if belt.infeed_mode == InfeedMode::Metered && r == 0.0 {
-                y[0] += q[i];
-            }
+            gw.up[i] = up;
+            let out = discharged(x, s, f);
             value += econ.tipping_fee * entered;
-            if model.is_targeted(i) {
+            if gw.targeted[i] {
                 value -= econ.opportunity_cost[i] * out;
             }
         }
-        for (si, st) in belt.stations.iter().enumerate() {
-            let xs = &mut next[st.material * m + st.first..st.material * m + st.end];
-            let pre = &mut gw.pre[k * gw.pre_len + gw.pre_off[si]..][..xs.len()];
-            pre.copy_from_slice(xs);
-            let load: f64 = xs.iter().sum();
-            gw.loads[k * ns + si] = load;
-            if load > st.capacity {
-                let p = 1.0 - st.capacity / load;
+        if s < m {
+            for ((o, a), b) in next[s + 1..].iter_mut().zip(&cur[1..nm - s]).zip(&cur[..nm - s - 1]) {
+                *o = w * a + f * b;
+            }
+        }
+        for i in 0..n {
+            let (x, y, up) = (&cur[i * m..(i + 1) * m], &mut next[i * m..(i + 1) * m], gw.up[i]);
+            if s >= m {
+                y.fill(up);
+            } else {
+                y[s] = w * x[0] + f * up;
+                y[..s].fill(up);
+            }
+            if belt.infeed_mode == InfeedMode::Metered && r == 0.0 {
+                y[0] += q[i];
+            }
+        }
+        let (pre_k, loads_k) = (&mut gw.pre[k * gw.pre_len..(k + 1) * gw.pre_len], &mut gw.loads[k * ns..(k + 1) * ns]);
+        for (pk, load_k) in gw.picks.iter().zip(loads_k.iter_mut()) {
+            let xs = &mut next[pk.lo..pk.hi];
+            let pre = &mut pre_k[pk.pre..pk.pre + xs.len()];
+            // The record and the load in one pass (summed in order from -0.0, as `sum`).
+            let mut load = -0.0;
+            for (p, v) in pre.iter_mut().zip(xs.iter()) {
+                *p = *v;
+                load += *v;
+            }
+            *load_k = load;
+            if load > pk.capacity {
+                let p = 1.0 - pk.capacity / load;
                 xs.iter_mut().for_each(|v| *v *= p);
             } else {
                 xs.iter_mut().for_each(|v| *v = 0.0);
             }
-            value += econ.price[st.material] * load.min(st.capacity);
+            value += pk.price * load.min(pk.capacity);
         }
         total += value;
         let raw = r + u[k];
@@ -210,13 +263,20 @@ fn forward(model: &Model, x0: &[f64], r0: f64, u: &[f64], inflow: &[f64], termin
     total
 }
 
-/// `y = L(s + f) x` with `up` entering (DESIGN.md section 2); returns what leaves.
+/// What one material block `x` (length `m`) sends past volume `m-1` when shifted by `s + f`.
 #[inline]
+fn discharged(x: &[f64], s: usize, f: f64) -> f64 {
+    let m = x.len();
+    let tail = |from: usize| -> f64 { x[from.min(m)..].iter().sum() };
+    (1.0 - f) * tail(m.saturating_sub(s)) + if f > 0.0 { f * tail(m.saturating_sub(s + 1)) } else { 0.0 }
+}
+
+/// `y = L(s + f) x` with `up` entering (DESIGN.md section 2); returns what leaves.
+#[cfg(test)]
 fn transport_forward(x: &[f64], y: &mut [f64], s: usize, f: f64, up: f64) -> f64 {
     let m = x.len();
     let w = 1.0 - f;
-    let tail = |from: usize| -> f64 { x[from.min(m)..].iter().sum() };
-    let out = w * tail(m.saturating_sub(s)) + if f > 0.0 { f * tail(m.saturating_sub(s + 1)) } else { 0.0 };
+    let out = discharged(x, s, f);
     if s >= m {
         y.fill(up);
         return out;
@@ -232,21 +292,40 @@ fn transport_forward(x: &[f64], y: &mut [f64], s: usize, f: f64, up: f64) -> f64
 /// The adjoint of [`transport_forward`]: from the adjoint `gy` of `y` (and `c_out`, the
 /// value of a unit discharged), writes the adjoint of `x` into `gx` and returns the
 /// derivative of the value in `r` through `y`, the discharge and `up` (`dup = d up/dr`).
+/// The sweep runs the same two parts, [`adjoint_shift_ends`] after one shift of all
+/// blocks, and [`speed_derivative`].
+#[cfg(test)]
 #[allow(clippy::too_many_arguments)]
-#[inline]
 fn transport_backward(x: &[f64], gy: &[f64], gx: &mut [f64], s: usize, f: f64, up: f64, dup: f64, c_out: f64) -> f64 {
     let m = x.len();
-    let w = 1.0 - f;
-    // gx[a] = w G(a+s) + f G(a+s+1), G(p) = gy[p] on the belt, c_out past its end.
-    if s >= m {
-        gx.fill(c_out);
-    } else {
+    if s < m {
+        let w = 1.0 - f;
         for ((g, a), b) in gx[..m - s - 1].iter_mut().zip(&gy[s..m - 1]).zip(&gy[s + 1..]) {
             *g = w * a + f * b;
         }
-        gx[m - s - 1] = w * gy[m - 1] + f * c_out;
+    }
+    adjoint_shift_ends(gy, gx, s, f, c_out);
+    speed_derivative(x, gy, s, f, up, dup, c_out)
+}
+
+/// The entries of the transport adjoint `gx[a] = w G(a+s) + f G(a+s+1)` (`G(p) = gy[p]` on
+/// the belt, `c_out` past its end) that read past the end of the block: `a >= m-s-1`.
+#[inline]
+fn adjoint_shift_ends(gy: &[f64], gx: &mut [f64], s: usize, f: f64, c_out: f64) {
+    let m = gy.len();
+    if s >= m {
+        gx.fill(c_out);
+    } else {
+        gx[m - s - 1] = (1.0 - f) * gy[m - 1] + f * c_out;
         gx[m - s..].fill(c_out);
     }
+}
+
+/// The derivative in `r` of the value through one block's transport: through `y` (adjoint
+/// `gy`), the discharge (worth `c_out` a unit) and the upstream density (`dup = d up/dr`).
+#[inline]
+fn speed_derivative(x: &[f64], gy: &[f64], s: usize, f: f64, up: f64, dup: f64, c_out: f64) -> f64 {
+    let m = x.len();
     // dy_j/dr = x[j-s-1] - x[j-s] for j > s; up - x[0] at j = s; plus the moving `up`.
     let mut d = 0.0;
     if s < m {
@@ -293,31 +372,39 @@ fn backward(model: &Model, inflow: &[f64], terminal: Option<&[f64]>, gw: &mut Gr
     let mut g_next = 0.0;
     for k in (0..gw.horizon).rev() {
         // Picking, stations in reverse order.
-        for (si, st) in belt.stations.iter().enumerate().rev() {
-            let lam = &mut gw.lam[st.material * m + st.first..st.material * m + st.end];
-            let pre = &gw.pre[k * gw.pre_len + gw.pre_off[si]..][..lam.len()];
-            let load = gw.loads[k * ns + si];
-            if load > st.capacity {
-                let p = 1.0 - st.capacity / load;
+        let (pre_k, loads_k) = (&gw.pre[k * gw.pre_len..(k + 1) * gw.pre_len], &gw.loads[k * ns..(k + 1) * ns]);
+        for (pk, &load) in gw.picks.iter().zip(loads_k).rev() {
+            let lam = &mut gw.lam[pk.lo..pk.hi];
+            let pre = &pre_k[pk.pre..pk.pre + lam.len()];
+            if load > pk.capacity {
+                let p = 1.0 - pk.capacity / load;
                 let dot: f64 = lam.iter().zip(pre).map(|(a, b)| a * b).sum();
-                let c = st.capacity / (load * load) * dot;
+                let c = pk.capacity / (load * load) * dot;
                 lam.iter_mut().for_each(|a| *a = p * *a + c);
             } else {
-                lam.fill(econ.price[st.material]);
+                lam.fill(pk.price);
             }
         }
-        // Transport and infeed.
+        // Transport and infeed: one shift of all blocks (a block's last s+1 entries,
+        // which read past its end, are rewritten after), then block by block.
         let r = gw.r[k];
         let (s, f) = branch(r, belt.r_max);
         let x = &gw.xs[k * nm..(k + 1) * nm];
         let q = &inflow[k * n..(k + 1) * n];
+        if s < m {
+            let w = 1.0 - f;
+            for ((g, a), b) in gw.gx[..nm - s - 1].iter_mut().zip(&gw.lam[s..nm - 1]).zip(&gw.lam[s + 1..]) {
+                *g = w * a + f * b;
+            }
+        }
         let mut g_r = 0.0;
         for i in 0..n {
             let xi = &x[i * m..(i + 1) * m];
             let gy = &gw.lam[i * m..(i + 1) * m];
-            let c_out = if model.is_targeted(i) { -econ.opportunity_cost[i] } else { 0.0 };
+            let c_out = if gw.targeted[i] { -econ.opportunity_cost[i] } else { 0.0 };
             let (up, _, dup, dentered) = infeed_terms(belt.infeed_mode, r, q[i]);
-            g_r += transport_backward(xi, gy, &mut gw.gx[i * m..(i + 1) * m], s, f, up, dup, c_out);
+            adjoint_shift_ends(gy, &mut gw.gx[i * m..(i + 1) * m], s, f, c_out);
+            g_r += speed_derivative(xi, gy, s, f, up, dup, c_out);
             g_r += econ.tipping_fee * dentered;
         }
         std::mem::swap(&mut gw.lam, &mut gw.gx);
@@ -381,7 +468,12 @@ mod tests {
 
     #[test]
     fn forward_matches_core_rollout() {
-        for (name, term) in [("paper-3mat", false), ("paper-2mat", true), ("lab-2mat", false)] {
+        // Two to four materials and both infeed modes: the forward pass shifts all material
+        // blocks at once and rewrites each block's first entries, so the block boundaries
+        // are what this checks.
+        for (name, term) in
+            [("paper-3mat", false), ("paper-2mat", true), ("lab-2mat", false), ("paper-2mat-metered", false), ("paper-4mat", true)]
+        {
             let p = problem(name, 150, 3, term);
             let mut s = Stream::new(1, "grad-test");
             let b = &p.instance.model.belt;
