@@ -344,9 +344,21 @@ controllers = [ { name = "constant", label = "slow", settings = { speed_m_s = 0.
     let fast = groups.iter().find(|g| g.controller == "fast").unwrap();
     assert!((fast.vs_best.0 - 0.5 * (imp[0] + imp[1])).abs() < 1e-12);
     assert!(fast.vs_best.0 <= 1e-12, "no constant speed beats the best of the grid by much");
+    // Paired against the first listed controller ("slow"), seed by seed, by hand: the
+    // mean of the two differences, their sample standard deviation over sqrt(2), the wins.
+    let paired = lcv::report::paired_closed_loop(&t, "slow").unwrap();
+    assert_eq!(paired.len(), 1, "only `fast`: neither the reference nor best-constant is paired");
+    let d: Vec<f64> = ["5", "6"].iter().map(|s| (p("fast", s) - p("slow", s)) / p("slow", s).abs()).collect();
+    let (m, sd) = (0.5 * (d[0] + d[1]), (d[0] - d[1]).abs() / 2f64.sqrt());
+    let pf = &paired[0];
+    assert_eq!((pf.controller.as_str(), pf.reference.as_str(), pf.seeds), ("fast", "slow", 2));
+    assert!((pf.mean - m).abs() < 1e-12 && (pf.se - sd / 2f64.sqrt()).abs() < 1e-12, "{pf:?} vs mean {m} sd {sd}");
+    assert_eq!(pf.wins, d.iter().filter(|x| **x > 0.0).count());
+    assert!(d[0] != d[1], "the two seeds differ, so the standard error is not trivially 0");
     lcv::report::write_report(&dir).unwrap();
     let md = std::fs::read_to_string(dir.join("report.md")).unwrap();
     assert!(md.contains("## Profit rate") && md.contains("## Solve times") && md.contains("## Statuses") && md.contains("## Runs"));
+    assert!(md.contains("## Paired against slow") && md.contains(&format!("{}/2 |", pf.wins)), "{md}");
     let _ = std::fs::remove_dir_all(dir);
 }
 

@@ -3,7 +3,7 @@
 use std::fmt::Write;
 
 use super::aggregate::{quantile, SHIFT_FRACTION};
-use super::{ClosedLoopGroup, OpenLoop};
+use super::{ClosedLoopGroup, OpenLoop, PairedGroup};
 use crate::harness::{Meta, Table};
 
 fn pct(x: f64) -> String {
@@ -259,7 +259,7 @@ pub(super) fn open_loop(meta: &Meta, ol: &OpenLoop, rows: usize, scaling: bool) 
 }
 
 /// The report of a closed-loop suite.
-pub(super) fn closed_loop(meta: &Meta, groups: &[ClosedLoopGroup], table: &Table) -> String {
+pub(super) fn closed_loop(meta: &Meta, groups: &[ClosedLoopGroup], paired: &[PairedGroup], table: &Table) -> String {
     let mut out = String::new();
     header(&mut out, meta, table.len());
     let c = meta.suite.closed_loop.as_ref();
@@ -283,6 +283,29 @@ pub(super) fn closed_loop(meta: &Meta, groups: &[ClosedLoopGroup], table: &Table
             pct(g.vs_best.0),
             pct(g.vs_best.1)
         );
+    }
+    if let Some(p0) = paired.first() {
+        let _ = writeln!(out, "\n## Paired against {}\n", p0.reference);
+        let _ = writeln!(
+            out,
+            "Per seed, `(P - P_ref) / |P_ref|` with `P_ref` the profit rate of {} on the same seed (same infeed, same camera noise): mean ± standard error over the seeds, and the seeds on which the controller earned more.\n",
+            p0.reference
+        );
+        let _ = writeln!(out, "| controller | formulation | seeds | vs {} | wins |", p0.reference);
+        let _ = writeln!(out, "| --- | --- | ---: | ---: | ---: |");
+        for p in paired {
+            let _ = writeln!(
+                out,
+                "| {} | {} | {} | {} ± {} | {}/{} |",
+                p.controller,
+                p.formulation,
+                p.seeds,
+                pct(p.mean),
+                pct(p.se),
+                p.wins,
+                p.seeds
+            );
+        }
     }
     let _ = writeln!(out, "\n## Solve times\n");
     let _ = writeln!(out, "| controller | formulation | median | p95 (worst run) | max | deadline misses |");

@@ -382,6 +382,66 @@ pub fn summarise_closed_loop(table: &Table) -> Result<Vec<ClosedLoopGroup>> {
         .collect())
 }
 
+/// One controller against the suite's reference controller on one formulation, seed by
+/// seed: the paired comparison of a closed-loop suite.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PairedGroup {
+    /// Controller label.
+    pub controller: String,
+    /// Formulation.
+    pub formulation: String,
+    /// The reference controller's label.
+    pub reference: String,
+    /// Seeds run by both.
+    pub seeds: usize,
+    /// Mean over those seeds of `(P - P_ref) / |P_ref|` (a fraction; profit rates of the
+    /// same seed, so the same infeed and camera noise).
+    pub mean: f64,
+    /// Standard error of that mean: sample standard deviation over `sqrt(seeds)`.
+    pub se: f64,
+    /// Seeds on which the controller earned strictly more than the reference.
+    pub wins: usize,
+}
+
+/// The paired comparison of every controller but `reference` (and best-constant) with
+/// `reference`, per formulation, in first-appearance order. Runs of the same seed share
+/// the infeed and the noise, so a difference between controllers is measured much more
+/// tightly by the per-seed differences than by the spread of the profit rates.
+pub fn paired_closed_loop(table: &Table, reference: &str) -> Result<Vec<PairedGroup>> {
+    let (cf, cs, cc, cp) = (table.col("formulation")?, table.col("seed")?, table.col("controller")?, table.col("profit_rate")?);
+    let rows: Vec<&Vec<String>> = table.rows().collect();
+    let mut keys: Vec<(String, String)> = Vec::new();
+    for r in &rows {
+        let k = (r[cc].clone(), r[cf].clone());
+        if r[cc] != reference && r[cc] != BEST_CONSTANT && !keys.contains(&k) {
+            keys.push(k);
+        }
+    }
+    let profit =
+        |ctl: &str, f: &str, seed: &str| rows.iter().find(|r| r[cc] == ctl && r[cf] == f && r[cs] == seed).and_then(|r| parse_f(&r[cp]));
+    Ok(keys
+        .into_iter()
+        .map(|(ctl, f)| {
+            let d: Vec<f64> = rows
+                .iter()
+                .filter(|r| r[cc] == ctl && r[cf] == f)
+                .filter_map(|r| Some(aggregate::improvement(parse_f(&r[cp])?, profit(reference, &f, &r[cs])?)))
+                .filter(|x| x.is_finite())
+                .collect();
+            let (mean, sd) = aggregate::mean_sd(&d);
+            PairedGroup {
+                controller: ctl,
+                formulation: f,
+                reference: reference.to_string(),
+                seeds: d.len(),
+                mean,
+                se: sd / (d.len() as f64).sqrt(),
+                wins: d.iter().filter(|x| **x > 0.0).count(),
+            }
+        })
+        .collect())
+}
+
 /// Loads the results table of a directory.
 pub fn load_results(dir: &Path, meta: &Meta) -> Result<Table> {
     let kind = meta.suite.kind;
@@ -418,8 +478,13 @@ pub fn write_report(dir: &Path) -> Result<Vec<PathBuf>> {
         }
         SuiteKind::ClosedLoop => {
             let groups = summarise_closed_loop(&table)?;
+            let reference = meta.suite.closed_loop.as_ref().and_then(|c| c.controllers.first()).map(|c| c.label());
+            let paired = match &reference {
+                Some(r) => paired_closed_loop(&table, r)?,
+                None => Vec::new(),
+            };
             files.push(("closed_loop.tex".into(), latex::closed_loop(&groups)));
-            files.push(("report.md".into(), markdown::closed_loop(&meta, &groups, &table)));
+            files.push(("report.md".into(), markdown::closed_loop(&meta, &groups, &paired, &table)));
         }
     }
     let mut out = Vec::new();
