@@ -284,7 +284,7 @@ fn fake_runner(job: &ClosedLoopJob<'_>) -> lcv::Result<RunLog> {
                     value: acc.value,
                     solve_time_s: if k % 10 == 0 { 2.0 * f.belt.step_s } else { 0.0 },
                     status: if k % 4 == 0 { "budget-reached".into() } else { "converged".into() },
-                    iterations: 1,
+                    iterations: k % 4,
                 }
             })
             .collect();
@@ -335,6 +335,8 @@ controllers = [ { name = "constant", label = "slow", settings = { speed_m_s = 0.
     // Deadline misses: every 10th step takes two steps: 18 per run, 2 runs.
     assert_eq!(slow.deadline_misses, 36);
     assert_eq!(slow.statuses, "budget-reached=90;converged=270");
+    // Iterations k % 4 over 180 steps: 0, 1, 2, 3 forty-five times each, mean 1.5.
+    assert_eq!(slow.iterations_per_step, 1.5);
     assert!(slow.solve_max_s == 2.0 && slow.solve_median_s == 0.0);
     // The improvement vs best-constant is computed per seed: check seed 5 by hand.
     let t = harness::Table::open(&dir, "closed_loop", harness::closed_loop::CLOSED_LOOP_COLUMNS).unwrap();
@@ -359,6 +361,36 @@ controllers = [ { name = "constant", label = "slow", settings = { speed_m_s = 0.
     let md = std::fs::read_to_string(dir.join("report.md")).unwrap();
     assert!(md.contains("## Profit rate") && md.contains("## Solve times") && md.contains("## Statuses") && md.contains("## Runs"));
     assert!(md.contains("## Paired against slow") && md.contains(&format!("{}/2 |", pf.wins)), "{md}");
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+/// A closed-loop table written before the trailing float column `iterations_per_step`
+/// existed loads with that column empty (and is written back with it), and reports it as
+/// missing; a header that differs otherwise is still refused, naming the file and line.
+#[test]
+fn older_closed_loop_tables_load_with_the_new_column_empty() {
+    let cols = harness::closed_loop::CLOSED_LOOP_COLUMNS;
+    let old: Vec<&str> = cols.iter().map(|c| c.0).take_while(|c| *c != "iterations_per_step").collect();
+    assert_eq!(old.len() + 1, cols.len(), "the new column is the last one");
+    let row = "0,paper-2mat,5,slow,180,1.5,0.15,1.5,0,2,2,18,converged=180,0.1";
+    let dir = tmp("old-table");
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(dir.join("closed_loop.csv"), format!("{}\n{row}\n", old.join(","))).unwrap();
+    let t = harness::Table::open(&dir, "closed_loop", cols).unwrap();
+    assert_eq!(t.len(), 1);
+    let r = t.rows().next().unwrap();
+    assert_eq!((r.len(), r[t.col("iterations_per_step").unwrap()].as_str()), (cols.len(), ""));
+    let g = lcv::report::summarise_closed_loop(&t).unwrap();
+    assert!(g[0].iterations_per_step.is_nan() && g[0].profit.0 == 1.5, "{:?}", g[0]);
+    let written = std::fs::read_to_string(dir.join("closed_loop.csv")).unwrap();
+    assert!(
+        written.lines().next().unwrap().ends_with(",time_s,iterations_per_step") && written.contains(&format!("{row},\n")),
+        "{written}"
+    );
+    // Another header is refused.
+    std::fs::write(dir.join("closed_loop.csv"), format!("{}\n", old[..old.len() - 1].join(",") + ",seconds")).unwrap();
+    let e = harness::Table::open(&dir, "closed_loop", cols).unwrap_err().to_string();
+    assert!(e.contains("closed_loop.csv") && e.contains("line 1"), "{e}");
     let _ = std::fs::remove_dir_all(dir);
 }
 

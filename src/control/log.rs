@@ -67,6 +67,15 @@ impl RunLog {
         self.steps.iter().map(|s| s.speed_m_s).sum::<f64>() / self.steps.len() as f64
     }
 
+    /// Mean solver iterations per step (0 for a controller that solves nothing): a measure
+    /// of the solve effort that, unlike the solve times, does not depend on the machine.
+    pub fn iterations_per_step(&self) -> f64 {
+        if self.steps.is_empty() {
+            return 0.0;
+        }
+        self.steps.iter().map(|s| s.iterations as f64).sum::<f64>() / self.steps.len() as f64
+    }
+
     /// Quantile `q` in `[0, 1]` of the per-step solve times (s), nearest rank.
     pub fn solve_time_quantile(&self, q: f64) -> f64 {
         let mut t: Vec<f64> = self.steps.iter().map(|s| s.solve_time_s).collect();

@@ -97,6 +97,8 @@ pub const CLOSED_LOOP_COLUMNS: Columns = &[
     ("deadline_misses", Kind::Int),
     ("statuses", Kind::Text),
     ("time_s", Kind::Float),
+    // Added after the first published runs: tables written before it load with it empty.
+    ("iterations_per_step", Kind::Float),
 ];
 
 /// Counts of the step statuses of a run, `status=count` joined by `;` in name order;
@@ -201,6 +203,7 @@ pub(super) fn run_closed_loop(
                     log.deadline_misses().to_string(),
                     status_counts(&log),
                     float_cell(Some(elapsed)),
+                    float_cell(Some(log.iterations_per_step())),
                 ];
                 table.push(cells)?;
                 stats.rows_written += 1;

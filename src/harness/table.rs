@@ -115,11 +115,17 @@ impl Table {
         }
         let header = records.remove(0);
         let want: Vec<&str> = self.columns.iter().map(|c| c.0).collect();
-        if header != want {
+        // A table written before trailing float columns were added loads with them empty.
+        let missing = &self.columns[header.len().min(want.len())..];
+        let older = header.len() < want.len() && header == want[..header.len()] && missing.iter().all(|c| c.1 == Kind::Float);
+        if header != want && !older {
             return Err(Error::parse(origin, format!("line 1: header {header:?} is not the expected {want:?}")));
         }
-        for (k, rec) in records.into_iter().enumerate() {
+        for (k, mut rec) in records.into_iter().enumerate() {
             let line = k + 2;
+            if older && rec.len() == header.len() {
+                rec.resize(want.len(), String::new());
+            }
             if rec.len() != want.len() {
                 return Err(Error::parse(origin, format!("line {line}: {} cells, expected {}", rec.len(), want.len())));
             }

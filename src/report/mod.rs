@@ -321,6 +321,9 @@ pub struct ClosedLoopGroup {
     pub solve_max_s: f64,
     /// Deadline misses summed over runs.
     pub deadline_misses: u64,
+    /// Mean over runs of the solver iterations per step (`NaN` for results written before
+    /// the column existed).
+    pub iterations_per_step: f64,
     /// Step statuses summed over runs (`status=count;...`).
     pub statuses: String,
 }
@@ -340,6 +343,7 @@ pub fn summarise_closed_loop(table: &Table) -> Result<Vec<ClosedLoopGroup>> {
         c("deadline_misses")?,
         c("statuses")?,
     );
+    let cit = c("iterations_per_step")?;
     let rows: Vec<&Vec<String>> = table.rows().collect();
     let best_of =
         |f: &str, seed: &str| rows.iter().find(|r| r[cf] == f && r[cs] == seed && r[cc] == BEST_CONSTANT).and_then(|r| parse_f(&r[cp]));
@@ -376,6 +380,14 @@ pub fn summarise_closed_loop(table: &Table) -> Result<Vec<ClosedLoopGroup>> {
                 solve_p95_s: col(cp95).into_iter().fold(f64::NAN, f64::max),
                 solve_max_s: col(cmax).into_iter().fold(f64::NAN, f64::max),
                 deadline_misses: rs.iter().filter_map(|r| r[cdm].parse::<u64>().ok()).sum(),
+                iterations_per_step: {
+                    let it = col(cit);
+                    if it.len() == rs.len() {
+                        aggregate::mean_sd(&it).0
+                    } else {
+                        f64::NAN
+                    }
+                },
                 statuses: st.iter().map(|(k, v)| format!("{k}={v}")).collect::<Vec<_>>().join(";"),
             }
         })
