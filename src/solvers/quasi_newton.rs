@@ -105,6 +105,14 @@ pub struct QnSettings {
     /// test never catches. Chosen by measurement (`lcv run`, paper-3mat, seeds 1-4, 0.5 h):
     /// window 10 at 1e-6 cut the closed loop's solve time by about a fifth at the same
     /// mean profit rate (138.90 against 138.88 $/h); window 5 cut it by 44 % at -0.2 %.
+    /// Measured again over 20 seeds, paired (`benchmarks/solve-effort.toml`, results in
+    /// `benchmarks/results/solve-effort/`): against the defaults (52.0 iterations per
+    /// step), window 5 costs -0.36 % +- 0.11 % of profit and `stall_tol = 1e-5` -0.53 % +-
+    /// 0.13 % (37.2 iterations per step each), while no stall test gains +0.34 % +- 0.22 %
+    /// and window 20 +0.12 % +- 0.12 % (60.6 and 59.5 iterations per step): stopping
+    /// earlier costs profit in closed loop, where a solve continues the last one, far more
+    /// than its per-solve value gap suggests; the gains of stopping later stay inside two
+    /// standard errors, so the default is kept.
     pub stall_window: usize,
     /// Relative improvement over `stall_window` iterations below which the solve stops.
     pub stall_tol: f64,
