@@ -6,15 +6,24 @@
 //!
 //! What bounds the speed-up. Every quasi-Newton solver here shares the step kernel and the
 //! line search; only the gradient differs. At this size (`cargo bench --bench solvers`) a
-//! rollout costs about 7 us, the adjoint's recording forward pass about 8 us and its
-//! reverse sweep about 12 us, so one `bfgs-fd` gradient (`T` = 100 rollouts) is about 35
-//! adjoint gradients. But an iteration also pays `k` line-search trials of one rollout each,
+//! rollout costs about 7 us and the adjoint's value and gradient about 18 us (split with a
+//! scratch timer at commit 3eff28e, the fastest call on each of the 20 cold instances: a
+//! recording forward pass of 6.4 us, the cost of a rollout, and a reverse sweep of 9.4 us,
+//! against 7.0 and 9.8 us before that commit), so one `bfgs-fd` gradient (`T` = 100
+//! rollouts) is about 35 adjoint gradients. But an iteration also pays `k` line-search trials of one rollout each,
 //! for both methods alike, so at equal iterations the speed-up is about
 //! `(100 + k) 7 / (20 + 8 k)`: 35x at `k = 0`, 20x at `k = 2`, 12x at `k = 5`. The cold
 //! solves average about 2.8 trials per iteration (measured: about 0.75 ms per `bfgs-fd`
 //! iteration, 36 us per `lbfgs-adjoint` one), and the warm ones, which start next to a
 //! capacity kink, 4-9 in the median solve; so 30x by medians needs fewer trials per
-//! iteration (or fewer iterations) than `bfgs-fd`, not a faster gradient. Until commit
+//! iteration (or fewer iterations) than `bfgs-fd`, not a faster gradient.
+//!
+//! What this protocol does not see: a closed-loop solve continues the last one from its
+//! shifted plan, so what a solve leaves undone is carried into the next step. Stopping
+//! `lbfgs-adjoint` earlier (stall window 5 instead of 10) takes about 40 % fewer
+//! evaluations per solve for a median value gap that grows from 0.035 % to 0.070 % one
+//! solve at a time, but costs 0.36 % of the closed loop's profit, paired over 20 seeds
+//! (`benchmarks/README.md`, suites `solve-effort-open.toml` and `solve-effort.toml`). Until commit
 //! 3e739f1 the rollout that `bfgs-fd` uses copied each material block before shifting it
 //! and cost 13 us, twice the adjoint's forward pass; the ratios published before that
 //! commit were inflated by up to that factor.

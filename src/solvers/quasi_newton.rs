@@ -53,7 +53,15 @@
 //! run); a bisection on the exponent of the step after 4 or 8 plain halvings (closed-loop
 //! median solve time 15-42 % lower, profit -0.03 to -0.5 % on all four seeds, no gain in the
 //! per-solve protocol); a nonmonotone Armijo test against the worst of the last 3, 5 or
-//! 10 values (fewer trials per iteration but more iterations, and worse plans).
+//! 10 values (fewer trials per iteration but more iterations, and worse plans). Measured
+//! after that over 20 seeds, paired (`lcv run --formulation paper-3mat --controller
+//! mpc:lbfgs-adjoint --hours 0.5 --settings ...`, seeds 11-30, the protocol of
+//! `benchmarks/solve-effort.toml`) and dropped: carrying the L-BFGS pairs of one closed-loop
+//! solve into the next, each shifted by a step as the plan is (+0.35 % +- 0.25 % profit, but
+//! at 17 % more iterations per run, as much as turning the stall test off gives for the
+//! same effort; with the stall window at 5 or 7 to spend fewer iterations it gave -0.30 %
+//! and -0.07 % at 85 % and 102 % of the default's iterations: the profit followed the
+//! iterations spent, not the memory).
 
 use std::time::Instant;
 
