@@ -72,15 +72,9 @@ impl GradWorkspace {
     /// Memory for `problem`.
     pub fn new(problem: &Problem) -> Self {
         let model = &problem.instance.model;
-        let nm = model.state_len();
-        let t = problem.n_vars();
-        let mut pre_off = Vec::with_capacity(model.belt.stations.len());
-        let mut len = 0;
-        for st in &model.belt.stations {
-            pre_off.push(len);
-            len += st.end - st.first;
-        }
-        GradWorkspace {
+        let (nm, t, ns, n) = (model.state_len(), problem.n_vars(), model.belt.stations.len(), model.n_materials());
+        let len: usize = model.belt.stations.iter().map(|st| st.end - st.first).sum();
+        let mut gw = GradWorkspace {
             nm,
             horizon: t,
             xs: vec![0.0; (t + 1) * nm],
@@ -88,25 +82,38 @@ impl GradWorkspace {
             clamp: vec![Clamp::Free; t],
             pre: vec![0.0; t * len],
             pre_len: len,
-            loads: vec![0.0; t * model.belt.stations.len()],
+            loads: vec![0.0; t * ns],
             lam: vec![0.0; nm],
             gx: vec![0.0; nm],
-            targeted: (0..model.n_materials()).map(|i| model.is_targeted(i)).collect(),
-            up: vec![0.0; model.n_materials()],
-            picks: model
-                .belt
-                .stations
-                .iter()
-                .zip(&pre_off)
-                .map(|(st, &pre)| Pick {
-                    lo: st.material * model.n_volumes() + st.first,
-                    hi: st.material * model.n_volumes() + st.end,
-                    pre,
-                    capacity: st.capacity,
-                    price: model.economics.price[st.material],
-                })
-                .collect(),
+            targeted: Vec::with_capacity(n),
+            up: vec![0.0; n],
+            picks: Vec::with_capacity(ns),
+        };
+        let fits = gw.prepare(problem);
+        debug_assert!(fits);
+        gw
+    }
+
+    /// Whether the memory has the sizes `problem` needs; if so, also reads the stations,
+    /// prices and targeted materials of its model afresh (the same workspace may serve
+    /// problems of one size but other stations, capacities or prices). No allocation.
+    fn prepare(&mut self, problem: &Problem) -> bool {
+        let model = &problem.instance.model;
+        let (ns, n, m) = (model.belt.stations.len(), model.n_materials(), model.n_volumes());
+        let len: usize = model.belt.stations.iter().map(|st| st.end - st.first).sum();
+        if !(self.fits(problem) && len == self.pre_len && self.loads.len() == self.horizon * ns && self.up.len() == n) {
+            return false;
         }
+        self.targeted.clear();
+        self.targeted.extend((0..n).map(|i| model.is_targeted(i)));
+        self.picks.clear();
+        let mut pre = 0;
+        for st in &model.belt.stations {
+            let (lo, hi) = (st.material * m + st.first, st.material * m + st.end);
+            self.picks.push(Pick { lo, hi, pre, capacity: st.capacity, price: model.economics.price[st.material] });
+            pre += hi - lo;
+        }
+        true
     }
 
     fn fits(&self, problem: &Problem) -> bool {
@@ -143,7 +150,7 @@ fn infeed_terms(mode: InfeedMode, r: f64, q: f64) -> (f64, f64, f64, f64) {
 /// `J(u)` and its gradient `dJ/du` (written to `grad`, length `T`) on the true model, by
 /// one forward rollout and one reverse sweep. No allocation: `gw` holds all memory.
 pub fn value_and_gradient(problem: &Problem, u: &[f64], gw: &mut GradWorkspace, grad: &mut [f64]) -> f64 {
-    if !gw.fits(problem) {
+    if !gw.prepare(problem) {
         *gw = GradWorkspace::new(problem);
     }
     let inst = &problem.instance;
@@ -160,7 +167,7 @@ pub fn value_and_gradient(problem: &Problem, u: &[f64], gw: &mut GradWorkspace, 
 /// following [`gradient_of_recorded`] gives its gradient without a second rollout. A line
 /// search that evaluates its trial points this way pays only the sweep at the accepted one.
 pub fn value_recorded(problem: &Problem, u: &[f64], gw: &mut GradWorkspace) -> f64 {
-    if !gw.fits(problem) {
+    if !gw.prepare(problem) {
         *gw = GradWorkspace::new(problem);
     }
     let inst = &problem.instance;
@@ -464,6 +471,24 @@ mod tests {
                 assert!((fd - d).abs() <= 1e-8, "m {m} s {s}: d {d} vs central difference {fd}");
             }
         }
+    }
+
+    /// One workspace for two problems of the same sizes but other capacities and prices (a
+    /// solver object reused across a sweep): the second value is the second problem's.
+    #[test]
+    fn a_reused_workspace_reads_the_new_stations_and_prices() {
+        let p = problem("paper-3mat", 150, 3, false);
+        let mut p2 = p.clone();
+        p2.instance.model.belt.stations[0].capacity *= 0.5;
+        p2.instance.model.belt.stations[2].capacity *= 0.25;
+        p2.instance.model.economics.price[1] *= 3.0;
+        let u: Vec<f64> = (0..p.n_vars()).map(|k| if k + 1 < p.n_vars() { 0.002 * (k % 7) as f64 - 0.006 } else { 0.0 }).collect();
+        let mut gw = GradWorkspace::new(&p);
+        let v1 = value_recorded(&p, &u, &mut gw);
+        let v2 = value_recorded(&p2, &u, &mut gw);
+        let (r1, r2) = (p.value(&u, &mut p.workspace()), p2.value(&u, &mut p2.workspace()));
+        assert!((v1 - r1).abs() <= 1e-10 * r1.abs() && (v2 - r2).abs() <= 1e-10 * r2.abs(), "{v1} {r1} {v2} {r2}");
+        assert!((r1 - r2).abs() > 1e-3 * r1.abs(), "the two problems differ: {r1} vs {r2}");
     }
 
     #[test]
