@@ -214,3 +214,33 @@ fn seeding_starts_from_the_best_constant_speed_when_it_is_worth_more() {
     let e = build("lbfgs-adjoint", &serde_json::from_str(r#"{"seed": "sometimes"}"#).unwrap()).err().unwrap().to_string();
     assert!(e.contains("lbfgs-adjoint") && e.contains("sometimes") && e.contains("always"), "{e}");
 }
+
+/// One solver object on two problems of the same sizes (materials, volumes, horizon) but
+/// other stations: a fourth station, and other capacities and prices. Each solve must be
+/// scored on its own problem: the reported value equals a fresh rollout of the returned
+/// plan, and the second solve matches that of a new solver object.
+#[test]
+fn a_solver_reused_on_a_problem_with_other_stations_scores_it_on_its_own() {
+    let f = Formulation::load("paper-3mat").unwrap();
+    let p = Problem::new(snapshot(&f, 300, f.initial_speed_m_s(), 2, Forecast::Mean).unwrap());
+    let mut p2 = p.clone();
+    let m = &mut p2.instance.model;
+    let extra = Station { name: "extra".into(), material: 1, first: 30, end: 34, capacity: 0.5 * m.belt.stations[1].capacity };
+    m.belt.stations.push(extra);
+    m.belt.stations[0].capacity *= 0.5;
+    m.economics.price[2] *= 2.0;
+    let budget = Budget { max_iterations: 30, max_time: Duration::from_secs(10) };
+    // Every registered solver but the relaxation (seconds per solve at this size).
+    for name in SOLVERS.iter().map(|(n, _)| *n).filter(|n| *n != "relaxation") {
+        let mut s = build(name, &Settings::new()).unwrap();
+        let start = vec![0.0; p.n_vars()];
+        let r1 = s.solve(&p, &start, &budget);
+        let r2 = s.solve(&p2, &start, &budget);
+        let fresh = build(name, &Settings::new()).unwrap().solve(&p2, &start, &budget);
+        for (r, q) in [(&r1, &p), (&r2, &p2)] {
+            let v = q.value(&r.plan, &mut q.workspace());
+            assert!((r.value - v).abs() <= 1e-9 * v.abs().max(1.0), "{name}: reported {} vs rollout {v}", r.value);
+        }
+        assert_eq!(r2.plan, fresh.plan, "{name}: the reused solver solved p2 as a new one does");
+    }
+}
