@@ -22,8 +22,9 @@
 //! shifted plan, so what a solve leaves undone is carried into the next step. Stopping
 //! `lbfgs-adjoint` earlier (stall window 5 instead of 10) takes about 40 % fewer
 //! evaluations per solve for a median value gap that grows from 0.035 % to 0.070 % one
-//! solve at a time, but costs 0.36 % of the closed loop's profit, paired over 20 seeds
-//! (`benchmarks/README.md`, suites `solve-effort-open.toml` and `solve-effort.toml`). Until commit
+//! solve at a time, but costs 0.26 % of the closed loop's profit, paired over 60 seeds,
+//! and turning the stall test off gains 0.35 % there (`benchmarks/README.md`, suites
+//! `solve-effort-open.toml` and `solve-effort.toml`). Until commit
 //! 3e739f1 the rollout that `bfgs-fd` uses copied each material block before shifting it
 //! and cost 13 us, twice the adjoint's forward pass; the ratios published before that
 //! commit were inflated by up to that factor.

@@ -56,7 +56,7 @@
 //! 10 values (fewer trials per iteration but more iterations, and worse plans). Measured
 //! after that over 20 seeds, paired (`lcv run --formulation paper-3mat --controller
 //! mpc:lbfgs-adjoint --hours 0.5 --settings ...`, seeds 11-30, the protocol of
-//! `benchmarks/solve-effort.toml`) and dropped: carrying the L-BFGS pairs of one closed-loop
+//! `benchmarks/solve-effort.toml` on its first 20 seeds) and dropped: carrying the L-BFGS pairs of one closed-loop
 //! solve into the next, each shifted by a step as the plan is (+0.35 % +- 0.25 % profit, but
 //! at 17 % more iterations per run, as much as turning the stall test off gives for the
 //! same effort; with the stall window at 5 or 7 to spend fewer iterations it gave -0.30 %
@@ -113,14 +113,15 @@ pub struct QnSettings {
     /// test never catches. Chosen by measurement (`lcv run`, paper-3mat, seeds 1-4, 0.5 h):
     /// window 10 at 1e-6 cut the closed loop's solve time by about a fifth at the same
     /// mean profit rate (138.90 against 138.88 $/h); window 5 cut it by 44 % at -0.2 %.
-    /// Measured again over 20 seeds, paired (`benchmarks/solve-effort.toml`, results in
-    /// `benchmarks/results/solve-effort/`): against the defaults (52.0 iterations per
-    /// step), window 5 costs -0.36 % +- 0.11 % of profit and `stall_tol = 1e-5` -0.53 % +-
-    /// 0.13 % (37.2 iterations per step each), while no stall test gains +0.34 % +- 0.22 %
-    /// and window 20 +0.12 % +- 0.12 % (60.6 and 59.5 iterations per step): stopping
-    /// earlier costs profit in closed loop, where a solve continues the last one, far more
-    /// than its per-solve value gap suggests; the gains of stopping later stay inside two
-    /// standard errors, so the default is kept.
+    /// Measured again over 60 seeds, paired (`benchmarks/solve-effort.toml`, results in
+    /// `benchmarks/results/solve-effort/`): against the defaults (52.6 iterations per
+    /// step), window 5 costs -0.26 % +- 0.06 % of profit and `stall_tol = 1e-5` -0.34 % +-
+    /// 0.07 % (37.7 iterations per step), while no stall test gains +0.35 % +- 0.11 % and
+    /// window 20 +0.20 % +- 0.06 % (61.3 and 59.9 iterations per step). In closed loop,
+    /// where a solve continues the last one, more effort per solve pays, far beyond what
+    /// its per-solve value gap suggests. The default stays 10 for the time: off, a solve
+    /// from the hold plan takes about 31 % more evaluations (`solve-effort-open.toml`), and
+    /// `lcv paper` is held to 10 minutes; where solve time is free, 0 is the better choice.
     pub stall_window: usize,
     /// Relative improvement over `stall_window` iterations below which the solve stops.
     pub stall_tol: f64,
