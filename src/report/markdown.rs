@@ -258,6 +258,11 @@ pub(super) fn open_loop(meta: &Meta, ol: &OpenLoop, rows: usize, scaling: bool) 
     out
 }
 
+/// One Markdown table row: `| a | b | ... |`.
+fn row(out: &mut String, cells: &[String]) {
+    let _ = writeln!(out, "| {} |", cells.join(" | "));
+}
+
 /// The report of a closed-loop suite.
 pub(super) fn closed_loop(meta: &Meta, groups: &[ClosedLoopGroup], paired: &[PairedGroup], table: &Table) -> String {
     let mut out = String::new();
@@ -270,19 +275,9 @@ pub(super) fn closed_loop(meta: &Meta, groups: &[ClosedLoopGroup], paired: &[Pai
     let _ = writeln!(out, "| controller | formulation | runs | profit rate ($/h) | vs constant twin | vs best-constant |");
     let _ = writeln!(out, "| --- | --- | ---: | ---: | ---: | ---: |");
     for g in groups {
-        let _ = writeln!(
-            out,
-            "| {} | {} | {} | {} ± {} | {} ± {} | {} ± {} |",
-            g.controller,
-            g.formulation,
-            g.runs,
-            num(g.profit.0, 2),
-            num(g.profit.1, 2),
-            pct(g.vs_twin.0),
-            pct(g.vs_twin.1),
-            pct(g.vs_best.0),
-            pct(g.vs_best.1)
-        );
+        let pm = |(m, sd): (f64, f64)| format!("{} ± {}", pct(m), pct(sd));
+        let profit = format!("{} ± {}", num(g.profit.0, 2), num(g.profit.1, 2));
+        row(&mut out, &[g.controller.clone(), g.formulation.clone(), g.runs.to_string(), profit, pm(g.vs_twin), pm(g.vs_best)]);
     }
     if let Some(p0) = paired.first() {
         let _ = writeln!(out, "\n## Paired against {}\n", p0.reference);
@@ -294,17 +289,14 @@ pub(super) fn closed_loop(meta: &Meta, groups: &[ClosedLoopGroup], paired: &[Pai
         let _ = writeln!(out, "| controller | formulation | seeds | vs {} | wins |", p0.reference);
         let _ = writeln!(out, "| --- | --- | ---: | ---: | ---: |");
         for p in paired {
-            let _ = writeln!(
-                out,
-                "| {} | {} | {} | {} ± {} | {}/{} |",
-                p.controller,
-                p.formulation,
-                p.seeds,
-                pct(p.mean),
-                pct(p.se),
-                p.wins,
-                p.seeds
-            );
+            let cells = [
+                p.controller.clone(),
+                p.formulation.clone(),
+                p.seeds.to_string(),
+                format!("{} ± {}", pct(p.mean), pct(p.se)),
+                format!("{}/{}", p.wins, p.seeds),
+            ];
+            row(&mut out, &cells);
         }
     }
     let _ = writeln!(out, "\n## Solve times\n");
@@ -312,17 +304,9 @@ pub(super) fn closed_loop(meta: &Meta, groups: &[ClosedLoopGroup], paired: &[Pai
     let _ = writeln!(out, "| controller | formulation | median | p95 (worst run) | max | deadline misses | iterations per step |");
     let _ = writeln!(out, "| --- | --- | ---: | ---: | ---: | ---: | ---: |");
     for g in groups {
-        let _ = writeln!(
-            out,
-            "| {} | {} | {} | {} | {} | {} | {} |",
-            g.controller,
-            g.formulation,
-            secs(g.solve_median_s),
-            secs(g.solve_p95_s),
-            secs(g.solve_max_s),
-            g.deadline_misses,
-            num(g.iterations_per_step, 2)
-        );
+        let (times, misses) = ([g.solve_median_s, g.solve_p95_s, g.solve_max_s].map(secs), g.deadline_misses.to_string());
+        let [med, p95, max] = times;
+        row(&mut out, &[g.controller.clone(), g.formulation.clone(), med, p95, max, misses, num(g.iterations_per_step, 2)]);
     }
     let _ = writeln!(out, "\n## Statuses\n");
     let _ = writeln!(out, "| controller | formulation | step statuses |\n| --- | --- | --- |");
