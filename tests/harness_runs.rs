@@ -361,6 +361,9 @@ controllers = [ { name = "constant", label = "slow", settings = { speed_m_s = 0.
     let md = std::fs::read_to_string(dir.join("report.md")).unwrap();
     assert!(md.contains("## Profit rate") && md.contains("## Solve times") && md.contains("## Statuses") && md.contains("## Runs"));
     assert!(md.contains("## Paired against slow") && md.contains(&format!("{}/2 |", pf.wins)), "{md}");
+    let tex = std::fs::read_to_string(dir.join("paired.tex")).unwrap();
+    let line = format!("fast & paper-2mat & 2 & ${:.2} \\pm {:.2}$ & {}/2", 100.0 * m, 100.0 * sd / 2f64.sqrt(), pf.wins);
+    assert!(tex.contains("vs slow") && tex.contains(&line), "{tex}\nmissing: {line}");
     let _ = std::fs::remove_dir_all(dir);
 }
 

@@ -2,7 +2,7 @@
 
 use std::fmt::Write;
 
-use super::{ClosedLoopGroup, OpenLoop};
+use super::{ClosedLoopGroup, OpenLoop, PairedGroup};
 
 /// Escapes LaTeX special characters of a label.
 pub fn escape(s: &str) -> String {
@@ -77,6 +77,22 @@ pub(super) fn closed_loop(groups: &[ClosedLoopGroup]) -> String {
             f(100.0 * g.vs_best.0, 1),
             f(100.0 * g.vs_best.1, 1)
         );
+    }
+    let _ = writeln!(o, "\\bottomrule\n\\end{{tabular}}");
+    o
+}
+
+/// The paired table of a closed-loop suite: each controller against the reference, the
+/// per-seed relative difference of the profit rate, mean ± standard error, and the wins.
+pub(super) fn paired(rows: &[PairedGroup]) -> String {
+    let mut o = String::new();
+    let Some(p0) = rows.first() else { return o };
+    let _ = writeln!(o, "\\begin{{tabular}}{{llrrr}}\n\\toprule");
+    let _ = writeln!(o, "Controller & Formulation & Seeds & vs {} (\\%) & Wins \\\\\n\\midrule", escape(&p0.reference));
+    for p in rows {
+        let (c, fm) = (escape(&p.controller), escape(&p.formulation));
+        let _ =
+            writeln!(o, "{c} & {fm} & {} & ${} \\pm {}$ & {}/{} \\\\", p.seeds, f(100.0 * p.mean, 2), f(100.0 * p.se, 2), p.wins, p.seeds);
     }
     let _ = writeln!(o, "\\bottomrule\n\\end{{tabular}}");
     o

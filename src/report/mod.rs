@@ -496,6 +496,9 @@ pub fn write_report(dir: &Path) -> Result<Vec<PathBuf>> {
                 None => Vec::new(),
             };
             files.push(("closed_loop.tex".into(), latex::closed_loop(&groups)));
+            if !paired.is_empty() {
+                files.push(("paired.tex".into(), latex::paired(&paired)));
+            }
             files.push(("report.md".into(), markdown::closed_loop(&meta, &groups, &paired, &table)));
         }
     }
