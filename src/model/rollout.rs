@@ -25,6 +25,14 @@ impl Workspace {
         }
     }
 
+    /// Whether this memory has the sizes rollouts of `model` need (state, materials and
+    /// stations): a workspace kept across calls must be rebuilt when it does not.
+    pub fn fits(&self, model: &Model) -> bool {
+        self.x.len() == model.state_len()
+            && self.acc.infeed.len() == model.n_materials()
+            && self.acc.load.len() == model.belt.stations.len()
+    }
+
     /// Advances `self.x` by one step at speed `r` with infeed `inflow` (one per material);
     /// returns the step value and leaves the account in `self.acc`.
     #[inline]

@@ -100,8 +100,7 @@ impl GradWorkspace {
     fn prepare(&mut self, problem: &Problem) -> bool {
         let model = &problem.instance.model;
         let (ns, n, m) = (model.belt.stations.len(), model.n_materials(), model.n_volumes());
-        let len: usize = model.belt.stations.iter().map(|st| st.end - st.first).sum();
-        if !(self.fits(problem) && len == self.pre_len && self.loads.len() == self.horizon * ns && self.up.len() == n) {
+        if !(self.fits(problem) && self.loads.len() == self.horizon * ns && self.up.len() == n) {
             return false;
         }
         self.targeted.clear();
@@ -113,7 +112,8 @@ impl GradWorkspace {
             self.picks.push(Pick { lo, hi, pre, capacity: st.capacity, price: model.economics.price[st.material] });
             pre += hi - lo;
         }
-        true
+        // The records of the stations' slices must have the widths this model's have.
+        pre == self.pre_len
     }
 
     fn fits(&self, problem: &Problem) -> bool {

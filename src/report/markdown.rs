@@ -304,9 +304,16 @@ pub(super) fn closed_loop(meta: &Meta, groups: &[ClosedLoopGroup], paired: &[Pai
     let _ = writeln!(out, "| controller | formulation | median | p95 (worst run) | max | deadline misses | iterations per step |");
     let _ = writeln!(out, "| --- | --- | ---: | ---: | ---: | ---: | ---: |");
     for g in groups {
-        let (times, misses) = ([g.solve_median_s, g.solve_p95_s, g.solve_max_s].map(secs), g.deadline_misses.to_string());
-        let [med, p95, max] = times;
-        row(&mut out, &[g.controller.clone(), g.formulation.clone(), med, p95, max, misses, num(g.iterations_per_step, 2)]);
+        let cells = [
+            g.controller.clone(),
+            g.formulation.clone(),
+            secs(g.solve_median_s),
+            secs(g.solve_p95_s),
+            secs(g.solve_max_s),
+            g.deadline_misses.to_string(),
+            num(g.iterations_per_step, 2),
+        ];
+        row(&mut out, &cells);
     }
     let _ = writeln!(out, "\n## Statuses\n");
     let _ = writeln!(out, "| controller | formulation | step statuses |\n| --- | --- | --- |");

@@ -275,15 +275,7 @@ impl QuasiNewton {
     fn buffers(&mut self, problem: &Problem) -> Buffers {
         let t = problem.n_vars();
         match self.mem.take() {
-            // The rollout workspace's account is sized by materials and stations too.
-            Some(b)
-                if b.t == t
-                    && b.ws.x.len() == problem.instance.model.state_len()
-                    && b.ws.acc.load.len() == problem.instance.model.belt.stations.len()
-                    && b.ws.acc.infeed.len() == problem.instance.model.n_materials() =>
-            {
-                b
-            }
+            Some(b) if b.t == t && b.ws.fits(&problem.instance.model) => b,
             _ => {
                 let k = match self.memory {
                     Memory::Limited(k) => k,
