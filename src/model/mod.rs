@@ -10,6 +10,7 @@ mod rollout;
 mod state;
 
 pub use account::StepAccount;
+pub(crate) use belt::{discharged, remaining_fraction};
 pub use belt::{Belt, InfeedMode, Station};
 pub use rollout::{rollout, rollout_traced, RolloutTrace, Workspace};
 pub use state::State;

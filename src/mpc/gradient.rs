@@ -11,6 +11,7 @@
 //! the clamp only when it points inward (the one-sided derivative of the direction that
 //! can improve `J`).
 
+use crate::model::{discharged, remaining_fraction};
 use crate::model::{InfeedMode, Model};
 
 use super::Problem;
@@ -241,12 +242,8 @@ fn forward(model: &Model, x0: &[f64], r0: f64, u: &[f64], inflow: &[f64], termin
                 load += *v;
             }
             *load_k = load;
-            if load > pk.capacity {
-                let p = 1.0 - pk.capacity / load;
-                xs.iter_mut().for_each(|v| *v *= p);
-            } else {
-                xs.iter_mut().for_each(|v| *v = 0.0);
-            }
+            let p = remaining_fraction(load, pk.capacity);
+            xs.iter_mut().for_each(|v| *v *= p);
             value += pk.price * load.min(pk.capacity);
         }
         total += value;
@@ -268,14 +265,6 @@ fn forward(model: &Model, x0: &[f64], r0: f64, u: &[f64], inflow: &[f64], termin
         total += tw.iter().zip(&gw.xs[gw.horizon * nm..]).map(|(a, b)| a * b).sum::<f64>();
     }
     total
-}
-
-/// What one material block `x` (length `m`) sends past volume `m-1` when shifted by `s + f`.
-#[inline]
-fn discharged(x: &[f64], s: usize, f: f64) -> f64 {
-    let m = x.len();
-    let tail = |from: usize| -> f64 { x[from.min(m)..].iter().sum() };
-    (1.0 - f) * tail(m.saturating_sub(s)) + if f > 0.0 { f * tail(m.saturating_sub(s + 1)) } else { 0.0 }
 }
 
 /// `y = L(s + f) x` with `up` entering (DESIGN.md section 2); returns what leaves.
