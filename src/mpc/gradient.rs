@@ -10,6 +10,20 @@
 //! "picks everything" branch; for `r + u` on a speed bound, the derivative passes through
 //! the clamp only when it points inward (the one-sided derivative of the direction that
 //! can improve `J`).
+//!
+//! Cost at paper scale (n = 3, m = 40, T = 100; scratch timer, the fastest call on each of
+//! the 20 cold timing instances of `src/paper/timing.rs`, at commit ef446fc): the
+//! recording forward pass about 5.5-5.9 us, the sweep about 9.4-9.7 us. In the forward
+//! pass, picking has no branch on `load > capacity` ([`crate::model::Belt::step`] shares
+//! the helpers): near capacity that comparison flips from step to step and trial to
+//! trial, and taking it out cut the cold median solve by 10-15 % at the same values to the
+//! bit (about 7 % of the pass in the scratch timer, which replays one plan and so lets the
+//! branch predictor learn it). Measured the same way and not kept: one loop for the speed
+//! derivative's sums of all material blocks at once (9.8 -> 10.9 us per sweep), the sweep's
+//! picking without its branch (no change), picking before the shift from values computed
+//! off the unshifted state (forward 5.9 -> 7.0 us), and an AVX2 + FMA build (no gain; the
+//! passes are bound by loads and the step-to-step chain through picking, not by
+//! arithmetic).
 
 use crate::model::{discharged, remaining_fraction};
 use crate::model::{InfeedMode, Model};

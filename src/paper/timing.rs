@@ -5,12 +5,14 @@
 //! every solver from the start the closed loop gave: the previous plan shifted).
 //!
 //! What bounds the speed-up. Every quasi-Newton solver here shares the step kernel and the
-//! line search; only the gradient differs. At this size (`cargo bench --bench solvers`) a
-//! rollout costs about 7 us and the adjoint's value and gradient about 18 us (split with a
-//! scratch timer at commit 3eff28e, the fastest call on each of the 20 cold instances: a
-//! recording forward pass of 6.4 us, the cost of a rollout, and a reverse sweep of 9.4 us,
-//! against 7.0 and 9.8 us before that commit), so one `bfgs-fd` gradient (`T` = 100
-//! rollouts) is about 35 adjoint gradients. But an iteration also pays `k` line-search trials of one rollout each,
+//! line search; only the gradient differs. At this size (`cargo bench --bench solvers` at
+//! commit ef446fc) a rollout costs about 6.5 us and the adjoint's value and gradient about
+//! 16.5 us (split with a scratch timer, the fastest call on each of the 20 cold instances:
+//! a recording forward pass of 5.5-5.9 us, the cost of a rollout, and a reverse sweep of
+//! 9.4-9.7 us; 6.4 and 9.4 us before ef446fc, 7.0 and 9.8 us before 3eff28e), so one
+//! `bfgs-fd` gradient (`T` = 100 rollouts) is about 40 adjoint gradients. In a cold
+//! `lbfgs-adjoint` solve the forward passes take about 56 % of the time and the sweeps 31 %
+//! (perf): there are about 3 forward passes per sweep. But an iteration also pays `k` line-search trials of one rollout each,
 //! for both methods alike, so at equal iterations the speed-up is about
 //! `(100 + k) 7 / (20 + 8 k)`: 35x at `k = 0`, 20x at `k = 2`, 12x at `k = 5`. The cold
 //! solves average about 2.8 trials per iteration (measured: about 0.75 ms per `bfgs-fd`

@@ -61,7 +61,14 @@
 //! at 17 % more iterations per run, as much as turning the stall test off gives for the
 //! same effort; with the stall window at 5 or 7 to spend fewer iterations it gave -0.30 %
 //! and -0.07 % at 85 % and 102 % of the default's iterations: the profit followed the
-//! iterations spent, not the memory).
+//! iterations spent, not the memory). Measured at commit ef446fc and dropped: a first
+//! iteration whose line search tries every 4th exponent of the step, then bisects between
+//! (it accepts the step halving would whenever the passes are monotone in the exponent; the
+//! first step, steepest descent at half the rate range, needs 8 to 20 or more halvings):
+//! 1.3 % fewer evaluations on the cold timing instances and 6 % on the warm ones, the same
+//! plans on all of them; in closed loop (the protocol of `benchmarks/solve-effort.toml`,
+//! seeds 11-50) 3 % less solve time, the same profit on 39 of 40 seeds, -0.003 % +- 0.003 %
+//! overall. Not worth a second search path.
 
 use std::time::Instant;
 
