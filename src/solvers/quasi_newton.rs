@@ -334,10 +334,11 @@ pub fn project(problem: &Problem, normalise: bool, u: &mut [f64], lo: &mut [f64]
         hi[k] = h;
         let mut v = if u[k].is_finite() { u[k].clamp(l, h) } else { 0.0 };
         if normalise {
+            // The speeds along the plan, a chain of dependent clamps: only when needed.
             v = v.clamp((b.r_min - r).min(0.0), (b.r_max - r).max(0.0));
+            r = b.next_speed(r, v);
         }
         u[k] = v;
-        r = b.next_speed(r, v);
     }
 }
 
@@ -354,6 +355,23 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
     for (x, y) in ac.zip(bc) {
         for l in 0..4 {
             acc[l] += x[l] * y[l];
+        }
+    }
+    (acc[0] + acc[1]) + (acc[2] + acc[3]) + rest
+}
+
+/// `g . (a - b)` with four independent accumulators, as [`dot`] (the Armijo test's
+/// linear term, once per line-search trial).
+#[inline]
+fn dot_diff(g: &[f64], a: &[f64], b: &[f64]) -> f64 {
+    let n = g.len().min(a.len()).min(b.len());
+    let (g, a, b) = (&g[..n], &a[..n], &b[..n]);
+    let mut acc = [0.0f64; 4];
+    let (gc, ac, bc) = (g.chunks_exact(4), a.chunks_exact(4), b.chunks_exact(4));
+    let rest: f64 = gc.remainder().iter().zip(ac.remainder()).zip(bc.remainder()).map(|((g, a), b)| g * (a - b)).sum();
+    for ((g, a), b) in gc.zip(ac).zip(bc) {
+        for l in 0..4 {
+            acc[l] += g[l] * (a[l] - b[l]);
         }
     }
     (acc[0] + acc[1]) + (acc[2] + acc[3]) + rest
@@ -417,7 +435,7 @@ impl Buffers {
                 for j in 0..np {
                     let idx = (self.head + k - 1 - j) % k;
                     let s = &self.s_hist[idx * t..(idx + 1) * t];
-                    let a = self.rho[idx] * s.iter().zip(&self.d).map(|(a, b)| a * b).sum::<f64>();
+                    let a = self.rho[idx] * dot(s, &self.d);
                     self.alpha[idx] = a;
                     let y = &self.y_hist[idx * t..(idx + 1) * t];
                     self.d.iter_mut().zip(y).for_each(|(d, y)| *d -= a * y);
@@ -426,7 +444,7 @@ impl Buffers {
                 for j in (0..np).rev() {
                     let idx = (self.head + k - 1 - j) % k;
                     let y = &self.y_hist[idx * t..(idx + 1) * t];
-                    let b = self.rho[idx] * y.iter().zip(&self.d).map(|(a, b)| a * b).sum::<f64>();
+                    let b = self.rho[idx] * dot(y, &self.d);
                     let s = &self.s_hist[idx * t..(idx + 1) * t];
                     let a = self.alpha[idx];
                     self.d.iter_mut().zip(s).for_each(|(d, s)| *d += (a - b) * s);
@@ -548,7 +566,7 @@ impl QuasiNewton {
             }
             b.direction(self.memory, scale);
             self.face(b);
-            let gd: f64 = (0..t).map(|k| b.g[k] * b.d[k]).sum();
+            let gd = dot(&b.g, &b.d);
             if gd.partial_cmp(&0.0) != Some(std::cmp::Ordering::Less) {
                 b.clear_memory();
                 b.d.iter_mut().zip(&b.g).for_each(|(d, g)| *d = -scale * g);
@@ -570,7 +588,7 @@ impl QuasiNewton {
                     -problem.value(&b.un, &mut b.ws)
                 };
                 c.evaluations += 1;
-                let lin: f64 = (0..t).map(|k| b.g[k] * (b.un[k] - b.u[k])).sum();
+                let lin = dot_diff(&b.g, &b.un, &b.u);
                 if fn_ <= f + s.armijo_c1 * lin && fn_ <= f {
                     accepted = Some(fn_);
                     break;
@@ -716,6 +734,17 @@ impl Solver for QuasiNewton {
 #[cfg(test)]
 mod tests {
     use super::dot;
+
+    #[test]
+    fn dot_diff_matches_the_plain_sum() {
+        for n in [0usize, 1, 3, 4, 7, 100, 101] {
+            let g: Vec<f64> = (0..n).map(|k| (k as f64 * 0.37).sin()).collect();
+            let a: Vec<f64> = (0..n).map(|k| 1.0 + (k as f64 * 0.11).cos()).collect();
+            let b: Vec<f64> = (0..n).map(|k| (k as f64 * 0.05).sin()).collect();
+            let plain: f64 = (0..n).map(|k| g[k] * (a[k] - b[k])).sum();
+            assert!((super::dot_diff(&g, &a, &b) - plain).abs() <= 1e-12 * (1.0 + plain.abs()), "n = {n}");
+        }
+    }
 
     #[test]
     fn dot_matches_the_plain_sum() {
