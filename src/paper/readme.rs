@@ -288,10 +288,21 @@ fn timing_verdicts(t: &[TimingRow]) -> String {
         let spread = t.iter().find(|r| r.protocol == protocol && r.solver == super::timing::PERTURBED_REFERENCE);
         if let Some(best) = exact.iter().max_by(|a, b| a.speedup_vs_bfgs_fd.total_cmp(&b.speedup_vs_bfgs_fd)) {
             let met = best.speedup_vs_bfgs_fd >= 30.0 && best.median_ms <= 2.0 && best.mean_gap_pct >= -0.1;
+            // The ratio of medians is the reading; when the other two statistics fall short
+            // of 30x the verdict says so, since a median of bimodal times can jump between
+            // instance draws.
+            let others = if best.speedup_vs_bfgs_fd >= 30.0 && (best.speedup_means < 30.0 || best.speedup_geomean < 30.0) {
+                format!(
+                    " The 30x holds by the ratio of medians only: {:.1}x by the means, {:.1}x by the per-instance geometric mean.",
+                    best.speedup_means, best.speedup_geomean
+                )
+            } else {
+                String::new()
+            };
             let _ = writeln!(
                 out,
                 "- {protocol}: fastest exact-gradient solver `{}`, {:.1}x `bfgs-fd` (medians), median {:.3} ms, \
-                 mean value gap {:+.3} % (worst instance {:+.3} %; the perturbed reference's worst: {}): targets {}.",
+                 mean value gap {:+.3} % (worst instance {:+.3} %; the perturbed reference's worst: {}): targets {}.{others}",
                 best.solver,
                 best.speedup_vs_bfgs_fd,
                 best.median_ms,
@@ -354,5 +365,17 @@ mod tests {
             row("cold", "best-constant", 0.3, 500.0, -0.5, -5.0),
         ];
         assert!(timing_verdicts(&peers).starts_with("- cold: fastest exact-gradient solver `lbfgsb`"), "{}", timing_verdicts(&peers));
+        // Met by the medians while the per-instance statistic falls short: said.
+        let mut skew = row("warm", "lbfgsb", 1.0, 46.4, -0.04, -0.5);
+        skew.speedup_means = 39.3;
+        skew.speedup_geomean = 21.9;
+        let v = timing_verdicts(&[row("warm", "bfgs-fd", 46.0, 1.0, 0.0, 0.0), skew]);
+        assert!(
+            v.contains(
+                "targets met. The 30x holds by the ratio of medians only: 39.3x by the means, 21.9x by the per-instance geometric mean."
+            ),
+            "{v}"
+        );
+        assert!(!lines[0].contains("medians only"), "{}", lines[0]);
     }
 }
