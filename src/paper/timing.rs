@@ -102,6 +102,13 @@ fn cold() -> String {
 /// `paper-3mat`, seed 1) posed at steps 30, 90, ..., 3570 of one hour (60 instances: their
 /// difficulty varies with what the belt carries, so fewer make a noisy median), each with
 /// the start plan the closed loop handed its solver.
+///
+/// The set is captured with the current default solver, so a change of its numerics, even
+/// of rounding, draws other instances. At 59c7275 (sums in another order) `bfgs-fd`'s warm
+/// median moved from 18.6 to 46.2 ms: its warm times are bimodal (easy solves near 20 ms,
+/// hard ones near 130 ms), so the ratio of medians moves with the draw (`lbfgsb` 24.1x ->
+/// 46.4x), while the ratio of means (35.8x -> 39.3x) and the per-instance geometric mean
+/// (19.6x -> 21.9x) moved little. Read the warm speed-ups with all three.
 pub fn warm_instances() -> Result<Vec<(Problem, Vec<f64>)>> {
     let f = Formulation::load("paper-3mat")?;
     let steps: Vec<usize> = (0..60).map(|k| 30 + 60 * k).collect();
