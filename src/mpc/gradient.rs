@@ -352,9 +352,10 @@ fn speed_derivative(x: &[f64], gy: &[f64], s: usize, f: f64, up: f64, dup: f64, 
 
 /// `sum g_j (a_j - b_j)` over equal-length slices, with four independent accumulators: a
 /// single running sum is one long chain of dependent additions (the sweep's bottleneck);
-/// four chains let the additions overlap.
+/// four chains let the additions overlap. Also the Armijo test's linear term of the
+/// quasi-Newton line search.
 #[inline]
-fn diff_dot(g: &[f64], a: &[f64], b: &[f64]) -> f64 {
+pub(crate) fn diff_dot(g: &[f64], a: &[f64], b: &[f64]) -> f64 {
     let n = g.len().min(a.len()).min(b.len());
     let (g, a, b) = (&g[..n], &a[..n], &b[..n]);
     let mut acc = [0.0f64; 4];

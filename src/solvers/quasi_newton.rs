@@ -75,7 +75,7 @@ use std::time::Instant;
 use serde::Deserialize;
 
 use crate::model::Workspace;
-use crate::mpc::gradient::{gradient_of_recorded, value_and_gradient, value_recorded, GradWorkspace};
+use crate::mpc::gradient::{diff_dot, gradient_of_recorded, value_and_gradient, value_recorded, GradWorkspace};
 use crate::mpc::{Budget, Problem, SolveReport, Solver, Status};
 
 /// How the gradient is computed.
@@ -360,23 +360,6 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
     (acc[0] + acc[1]) + (acc[2] + acc[3]) + rest
 }
 
-/// `g . (a - b)` with four independent accumulators, as [`dot`] (the Armijo test's
-/// linear term, once per line-search trial).
-#[inline]
-fn dot_diff(g: &[f64], a: &[f64], b: &[f64]) -> f64 {
-    let n = g.len().min(a.len()).min(b.len());
-    let (g, a, b) = (&g[..n], &a[..n], &b[..n]);
-    let mut acc = [0.0f64; 4];
-    let (gc, ac, bc) = (g.chunks_exact(4), a.chunks_exact(4), b.chunks_exact(4));
-    let rest: f64 = gc.remainder().iter().zip(ac.remainder()).zip(bc.remainder()).map(|((g, a), b)| g * (a - b)).sum();
-    for ((g, a), b) in gc.zip(ac).zip(bc) {
-        for l in 0..4 {
-            acc[l] += g[l] * (a[l] - b[l]);
-        }
-    }
-    (acc[0] + acc[1]) + (acc[2] + acc[3]) + rest
-}
-
 impl Buffers {
     /// `f = -J` at `self.un` into `self.gn` (gradient of `f`); returns `f`.
     fn value_grad(&mut self, problem: &Problem, kind: GradientKind, fd_step: f64, c: &mut Count) -> f64 {
@@ -588,7 +571,7 @@ impl QuasiNewton {
                     -problem.value(&b.un, &mut b.ws)
                 };
                 c.evaluations += 1;
-                let lin = dot_diff(&b.g, &b.un, &b.u);
+                let lin = diff_dot(&b.g, &b.un, &b.u);
                 if fn_ <= f + s.armijo_c1 * lin && fn_ <= f {
                     accepted = Some(fn_);
                     break;
@@ -736,13 +719,13 @@ mod tests {
     use super::dot;
 
     #[test]
-    fn dot_diff_matches_the_plain_sum() {
+    fn diff_dot_matches_the_plain_sum() {
         for n in [0usize, 1, 3, 4, 7, 100, 101] {
             let g: Vec<f64> = (0..n).map(|k| (k as f64 * 0.37).sin()).collect();
             let a: Vec<f64> = (0..n).map(|k| 1.0 + (k as f64 * 0.11).cos()).collect();
             let b: Vec<f64> = (0..n).map(|k| (k as f64 * 0.05).sin()).collect();
             let plain: f64 = (0..n).map(|k| g[k] * (a[k] - b[k])).sum();
-            assert!((super::dot_diff(&g, &a, &b) - plain).abs() <= 1e-12 * (1.0 + plain.abs()), "n = {n}");
+            assert!((super::diff_dot(&g, &a, &b) - plain).abs() <= 1e-12 * (1.0 + plain.abs()), "n = {n}");
         }
     }
 
