@@ -150,7 +150,8 @@ impl Belt {
             let xs = &mut y[st.material * m + st.first..st.material * m + st.end];
             let load: f64 = xs.iter().sum();
             let picked = load.min(st.capacity);
-            xs.iter_mut().for_each(|v| *v *= remaining_fraction(load, st.capacity));
+            let p = remaining_fraction(load, st.capacity);
+            xs.iter_mut().for_each(|v| *v *= p);
             acc.load[k] = load;
             acc.picked[k] = picked;
             value += econ.price[st.material] * picked;
@@ -189,8 +190,8 @@ fn transport(x: &[f64], y: &mut [f64], s: usize, f: f64, upstream: f64) -> f64 {
 
 /// The fraction `p` of a station's load left on the belt: `1 - capacity / load` above
 /// capacity, else 0 (everything picked). Computed without a branch on `load > capacity`:
-/// near capacity that comparison flips from step to step, and a mispredicted branch in
-/// the rollout's picking cost about a sixth of a rollout (measured at paper scale).
+/// near capacity that comparison flips from step to step, and without the branch a cold
+/// `lbfgs-adjoint` solve at paper scale took 10-15 % less time (with [`discharged`]).
 /// Multiplying by 0 instead of storing 0 can only change the sign of a zero.
 #[inline]
 pub(crate) fn remaining_fraction(load: f64, capacity: f64) -> f64 {

@@ -25,8 +25,7 @@
 //! passes are bound by loads and the step-to-step chain through picking, not by
 //! arithmetic).
 
-use crate::model::{discharged, remaining_fraction};
-use crate::model::{InfeedMode, Model};
+use crate::model::{discharged, remaining_fraction, InfeedMode, Model};
 
 use super::Problem;
 
