@@ -121,3 +121,20 @@ fn solve_prints_value_status_iterations_time() {
     assert!((j - v).abs() <= 1e-9 * v.abs().max(1.0), "solve says {v}, rollout scores {j}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `--freeze-timing-sets` writes the two sets (and runs nothing else); they load, the warm
+/// one with its closed-loop start plans.
+#[test]
+fn paper_freezes_the_timing_sets() {
+    let dir = std::env::temp_dir().join(format!("lcv-freeze-test-{}", std::process::id()));
+    let out = lcv(&["paper", "--freeze-timing-sets", dir.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let read = |f: &str| std::fs::read_to_string(dir.join(f)).unwrap();
+    let cold = lcv::paper::timing_set::TimingSet::from_json_str(&read("paper-3mat-cold.json"), "cold").unwrap();
+    let warm = lcv::paper::timing_set::TimingSet::from_json_str(&read("paper-3mat-warm.json"), "warm").unwrap();
+    assert_eq!((cold.entries.len(), warm.entries.len()), (20, 60));
+    assert!(cold.entries.iter().all(|e| e.start.iter().all(|u| *u == 0.0)), "cold starts are the hold plan");
+    assert!(warm.entries.iter().filter(|e| e.start.iter().any(|u| *u != 0.0)).count() > 30, "warm starts are closed-loop plans");
+    assert!(!dir.join("README.md").exists(), "nothing else is run");
+    let _ = std::fs::remove_dir_all(&dir);
+}

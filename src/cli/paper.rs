@@ -50,10 +50,22 @@ pub struct Args {
     /// No progress bars.
     #[arg(long)]
     pub quiet: bool,
+    /// Only capture the per-solve timing sets afresh and write them to this directory
+    /// (`benchmarks/instances` is the one the build embeds; see
+    /// `src/paper/timing_set.rs`), then stop.
+    #[arg(long, value_name = "DIR")]
+    pub freeze_timing_sets: Option<String>,
 }
 
 /// Runs the experiment and prints the table.
 pub fn run(a: Args) -> Result<()> {
+    if let Some(dir) = &a.freeze_timing_sets {
+        for path in crate::paper::freeze_timing_sets(std::path::Path::new(dir))? {
+            println!("written {}", path.display());
+        }
+        println!("rebuild (cargo build --release) to embed them");
+        return Ok(());
+    }
     crate::solvers::by_name(&a.solver)?;
     let cfg = PaperConfig {
         runs: a.runs,

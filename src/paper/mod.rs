@@ -7,6 +7,7 @@ mod figures;
 mod readme;
 mod tables;
 mod timing;
+pub mod timing_set;
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -18,7 +19,9 @@ use crate::error::{Error, Result};
 use crate::formulation::{Formulation, PlantKind};
 
 pub use tables::{markdown as tables_markdown, mean_sd, summarise, Row};
-pub use timing::{instances, solver_timings, timing_markdown, warm_instances, TimingRow, TIMED_SOLVERS};
+pub use timing::{
+    capture_cold, capture_warm, freeze_timing_sets, instances, solver_timings, timing_markdown, warm_instances, TimingRow, TIMED_SOLVERS,
+};
 
 /// What `lcv paper` runs.
 #[derive(Clone, Debug)]

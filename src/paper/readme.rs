@@ -206,7 +206,10 @@ surge intensity, price spread and station capacity."
              `u = 0`; *warm*, the 60 solves the closed-loop MPC (`lbfgs-adjoint`, camera + filter, \
              seed 1) posed at steps 30, 90, ..., 3570, every solver from the start that closed \
              loop handed its solver (its previous plan shifted), which is how an MPC solver is \
-             used. `bfgs-adjoint` and `lbfgs-adjoint` seed a solve from the hold plan with \
+             used. Both sets are frozen as data, problems and start plans, in \
+             `benchmarks/instances/` (format in `src/paper/timing_set.rs`), so a change of any \
+             solver leaves them as they are; `lcv paper --freeze-timing-sets benchmarks/instances` \
+             captures them again. `bfgs-adjoint` and `lbfgs-adjoint` seed a solve from the hold plan with \
              the best plan of a coarse constant-speed search (15 rollouts, counted in their time; \
              `seed` in `src/solvers/quasi_newton.rs`), so in the cold protocol they start from \
              that plan when it is worth more; the row `{}` is the paper's solver with the same \

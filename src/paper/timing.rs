@@ -2,7 +2,9 @@
 //! instances, and the ratio to `bfgs-fd` (the table of the README and of
 //! `cargo bench --bench solvers`), under two protocols: *cold* (snapshots of constant-speed
 //! runs, every solver from the hold plan) and *warm* (the solves a closed-loop MPC posed,
-//! every solver from the start the closed loop gave: the previous plan shifted).
+//! every solver from the start the closed loop gave: the previous plan shifted). Both sets
+//! are frozen as data in `benchmarks/instances/` ([`super::timing_set`]): [`instances`] and
+//! [`warm_instances`] read them, [`capture_cold`] and [`capture_warm`] draw them afresh.
 //!
 //! What bounds the speed-up. Every quasi-Newton solver here shares the step kernel and the
 //! line search; only the gradient differs. At this size (`cargo bench --bench solvers` at
@@ -42,6 +44,8 @@ use crate::instance::snapshot;
 use crate::mpc::{Budget, Problem};
 use crate::solvers::{build, Settings};
 
+use super::timing_set::{TimingEntry, TimingSet, COLD_SET_JSON, SET_FILES, WARM_SET_JSON};
+
 /// One solver's line.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct TimingRow {
@@ -72,11 +76,29 @@ pub struct TimingRow {
     pub worst_gap_pct: f64,
 }
 
-/// The instances: `paper-3mat` snapshots at steps 60, 180, ..., 2340 of constant-speed runs
-/// at 0.15, 0.3, 0.45 m/s in turn, seed 1, mean forecast.
+/// The cold instances, as frozen in `benchmarks/instances/paper-3mat-cold.json` (see
+/// [`capture_cold`] for how they are drawn).
 pub fn instances() -> Result<Vec<Problem>> {
+    Ok(TimingSet::from_json_str(COLD_SET_JSON, SET_FILES[0])?.problems().into_iter().map(|(p, _)| p).collect())
+}
+
+/// How the cold set is drawn: `paper-3mat` snapshots at steps 60, 180, ..., 2340 of
+/// constant-speed runs at 0.15, 0.3, 0.45 m/s in turn, seed 1, mean forecast; every solver
+/// starts from the hold plan.
+pub const COLD_DESCRIPTION: &str = "paper-3mat snapshots at steps 60, 180, ..., 2340 of constant-speed runs at 0.15, 0.3, \
+     0.45 m/s in turn, seed 1, mean forecast; start: the hold plan u = 0";
+
+/// Draws the cold set afresh (what [`COLD_DESCRIPTION`] says).
+pub fn capture_cold() -> Result<TimingSet> {
     let f = Formulation::load("paper-3mat")?;
-    (0..20).map(|k| Ok(Problem::new(snapshot(&f, 60 + 120 * k, [0.15, 0.3, 0.45][k % 3], 1, Forecast::Mean)?))).collect()
+    let entries = (0..20)
+        .map(|k| {
+            let instance = snapshot(&f, 60 + 120 * k, [0.15, 0.3, 0.45][k % 3], 1, Forecast::Mean)?;
+            let start = vec![0.0; instance.horizon];
+            Ok(TimingEntry { instance, start })
+        })
+        .collect::<Result<Vec<_>>>()?;
+    Ok(TimingSet::new("paper-3mat-cold", COLD_DESCRIPTION, entries))
 }
 
 /// The label of the perturbed reference: `bfgs-fd` with its forward-difference step
@@ -98,24 +120,55 @@ fn cold() -> String {
     "cold".into()
 }
 
-/// The warm instances: the solves a closed-loop MPC (`lbfgs-adjoint`, camera + filter,
-/// `paper-3mat`, seed 1) posed at steps 30, 90, ..., 3570 of one hour (60 instances: their
-/// difficulty varies with what the belt carries, so fewer make a noisy median), each with
-/// the start plan the closed loop handed its solver.
-///
-/// The set is captured with the current default solver, so a change of its numerics, even
-/// of rounding, draws other instances. At 59c7275 (sums in another order) `bfgs-fd`'s warm
-/// median moved from 18.6 to 46.2 ms: its warm times are bimodal (easy solves near 20 ms,
-/// hard ones near 130 ms), so the ratio of medians moves with the draw (`lbfgsb` 24.1x ->
-/// 46.4x), while the ratio of means (35.8x -> 39.3x) and the per-instance geometric mean
-/// (19.6x -> 21.9x) moved little. Read the warm speed-ups with all three.
+/// The warm instances with their start plans, as frozen in
+/// `benchmarks/instances/paper-3mat-warm.json` (see [`capture_warm`]).
 pub fn warm_instances() -> Result<Vec<(Problem, Vec<f64>)>> {
+    Ok(TimingSet::from_json_str(WARM_SET_JSON, SET_FILES[1])?.problems())
+}
+
+/// How the warm set is drawn: the solves a closed-loop MPC (`lbfgs-adjoint`, camera +
+/// filter, `paper-3mat`, seed 1) posed at steps 30, 90, ..., 3570 of one hour (60
+/// instances: their difficulty varies with what the belt carries, so fewer make a noisy
+/// median), each with the start plan the closed loop handed its solver.
+pub const WARM_DESCRIPTION: &str = "the solves a closed-loop MPC (lbfgs-adjoint, camera + filter, paper-3mat, seed 1) posed at \
+     steps 30, 90, ..., 3570 of one hour; start: the plan the closed loop handed its solver (its previous plan shifted)";
+
+/// Draws the warm set afresh (what [`WARM_DESCRIPTION`] says) by running the closed loop
+/// with the current default solver, so a change of its numerics, even of rounding, draws
+/// other instances: at 59c7275 (sums in another order) `bfgs-fd`'s warm median moved from
+/// 18.6 to 46.2 ms, because its warm times are bimodal (easy solves near 1-20 ms, hard ones
+/// near 130 ms) and the ratio of medians moved with the draw (`lbfgsb` 24.1x -> 46.4x),
+/// while the ratio of means (35.8x -> 39.3x) and the per-instance geometric mean (19.6x ->
+/// 21.9x) moved little. Hence the frozen set; read the warm speed-ups with all three.
+pub fn capture_warm() -> Result<TimingSet> {
     let f = Formulation::load("paper-3mat")?;
     let steps: Vec<usize> = (0..60).map(|k| 30 + 60 * k).collect();
     let mut cfg = RunConfig::new(&f, ControllerSpec::Mpc(crate::solvers::DEFAULT_SOLVER.into()), steps[59] + 1, 1);
     cfg.observer = ObserverKind::Camera;
     let (_, caps) = run_capturing(&cfg, &steps)?;
-    Ok(caps.into_iter().map(|c| (c.problem, c.start)).collect())
+    let entries = caps
+        .into_iter()
+        .map(|c| {
+            let mut instance = c.problem.instance;
+            instance.name = format!("{}@closed-loop-step{}", f.name, c.step);
+            TimingEntry { instance, start: c.start }
+        })
+        .collect();
+    Ok(TimingSet::new("paper-3mat-warm", WARM_DESCRIPTION, entries))
+}
+
+/// Captures both sets afresh and writes them to `dir` (as [`SET_FILES`], each to a
+/// temporary file first, then renamed); returns the paths written.
+pub fn freeze_timing_sets(dir: &std::path::Path) -> Result<Vec<std::path::PathBuf>> {
+    let sets = [capture_cold()?, capture_warm()?];
+    let mut written = Vec::new();
+    for (set, file) in sets.iter().zip(SET_FILES) {
+        set.validate()?;
+        let path = dir.join(file);
+        crate::io::write_atomic(&path, set.to_json().as_bytes())?;
+        written.push(path);
+    }
+    Ok(written)
 }
 
 fn quantile(v: &mut [f64], q: f64) -> f64 {

@@ -1,0 +1,186 @@
+//! Frozen timing sets: the instances of the per-solve protocols (`cold`, `warm`) kept as
+//! data in `benchmarks/instances/`, so that every commit, every solver and every outside
+//! tool times the same problems from the same starts.
+//!
+//! Why frozen. The warm instances are the solves a closed-loop MPC posed, so a fresh
+//! capture depends on the numerics of the solver that ran the loop: at commit 59c7275 a
+//! change of summation order alone drew other instances, and `bfgs-fd`'s bimodal warm
+//! times moved the ratio of medians from 24.1x to 46.4x for the same `lbfgsb`. A frozen set
+//! changes only when it is captured again on purpose, with `lcv paper --freeze-timing-sets
+//! benchmarks/instances` (which writes the two files and runs nothing else).
+//!
+//! Format (`lcv-timing-set/1`, one JSON document): `schema`, `name`, `description`, and
+//! `entries`, each `{ "instance": <an lcv-instance/1 document>, "start": [u_0, ...,
+//! u_{T-1}] }`, the start plan in volumes per step per step. Numbers are written in the
+//! shortest form that reads back to the same `f64` (serde_json with `float_roundtrip`), so
+//! a loaded set is the captured one to the bit.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+use crate::instance::Instance;
+use crate::mpc::Problem;
+
+/// Version tag of the timing-set format.
+pub const TIMING_SET_SCHEMA: &str = "lcv-timing-set/1";
+
+/// The cold set as shipped (`benchmarks/instances/paper-3mat-cold.json`).
+pub const COLD_SET_JSON: &str = include_str!("../../benchmarks/instances/paper-3mat-cold.json");
+
+/// The warm set as shipped (`benchmarks/instances/paper-3mat-warm.json`).
+pub const WARM_SET_JSON: &str = include_str!("../../benchmarks/instances/paper-3mat-warm.json");
+
+/// File names of the two sets in the directory `--freeze-timing-sets` writes to.
+pub const SET_FILES: [&str; 2] = ["paper-3mat-cold.json", "paper-3mat-warm.json"];
+
+/// One timed solve: the problem and the plan every solver starts from.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TimingEntry {
+    /// The problem (`lcv-instance/1`).
+    pub instance: Instance,
+    /// The start plan (speed changes, volumes per step per step; length `horizon`).
+    pub start: Vec<f64>,
+}
+
+/// A set of timed solves.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TimingSet {
+    /// Always [`TIMING_SET_SCHEMA`].
+    pub schema: String,
+    /// `paper-3mat-cold` or `paper-3mat-warm`.
+    pub name: String,
+    /// How the entries were drawn.
+    pub description: String,
+    /// The solves, in timing order.
+    pub entries: Vec<TimingEntry>,
+}
+
+impl TimingSet {
+    /// A set of `entries` with its name and description.
+    pub fn new(name: &str, description: &str, entries: Vec<TimingEntry>) -> Self {
+        TimingSet { schema: TIMING_SET_SCHEMA.into(), name: name.into(), description: description.into(), entries }
+    }
+
+    /// Parses and validates a set; `origin` names it in errors, which also name the entry
+    /// and field (`entries[3].start[7]`).
+    pub fn from_json_str(text: &str, origin: &str) -> Result<Self> {
+        let set: TimingSet = serde_json::from_str(text).map_err(|e| Error::parse(origin, e))?;
+        set.validate()?;
+        Ok(set)
+    }
+
+    /// Checks the schema tag, every instance, and every start plan (length, finite, inside
+    /// the box of speed changes).
+    pub fn validate(&self) -> Result<()> {
+        if self.schema != TIMING_SET_SCHEMA {
+            return Err(Error::invalid("schema", format!("`{}`, expected `{TIMING_SET_SCHEMA}`", self.schema)));
+        }
+        if self.entries.is_empty() {
+            return Err(Error::invalid("entries", "no entries"));
+        }
+        for (j, e) in self.entries.iter().enumerate() {
+            let wrap = |err: Error| match err {
+                Error::Invalid { field, reason } => Error::invalid(format!("entries[{j}].instance.{field}"), reason),
+                other => other,
+            };
+            e.instance.validate().map_err(wrap)?;
+            e.instance.check_plan(&e.start).map_err(|err| match err {
+                Error::Invalid { field, reason } => {
+                    Error::invalid(format!("entries[{j}].start{}", field.strip_prefix("controls").unwrap_or("")), reason)
+                }
+                other => other,
+            })?;
+        }
+        Ok(())
+    }
+
+    /// The set as JSON: one entry per line (diffs stay readable), numbers exact.
+    pub fn to_json(&self) -> String {
+        let text = |v: &str| serde_json::to_string(v).expect("serialisable");
+        let mut s = format!(
+            "{{\"schema\":{},\"name\":{},\"description\":{},\"entries\":[\n",
+            text(&self.schema),
+            text(&self.name),
+            text(&self.description)
+        );
+        for (j, e) in self.entries.iter().enumerate() {
+            s.push_str(&serde_json::to_string(e).expect("serialisable"));
+            s.push_str(if j + 1 < self.entries.len() { ",\n" } else { "\n" });
+        }
+        s.push_str("]}\n");
+        s
+    }
+
+    /// The entries as problems with their start plans.
+    pub fn problems(self) -> Vec<(Problem, Vec<f64>)> {
+        self.entries.into_iter().map(|e| (Problem::new(e.instance), e.start)).collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn tiny() -> TimingSet {
+        let f = crate::formulation::Formulation::load("paper-2mat").unwrap();
+        let inst = crate::instance::snapshot(&f, 10, f.initial_speed_m_s(), 1, crate::formulation::Forecast::Mean).unwrap();
+        let t = inst.horizon;
+        let mut start: Vec<f64> = (0..t).map(|k| 1e-3 * (k as f64 * 0.7).sin() / 3.0).collect();
+        start[t - 1] = 0.0;
+        TimingSet::new("tiny", "a test", vec![TimingEntry { instance: inst, start }])
+    }
+
+    #[test]
+    fn a_set_reads_back_to_the_bit() {
+        let set = tiny();
+        let back = TimingSet::from_json_str(&set.to_json(), "tiny").unwrap();
+        assert_eq!(back, set);
+        let bits = |s: &TimingSet| s.entries[0].start.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&back), bits(&set));
+    }
+
+    /// The shipped files parse, validate, hold the built-in `paper-3mat` model, and are
+    /// exactly what writing them again gives (so nothing is lost in the round trip).
+    #[test]
+    fn the_shipped_sets_load_and_write_back_to_the_byte() {
+        let model = crate::formulation::Formulation::load("paper-3mat").unwrap().model();
+        for (text, file, n) in [(COLD_SET_JSON, SET_FILES[0], 20), (WARM_SET_JSON, SET_FILES[1], 60)] {
+            let set = TimingSet::from_json_str(text, file).unwrap();
+            assert_eq!(set.entries.len(), n, "{file}");
+            assert!(set.entries.iter().all(|e| e.instance.model == model), "{file}: another model than paper-3mat's");
+            assert!(set.to_json() == text, "{file}: written again it differs");
+        }
+    }
+
+    /// The cold set does not depend on any solver: a fresh draw must be the shipped one.
+    /// If the model's numerics change on purpose, capture it again with `lcv paper
+    /// --freeze-timing-sets benchmarks/instances`.
+    #[test]
+    fn the_shipped_cold_set_is_what_a_fresh_draw_gives() {
+        let shipped = TimingSet::from_json_str(COLD_SET_JSON, SET_FILES[0]).unwrap();
+        assert!(shipped == crate::paper::capture_cold().unwrap(), "the cold set differs from a fresh draw");
+    }
+
+    #[test]
+    fn bad_sets_name_the_entry_and_field() {
+        let mut set = tiny();
+        set.entries[0].start[3] = f64::NAN;
+        let e = set.validate().unwrap_err().to_string();
+        assert!(e.contains("entries[0].start[3]"), "{e}");
+        let mut set = tiny();
+        set.entries[0].start.pop();
+        let e = set.validate().unwrap_err().to_string();
+        assert!(e.contains("entries[0].start"), "{e}");
+        let mut set = tiny();
+        set.entries[0].instance.start.x[2] = -1.0;
+        let e = set.validate().unwrap_err().to_string();
+        assert!(e.contains("entries[0].instance.start.x[2]"), "{e}");
+        let e = TimingSet::from_json_str("{\"schema\": 1}", "broken.json").unwrap_err().to_string();
+        assert!(e.contains("broken.json"), "{e}");
+        let mut set = tiny();
+        set.schema = "other/1".into();
+        assert!(set.validate().unwrap_err().to_string().contains("schema"));
+    }
+}
