@@ -61,8 +61,22 @@ impl Solver for Liar {
     }
 }
 
+/// Returns its start plan as it is: shows which start a job was given.
+struct Echo;
+
+impl Solver for Echo {
+    fn name(&self) -> &str {
+        "echo"
+    }
+    fn solve(&mut self, p: &Problem, start: &[f64], _b: &Budget) -> SolveReport {
+        let mut ws = p.workspace();
+        SolveReport::scored(p, start.to_vec(), Status::Converged, Default::default(), &mut ws)
+    }
+}
+
 fn registry(name: &str, settings: &Settings) -> lcv::Result<Box<dyn Solver>> {
     match name {
+        "echo" => Ok(Box::new(Echo)),
         "random-search" => {
             let samples = settings.get("samples").and_then(|v| v.as_u64()).unwrap_or(20) as usize;
             Ok(Box::new(RandomSearch { seed: 11, samples }))
@@ -174,6 +188,7 @@ fn killed_and_resumed_equals_uninterrupted() {
         "## Ranking",
         "## Success rate by profile",
         "## Time",
+        "## By instance set",
         "## Value gaps",
         "## Certified gaps",
         "## Performance profiles",
@@ -182,6 +197,9 @@ fn killed_and_resumed_equals_uninterrupted() {
     ];
     let pos: Vec<usize> = order.iter().map(|h| md.find(h).unwrap_or_else(|| panic!("no {h}"))).collect();
     assert!(pos.windows(2).all(|w| w[0] < w[1]));
+    // Two sets: a line per set and solver, with the set's own instance count (2 seeds x 2
+    // steps, and 2 volume counts).
+    assert!(md.contains("| p3 | 4 | hold |") && md.contains("| p2 | 2 | random-search |"), "{md}");
     let tex = std::fs::read_to_string(part.join("ranking.tex")).unwrap();
     assert!(tex.contains("\\toprule") && tex.contains("random-search"));
     for d in [full, part] {
@@ -423,5 +441,60 @@ fn instance_files_relative_to_the_suite() {
     let suite = Suite::load(suite_path.to_str().unwrap()).unwrap();
     let e = suite.instance_jobs().unwrap_err();
     assert!(e.to_string().starts_with("instances[0].files[0]") && e.exit_code() == 2, "{e}");
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+/// A `timing_set` (a file relative to the suite, or an embedded set by name): each job is
+/// one entry, and every solver starts from the entry's own start plan.
+#[test]
+fn timing_sets_give_each_solver_the_entry_start() {
+    use lcv::paper::timing_set::{TimingEntry, TimingSet};
+    let dir = tmp("timing-set");
+    std::fs::create_dir_all(&dir).unwrap();
+    let f = lcv::formulation::Formulation::load("lab-2mat").unwrap();
+    let inst = lcv::instance::snapshot(&f, 50, f.initial_speed_m_s(), 9, f.mpc.forecast).unwrap();
+    let t = inst.horizon;
+    let b = &inst.model.belt;
+    let mut start: Vec<f64> = (0..t).map(|k| if k < t / 2 { b.u_max } else { 0.0 }).collect();
+    start[t - 1] = 0.0;
+    let set = TimingSet::new("tiny", "a test", vec![TimingEntry { instance: inst.clone(), start: start.clone() }]);
+    std::fs::write(dir.join("set.json"), set.to_json()).unwrap();
+    let suite_path = dir.join("s.toml");
+    std::fs::write(
+        &suite_path,
+        "name = \"ts\"\ntime_limit_s = 1.0\n[[instances]]\nname = \"w\"\ntiming_set = \"set.json\"\n[[solvers]]\nname = \"echo\"\n",
+    )
+    .unwrap();
+    let suite = Suite::load(suite_path.to_str().unwrap()).unwrap();
+    let out = dir.join("out");
+    harness::run_suite(&suite, &out, &opts()).unwrap();
+    let tab = lcv::harness::Table::open(&out, "results", harness::OPEN_LOOP_COLUMNS).unwrap();
+    let row = tab.rows().next().unwrap();
+    let mut ws = lcv::model::Workspace::new(&inst.model);
+    let (from_start, from_hold) = (inst.score(&start, &mut ws), inst.score(&vec![0.0; t], &mut ws));
+    assert!((from_start - from_hold).abs() > 1e-6, "the test needs a start worth another value than the hold plan");
+    assert_eq!(row[tab.col("value").unwrap()].parse::<f64>().unwrap(), from_start);
+    assert_eq!(row[tab.col("instance").unwrap()], "w/tiny/0");
+    // The embedded warm set by name: its 60 entries with their start plans.
+    let s2 = Suite::from_toml_str(
+        "name = \"ts2\"\ntime_limit_s = 1.0\n[[instances]]\nname = \"w\"\ntiming_set = \"paper-3mat-warm\"\n[[solvers]]\nname = \"echo\"\n",
+        "ts2.toml",
+    )
+    .unwrap();
+    let jobs = s2.instance_jobs().unwrap();
+    let shipped = lcv::paper::warm_instances().unwrap();
+    assert_eq!(jobs.len(), shipped.len());
+    assert!(jobs.iter().zip(&shipped).all(|(j, (p, st))| j.start_plan(p.n_vars()) == *st && j.build().unwrap() == p.instance));
+    // Two sources in one set, and a broken set file, are named.
+    let e = Suite::from_toml_str(
+        "name = \"x\"\ntime_limit_s = 1.0\n[[instances]]\nname = \"w\"\nformulation = \"paper-3mat\"\nsteps = [10]\ntiming_set = \"paper-3mat-warm\"\n[[solvers]]\nname = \"echo\"\n",
+        "x.toml",
+    )
+    .unwrap_err();
+    assert!(e.to_string().contains("instances[0]") && e.exit_code() == 2, "{e}");
+    std::fs::write(dir.join("set.json"), "{\"schema\": \"lcv-timing-set/1\"}").unwrap();
+    let suite = Suite::load(suite_path.to_str().unwrap()).unwrap();
+    let e = suite.instance_jobs().unwrap_err().to_string();
+    assert!(e.contains("instances[0].timing_set") && e.contains("set.json"), "{e}");
     let _ = std::fs::remove_dir_all(dir);
 }

@@ -339,7 +339,7 @@ fn run_open_loop(suite: &Suite, table: &mut Table, opts: &RunOptions, stats: &mu
                 }
                 let p = problem.as_ref().expect("built above");
                 let mut solver = (opts.solvers)(&entry.name, &entry.settings)?;
-                let start = vec![0.0; p.n_vars()];
+                let start = ij.start_plan(p.n_vars());
                 let t = Instant::now();
                 let rep_out = solver.solve(p, &start, &budget);
                 let elapsed = t.elapsed().as_secs_f64();

@@ -90,6 +90,12 @@ pub struct InstanceSet {
     /// Instance JSON files (relative to the suite file), instead of a formulation.
     #[serde(default)]
     pub files: Vec<String>,
+    /// A timing set (`lcv-timing-set/1`: instances with their start plans, see
+    /// `src/paper/timing_set.rs`): a path relative to the suite file, or `paper-3mat-cold` /
+    /// `paper-3mat-warm` for the sets the build embeds. Every solver starts from each
+    /// entry's start plan; instead of a formulation or files.
+    #[serde(default)]
+    pub timing_set: Option<String>,
     /// Snapshot steps; or draw `random_steps` of them.
     #[serde(default)]
     pub steps: Vec<usize>,
@@ -280,7 +286,11 @@ impl Suite {
         unique(self.instances.iter().map(|s| s.name.as_str()), &|k| format!("instances[{k}].name"))?;
         for (k, set) in self.instances.iter().enumerate() {
             let f = |x: &str| format!("instances[{k}].{x}");
-            match (&set.formulation, set.files.is_empty()) {
+            let sources = [set.formulation.is_some(), !set.files.is_empty(), set.timing_set.is_some()];
+            if sources.iter().filter(|x| **x).count() > 1 {
+                return Err(Error::invalid(f("files"), "give one of `formulation`, `files` or `timing_set`"));
+            }
+            match (&set.formulation, set.files.is_empty() && set.timing_set.is_none()) {
                 (Some(_), true) => {
                     check(!set.steps.is_empty() || set.random_steps.is_some(), f("steps"), "give snapshot `steps` or `random_steps`")?;
                     check(
@@ -313,10 +323,13 @@ impl Suite {
                         || set.forecast.is_some()
                         || !set.volumes.is_empty()
                         || !set.horizon_steps.is_empty();
-                    check(!snapshot_only, f("files"), "a set of instance files takes no snapshot fields (steps, seeds, sweeps...)")?;
+                    let what = if set.timing_set.is_some() { "timing_set" } else { "files" };
+                    check(!snapshot_only, f(what), "a set of instance files takes no snapshot fields (steps, seeds, sweeps...)")?;
                 }
-                (Some(_), false) => return Err(Error::invalid(f("files"), "give `formulation` or `files`, not both")),
-                (None, true) => return Err(Error::invalid(f("formulation"), "missing: give a `formulation` or instance `files`")),
+                (Some(_), false) => return Err(Error::invalid(f("files"), "give one of `formulation`, `files` or `timing_set`")),
+                (None, true) => {
+                    return Err(Error::invalid(f("formulation"), "missing: give a `formulation`, instance `files` or a `timing_set`"))
+                }
             }
         }
         let labels: Vec<&str> = self.solvers.iter().map(|s| s.label()).collect();
@@ -446,6 +459,8 @@ pub enum InstanceSource {
     },
     /// An instance JSON file.
     File(PathBuf),
+    /// An entry of a timing set, with its start plan.
+    Entry(Box<crate::paper::timing_set::TimingEntry>),
 }
 
 impl InstanceJob {
@@ -456,6 +471,29 @@ impl InstanceJob {
                 snapshot(formulation, self.step, *speed_m_s, self.seed, *forecast)
             }
             InstanceSource::File(p) => Instance::from_json_str(&crate::io::read_text(p)?, &p.display().to_string()),
+            InstanceSource::Entry(e) => Ok(e.instance.clone()),
+        }
+    }
+
+    /// The plan every solver starts from (length `t`): a timing-set entry's own, else the
+    /// hold plan.
+    pub fn start_plan(&self, t: usize) -> Vec<f64> {
+        match &self.source {
+            InstanceSource::Entry(e) if e.start.len() == t => e.start.clone(),
+            _ => vec![0.0; t],
+        }
+    }
+}
+
+/// The text of the timing set `name`: an embedded one by its name, else a file.
+fn timing_set_text(suite: &Suite, name: &str) -> Result<(String, String)> {
+    use crate::paper::timing_set::{COLD_SET_JSON, WARM_SET_JSON};
+    match name {
+        "paper-3mat-cold" => Ok((COLD_SET_JSON.to_string(), name.to_string())),
+        "paper-3mat-warm" => Ok((WARM_SET_JSON.to_string(), name.to_string())),
+        _ => {
+            let path = suite.resolve_path(name);
+            Ok((crate::io::read_text(&path)?, path.display().to_string()))
         }
     }
 }
@@ -524,6 +562,26 @@ impl Suite {
                             }
                         }
                     }
+                }
+            } else if let Some(ts) = &set.timing_set {
+                let (text, origin) = timing_set_text(self, ts).map_err(|e| match e {
+                    Error::Invalid { field, reason } => Error::invalid(format!("instances[{k}].timing_set ({field})"), reason),
+                    other => other,
+                })?;
+                let parsed = crate::paper::timing_set::TimingSet::from_json_str(&text, &origin).map_err(|e| match e {
+                    Error::Invalid { field, reason } => Error::invalid(format!("instances[{k}].timing_set ({origin}: {field})"), reason),
+                    Error::Parse { path, what } => Error::parse(format!("instances[{k}].timing_set ({path})"), what),
+                    other => other,
+                })?;
+                for (j, entry) in parsed.entries.into_iter().enumerate() {
+                    out.push(InstanceJob {
+                        id: format!("{}/{}/{j}", set.name, parsed.name),
+                        set: set.name.clone(),
+                        formulation: entry.instance.name.clone(),
+                        seed: 0,
+                        step: j,
+                        source: InstanceSource::Entry(Box::new(entry)),
+                    });
                 }
             } else {
                 for (j, file) in set.files.iter().enumerate() {

@@ -163,6 +163,7 @@ pub(super) fn open_loop(meta: &Meta, ol: &OpenLoop, rows: usize, scaling: bool) 
         let t: Vec<f64> = ol.cells.iter().filter_map(|r| r[s].as_ref().map(|c| c.time_s)).collect();
         let _ = writeln!(out, "| {label} | {} | {} | {} |", secs(quantile(&t, 0.5)), secs(quantile(&t, 0.95)), secs(quantile(&t, 1.0)));
     }
+    by_set(&mut out, ol);
     let _ = writeln!(out, "\n## Value gaps\n");
     let _ = writeln!(out, "Gap to the best value found, over the instances. Figure: [gaps.svg](gaps.svg).\n");
     let _ = writeln!(out, "| solver | min | median | p90 | max |");
@@ -352,4 +353,53 @@ pub(super) fn closed_loop(meta: &Meta, groups: &[ClosedLoopGroup], paired: &[Pai
         );
     }
     out
+}
+
+/// The set of an instance id (`set/...`).
+fn set_of(id: &str) -> &str {
+    id.split('/').next().unwrap_or("")
+}
+
+/// When the suite has more than one instance set, times, gaps and success per set and
+/// solver (sets differ in kind, as the cold and warm starts of the timing sets do, and
+/// pooled medians hide that).
+fn by_set(out: &mut String, ol: &OpenLoop) {
+    let mut sets: Vec<&str> = Vec::new();
+    for i in &ol.instances {
+        if !sets.contains(&set_of(&i.id)) {
+            sets.push(set_of(&i.id));
+        }
+    }
+    if sets.len() < 2 || ol.profiles.is_empty() {
+        return;
+    }
+    let succ = ol.success(0);
+    let _ = writeln!(out, "\n## By instance set\n");
+    let _ = writeln!(
+        out,
+        "Per set: each instance's median time over the repetitions, then the median and p95 over the set; \
+         gaps to the best value found on each instance; success under profile `{}`.\n",
+        ol.profiles[0].name
+    );
+    let _ = writeln!(out, "| set | instances | solver | median time | p95 time | median gap | max gap | success |");
+    let _ = writeln!(out, "| --- | ---: | --- | ---: | ---: | ---: | ---: | ---: |");
+    for set in &sets {
+        let rows: Vec<usize> = (0..ol.instances.len()).filter(|p| set_of(&ol.instances[*p].id) == *set).collect();
+        for (s, label) in ol.solvers.iter().enumerate() {
+            let cells: Vec<&super::Cell> = rows.iter().filter_map(|p| ol.cells[*p][s].as_ref()).collect();
+            let t: Vec<f64> = cells.iter().map(|c| c.time_s).collect();
+            let g: Vec<f64> = cells.iter().map(|c| c.gap_best).collect();
+            let ok = rows.iter().filter(|p| succ[**p][s]).count() as f64 / rows.len().max(1) as f64;
+            let _ = writeln!(
+                out,
+                "| {set} | {} | {label} | {} | {} | {} | {} | {} |",
+                rows.len(),
+                secs(quantile(&t, 0.5)),
+                secs(quantile(&t, 0.95)),
+                pct(quantile(&g, 0.5)),
+                pct(quantile(&g, 1.0)),
+                pct(ok)
+            );
+        }
+    }
 }
