@@ -68,7 +68,13 @@
 //! 1.3 % fewer evaluations on the cold timing instances and 6 % on the warm ones, the same
 //! plans on all of them; in closed loop (the protocol of `benchmarks/solve-effort.toml`,
 //! seeds 11-50) 3 % less solve time, the same profit on 39 of 40 seeds, -0.003 % +- 0.003 %
-//! overall. Not worth a second search path.
+//! overall. Not worth a second search path. Measured at commit a05937b on the frozen timing
+//! sets and dropped: the memory applied to the gradient with the held variables zeroed
+//! (`d = -P H P g`, Bertsekas' projected quasi-Newton, instead of `d = -P H g`): cold,
+//! +0.04 % value summed over the 20 instances but 28 % more iterations (median 1.93 ->
+//! 2.97 ms); warm, 4 % fewer iterations, the same evaluations and values (median 1.69 ->
+//! 1.78 ms). The line search's trials per iteration stayed at 3.3-3.6 either way, so the
+//! held variables are not what makes its first trials fail.
 
 use std::time::Instant;
 
