@@ -20,7 +20,10 @@
 //! solves average about 2.8 trials per iteration (measured: about 0.75 ms per `bfgs-fd`
 //! iteration, 36 us per `lbfgs-adjoint` one), and the warm ones, which start next to a
 //! capacity kink, 4-9 in the median solve; so 30x by medians needs fewer trials per
-//! iteration (or fewer iterations) than `bfgs-fd`, not a faster gradient.
+//! iteration (or fewer iterations) than `bfgs-fd`, not a faster gradient. The bracketed
+//! line search of the adjoint solvers (`bracket` in `src/solvers/quasi_newton.rs`) takes
+//! the same steps in fewer trials: on the frozen sets `lbfgs-adjoint`'s evaluations per
+//! iteration fell from 3.2 to 2.8 cold and from 3.5 to 2.9 warm, while `bfgs-fd` halves.
 //!
 //! What this protocol does not see: a closed-loop solve continues the last one from its
 //! shifted plan, so what a solve leaves undone is carried into the next step. Stopping

@@ -9,7 +9,9 @@
 //! 2. direction `d = -H g` on the free set (`-g` when that is not a descent direction, and
 //!    the memory is then cleared);
 //! 3. backtracking along the projected path `P(u + a d)`, `a = 1, 1/2, 1/4, ...`, ended by
-//!    the Armijo condition `f(P(u + a d)) <= f(u) + c1 g.(P(u + a d) - u)`;
+//!    the Armijo condition `f(P(u + a d)) <= f(u) + c1 g.(P(u + a d) - u)` (the adjoint
+//!    solvers search the exponent of `a` by brackets instead, for the same step; see
+//!    `bracket` in [`QnSettings`]);
 //! 4. BFGS update with `s = u+ - u`, `y = g+ - g`, skipped when the curvature condition
 //!    `s.y > 1e-10 |s| |y|` fails.
 //!
@@ -68,7 +70,9 @@
 //! 1.3 % fewer evaluations on the cold timing instances and 6 % on the warm ones, the same
 //! plans on all of them; in closed loop (the protocol of `benchmarks/solve-effort.toml`,
 //! seeds 11-50) 3 % less solve time, the same profit on 39 of 40 seeds, -0.003 % +- 0.003 %
-//! overall. Not worth a second search path. Measured at commit a05937b on the frozen timing
+//! overall. Not worth a second search path for the first iteration alone; for every
+//! iteration it is the `bracket` search, now the default of the adjoint solvers (see
+//! [`QnSettings`]). Measured at commit a05937b on the frozen timing
 //! sets and dropped: the memory applied to the gradient with the held variables zeroed
 //! (`d = -P H P g`, Bertsekas' projected quasi-Newton, instead of `d = -P H g`): cold,
 //! +0.04 % value summed over the 20 instances but 28 % more iterations (median 1.93 ->
@@ -111,6 +115,7 @@ pub struct QnSettings {
     /// Backtracking factor of the step (halving).
     pub backtrack: f64,
     /// Most backtracking steps per iteration; 40 halvings reach 1e-12 of the first step.
+    /// With `bracket`, the exponents `0..max_backtracks` of the step searched.
     pub max_backtracks: usize,
     /// Projected-gradient tolerance, relative to the rate range `u_max - u_min`.
     pub pg_tol: f64,
@@ -154,6 +159,21 @@ pub struct QnSettings {
     pub restarts: usize,
     /// When to seed the solve with the best constant-speed plan (see [`Seed`]).
     pub seed: Seed,
+    /// Search the step's exponent by brackets ([`bracket_exponent`]): the full step, then
+    /// every third exponent until a trial passes, then bisection between the last failure
+    /// and that pass. It takes halving's step whenever the trials fail below some exponent
+    /// and pass from it on, in fewer trials when many halvings are needed (at a capacity
+    /// kink the first passing step can be 2^-30 or smaller, or none of 40 pass). Measured
+    /// against halving at commit a05937b, `lbfgs-adjoint`: on the frozen timing sets the
+    /// same plans, to the bit, on all 80 instances, with 12 % fewer evaluations cold and 19 %
+    /// warm (median solve, interleaved runs: cold 1.92-2.00 -> 1.73-1.81 ms, warm 1.70-1.73
+    /// -> 1.45-1.46 ms); in closed loop (the protocol of `benchmarks/solve-effort.toml`,
+    /// seeds 11-50, paired) profit -0.007 % +- 0.033 % (14 wins, 5 seeds identical) at 51.8
+    /// against 51.9 iterations per step, and the median solve 1.04 -> 0.85 ms. On by
+    /// default for `bfgs-adjoint` (the same plans on all 80, 15 % fewer evaluations cold
+    /// and warm) and `lbfgs-adjoint`: it needs the adjoint's recorded trials; `bfgs-fd`
+    /// halves, as the paper does.
+    pub bracket: bool,
 }
 
 /// Seeding a solve with the best constant speed: a coarse one-dimensional search over
@@ -195,6 +215,7 @@ impl Default for QnSettings {
             seed: Seed::Auto,
             normalise: false,
             interpolate: false,
+            bracket: true,
         }
     }
 }
@@ -240,6 +261,10 @@ struct Buffers {
     /// `s` and `y` of the full-memory update (`T` each).
     sv: Vec<f64>,
     yv: Vec<f64>,
+    /// The bracketed line search's scratch: a trial's recorded pass and the best passing
+    /// trial so far.
+    gw_try: GradWorkspace,
+    un_pass: Vec<f64>,
 }
 
 /// Counters of one solve.
@@ -266,6 +291,13 @@ impl QuasiNewton {
         if !settings.contains_key("seed") {
             s.seed = Seed::Never;
         }
+        if s.bracket && settings.contains_key("bracket") {
+            return Err(crate::Error::invalid(
+                "solver.bfgs-fd.bracket",
+                "the paper's solver halves its step; the bracketed search needs the adjoint's recorded trials",
+            ));
+        }
+        s.bracket = false;
         Ok(Self::new("bfgs-fd", GradientKind::ForwardDifference, Memory::Full, s))
     }
 
@@ -319,6 +351,8 @@ impl QuasiNewton {
                     recorded: None,
                     sv: vec![0.0; t],
                     yv: vec![0.0; t],
+                    gw_try: GradWorkspace::new(problem),
+                    un_pass: vec![0.0; t],
                 }
             }
         }
@@ -515,6 +549,39 @@ impl QuasiNewton {
         }
     }
 
+    /// The trial `P(u + 2^-e d)` into `b.un`, its pass recorded in `b.gw_try`: whether it
+    /// passes the Armijo test against `f`. A passing trial is kept (its pass swapped into
+    /// `b.gw`, its plan in `b.un_pass`, its `J` in `b.recorded`).
+    fn trial(&self, problem: &Problem, b: &mut Buffers, e: usize, f: f64, c: &mut Count) -> bool {
+        let s = &self.settings;
+        let a = s.backtrack.powi(e as i32);
+        for k in 0..b.t {
+            b.un[k] = b.u[k] + a * b.d[k];
+        }
+        project(problem, s.normalise, &mut b.un, &mut b.lo, &mut b.hi);
+        let v = value_recorded(problem, &b.un, &mut b.gw_try);
+        c.evaluations += 1;
+        let fn_ = -v;
+        let lin = diff_dot(&b.g, &b.un, &b.u);
+        let pass = fn_ <= f + s.armijo_c1 * lin && fn_ <= f;
+        if pass {
+            std::mem::swap(&mut b.gw, &mut b.gw_try);
+            b.un_pass.copy_from_slice(&b.un);
+            b.recorded = Some(v);
+        }
+        pass
+    }
+
+    /// The line search over the exponents of the step (see [`bracket_exponent`]); returns
+    /// `f` at the accepted trial (left in `b.un`, its pass in `b.gw`).
+    fn bracketed_search(&self, problem: &Problem, b: &mut Buffers, f: f64, c: &mut Count) -> Option<f64> {
+        let last = self.settings.max_backtracks.checked_sub(1)?;
+        b.recorded = None;
+        bracket_exponent(last, |e| self.trial(problem, b, e, f, c))?;
+        b.un.copy_from_slice(&b.un_pass);
+        b.recorded.map(|v| -v)
+    }
+
     /// One local solve from `b.u`; leaves the result in `b.u` and returns `f = -J` there.
     fn local_solve(&self, problem: &Problem, b: &mut Buffers, budget: &Budget, t0: Instant, iter_cap: usize, c: &mut Count) -> (f64, bool) {
         let s = &self.settings;
@@ -564,7 +631,14 @@ impl QuasiNewton {
             // Backtracking along the projected path, ended by Armijo.
             let mut a = 1.0;
             let mut accepted = None;
-            for _ in 0..s.max_backtracks {
+            // The bracketed search replaces plain halving (not the interpolating variant).
+            let plain = if s.bracket && self.gradient == GradientKind::Adjoint && !s.interpolate {
+                accepted = self.bracketed_search(problem, b, f, c);
+                0
+            } else {
+                s.max_backtracks
+            };
+            for _ in 0..plain {
                 for k in 0..t {
                     b.un[k] = b.u[k] + a * b.d[k];
                 }
@@ -638,6 +712,52 @@ impl QuasiNewton {
         project(problem, s.normalise, &mut b.u, &mut b.lo, &mut b.hi);
         (f, done)
     }
+}
+
+/// Exponents tried one by one before the bracketing starts (see [`bracket_exponent`]).
+pub const BRACKET_PLAIN: usize = 1;
+/// Exponents between two probes of the bracketing (see [`bracket_exponent`]).
+pub const BRACKET_STRIDE: usize = 3;
+
+/// The smallest exponent `e` in `0..=last` whose trial passes, found by brackets: the first
+/// [`BRACKET_PLAIN`] exponents in turn, then every [`BRACKET_STRIDE`]-th (and `last`) until
+/// a trial passes, then bisection between the last failure and that pass; `None` when no
+/// probe passes. When the trials fail below some `j` and pass from `j` on, as along a
+/// descent direction, the answer is `j`, halving's step; then it costs about
+/// `1 + j / 3 + 2` trials against halving's `j + 1` (for `j` = 30, 13 against 31; all 40
+/// failing, 14 against 40). The trials must be called in the order given: the caller keeps
+/// the last passing one. Chosen by the trial counts of the frozen timing sets, replayed
+/// for plain runs of 1-6 and strides of 2-8 (a plain run of 4 and stride 4: 4 % fewer
+/// evaluations cold, 12 % warm; 1 and 3: 12 % and 19 %).
+pub fn bracket_exponent(last: usize, mut passes: impl FnMut(usize) -> bool) -> Option<usize> {
+    for e in 0..BRACKET_PLAIN.min(last + 1) {
+        if passes(e) {
+            return Some(e);
+        }
+    }
+    if last < BRACKET_PLAIN {
+        return None;
+    }
+    let mut lo = BRACKET_PLAIN - 1;
+    let mut hi = None;
+    while lo < last {
+        let e = (lo + BRACKET_STRIDE).min(last);
+        if passes(e) {
+            hi = Some(e);
+            break;
+        }
+        lo = e;
+    }
+    let mut hi = hi?;
+    while hi - lo > 1 {
+        let mid = (lo + hi) / 2;
+        if passes(mid) {
+            hi = mid;
+        } else {
+            lo = mid;
+        }
+    }
+    Some(hi)
 }
 
 /// Replaces `b.u` by the best constant-speed plan of the coarse search of [`Seed`] when
@@ -733,6 +853,55 @@ mod tests {
             let plain: f64 = (0..n).map(|k| g[k] * (a[k] - b[k])).sum();
             assert!((super::diff_dot(&g, &a, &b) - plain).abs() <= 1e-12 * (1.0 + plain.abs()), "n = {n}");
         }
+    }
+
+    /// Against halving, by brute force: for every threshold `j` (trials fail below it and
+    /// pass from it on, or never pass) the bracket finds `j`, in no more trials once `j` is
+    /// past 3, and each call it makes is to a new exponent. On a non-monotone pattern it
+    /// still returns an exponent whose trial passed.
+    #[test]
+    fn bracket_finds_halvings_step_in_fewer_trials() {
+        let last = 39;
+        for j in (0..=last).map(Some).chain([None]) {
+            let mut calls = Vec::new();
+            let got = super::bracket_exponent(last, |e| {
+                calls.push(e);
+                j.is_some_and(|j| e >= j)
+            });
+            assert_eq!(got, j, "threshold {j:?}");
+            let halving = j.map_or(last + 1, |j| j + 1);
+            if j.is_none_or(|j| j > 3) {
+                assert!(calls.len() <= halving, "threshold {j:?}: {} trials against {halving}", calls.len());
+            }
+            let mut seen = calls.clone();
+            seen.sort_unstable();
+            seen.dedup();
+            assert_eq!(seen.len(), calls.len(), "threshold {j:?}: an exponent tried twice: {calls:?}");
+        }
+        assert_eq!(super::bracket_exponent(39, |_| false), None);
+        // Passes only at 5 and 20: a probe at 21, 24, ... misses 5 but the answer passes.
+        let pass = |e: usize| e == 5 || e >= 20;
+        let got = super::bracket_exponent(39, pass).unwrap();
+        assert!(pass(got), "{got}");
+        // No exponents at all, or only the first.
+        assert_eq!(super::bracket_exponent(0, |_| false), None);
+        assert_eq!(super::bracket_exponent(0, |e| e == 0), Some(0));
+    }
+
+    /// `bfgs-fd` is the paper's method: it halves, and asking it to bracket is an error
+    /// that names the field; the adjoint solvers bracket by default.
+    #[test]
+    fn only_the_adjoint_solvers_bracket() {
+        let mut on = crate::solvers::Settings::new();
+        on.insert("bracket".into(), true.into());
+        let e = super::QuasiNewton::bfgs_fd(&on).unwrap_err().to_string();
+        assert!(e.contains("solver.bfgs-fd.bracket"), "{e}");
+        let mut off = crate::solvers::Settings::new();
+        off.insert("bracket".into(), false.into());
+        assert!(!super::QuasiNewton::bfgs_fd(&off).unwrap().settings.bracket);
+        assert!(!super::QuasiNewton::bfgs_fd(&Default::default()).unwrap().settings.bracket);
+        assert!(super::QuasiNewton::lbfgs_adjoint(&Default::default()).unwrap().settings.bracket);
+        assert!(super::QuasiNewton::bfgs_adjoint(&Default::default()).unwrap().settings.bracket);
     }
 
     #[test]
