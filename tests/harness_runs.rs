@@ -46,42 +46,33 @@ impl Solver for RandomSearch {
     }
 }
 
-/// Reports a value 1 $ above the true score of its plan.
-struct Liar;
+/// Returns its start plan as it is, reporting its true score plus `bonus` ($): `echo`
+/// (bonus 0) shows which start a job was given, `liar` (bonus 1) lies about its value.
+struct Echo {
+    name: &'static str,
+    bonus: f64,
+}
 
-impl Solver for Liar {
+impl Solver for Echo {
     fn name(&self) -> &str {
-        "liar"
+        self.name
     }
     fn solve(&mut self, p: &Problem, start: &[f64], _b: &Budget) -> SolveReport {
         let mut ws = p.workspace();
         let mut r = SolveReport::scored(p, start.to_vec(), Status::Converged, Default::default(), &mut ws);
-        r.value += 1.0;
+        r.value += self.bonus;
         r
-    }
-}
-
-/// Returns its start plan as it is: shows which start a job was given.
-struct Echo;
-
-impl Solver for Echo {
-    fn name(&self) -> &str {
-        "echo"
-    }
-    fn solve(&mut self, p: &Problem, start: &[f64], _b: &Budget) -> SolveReport {
-        let mut ws = p.workspace();
-        SolveReport::scored(p, start.to_vec(), Status::Converged, Default::default(), &mut ws)
     }
 }
 
 fn registry(name: &str, settings: &Settings) -> lcv::Result<Box<dyn Solver>> {
     match name {
-        "echo" => Ok(Box::new(Echo)),
+        "echo" => Ok(Box::new(Echo { name: "echo", bonus: 0.0 })),
         "random-search" => {
             let samples = settings.get("samples").and_then(|v| v.as_u64()).unwrap_or(20) as usize;
             Ok(Box::new(RandomSearch { seed: 11, samples }))
         }
-        "liar" => Ok(Box::new(Liar)),
+        "liar" => Ok(Box::new(Echo { name: "liar", bonus: 1.0 })),
         _ => lcv::solvers::build(name, settings),
     }
 }
@@ -415,6 +406,19 @@ fn older_closed_loop_tables_load_with_the_new_column_empty() {
     let _ = std::fs::remove_dir_all(dir);
 }
 
+/// Writes `dir/s.toml`, a suite of one instance set (named `set`, its source given by the
+/// line `source`) and one solver, runs it into `dir/out`; the suite's path and the results.
+fn run_single_set(dir: &Path, set: &str, source: &str, solver: &str) -> (PathBuf, harness::Table) {
+    let suite_path = dir.join("s.toml");
+    let text =
+        format!("name = \"single\"\ntime_limit_s = 1.0\n[[instances]]\nname = \"{set}\"\n{source}\n[[solvers]]\nname = \"{solver}\"\n");
+    std::fs::write(&suite_path, text).unwrap();
+    let suite = Suite::load(suite_path.to_str().unwrap()).unwrap();
+    let out = dir.join("out");
+    harness::run_suite(&suite, &out, &opts()).unwrap();
+    (suite_path.clone(), harness::Table::open(&out, "results", harness::OPEN_LOOP_COLUMNS).unwrap())
+}
+
 #[test]
 fn instance_files_relative_to_the_suite() {
     let dir = tmp("files");
@@ -422,16 +426,7 @@ fn instance_files_relative_to_the_suite() {
     let f = lcv::formulation::Formulation::load("lab-2mat").unwrap();
     let inst = lcv::instance::snapshot(&f, 50, f.initial_speed_m_s(), 9, f.mpc.forecast).unwrap();
     std::fs::write(dir.join("inst/a.json"), serde_json::to_string(&inst).unwrap()).unwrap();
-    let suite_path = dir.join("s.toml");
-    std::fs::write(
-        &suite_path,
-        "name = \"files\"\ntime_limit_s = 1.0\n[[instances]]\nname = \"f\"\nfiles = [\"inst/a.json\"]\n[[solvers]]\nname = \"constant\"\n",
-    )
-    .unwrap();
-    let suite = Suite::load(suite_path.to_str().unwrap()).unwrap();
-    let out = dir.join("out");
-    harness::run_suite(&suite, &out, &RunOptions::default()).unwrap();
-    let t = lcv::harness::Table::open(&out, "results", harness::OPEN_LOOP_COLUMNS).unwrap();
+    let (suite_path, t) = run_single_set(&dir, "f", "files = [\"inst/a.json\"]", "constant");
     let row = t.rows().next().unwrap();
     let mut ws = lcv::model::Workspace::new(&inst.model);
     assert_eq!(row[t.col("value").unwrap()].parse::<f64>().unwrap(), inst.score(&vec![0.0; inst.horizon], &mut ws));
@@ -459,16 +454,7 @@ fn timing_sets_give_each_solver_the_entry_start() {
     start[t - 1] = 0.0;
     let set = TimingSet::new("tiny", "a test", vec![TimingEntry { instance: inst.clone(), start: start.clone() }]);
     std::fs::write(dir.join("set.json"), set.to_json()).unwrap();
-    let suite_path = dir.join("s.toml");
-    std::fs::write(
-        &suite_path,
-        "name = \"ts\"\ntime_limit_s = 1.0\n[[instances]]\nname = \"w\"\ntiming_set = \"set.json\"\n[[solvers]]\nname = \"echo\"\n",
-    )
-    .unwrap();
-    let suite = Suite::load(suite_path.to_str().unwrap()).unwrap();
-    let out = dir.join("out");
-    harness::run_suite(&suite, &out, &opts()).unwrap();
-    let tab = lcv::harness::Table::open(&out, "results", harness::OPEN_LOOP_COLUMNS).unwrap();
+    let (suite_path, tab) = run_single_set(&dir, "w", "timing_set = \"set.json\"", "echo");
     let row = tab.rows().next().unwrap();
     let mut ws = lcv::model::Workspace::new(&inst.model);
     let (from_start, from_hold) = (inst.score(&start, &mut ws), inst.score(&vec![0.0; t], &mut ws));
