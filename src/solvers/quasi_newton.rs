@@ -549,27 +549,55 @@ impl QuasiNewton {
         }
     }
 
-    /// The trial `P(u + 2^-e d)` into `b.un`, its pass recorded in `b.gw_try`: whether it
-    /// passes the Armijo test against `f`. A passing trial is kept (its pass swapped into
-    /// `b.gw`, its plan in `b.un_pass`, its `J` in `b.recorded`).
-    fn trial(&self, problem: &Problem, b: &mut Buffers, e: usize, f: f64, c: &mut Count) -> bool {
+    /// The trial `P(u + a d)` into `b.un`: whether it passes the Armijo test against `f`,
+    /// its `f`, and the test's linear term `g.(P(u + a d) - u)`. The adjoint solvers record
+    /// its pass in `b.gw_try` and keep a passing trial (its pass swapped into `b.gw`, its
+    /// plan in `b.un_pass`, its `J` in `b.recorded`), so its gradient costs the sweep only.
+    fn trial(&self, problem: &Problem, b: &mut Buffers, a: f64, f: f64, c: &mut Count) -> (bool, f64, f64) {
         let s = &self.settings;
-        let a = s.backtrack.powi(e as i32);
         for k in 0..b.t {
             b.un[k] = b.u[k] + a * b.d[k];
         }
         project(problem, s.normalise, &mut b.un, &mut b.lo, &mut b.hi);
-        let v = value_recorded(problem, &b.un, &mut b.gw_try);
         c.evaluations += 1;
-        let fn_ = -v;
-        let lin = diff_dot(&b.g, &b.un, &b.u);
+        let adjoint = self.gradient == GradientKind::Adjoint;
+        let v = if adjoint { value_recorded(problem, &b.un, &mut b.gw_try) } else { problem.value(&b.un, &mut b.ws) };
+        let (fn_, lin) = (-v, diff_dot(&b.g, &b.un, &b.u));
         let pass = fn_ <= f + s.armijo_c1 * lin && fn_ <= f;
-        if pass {
+        if pass && adjoint {
             std::mem::swap(&mut b.gw, &mut b.gw_try);
             b.un_pass.copy_from_slice(&b.un);
             b.recorded = Some(v);
         }
-        pass
+        (pass, fn_, lin)
+    }
+
+    /// Plain backtracking, `a = 1, 1/2, 1/4, ...` (or, with `interpolate`, the minimiser of
+    /// a quadratic model of the line); returns `f` at the first passing trial (left in
+    /// `b.un`).
+    fn backtracking_search(&self, problem: &Problem, b: &mut Buffers, f: f64, c: &mut Count) -> Option<f64> {
+        let s = &self.settings;
+        let mut a = 1.0;
+        for _ in 0..s.max_backtracks {
+            let (pass, fn_, lin) = self.trial(problem, b, a, f, c);
+            if pass {
+                return Some(fn_);
+            }
+            a = if s.interpolate && lin < 0.0 {
+                // Minimiser of the quadratic through f(u), its slope `lin / a` and
+                // f(P(u + a d)), kept within [a/10, a/2].
+                let slope = lin / a;
+                let q = -slope * a * a / (2.0 * (fn_ - f - slope * a));
+                if q.is_finite() {
+                    q.clamp(0.1 * a, 0.5 * a)
+                } else {
+                    a * s.backtrack
+                }
+            } else {
+                a * s.backtrack
+            };
+        }
+        None
     }
 
     /// The line search over the exponents of the step (see [`bracket_exponent`]); returns
@@ -577,7 +605,8 @@ impl QuasiNewton {
     fn bracketed_search(&self, problem: &Problem, b: &mut Buffers, f: f64, c: &mut Count) -> Option<f64> {
         let last = self.settings.max_backtracks.checked_sub(1)?;
         b.recorded = None;
-        bracket_exponent(last, |e| self.trial(problem, b, e, f, c))?;
+        let factor = self.settings.backtrack;
+        bracket_exponent(last, |e| self.trial(problem, b, factor.powi(e as i32), f, c).0)?;
         b.un.copy_from_slice(&b.un_pass);
         b.recorded.map(|v| -v)
     }
@@ -628,48 +657,13 @@ impl QuasiNewton {
                 b.d.iter_mut().zip(&b.g).for_each(|(d, g)| *d = -scale * g);
                 self.face(b);
             }
-            // Backtracking along the projected path, ended by Armijo.
-            let mut a = 1.0;
-            let mut accepted = None;
-            // The bracketed search replaces plain halving (not the interpolating variant).
-            let plain = if s.bracket && self.gradient == GradientKind::Adjoint && !s.interpolate {
-                accepted = self.bracketed_search(problem, b, f, c);
-                0
+            // Backtracking along the projected path, ended by Armijo; the bracketed search
+            // replaces plain halving (not the interpolating variant).
+            let accepted = if s.bracket && self.gradient == GradientKind::Adjoint && !s.interpolate {
+                self.bracketed_search(problem, b, f, c)
             } else {
-                s.max_backtracks
+                self.backtracking_search(problem, b, f, c)
             };
-            for _ in 0..plain {
-                for k in 0..t {
-                    b.un[k] = b.u[k] + a * b.d[k];
-                }
-                project(problem, s.normalise, &mut b.un, &mut b.lo, &mut b.hi);
-                let fn_ = if self.gradient == GradientKind::Adjoint {
-                    let v = value_recorded(problem, &b.un, &mut b.gw);
-                    b.recorded = Some(v);
-                    -v
-                } else {
-                    -problem.value(&b.un, &mut b.ws)
-                };
-                c.evaluations += 1;
-                let lin = diff_dot(&b.g, &b.un, &b.u);
-                if fn_ <= f + s.armijo_c1 * lin && fn_ <= f {
-                    accepted = Some(fn_);
-                    break;
-                }
-                a = if s.interpolate && lin < 0.0 {
-                    // Minimiser of the quadratic through f(u), its slope `lin / a` and
-                    // f(P(u + a d)), kept within [a/10, a/2].
-                    let slope = lin / a;
-                    let q = -slope * a * a / (2.0 * (fn_ - f - slope * a));
-                    if q.is_finite() {
-                        q.clamp(0.1 * a, 0.5 * a)
-                    } else {
-                        a * s.backtrack
-                    }
-                } else {
-                    a * s.backtrack
-                };
-            }
             let Some(_) = accepted else {
                 b.recorded = None;
                 // No decrease along the quasi-Newton path: one steepest-descent try left
