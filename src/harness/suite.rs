@@ -287,49 +287,40 @@ impl Suite {
         for (k, set) in self.instances.iter().enumerate() {
             let f = |x: &str| format!("instances[{k}].{x}");
             let sources = [set.formulation.is_some(), !set.files.is_empty(), set.timing_set.is_some()];
-            if sources.iter().filter(|x| **x).count() > 1 {
-                return Err(Error::invalid(f("files"), "give one of `formulation`, `files` or `timing_set`"));
+            match sources.iter().filter(|x| **x).count() {
+                0 => return Err(Error::invalid(f("formulation"), "missing: give a `formulation`, instance `files` or a `timing_set`")),
+                1 => {}
+                _ => return Err(Error::invalid(f("files"), "give one of `formulation`, `files` or `timing_set`")),
             }
-            match (&set.formulation, set.files.is_empty() && set.timing_set.is_none()) {
-                (Some(_), true) => {
-                    check(!set.steps.is_empty() || set.random_steps.is_some(), f("steps"), "give snapshot `steps` or `random_steps`")?;
-                    check(
-                        set.steps.is_empty() || set.random_steps.is_none(),
-                        f("random_steps"),
-                        "give `steps` or `random_steps`, not both",
-                    )?;
-                    if let Some(r) = &set.random_steps {
-                        check(r.count >= 1, f("random_steps.count"), "must be at least 1")?;
-                        check(r.min <= r.max, f("random_steps.max"), format!("{} is below min {}", r.max, r.min))?;
-                    }
-                    check(set.seeds.is_empty() || set.seed_count.is_none(), f("seed_count"), "give `seeds` or `seed_count`, not both")?;
-                    check(set.seed_count != Some(0), f("seed_count"), "must be at least 1")?;
-                    if let Some(v) = set.speed_m_s {
-                        check(v.is_finite() && v >= 0.0, f("speed_m_s"), format!("{v} must be a finite speed >= 0"))?;
-                    }
-                    for (j, m) in set.volumes.iter().enumerate() {
-                        check(*m >= 1, format!("instances[{k}].volumes[{j}]"), "must be at least 1")?;
-                    }
-                    for (j, t) in set.horizon_steps.iter().enumerate() {
-                        check(*t >= 1, format!("instances[{k}].horizon_steps[{j}]"), "must be at least 1")?;
-                    }
+            if set.formulation.is_some() {
+                check(!set.steps.is_empty() || set.random_steps.is_some(), f("steps"), "give snapshot `steps` or `random_steps`")?;
+                check(set.steps.is_empty() || set.random_steps.is_none(), f("random_steps"), "give `steps` or `random_steps`, not both")?;
+                if let Some(r) = &set.random_steps {
+                    check(r.count >= 1, f("random_steps.count"), "must be at least 1")?;
+                    check(r.min <= r.max, f("random_steps.max"), format!("{} is below min {}", r.max, r.min))?;
                 }
-                (None, false) => {
-                    let snapshot_only = !set.steps.is_empty()
-                        || set.random_steps.is_some()
-                        || !set.seeds.is_empty()
-                        || set.seed_count.is_some()
-                        || set.speed_m_s.is_some()
-                        || set.forecast.is_some()
-                        || !set.volumes.is_empty()
-                        || !set.horizon_steps.is_empty();
-                    let what = if set.timing_set.is_some() { "timing_set" } else { "files" };
-                    check(!snapshot_only, f(what), "a set of instance files takes no snapshot fields (steps, seeds, sweeps...)")?;
+                check(set.seeds.is_empty() || set.seed_count.is_none(), f("seed_count"), "give `seeds` or `seed_count`, not both")?;
+                check(set.seed_count != Some(0), f("seed_count"), "must be at least 1")?;
+                if let Some(v) = set.speed_m_s {
+                    check(v.is_finite() && v >= 0.0, f("speed_m_s"), format!("{v} must be a finite speed >= 0"))?;
                 }
-                (Some(_), false) => return Err(Error::invalid(f("files"), "give one of `formulation`, `files` or `timing_set`")),
-                (None, true) => {
-                    return Err(Error::invalid(f("formulation"), "missing: give a `formulation`, instance `files` or a `timing_set`"))
+                for (j, m) in set.volumes.iter().enumerate() {
+                    check(*m >= 1, format!("instances[{k}].volumes[{j}]"), "must be at least 1")?;
                 }
+                for (j, t) in set.horizon_steps.iter().enumerate() {
+                    check(*t >= 1, format!("instances[{k}].horizon_steps[{j}]"), "must be at least 1")?;
+                }
+            } else {
+                let snapshot_only = !set.steps.is_empty()
+                    || set.random_steps.is_some()
+                    || !set.seeds.is_empty()
+                    || set.seed_count.is_some()
+                    || set.speed_m_s.is_some()
+                    || set.forecast.is_some()
+                    || !set.volumes.is_empty()
+                    || !set.horizon_steps.is_empty();
+                let what = if set.timing_set.is_some() { "timing_set" } else { "files" };
+                check(!snapshot_only, f(what), "a set of instance files takes no snapshot fields (steps, seeds, sweeps...)")?;
             }
         }
         let labels: Vec<&str> = self.solvers.iter().map(|s| s.label()).collect();
