@@ -23,7 +23,11 @@
 //! picking without its branch (no change), picking before the shift from values computed
 //! off the unshifted state (forward 5.9 -> 7.0 us), and an AVX2 + FMA build (no gain; the
 //! passes are bound by loads and the step-to-step chain through picking, not by
-//! arithmetic).
+//! arithmetic). Measured at commit 54535cf on whole cold solves (interleaved, pinned) and
+//! not kept: the sweep's shift and the speed derivative's sum in one pass per block (the
+//! same values to the bit, median 1.89-1.95 -> 1.95-1.98 ms), and a release build with
+//! `codegen-units = 1` and fat LTO (1.86-2.23 against 1.90-2.49 ms: no gain beyond the
+//! noise, for a build twice as long).
 
 use crate::model::{discharged, remaining_fraction, InfeedMode, Model};
 
