@@ -26,8 +26,8 @@
 //! arithmetic). Measured at commit 54535cf on whole cold solves (interleaved, pinned) and
 //! not kept: the sweep's shift and the speed derivative's sum in one pass per block (the
 //! same values to the bit, median 1.89-1.95 -> 1.95-1.98 ms), and a release build with
-//! `codegen-units = 1` and fat LTO (1.86-2.23 against 1.90-2.49 ms: no gain beyond the
-//! noise, for a build twice as long).
+//! `codegen-units = 1` and fat LTO (median 1.90-2.49 ms against 1.86-2.23 ms for the
+//! default build: no gain, for a build four times as long).
 
 use crate::model::{discharged, remaining_fraction, InfeedMode, Model};
 
