@@ -27,7 +27,7 @@
 //! not kept: the sweep's shift and the speed derivative's sum in one pass per block (the
 //! same values to the bit, median 1.89-1.95 -> 1.95-1.98 ms), and a release build with
 //! `codegen-units = 1` and fat LTO (median 1.90-2.49 ms against 1.86-2.23 ms for the
-//! default build: no gain, for a build four times as long).
+//! default build: no gain).
 
 use crate::model::{discharged, remaining_fraction, InfeedMode, Model};
 
