@@ -143,7 +143,9 @@ pub struct QnSettings {
     pub stall_window: usize,
     /// Relative improvement over `stall_window` iterations below which the solve stops.
     pub stall_tol: f64,
-    /// L-BFGS memory (pairs); ignored by the full-memory solvers.
+    /// L-BFGS memory (pairs); ignored by the full-memory solvers. 8 was the fastest of 4, 6,
+    /// 8, 12, 16 and 24 on the cold timing instances at commit 54535cf (total evaluations
+    /// 5170, 5547, 4776, 5464, 5329, 5519; the same values to 0.02 %).
     pub memory: usize,
     /// Cut every change to what the speed limits let through (see [`project`]). Off by
     /// default: on the paper's instances it stalls where the plan reaches the top speed
