@@ -49,6 +49,15 @@ impl Error {
         Error::Io { path: path.into(), source }
     }
 
+    /// The same error with the field of an [`Error::Invalid`] renamed by `rename` (to place
+    /// it in an enclosing document: `field` -> `entries[3].field`); other errors unchanged.
+    pub fn in_field(self, rename: impl FnOnce(&str) -> String) -> Self {
+        match self {
+            Error::Invalid { field, reason } => Error::Invalid { field: rename(&field), reason },
+            other => other,
+        }
+    }
+
     /// Process exit status: 2 for bad input, 1 for anything else.
     pub fn exit_code(&self) -> i32 {
         match self {
@@ -76,5 +85,18 @@ impl std::error::Error for Error {
             Error::Io { source, .. } => Some(source),
             _ => None,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Error;
+
+    #[test]
+    fn in_field_renames_only_an_invalid_field() {
+        let e = Error::invalid("start[3]", "NaN").in_field(|f| format!("entries[1].{f}"));
+        assert_eq!(e.to_string(), "entries[1].start[3]: NaN");
+        let p = Error::parse("a.json", "bad").in_field(|f| format!("x.{f}"));
+        assert_eq!(p.to_string(), "a.json: bad");
     }
 }

@@ -141,12 +141,7 @@ pub(super) fn run_closed_loop(
         .formulations
         .iter()
         .enumerate()
-        .map(|(k, f)| {
-            suite.load_formulation(f).map_err(|e| match e {
-                Error::Invalid { field, reason } => Error::invalid(format!("closed_loop.formulations[{k}] ({field})"), reason),
-                other => other,
-            })
-        })
+        .map(|(k, f)| suite.load_formulation(f).map_err(|e| e.in_field(|field| format!("closed_loop.formulations[{k}] ({field})"))))
         .collect::<Result<_>>()?;
     let seeds = suite.closed_loop_seeds();
     let best = ControllerSpec { name: BEST_CONSTANT.into(), solver: None, label: None, settings: Default::default() };

@@ -330,10 +330,7 @@ fn run_open_loop(suite: &Suite, table: &mut Table, opts: &RunOptions, stats: &mu
                 }
                 if problem.is_none() {
                     let t = Instant::now();
-                    let inst = ij.build().map_err(|e| match e {
-                        Error::Invalid { field, reason } => Error::invalid(format!("instance {}: {field}", ij.id), reason),
-                        other => other,
-                    })?;
+                    let inst = ij.build().map_err(|e| e.in_field(|field| format!("instance {}: {field}", ij.id)))?;
                     problem = Some(Problem::new(inst));
                     stats.instance_s += t.elapsed().as_secs_f64();
                 }

@@ -400,10 +400,7 @@ impl Suite {
     /// and accepts its settings; errors name `solvers[k]`.
     pub fn check_solvers(&self, build: super::SolverFactory) -> Result<()> {
         for (k, s) in self.solvers.iter().enumerate() {
-            build(&s.name, &s.settings).map_err(|e| match e {
-                Error::Invalid { field, reason } => Error::invalid(format!("solvers[{k}] ({field})"), reason),
-                other => other,
-            })?;
+            build(&s.name, &s.settings).map_err(|e| e.in_field(|field| format!("solvers[{k}] ({field})")))?;
         }
         Ok(())
     }
@@ -496,10 +493,7 @@ impl Suite {
         let mut out = Vec::new();
         for (k, set) in self.instances.iter().enumerate() {
             if let Some(fname) = &set.formulation {
-                let base = self.load_formulation(fname).map_err(|e| match e {
-                    Error::Invalid { field, reason } => Error::invalid(format!("instances[{k}].formulation ({field})"), reason),
-                    other => other,
-                })?;
+                let base = self.load_formulation(fname).map_err(|e| e.in_field(|field| format!("instances[{k}].formulation ({field})")))?;
                 let volumes: Vec<Option<usize>> =
                     if set.volumes.is_empty() { vec![None] } else { set.volumes.iter().copied().map(Some).collect() };
                 let horizons: Vec<Option<usize>> =
@@ -525,12 +519,8 @@ impl Suite {
                         if let Some(t) = t {
                             f.mpc.horizon_steps = Some(*t);
                         }
-                        f.validate().map_err(|e| match e {
-                            Error::Invalid { field, reason } => {
-                                Error::invalid(format!("instances[{k}] (sweep volumes={m:?} horizon={t:?}: {field})"), reason)
-                            }
-                            other => other,
-                        })?;
+                        f.validate()
+                            .map_err(|e| e.in_field(|field| format!("instances[{k}] (sweep volumes={m:?} horizon={t:?}: {field})")))?;
                         let speed = set.speed_m_s.unwrap_or_else(|| f.initial_speed_m_s());
                         if !(speed >= f.belt.speed_min_m_s && speed <= f.belt.speed_max_m_s) {
                             return Err(Error::invalid(
@@ -555,14 +545,11 @@ impl Suite {
                     }
                 }
             } else if let Some(ts) = &set.timing_set {
-                let (text, origin) = timing_set_text(self, ts).map_err(|e| match e {
-                    Error::Invalid { field, reason } => Error::invalid(format!("instances[{k}].timing_set ({field})"), reason),
-                    other => other,
-                })?;
+                let (text, origin) =
+                    timing_set_text(self, ts).map_err(|e| e.in_field(|field| format!("instances[{k}].timing_set ({field})")))?;
                 let parsed = crate::paper::timing_set::TimingSet::from_json_str(&text, &origin).map_err(|e| match e {
-                    Error::Invalid { field, reason } => Error::invalid(format!("instances[{k}].timing_set ({origin}: {field})"), reason),
                     Error::Parse { path, what } => Error::parse(format!("instances[{k}].timing_set ({path})"), what),
-                    other => other,
+                    other => other.in_field(|field| format!("instances[{k}].timing_set ({origin}: {field})")),
                 })?;
                 for (j, entry) in parsed.entries.into_iter().enumerate() {
                     out.push(InstanceJob {

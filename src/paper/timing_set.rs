@@ -81,17 +81,10 @@ impl TimingSet {
             return Err(Error::invalid("entries", "no entries"));
         }
         for (j, e) in self.entries.iter().enumerate() {
-            let wrap = |err: Error| match err {
-                Error::Invalid { field, reason } => Error::invalid(format!("entries[{j}].instance.{field}"), reason),
-                other => other,
-            };
-            e.instance.validate().map_err(wrap)?;
-            e.instance.check_plan(&e.start).map_err(|err| match err {
-                Error::Invalid { field, reason } => {
-                    Error::invalid(format!("entries[{j}].start{}", field.strip_prefix("controls").unwrap_or("")), reason)
-                }
-                other => other,
-            })?;
+            e.instance.validate().map_err(|err| err.in_field(|field| format!("entries[{j}].instance.{field}")))?;
+            e.instance
+                .check_plan(&e.start)
+                .map_err(|err| err.in_field(|field| format!("entries[{j}].start{}", field.strip_prefix("controls").unwrap_or(""))))?;
         }
         Ok(())
     }
