@@ -28,5 +28,6 @@ pub mod report;
 pub mod rng;
 pub mod sim;
 pub mod solvers;
+pub mod stats;
 
 pub use error::{Error, Result};

@@ -8,19 +8,7 @@ use lcv::instance::snapshot;
 use lcv::mpc::{Budget, Problem, Solver};
 use lcv::solvers::relaxation::Relaxation;
 use lcv::solvers::scp::{Form, Scp, ScpSettings, Variant};
-
-fn median(v: &mut [f64]) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(|a, b| a.partial_cmp(b).unwrap());
-    let k = v.len();
-    if k % 2 == 1 {
-        v[k / 2]
-    } else {
-        0.5 * (v[k / 2 - 1] + v[k / 2])
-    }
-}
+use lcv::stats::median;
 
 fn instances(count: usize) -> Vec<Problem> {
     let f = Formulation::load("paper-3mat").unwrap();
@@ -101,19 +89,14 @@ fn paper_scale_figures() {
         eprintln!("{line}");
     }
     for name in ["scp-qp", "scp-socp"] {
-        let mut t: Vec<f64> = rows.iter().filter(|r| r.0 == name).map(|r| r.2 * 1e3).collect();
-        let mut it: Vec<f64> = rows.iter().filter(|r| r.0 == name).map(|r| r.3.iterations as f64).collect();
+        let t: Vec<f64> = rows.iter().filter(|r| r.0 == name).map(|r| r.2 * 1e3).collect();
+        let it: Vec<f64> = rows.iter().filter(|r| r.0 == name).map(|r| r.3.iterations as f64).collect();
         let share: f64 = rows.iter().filter(|r| r.0 == name).map(|r| r.3.conic_seconds).sum::<f64>()
             / rows.iter().filter(|r| r.0 == name).map(|r| r.3.total_seconds).sum::<f64>();
-        eprintln!(
-            "{name}: median time {:.1} ms, median iterations {}, clarabel share {:.0}%",
-            median(&mut t),
-            median(&mut it),
-            100.0 * share
-        );
+        eprintln!("{name}: median time {:.1} ms, median iterations {}, clarabel share {:.0}%", median(&t), median(&it), 100.0 * share);
     }
     if !gaps.is_empty() {
-        eprintln!("relaxation: median certified gap {:.2}%", 100.0 * median(&mut gaps));
+        eprintln!("relaxation: median certified gap {:.2}%", 100.0 * median(&gaps));
     }
 }
 
@@ -206,7 +189,7 @@ fn risk_open_loop_monte_carlo() {
             risk.status
         );
     }
-    eprintln!("risk - neutral: median mean {:.4}, median p10 {:.4}", median(&mut d_mean), median(&mut d_p10));
+    eprintln!("risk - neutral: median mean {:.4}, median p10 {:.4}", median(&d_mean), median(&d_p10));
 }
 
 /// Warm start as in a closed loop: solve the instance at step K from holding the speed,
@@ -235,7 +218,7 @@ fn warm_start_figures() {
             times.push(r1.wall_time.as_secs_f64() * 1e3);
             its.push(r1.iterations as f64);
         }
-        eprintln!("{} warm-started: median time {:.1} ms, median iterations {}", s.name(), median(&mut times), median(&mut its));
+        eprintln!("{} warm-started: median time {:.1} ms, median iterations {}", s.name(), median(&times), median(&its));
     }
 }
 
@@ -279,7 +262,7 @@ fn scp_protocol_figures() {
         let worst = gaps.iter().copied().fold(f64::INFINITY, f64::min);
         println!(
             "{name} {label}: median {:.2} ms, mean gap to bfgs-fd {mean:+.3} %, worst {worst:+.3} % ({} instances)",
-            1e3 * median(&mut times),
+            1e3 * median(&times),
             set.len()
         );
     }

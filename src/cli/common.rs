@@ -1,23 +1,17 @@
 //! Pieces shared by several subcommands.
 
-use crate::error::{Error, Result};
-use crate::formulation::{Formulation, DEFAULT_FORMULATION, MAX_STEPS};
+use crate::error::Result;
+use crate::formulation::{Formulation, DEFAULT_FORMULATION};
 
 /// Loads `--formulation` (a path or a built-in name), or the embedded default.
 pub fn load_formulation(arg: &Option<String>) -> Result<Formulation> {
     Formulation::load(arg.as_deref().unwrap_or(DEFAULT_FORMULATION))
 }
 
-/// Number of steps in `hours` of simulated time, bounded by [`MAX_STEPS`].
+/// Number of steps in `hours` of simulated time, bounded by [`crate::formulation::MAX_STEPS`]
+/// ([`crate::stats::steps_for_hours`] for the option `--hours`).
 pub fn steps_for_hours(f: &Formulation, hours: f64) -> Result<usize> {
-    if !(hours.is_finite() && hours > 0.0) {
-        return Err(Error::invalid("--hours", format!("{hours} must be a positive number")));
-    }
-    let steps = (hours * 3600.0 / f.belt.step_s).round();
-    if steps > MAX_STEPS as f64 {
-        return Err(Error::invalid("--hours", format!("{hours} h is {steps} steps, more than the limit {MAX_STEPS}")));
-    }
-    Ok((steps as usize).max(1))
+    crate::stats::steps_for_hours(f.belt.step_s, hours, "--hours")
 }
 
 /// Writes `text` to `path` atomically, or to stdout for `-`.

@@ -76,15 +76,24 @@ impl RunLog {
         self.steps.iter().map(|s| s.iterations as f64).sum::<f64>() / self.steps.len() as f64
     }
 
-    /// Quantile `q` in `[0, 1]` of the per-step solve times (s), nearest rank.
+    /// Quantile `q` in `[0, 1]` of the per-step solve times (s), nearest rank
+    /// ([`crate::stats::quantile`]); 0 for a log without steps.
     pub fn solve_time_quantile(&self, q: f64) -> f64 {
-        let mut t: Vec<f64> = self.steps.iter().map(|s| s.solve_time_s).collect();
+        let t: Vec<f64> = self.steps.iter().map(|s| s.solve_time_s).collect();
         if t.is_empty() {
             return 0.0;
         }
-        t.sort_by(f64::total_cmp);
-        let k = ((q.clamp(0.0, 1.0) * t.len() as f64).ceil() as usize).clamp(1, t.len());
-        t[k - 1]
+        crate::stats::quantile(&t, q)
+    }
+
+    /// Median of the per-step solve times (s), the mean of the middle pair for an even
+    /// count ([`crate::stats::median`]); 0 for a log without steps.
+    pub fn solve_time_median(&self) -> f64 {
+        let t: Vec<f64> = self.steps.iter().map(|s| s.solve_time_s).collect();
+        if t.is_empty() {
+            return 0.0;
+        }
+        crate::stats::median(&t)
     }
 
     /// Steps whose solve took longer than the step itself (a real controller would have
@@ -121,6 +130,8 @@ mod tests {
         assert_eq!(log.profit_rate(), 8.0);
         assert!((log.average_speed_m_s() - 0.2).abs() < 1e-15);
         assert_eq!(log.solve_time_quantile(0.5), 0.5);
+        // Sorted 0.1, 0.5, 1.0, 2000: the middle pair's mean, (0.5 + 1.0) / 2.
+        assert_eq!(log.solve_time_median(), 0.75);
         assert_eq!(log.solve_time_quantile(1.0), 2000.0);
         assert_eq!(log.deadline_misses(), 1);
     }

@@ -120,13 +120,10 @@ pub fn twin_spec(avg_speed_m_s: f64) -> ControllerSpec {
 }
 
 /// Steps in `hours` of simulated time for formulation `f` (at least 1, at most
-/// [`crate::formulation::MAX_STEPS`]).
+/// [`crate::formulation::MAX_STEPS`]; [`crate::stats::steps_for_hours`] for the field
+/// `closed_loop.hours`).
 pub fn steps_for_hours(f: &Formulation, hours: f64) -> Result<usize> {
-    let steps = (hours * 3600.0 / f.belt.step_s).round();
-    if steps.is_nan() || steps > crate::formulation::MAX_STEPS as f64 {
-        return Err(Error::invalid("closed_loop.hours", format!("{hours} h of {} is beyond the step limit", f.name)));
-    }
-    Ok((steps as usize).max(1))
+    crate::stats::steps_for_hours(f.belt.step_s, hours, "closed_loop.hours")
 }
 
 pub(super) fn run_closed_loop(
@@ -192,7 +189,7 @@ pub(super) fn run_closed_loop(
                     float_cell(Some(log.profit_rate())),
                     float_cell(Some(log.average_speed_m_s())),
                     float_cell(twin),
-                    float_cell(Some(log.solve_time_quantile(0.5))),
+                    float_cell(Some(log.solve_time_median())),
                     float_cell(Some(log.solve_time_quantile(0.95))),
                     float_cell(Some(log.solve_time_quantile(1.0))),
                     log.deadline_misses().to_string(),

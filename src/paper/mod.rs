@@ -18,7 +18,7 @@ use crate::control::{run_many, ControllerSpec, ObserverKind, RunConfig, RunLog};
 use crate::error::{Error, Result};
 use crate::formulation::{Formulation, PlantKind};
 
-pub use tables::{markdown as tables_markdown, mean_sd, summarise, Row};
+pub use tables::{markdown as tables_markdown, summarise, Row};
 pub use timing::{
     capture_cold, capture_warm, freeze_timing_sets, instances, solver_timings, timing_markdown, warm_instances, TimingRow, TIMED_SOLVERS,
 };
@@ -99,7 +99,7 @@ pub fn experiment(f: &Formulation, cfg: &PaperConfig, label: &str) -> Result<(Ve
     if !(cfg.hours.is_finite() && cfg.hours > 0.0 && cfg.hours <= 1000.0) {
         return Err(Error::invalid("--hours", format!("{} must be in (0, 1000]", cfg.hours)));
     }
-    let steps = ((cfg.hours * 3600.0 / f.belt.step_s).round() as usize).max(1);
+    let steps = crate::stats::steps_for_hours(f.belt.step_s, cfg.hours, "--hours")?;
     let model = f.model();
     let base = |c: ControllerSpec, i: usize| {
         let mut rc = RunConfig::new(f, c, steps, f.seed.wrapping_add(i as u64));

@@ -7,6 +7,7 @@ use serde::{Deserialize, Serialize};
 
 use super::{PaperSummary, Triple};
 use crate::error::Result;
+use crate::stats::{mean_sd, median, quantile};
 
 /// One material count's row.
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -51,27 +52,6 @@ pub struct Row {
     pub deadline_misses: usize,
 }
 
-/// Mean and sample standard deviation (`n - 1` in the denominator; 0 for one value).
-pub fn mean_sd(v: &[f64]) -> (f64, f64) {
-    let n = v.len() as f64;
-    if v.is_empty() {
-        return (0.0, 0.0);
-    }
-    let mean = v.iter().sum::<f64>() / n;
-    let var = if v.len() > 1 { v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0) } else { 0.0 };
-    (mean, var.sqrt())
-}
-
-/// Nearest-rank quantile `q` of `v` (sorted in place).
-fn quantile(v: &mut [f64], q: f64) -> f64 {
-    if v.is_empty() {
-        return 0.0;
-    }
-    v.sort_by(f64::total_cmp);
-    let k = ((q * v.len() as f64).ceil() as usize).clamp(1, v.len());
-    v[k - 1]
-}
-
 /// The row of `n` materials from its runs.
 pub fn summarise(n: usize, triples: &[Triple]) -> Row {
     let rate = |f: &dyn Fn(&Triple) -> f64| triples.iter().map(f).collect::<Vec<f64>>();
@@ -86,7 +66,7 @@ pub fn summarise(n: usize, triples: &[Triple]) -> Row {
         }
         _ => (None, None),
     };
-    let mut times: Vec<f64> = triples.iter().flat_map(|t| t.mpc.steps.iter().map(|s| s.solve_time_s * 1e3)).collect();
+    let times: Vec<f64> = triples.iter().flat_map(|t| t.mpc.steps.iter().map(|s| s.solve_time_s * 1e3)).collect();
     let pct = |a: f64, b: f64| if b.abs() > 0.0 { 100.0 * (a / b - 1.0) } else { f64::NAN };
     Row {
         materials: n,
@@ -103,9 +83,9 @@ pub fn summarise(n: usize, triples: &[Triple]) -> Row {
         gain_vs_best_pct: pct(mpc_mean, best_mean),
         mpc_speed_m_s: mean_sd(&rate(&|t| t.mpc.average_speed_m_s())).0,
         best_speed_m_s: mean_sd(&rate(&|t| t.best.average_speed_m_s())).0,
-        solve_median_ms: quantile(&mut times, 0.5),
-        solve_p95_ms: quantile(&mut times, 0.95),
-        solve_max_ms: quantile(&mut times, 1.0),
+        solve_median_ms: median(&times),
+        solve_p95_ms: quantile(&times, 0.95),
+        solve_max_ms: quantile(&times, 1.0),
         deadline_misses: triples.iter().map(|t| t.mpc.deadline_misses()).sum(),
     }
 }
@@ -209,15 +189,4 @@ pub fn write_tables(s: &PaperSummary, dir: &Path) -> Result<()> {
     }
     tex.push_str("\\hline\n\\end{tabular}\n");
     w("table.tex", tex)
-}
-
-#[cfg(test)]
-mod tests {
-    #[test]
-    fn mean_sd_by_hand() {
-        let (m, s) = super::mean_sd(&[1.0, 2.0, 3.0, 6.0]);
-        assert_eq!(m, 3.0);
-        // (4 + 1 + 0 + 9) / 3 = 14/3
-        assert!((s - (14.0f64 / 3.0).sqrt()).abs() < 1e-15);
-    }
 }

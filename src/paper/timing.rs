@@ -46,6 +46,7 @@ use crate::formulation::{Forecast, Formulation};
 use crate::instance::snapshot;
 use crate::mpc::{Budget, Problem};
 use crate::solvers::{build, Settings};
+use crate::stats::{mean, median, quantile};
 
 use super::timing_set::{TimingEntry, TimingSet, COLD_SET_JSON, SET_FILES, WARM_SET_JSON};
 
@@ -174,12 +175,6 @@ pub fn freeze_timing_sets(dir: &std::path::Path) -> Result<Vec<std::path::PathBu
     Ok(written)
 }
 
-fn quantile(v: &mut [f64], q: f64) -> f64 {
-    v.sort_by(f64::total_cmp);
-    let k = ((q * v.len() as f64).ceil() as usize).clamp(1, v.len());
-    v[k - 1]
-}
-
 /// The solvers of the paper's timing table (`bfgs-fd`, the reference, is always timed).
 pub const TIMED_SOLVERS: &[&str] = &["bfgs-fd", "bfgs-adjoint", "lbfgs-adjoint", "panoc", "lbfgsb", "best-constant", "local"];
 
@@ -239,17 +234,16 @@ fn protocol_timings(protocol: &str, probs: &[(Problem, Vec<f64>)], solvers: &[&s
 /// The rows of one protocol from `(label, times in ms, values)` per solver, the reference
 /// (`bfgs-fd`) first: medians, means, the three speed-up statistics and the value gaps.
 fn rows_of(protocol: &str, raw: Vec<(String, Vec<f64>, Vec<f64>)>) -> Vec<TimingRow> {
-    let ref_median = quantile(&mut raw[0].1.clone(), 0.5);
-    let mean = |t: &[f64]| t.iter().sum::<f64>() / t.len().max(1) as f64;
+    let ref_median = median(&raw[0].1);
     let ref_mean = mean(&raw[0].1);
     let ref_values = raw[0].2.clone();
     let ref_times = raw[0].1.clone();
     raw.into_iter()
-        .map(|(solver, mut t, v)| {
+        .map(|(solver, t, v)| {
             let gaps: Vec<f64> = v.iter().zip(&ref_values).map(|(a, r)| 100.0 * (a - r) / r.abs().max(1e-12)).collect();
             let log_ratios: Vec<f64> = ref_times.iter().zip(&t).map(|(r, x)| (r.max(1e-6) / x.max(1e-6)).ln()).collect();
             let speedup_geomean = mean(&log_ratios).exp();
-            let median_ms = quantile(&mut t, 0.5);
+            let median_ms = median(&t);
             let mean_ms = mean(&t);
             TimingRow {
                 speedup_geomean,
@@ -258,7 +252,7 @@ fn rows_of(protocol: &str, raw: Vec<(String, Vec<f64>, Vec<f64>)>) -> Vec<Timing
                 protocol: protocol.to_string(),
                 solver,
                 median_ms,
-                p95_ms: quantile(&mut t, 0.95),
+                p95_ms: quantile(&t, 0.95),
                 speedup_vs_bfgs_fd: ref_median / median_ms.max(1e-9),
                 mean_gap_pct: gaps.iter().sum::<f64>() / gaps.len() as f64,
                 worst_gap_pct: gaps.iter().cloned().fold(f64::INFINITY, f64::min),
@@ -298,8 +292,9 @@ mod tests {
         let rows = rows_of("cold", raw);
         let (r, f) = (&rows[0], &rows[1]);
         assert_eq!((r.speedup_vs_bfgs_fd, r.speedup_means, r.speedup_geomean, r.mean_gap_pct), (1.0, 1.0, 1.0, 0.0));
-        // Nearest-rank median of two values is the smaller: 1 / 0.5.
-        assert!((f.speedup_vs_bfgs_fd - 2.0).abs() < 1e-12);
+        // The median of two values is their mean: 2.5 / 0.75 (not the lower middle, 1 / 0.5).
+        assert!((f.speedup_vs_bfgs_fd - 2.5 / 0.75).abs() < 1e-12);
+        assert!((r.median_ms - 2.5).abs() < 1e-12 && (f.median_ms - 0.75).abs() < 1e-12);
         // Means 2.5 / 0.75; per instance 2 and 4, geometric mean sqrt(8).
         assert!((f.speedup_means - 2.5 / 0.75).abs() < 1e-12);
         assert!((f.speedup_geomean - 8f64.sqrt()).abs() < 1e-12);

@@ -1,34 +1,8 @@
 //! The aggregates of a benchmark, each one small function with its formula. Times are in
-//! seconds, values in $ (maximised).
+//! seconds, values in $ (maximised). The plain statistics (mean, standard deviation,
+//! median, quantiles) are those of [`crate::stats`], re-exported here.
 
-/// Median of `xs` (mean of the two middle values for an even count); `NaN` when empty.
-///
-/// `median = x_(n/2)` sorted, or `(x_(n/2 - 1) + x_(n/2)) / 2` for even `n` (0-based).
-pub fn median(xs: &[f64]) -> f64 {
-    if xs.is_empty() {
-        return f64::NAN;
-    }
-    let mut v = xs.to_vec();
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    }
-}
-
-/// Quantile `q` in `[0, 1]` by nearest rank: the `ceil(q n)`-th smallest (at least the
-/// first); `NaN` when empty.
-pub fn quantile(xs: &[f64], q: f64) -> f64 {
-    if xs.is_empty() {
-        return f64::NAN;
-    }
-    let mut v = xs.to_vec();
-    v.sort_by(f64::total_cmp);
-    let k = ((q.clamp(0.0, 1.0) * v.len() as f64).ceil() as usize).clamp(1, v.len());
-    v[k - 1]
-}
+pub use crate::stats::{mean_sd, median, quantile};
 
 /// Relative gap of `value` below a reference (the best value found, or a certified upper
 /// bound): `gap = (reference - value) / max(|reference|, floor)`. 0 when `value` attains
@@ -138,17 +112,6 @@ pub fn loglog_fit(points: &[(f64, f64)]) -> Option<(f64, f64)> {
     let sxy: f64 = pts.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
     let b = sxy / sxx;
     Some((b, my - b * mx))
-}
-
-/// Mean and sample standard deviation (`n - 1` in the denominator; 0 for one value).
-pub fn mean_sd(xs: &[f64]) -> (f64, f64) {
-    if xs.is_empty() {
-        return (f64::NAN, f64::NAN);
-    }
-    let n = xs.len() as f64;
-    let m = xs.iter().sum::<f64>() / n;
-    let sd = if xs.len() > 1 { (xs.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0)).sqrt() } else { 0.0 };
-    (m, sd)
 }
 
 /// Relative improvement of a profit rate over a reference: `(p - p_ref) / |p_ref|`

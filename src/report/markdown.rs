@@ -2,7 +2,7 @@
 
 use std::fmt::Write;
 
-use super::aggregate::{quantile, SHIFT_FRACTION};
+use super::aggregate::{median, quantile, SHIFT_FRACTION};
 use super::{ClosedLoopGroup, OpenLoop, PairedGroup};
 use crate::harness::{Meta, Table};
 
@@ -161,7 +161,7 @@ pub(super) fn open_loop(meta: &Meta, ol: &OpenLoop, rows: usize, scaling: bool) 
     let _ = writeln!(out, "| --- | ---: | ---: | ---: |");
     for (s, label) in ol.solvers.iter().enumerate() {
         let t: Vec<f64> = ol.cells.iter().filter_map(|r| r[s].as_ref().map(|c| c.time_s)).collect();
-        let _ = writeln!(out, "| {label} | {} | {} | {} |", secs(quantile(&t, 0.5)), secs(quantile(&t, 0.95)), secs(quantile(&t, 1.0)));
+        let _ = writeln!(out, "| {label} | {} | {} | {} |", secs(median(&t)), secs(quantile(&t, 0.95)), secs(quantile(&t, 1.0)));
     }
     by_set(&mut out, ol);
     let _ = writeln!(out, "\n## Value gaps\n");
@@ -174,7 +174,7 @@ pub(super) fn open_loop(meta: &Meta, ol: &OpenLoop, rows: usize, scaling: bool) 
             out,
             "| {label} | {} | {} | {} | {} |",
             pct(quantile(&g, 0.0)),
-            pct(quantile(&g, 0.5)),
+            pct(median(&g)),
             pct(quantile(&g, 0.9)),
             pct(quantile(&g, 1.0))
         );
@@ -197,7 +197,7 @@ pub(super) fn open_loop(meta: &Meta, ol: &OpenLoop, rows: usize, scaling: bool) 
                 out,
                 "| {label} | {} | {} | {} | {} |",
                 pct(quantile(&g, 0.0)),
-                pct(quantile(&g, 0.5)),
+                pct(median(&g)),
                 pct(quantile(&g, 0.9)),
                 pct(quantile(&g, 1.0))
             );
@@ -394,9 +394,9 @@ fn by_set(out: &mut String, ol: &OpenLoop) {
                 out,
                 "| {set} | {} | {label} | {} | {} | {} | {} | {} |",
                 rows.len(),
-                secs(quantile(&t, 0.5)),
+                secs(median(&t)),
                 secs(quantile(&t, 0.95)),
-                pct(quantile(&g, 0.5)),
+                pct(median(&g)),
                 pct(quantile(&g, 1.0)),
                 pct(ok)
             );
