@@ -189,9 +189,8 @@ fn transport(x: &[f64], y: &mut [f64], s: usize, f: f64, upstream: f64) -> f64 {
 }
 
 /// The fraction `p` of a station's load left on the belt: `1 - capacity / load` above
-/// capacity, else 0 (everything picked). Computed without a branch on `load > capacity`:
-/// near capacity that comparison flips from step to step, and without the branch a cold
-/// `lbfgs-adjoint` solve at paper scale took 10-15 % less time (with [`discharged`]).
+/// capacity, else 0 (everything picked). Computed without a branch on `load > capacity`,
+/// which near capacity flips from step to step and defeats branch prediction.
 /// Multiplying by 0 instead of storing 0 can only change the sign of a zero.
 #[inline]
 pub(crate) fn remaining_fraction(load: f64, capacity: f64) -> f64 {

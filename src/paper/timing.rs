@@ -6,35 +6,16 @@
 //! are frozen as data in `benchmarks/instances/` ([`super::timing_set`]): [`instances`] and
 //! [`warm_instances`] read them, [`capture_cold`] and [`capture_warm`] draw them afresh.
 //!
-//! What bounds the speed-up. Every quasi-Newton solver here shares the step kernel and the
-//! line search; only the gradient differs. At this size (`cargo bench --bench solvers` at
-//! commit ef446fc) a rollout costs about 6.5 us and the adjoint's value and gradient about
-//! 16.5 us (split with a scratch timer, the fastest call on each of the 20 cold instances:
-//! a recording forward pass of 5.5-5.9 us, the cost of a rollout, and a reverse sweep of
-//! 9.4-9.7 us; 6.4 and 9.4 us before ef446fc, 7.0 and 9.8 us before 3eff28e), so one
-//! `bfgs-fd` gradient (`T` = 100 rollouts) is about 40 adjoint gradients. In a cold
-//! `lbfgs-adjoint` solve the forward passes take about 56 % of the time and the sweeps 31 %
-//! (perf): there are about 3 forward passes per sweep. But an iteration also pays `k` line-search trials of one rollout each,
-//! for both methods alike, so at equal iterations the speed-up is about
-//! `(100 + k) 7 / (20 + 8 k)`: 35x at `k = 0`, 20x at `k = 2`, 12x at `k = 5`. The cold
-//! solves average about 2.8 trials per iteration (measured: about 0.75 ms per `bfgs-fd`
-//! iteration, 36 us per `lbfgs-adjoint` one), and the warm ones, which start next to a
-//! capacity kink, 4-9 in the median solve; so 30x by medians needs fewer trials per
-//! iteration (or fewer iterations) than `bfgs-fd`, not a faster gradient. The bracketed
-//! line search of the adjoint solvers (`bracket` in `src/solvers/quasi_newton.rs`) takes
-//! the same steps in fewer trials: on the frozen sets `lbfgs-adjoint`'s evaluations per
-//! iteration fell from 3.2 to 2.8 cold and from 3.5 to 2.9 warm, while `bfgs-fd` halves.
+//! What bounds the speed-up: every quasi-Newton solver here shares the step kernel and the
+//! line search; only the gradient differs. A `bfgs-fd` gradient costs `T` rollouts, the
+//! adjoint's value and gradient about two and a half; but an iteration also pays its
+//! line-search trials, one rollout each, for both methods alike, so at equal iterations the
+//! speed-up falls as the trials per iteration grow.
 //!
 //! What this protocol does not see: a closed-loop solve continues the last one from its
-//! shifted plan, so what a solve leaves undone is carried into the next step. Stopping
-//! `lbfgs-adjoint` earlier (stall window 5 instead of 10) takes about 40 % fewer
-//! evaluations per solve for a median value gap that grows from 0.035 % to 0.070 % one
-//! solve at a time, but costs 0.26 % of the closed loop's profit, paired over 60 seeds,
-//! and turning the stall test off gains 0.35 % there (`benchmarks/README.md`, suites
-//! `solve-effort-open.toml` and `solve-effort.toml`). Until commit
-//! 3e739f1 the rollout that `bfgs-fd` uses copied each material block before shifting it
-//! and cost 13 us, twice the adjoint's forward pass; the ratios published before that
-//! commit were inflated by up to that factor.
+//! shifted plan, so work a solve leaves undone is carried into the next step; the
+//! closed-loop suites of `benchmarks/` measure that. The measurements behind both remarks
+//! are in `benchmarks/README.md` (section "Measurement notes").
 
 use std::time::Duration;
 
@@ -92,7 +73,7 @@ pub fn instances() -> Result<Vec<Problem>> {
 pub const COLD_DESCRIPTION: &str = "paper-3mat snapshots at steps 60, 180, ..., 2340 of constant-speed runs at 0.15, 0.3, \
      0.45 m/s in turn, seed 1, mean forecast; start: the hold plan u = 0";
 
-/// Draws the cold set afresh (what [`COLD_DESCRIPTION`] says).
+/// Draws the cold set afresh (what `COLD_DESCRIPTION` says).
 pub fn capture_cold() -> Result<TimingSet> {
     let f = Formulation::load("paper-3mat")?;
     let entries = (0..20)
@@ -137,13 +118,10 @@ pub fn warm_instances() -> Result<Vec<(Problem, Vec<f64>)>> {
 pub const WARM_DESCRIPTION: &str = "the solves a closed-loop MPC (lbfgs-adjoint, camera + filter, paper-3mat, seed 1) posed at \
      steps 30, 90, ..., 3570 of one hour; start: the plan the closed loop handed its solver (its previous plan shifted)";
 
-/// Draws the warm set afresh (what [`WARM_DESCRIPTION`] says) by running the closed loop
+/// Draws the warm set afresh (what `WARM_DESCRIPTION` says) by running the closed loop
 /// with the current default solver, so a change of its numerics, even of rounding, draws
-/// other instances: at 59c7275 (sums in another order) `bfgs-fd`'s warm median moved from
-/// 18.6 to 46.2 ms, because its warm times are bimodal (easy solves near 1-20 ms, hard ones
-/// near 130 ms) and the ratio of medians moved with the draw (`lbfgsb` 24.1x -> 46.4x),
-/// while the ratio of means (35.8x -> 39.3x) and the per-instance geometric mean (19.6x ->
-/// 21.9x) moved little. Hence the frozen set; read the warm speed-ups with all three.
+/// other instances; hence the frozen set. Warm times are bimodal (easy solves and hard ones
+/// near a capacity kink), so read the warm speed-ups with all three statistics.
 pub fn capture_warm() -> Result<TimingSet> {
     let f = Formulation::load("paper-3mat")?;
     let steps: Vec<usize> = (0..60).map(|k| 30 + 60 * k).collect();

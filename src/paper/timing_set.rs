@@ -3,11 +3,11 @@
 //! tool times the same problems from the same starts.
 //!
 //! Why frozen. The warm instances are the solves a closed-loop MPC posed, so a fresh
-//! capture depends on the numerics of the solver that ran the loop: at commit 59c7275 a
-//! change of summation order alone drew other instances, and `bfgs-fd`'s bimodal warm
-//! times moved the ratio of medians from 24.1x to 46.4x for the same `lbfgsb`. A frozen set
-//! changes only when it is captured again on purpose, with `lcv paper --freeze-timing-sets
-//! benchmarks/instances` (which writes the two files and runs nothing else).
+//! capture depends on the numerics of the solver that ran the loop: a change of summation
+//! order alone draws other instances, and with bimodal solve times the ratio of medians
+//! moves with the draw. A frozen set changes only when it is captured again on purpose,
+//! with `lcv paper --freeze-timing-sets benchmarks/instances` (which writes the two files
+//! and runs nothing else).
 //!
 //! Format (`lcv-timing-set/1`, one JSON document): `schema`, `name`, `description`, and
 //! `entries`, each `{ "instance": <an lcv-instance/1 document>, "start": [u_0, ...,

@@ -13,19 +13,11 @@
 //! usual end at a kink of `J`) to `Converged` with the best plan evaluated: it is a
 //! stationary point as far as the method can tell, as when our own line search gives up.
 //!
-//! Measured against `lbfgs-adjoint` (the comparison the MPC issue asks for). Per solve, on
-//! the paper's timing instances (`lcv paper`, `paper/solvers.md`; scratch runs at the
-//! defaults): cold median 4.4 ms against 4.6 ms but a mean value gap to `bfgs-fd` of
-//! -0.18 % against +0.01 %; warm 0.5-0.6 ms against 1.2 ms at -0.02 % against +0.01 %.
-//! (Measured before `lbfgs-adjoint` seeded its solves from the hold plan, commit 03b6613;
-//! since then its cold median is 2.4 ms against 5.9 ms for `lbfgsb` in `paper/solvers.md`.)
-//! In closed loop (`lcv run --formulation paper-3mat --controller mpc:lbfgsb --hours 0.5`,
-//! seeds 11-18) it earned 1.0-2.6 % less than `lcv run ... mpc:lbfgs-adjoint` on every
-//! seed (mean -1.5 %) at a median solve of 0.6-0.9 ms against 0.6-1.8 ms: it stops
-//! earlier, as our own solver does with fewer line-search halvings. A tighter `factr`
-//! narrows but does not close the gap (seeds 11-14: `1e5` -0.8 %, `1e3` -0.5 % on average,
-//! below on all four, with solves then slower than `lcv`'s own). So the defaults stay R's
-//! and `lbfgs-adjoint` stays the MPC's default solver.
+//! Usage: [`crate::solvers::build`] with the name `lbfgsb` and the fields of
+//! [`LbfgsbSettings`] (R's `lmm`, `factr`, `pgtol`) as settings; the defaults are R's. It
+//! stops earlier than `lbfgs-adjoint`, which in closed loop costs profit, so
+//! `lbfgs-adjoint` stays the MPC's default solver (measurements in `benchmarks/README.md`,
+//! section "Measurement notes").
 
 use std::cell::RefCell;
 use std::time::Instant;

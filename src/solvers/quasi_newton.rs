@@ -24,61 +24,19 @@
 //!
 //! Seeding (`seed`, see [`Seed`]): before the iterations, `bfgs-adjoint` and `lbfgs-adjoint`
 //! try the best plan of a coarse search over constant speeds (15 rollouts) when the start
-//! is the hold plan, and start from it when it is worth more. Measured on the 20 cold
-//! timing instances (`src/paper/timing.rs`, `paper/README.md`): the cold median of
-//! `lbfgs-adjoint` fell from 5.2 to 2.4 ms and that of `bfgs-adjoint` from 4.2 to 3.4 ms,
-//! with mean value gaps to `bfgs-fd` of +0.05 % and +0.04 % (were +0.01 % and -0.05 %); the
-//! same seed makes `bfgs-fd` itself 1.9x faster there (the row `bfgs-fd (seeded)`); in
-//! closed loop (`lcv run --formulation paper-3mat --controller mpc:lbfgs-adjoint --hours
-//! 0.5`, seeds 11-18, where only a solve from an all-zero plan is seeded) the profit rate
-//! changed by -0.05 % on average (from -0.49 % to +0.56 % by seed: the size of the loop's
-//! sensitivity to any change of a solve). `seed = "always"` (also from a shifted plan)
-//! changed it by -0.18 % on seeds 11-14, so it is not the default. `bfgs-fd` does not
-//! seed: it is the paper's method.
+//! is the hold plan, and start from it when it is worth more; `seed = "always"` seeds from
+//! any start, `seed = "never"` not at all. `bfgs-fd` does not seed: it is the paper's method.
 //!
 //! Bounds are handled by projection onto the box `[u_min, u_max]` (the paper). DESIGN.md
-//! section 5 suggests reparametrising by the speeds, since the clamp of `r` makes `J` flat
-//! in `u_k` wherever a speed bound is active; a first version of that (a prefix-sum face
-//! projection in `u`) was tried and gave worse plans than the box on the paper's instances,
-//! so it is not offered here.
+//! section 5 notes that the clamp of `r` makes `J` flat in `u_k` wherever a speed bound is
+//! active; these solvers keep the box on `u` and do not reparametrise by the speeds
+//! (`normalise` cuts each change to what the speed limits let through).
 //!
-//! Also measured and dropped (paper-3mat timing instances and closed loop): a softplus
-//! smoothing of the picking `min` with continuation (better worst-case values, but 2x
-//! slower cold and 6x warm); the speeds' metric `H0 = D^-1 D^-T` as L-BFGS's initial matrix
-//! (with the box on `u`, 8-10 trials per iteration); starting each line search from twice
-//! the previous accepted step (the warm median fell to about a third, but -0.6 % closed-loop
-//! profit on every seed tried: it stops early, which the per-solve protocol does not see).
-//! Measured later and dropped for the same reason (closed loop `lcv run --formulation
-//! paper-3mat --controller mpc:lbfgs-adjoint --hours 0.5`, seeds 11-14): at most 12
-//! halvings per line search instead of 40 (cold median 4.6 -> 2.3 ms, but -2.7 to -5.3 %
-//! profit: the many tiny steps that carry a plan across a capacity kink matter over a
-//! run); a bisection on the exponent of the step after 4 or 8 plain halvings (closed-loop
-//! median solve time 15-42 % lower, profit -0.03 to -0.5 % on all four seeds, no gain in the
-//! per-solve protocol); a nonmonotone Armijo test against the worst of the last 3, 5 or
-//! 10 values (fewer trials per iteration but more iterations, and worse plans). Measured
-//! after that over 20 seeds, paired (`lcv run --formulation paper-3mat --controller
-//! mpc:lbfgs-adjoint --hours 0.5 --settings ...`, seeds 11-30, the protocol of
-//! `benchmarks/solve-effort.toml` on its first 20 seeds) and dropped: carrying the L-BFGS pairs of one closed-loop
-//! solve into the next, each shifted by a step as the plan is (+0.35 % +- 0.25 % profit, but
-//! at 17 % more iterations per run, as much as turning the stall test off gives for the
-//! same effort; with the stall window at 5 or 7 to spend fewer iterations it gave -0.30 %
-//! and -0.07 % at 85 % and 102 % of the default's iterations: the profit followed the
-//! iterations spent, not the memory). Measured at commit ef446fc and dropped: a first
-//! iteration whose line search tries every 4th exponent of the step, then bisects between
-//! (it accepts the step halving would whenever the passes are monotone in the exponent; the
-//! first step, steepest descent at half the rate range, needs 8 to 20 or more halvings):
-//! 1.3 % fewer evaluations on the cold timing instances and 6 % on the warm ones, the same
-//! plans on all of them; in closed loop (the protocol of `benchmarks/solve-effort.toml`,
-//! seeds 11-50) 3 % less solve time, the same profit on 39 of 40 seeds, -0.003 % +- 0.003 %
-//! overall. Not worth a second search path for the first iteration alone; for every
-//! iteration it is the `bracket` search, now the default of the adjoint solvers (see
-//! [`QnSettings`]). Measured at commit a05937b on the frozen timing
-//! sets and dropped: the memory applied to the gradient with the held variables zeroed
-//! (`d = -P H P g`, Bertsekas' projected quasi-Newton, instead of `d = -P H g`): cold,
-//! +0.04 % value summed over the 20 instances but 28 % more iterations (median 1.93 ->
-//! 2.97 ms); warm, 4 % fewer iterations, the same evaluations and values (median 1.69 ->
-//! 1.78 ms). The line search's trials per iteration stayed at 3.3-3.6 either way, so the
-//! held variables are not what makes its first trials fail.
+//! Usage: [`crate::solvers::build`] with the name `bfgs-fd`, `bfgs-adjoint` or
+//! `lbfgs-adjoint` and any field of [`QnSettings`] as a setting (or
+//! [`QuasiNewton::lbfgs_adjoint`] and its siblings directly); every constant of the method
+//! is one of those fields. The measurements behind the defaults, and the variants measured
+//! and dropped, are in `benchmarks/README.md` (section "Measurement notes").
 
 use std::time::Instant;
 
@@ -128,33 +86,22 @@ pub struct QnSettings {
     /// less than `stall_tol * max(1, |f|)` (0 turns it off; off by default for `bfgs-fd`,
     /// the paper's method). At a kink of `J` (a station exactly at capacity, a speed on its
     /// limit) the quasi-Newton steps zigzag with tiny gains that the per-iteration `ftol`
-    /// test never catches. Chosen by measurement (`lcv run`, paper-3mat, seeds 1-4, 0.5 h):
-    /// window 10 at 1e-6 cut the closed loop's solve time by about a fifth at the same
-    /// mean profit rate (138.90 against 138.88 $/h); window 5 cut it by 44 % at -0.2 %.
-    /// Measured again over 60 seeds, paired (`benchmarks/solve-effort.toml`, results in
-    /// `benchmarks/results/solve-effort/`): against the defaults (52.6 iterations per
-    /// step), window 5 costs -0.26 % +- 0.06 % of profit and `stall_tol = 1e-5` -0.34 % +-
-    /// 0.07 % (37.7 iterations per step), while no stall test gains +0.35 % +- 0.11 % and
-    /// window 20 +0.20 % +- 0.06 % (61.3 and 59.9 iterations per step). In closed loop,
-    /// where a solve continues the last one, more effort per solve pays, far beyond what
-    /// its per-solve value gap suggests. The default stays 10 for the time: off, a solve
-    /// from the hold plan takes about 31 % more evaluations (`solve-effort-open.toml`), and
-    /// `lcv paper` is held to 10 minutes; where solve time is free, 0 is the better choice.
+    /// test never catches. Default 10. A closed-loop solve continues the last one, so a
+    /// longer window (or none) earns more profit for more solve time; 10 keeps `lcv paper`
+    /// within its time target. Where solve time is free, 0 is the better choice.
     pub stall_window: usize,
     /// Relative improvement over `stall_window` iterations below which the solve stops.
     pub stall_tol: f64,
-    /// L-BFGS memory (pairs); ignored by the full-memory solvers. 8 was the fastest of 4, 6,
-    /// 8, 12, 16 and 24 on the cold timing instances at commit 54535cf (total evaluations
-    /// 5170, 5547, 4776, 5464, 5329, 5519; the same values to 0.02 %).
+    /// L-BFGS memory (pairs); ignored by the full-memory solvers. Default 8, the fastest of
+    /// the memories measured on the cold timing instances.
     pub memory: usize,
     /// Cut every change to what the speed limits let through (see [`project`]). Off by
-    /// default: on the paper's instances it stalls where the plan reaches the top speed
-    /// (measured: 3.545 $ against 3.611 $ with the plain box on `paper-3mat@120`), though it
-    /// escapes the flat regions of small instances.
+    /// default: on the paper's instances it stalls where the plan reaches the top speed,
+    /// though it escapes the flat regions of small instances.
     pub normalise: bool,
     /// Backtrack to the minimiser of a quadratic model of the line (safeguarded to
-    /// `[a/10, a/2]`) instead of plain halving. Off by default: on the paper-scale timing
-    /// instances it was no faster and gave slightly worse plans (worst gap -0.16 %).
+    /// `[a/10, a/2]`) instead of plain halving. Off by default: it is no faster on the
+    /// paper-scale timing instances and gives slightly worse plans.
     pub interpolate: bool,
     /// Extra solves from nearby plans (the best plan with its first quarter shifted up or
     /// down by a quarter of the rate range), the best kept: a way out of capacity kinks.
@@ -165,16 +112,9 @@ pub struct QnSettings {
     /// every third exponent until a trial passes, then bisection between the last failure
     /// and that pass. It takes halving's step whenever the trials fail below some exponent
     /// and pass from it on, in fewer trials when many halvings are needed (at a capacity
-    /// kink the first passing step can be 2^-30 or smaller, or none of 40 pass). Measured
-    /// against halving at commit a05937b, `lbfgs-adjoint`: on the frozen timing sets the
-    /// same plans, to the bit, on all 80 instances, with 12 % fewer evaluations cold and 19 %
-    /// warm (median solve, interleaved runs: cold 1.92-2.00 -> 1.73-1.81 ms, warm 1.70-1.73
-    /// -> 1.45-1.46 ms); in closed loop (the protocol of `benchmarks/solve-effort.toml`,
-    /// seeds 11-50, paired) profit -0.007 % +- 0.033 % (14 wins, 5 seeds identical) at 51.8
-    /// against 51.9 iterations per step, and the median solve 1.04 -> 0.85 ms. On by
-    /// default for `bfgs-adjoint` (the same plans on all 80, 15 % fewer evaluations cold
-    /// and warm) and `lbfgs-adjoint`: it needs the adjoint's recorded trials; `bfgs-fd`
-    /// halves, as the paper does.
+    /// kink the first passing step can be 2^-30 or smaller, or none of 40 pass). On by
+    /// default for `bfgs-adjoint` and `lbfgs-adjoint` (it needs the adjoint's recorded
+    /// trials); `bfgs-fd` halves, as the paper does.
     pub bracket: bool,
 }
 
@@ -385,8 +325,7 @@ pub fn project(problem: &Problem, normalise: bool, u: &mut [f64], lo: &mut [f64]
 }
 
 /// `a . b` with four independent accumulators: the dense BFGS products are sums of `T`
-/// terms, and one running sum is a chain of `T` dependent additions (measured on the cold
-/// timing instances: `bfgs-adjoint`'s time per iteration fell by about a quarter).
+/// terms, and one running sum would be a chain of `T` dependent additions.
 #[inline]
 fn dot(a: &[f64], b: &[f64]) -> f64 {
     let n = a.len().min(b.len());
@@ -722,9 +661,7 @@ pub const BRACKET_STRIDE: usize = 3;
 /// descent direction, the answer is `j`, halving's step; then it costs about
 /// `1 + j / 3 + 2` trials against halving's `j + 1` (for `j` = 30, 13 against 31; all 40
 /// failing, 14 against 40). The trials must be called in the order given: the caller keeps
-/// the last passing one. Chosen by the trial counts of the frozen timing sets, replayed
-/// for plain runs of 1-6 and strides of 2-8 (a plain run of 4 and stride 4: 4 % fewer
-/// evaluations cold, 12 % warm; 1 and 3: 12 % and 19 %).
+/// the last passing one.
 pub fn bracket_exponent(last: usize, mut passes: impl FnMut(usize) -> bool) -> Option<usize> {
     for e in 0..BRACKET_PLAIN.min(last + 1) {
         if passes(e) {

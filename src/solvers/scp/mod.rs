@@ -54,9 +54,8 @@ pub struct ScpSettings {
     /// the region (shorter than half the radius).
     pub interior_stop: bool,
     /// Stop after an accepted step whose true gain was at most `gain_stop * rel_tol *
-    /// (1 + |J|)` (0: off). Default 2, measured in `formulations/CONVEX.md`: with the
-    /// warm-up, about a third less solve time in closed loop at the same profit within the
-    /// loop's noise (-0.06 % on average over the closed-loop suite).
+    /// (1 + |J|)` (0: off). Default 2: with the warm-up it saves solve time in closed loop
+    /// at the same profit (see `formulations/CONVEX.md`).
     pub gain_stop: f64,
     /// Picks: `station` (one per station and step, nominal proportions, exact at the
     /// linearisation point) or `volume` (one per volume: the looser relaxation).
@@ -72,10 +71,7 @@ pub struct ScpSettings {
 }
 
 /// What runs before the SCP iterations: their linearisation point is then the warm-up's
-/// plan instead of the start. Measured in `formulations/CONVEX.md` (section "Warm-up"):
-/// with `lbfgs-adjoint` first, the cold paper-scale median of `scp-qp` fell from 99 to
-/// 38 ms and that of `scp-socp` from 296 to 44 ms at the same values; in closed loop
-/// `scp-qp` solved faster at the same profit within the loop's run-to-run noise.
+/// plan instead of the start (section "Warm-up" of `formulations/CONVEX.md`).
 #[derive(Clone, Copy, Debug, Default, Deserialize, PartialEq, Eq)]
 #[serde(rename_all = "kebab-case")]
 pub enum Warmup {
