@@ -1,5 +1,9 @@
 //! MPC instances: one planning problem as a self-contained JSON document, so a plan can
 //! be scored, shared and solved by outside tools (schema in `formulations/README.md`).
+//!
+//! Usage: [`snapshot`] a simulation at a step, or read a document with
+//! [`Instance::from_json_str`]; [`Instance::score`] rolls a plan out on the true model
+//! (`lcv snapshot`, `lcv rollout`).
 
 use serde::{Deserialize, Serialize};
 

@@ -3,9 +3,32 @@
 //!
 //! The modules follow the block diagram of a sorting line:
 //! [`formulation`] (the files users edit) → [`model`] (the LCV step model) ←
-//! [`infeed`] (what enters the belt); [`plant`] simulates the line; [`instance`] is one
-//! MPC problem as a self-contained document; [`sim`] runs a plant open loop; [`cli`] is
-//! the `lcv` command.
+//! [`infeed`] (what enters the belt); [`plant`] simulates the line; [`perception`] and
+//! [`estimation`] turn camera frames into an estimate of the belt; [`mpc`] poses one
+//! planning problem and [`solvers`] solve it; [`control`] closes the loop; [`instance`] is
+//! one MPC problem as a self-contained document; [`sim`] runs a plant open loop;
+//! [`harness`] and [`report`] benchmark the solvers; [`paper`] is the paper's experiment;
+//! [`stats`] holds the statistics every table uses; [`cli`] is the `lcv` command. The
+//! equations, and every reading of the paper, are in `DESIGN.md` at the repository root.
+//!
+//! One MPC solve, from a built-in formulation to a plan:
+//!
+//! ```
+//! use lcv::formulation::{Forecast, Formulation};
+//! use lcv::mpc::{Budget, Problem};
+//!
+//! let f = Formulation::load("paper-2mat")?;
+//! // The planning problem at step 60 of a run at 0.3 m/s (seed 1), mean forecast.
+//! let problem = Problem::new(lcv::instance::snapshot(&f, 60, 0.3, 1, Forecast::Mean)?);
+//! let mut solver = lcv::solvers::build("lbfgs-adjoint", &Default::default())?;
+//! let hold = vec![0.0; problem.n_vars()];
+//! let report = solver.solve(&problem, &hold, &Budget::default());
+//! assert_eq!(report.plan.len(), problem.n_vars());
+//! # Ok::<(), lcv::Error>(())
+//! ```
+//!
+//! A closed-loop run is [`control::run`] on a [`control::RunConfig`]; the `lcv` command
+//! ([`cli`]) wraps each of these in a subcommand.
 
 #![warn(missing_docs)]
 

@@ -1,5 +1,9 @@
 //! Open-loop simulation: a plant driven by an infeed at a constant speed or a replayed
 //! speed profile, with a summary and an optional per-step trace.
+//!
+//! Usage: [`simulate`] a plant on an infeed series with a [`SpeedPlan`]; the result holds
+//! the [`Summary`] (value, picks, misses, mass balance) and, if asked, the trace rows
+//! ([`trace_csv`] writes them). `lcv simulate` is this function.
 
 use serde::Serialize;
 

@@ -1,5 +1,9 @@
 //! Closed-loop control: plant -> camera -> filter -> controller -> plant, and the step log
-//! every closed-loop run produces.
+//! every closed-loop run produces (DESIGN.md section 5).
+//!
+//! Usage: describe a run with [`RunConfig::new`] (formulation, [`ControllerSpec`], steps,
+//! seed; then set its plant, observer or solver settings), and [`run`] it for a [`RunLog`]
+//! (profit rate, average speed, solve times); [`run_many`] runs several in parallel.
 
 mod closed_loop;
 mod log;

@@ -2,6 +2,11 @@
 //! vector, and an extended Kalman filter on the LCV step model ([`Ekf`]) keeps an estimate
 //! of every volume (DESIGN.md section 4). [`CameraEstimator`] puts camera and filter
 //! together over a plant; [`evaluate`] scores the estimate against the plant's truth.
+//!
+//! Usage: [`CameraEstimator::new`] from a formulation and a seed, then once per step
+//! [`CameraEstimator::step`] with the plant (or [`CameraEstimator::step_frames`] with
+//! recorded frames), the speed and the infeed forecast; it returns the estimate, and
+//! [`CameraEstimator::variance`] its diagonal variance.
 
 mod ekf;
 mod evaluate;

@@ -1,5 +1,9 @@
 //! Formulation files: the TOML a user edits, its validation, and its resolution into the
 //! per-step [`Model`](crate::model::Model), initial [`State`](crate::model::State) and infeed (schema in `formulations/README.md`).
+//!
+//! Usage: [`Formulation::load`] takes a path or a built-in name (`paper-3mat`, ...) and
+//! validates it (a bad field is an `Error::invalid` naming it); then `model()`,
+//! `initial_state()` and `infeed_series(steps, seed)` give what the simulation needs.
 
 mod builtin;
 mod perception;

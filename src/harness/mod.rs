@@ -5,6 +5,11 @@
 //! Output directory of a run: `meta.json` (the suite as run, its hash, the shard, the
 //! machine, run statistics), `results.csv` + `results.json` (open loop) or
 //! `closed_loop.csv` + `closed_loop.json` (closed loop).
+//!
+//! Usage: [`Suite::load`] a suite file, [`run_suite`] it into a directory (run it again to
+//! resume; [`RunOptions`] selects a shard), [`merge`] shard directories, then
+//! [`crate::report::write_report`] on the result (`lcv bench`, `lcv bench merge`,
+//! `lcv report`).
 
 pub mod closed_loop;
 pub mod machine;

@@ -4,6 +4,9 @@
 //! `phi` (units per control volume of belt length), for a metered feeder `q` (units per
 //! step). Three sources: the MRF-like [`generator`], a piecewise [`Schedule`] and a
 //! recorded CSV ([`read_csv`]).
+//!
+//! Usage: a formulation draws its own (`Formulation::infeed_series(steps, seed)`, the same
+//! series for the same seed); [`InfeedSeries::at`] gives one step's values per material.
 
 pub mod generator;
 mod recorded;

@@ -3,6 +3,11 @@
 //! Everything here is in *per-step units*: quantities in the formulation's unit (items or
 //! kg), speeds `r` in control volumes per step, capacities per step. The conversion from
 //! physical units (m, s, m/s, per minute) happens once, in [`crate::formulation`].
+//!
+//! Usage: get a [`Model`] and a start [`State`] from a formulation
+//! (`Formulation::model`, `Formulation::initial_state`), then either step one belt with
+//! [`Belt::step`] (it fills a [`StepAccount`] and returns the step value) or score a whole
+//! plan of speed changes with [`rollout`] and a [`Workspace`] allocated once.
 
 mod account;
 mod belt;

@@ -7,6 +7,11 @@
 //! belts would make this a longer flat vector with the same kind of bounds; solvers see
 //! only [`Problem::n_vars`], [`Problem::lower`], [`Problem::upper`] and
 //! [`Problem::value`] (plus gradients, where a solver needs them).
+//!
+//! Usage: make a [`Problem`] from an [`Instance`] (or from a
+//! closed-loop step, [`build`]), build a solver with [`crate::solvers::build`], and call
+//! [`Solver::solve`] with a start plan and a [`Budget`]; the [`SolveReport`] holds the plan,
+//! its value on the true model and the status.
 
 pub mod build;
 pub mod gradient;

@@ -1,5 +1,10 @@
 //! Plants: what simulates the real line. The controller never reads a plant's state
 //! directly; it sees what a camera reports (see the estimation modules).
+//!
+//! Usage: [`build`] a plant of a formulation (the LCV model itself, [`LcvPlant`], or
+//! discrete items, [`ItemPlant`]), then call [`Plant::step`] with the speed and the
+//! step's infeed; [`Plant::binned_state`] gives the true state per control volume, for
+//! scoring an estimate.
 
 pub(crate) mod items;
 mod lcv;

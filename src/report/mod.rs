@@ -1,6 +1,10 @@
 //! Benchmark reports: from a results directory (see [`crate::harness`]) to a Markdown
 //! report with fixed sections, LaTeX booktabs tables and SVG figures. Every number comes
 //! from the rows by the functions of [`aggregate`]; `lcv report DIR` regenerates all of it.
+//!
+//! Usage: [`write_report`] on a results directory writes every file of the report and
+//! returns their paths; [`summarise_open_loop`], [`summarise_closed_loop`] and
+//! [`paired_closed_loop`] give the aggregates as values.
 
 pub mod aggregate;
 mod latex;

@@ -1,5 +1,9 @@
 //! Every planning method, behind the [`crate::mpc::Solver`] trait, and the registry that
-//! builds them by name with settings.
+//! builds them by name with settings (DESIGN.md section 6).
+//!
+//! Usage: [`build`] a solver by one of the names of [`SOLVERS`] with a JSON object of
+//! settings (each solver rejects fields it does not know; every solver also takes
+//! `starts`, see [`MultiStart`]), then call its `solve`.
 
 mod baselines;
 mod constant;
