@@ -232,7 +232,7 @@ fn rows_of(protocol: &str, raw: Vec<(String, Vec<f64>, Vec<f64>)>) -> Vec<Timing
                 median_ms,
                 p95_ms: quantile(&t, 0.95),
                 speedup_vs_bfgs_fd: ref_median / median_ms.max(1e-9),
-                mean_gap_pct: gaps.iter().sum::<f64>() / gaps.len() as f64,
+                mean_gap_pct: mean(&gaps),
                 worst_gap_pct: gaps.iter().cloned().fold(f64::INFINITY, f64::min),
             }
         })
