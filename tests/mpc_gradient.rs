@@ -1,10 +1,17 @@
-//! The adjoint gradient against central differences on random instances.
+//! The adjoint gradient against central differences on random instances, and against
+//! one-sided differences at each kind of kink (the rule of `lcv::mpc::gradient`'s doc).
+
+mod tiny_problem;
 
 use lcv::formulation::{Forecast, Formulation, Terminal};
 use lcv::instance::snapshot;
+use lcv::model::rollout_traced;
 use lcv::mpc::gradient::{value_and_gradient, GradWorkspace};
 use lcv::mpc::Problem;
 use lcv::rng::Stream;
+
+use approx::assert_relative_eq;
+use tiny_problem::tiny;
 
 fn random_problem(name: &str, seed: u64, terminal: bool, metered: bool) -> Problem {
     let mut f = Formulation::load(name).unwrap();
@@ -108,4 +115,198 @@ fn recorded_pass_then_sweep_equals_the_one_call_gradient() {
         let v0 = p.value(&u, &mut p.workspace());
         assert!((v2 - v0).abs() <= 1e-10 * v0.abs().max(1.0), "{v2} vs {v0}");
     }
+}
+
+/// The documented rule for a component with right derivative `rise` and left derivative
+/// `fall` (module doc of `lcv::mpc::gradient`), written out again here.
+fn rule(rise: f64, fall: f64) -> f64 {
+    if rise > 0.0 && rise >= -fall {
+        rise
+    } else if fall < 0.0 {
+        fall
+    } else {
+        0.0
+    }
+}
+
+/// One-sided differences of `J` in `u_k`: `(right, left)`, or `None` when the differences at
+/// `h` and `h/4` disagree on either side (a second kink within `h = 1e-7`).
+fn one_sided(p: &Problem, u: &[f64], k: usize, scale: f64) -> Option<(f64, f64)> {
+    let mut ws = p.workspace();
+    let j0 = p.value(u, &mut ws);
+    let mut at = |d: f64| {
+        let mut v = u.to_vec();
+        v[k] += d;
+        p.value(&v, &mut ws)
+    };
+    let h = 1e-7;
+    let (r1, r4) = ((at(h) - j0) / h, (at(h / 4.0) - j0) / (h / 4.0));
+    let (l1, l4) = ((j0 - at(-h)) / h, (j0 - at(-h / 4.0)) / (h / 4.0));
+    ((r1 - r4).abs() <= 1e-6 * scale && (l1 - l4).abs() <= 1e-6 * scale).then_some((r4, l4))
+}
+
+/// The adjoint gradient of `u` and its scale (largest magnitude, at least 1e-12).
+fn adjoint(p: &Problem, u: &[f64]) -> (Vec<f64>, f64) {
+    let mut gw = GradWorkspace::new(p);
+    let mut g = vec![0.0; u.len()];
+    value_and_gradient(p, u, &mut gw, &mut g);
+    let scale = g.iter().fold(0.0f64, |a, x| a.max(x.abs())).max(1e-12);
+    (g, scale)
+}
+
+/// Asserts the rule on every component whose one-sided differences are clean; returns the
+/// components checked and those among them where the two sides differ (genuine kinks).
+fn assert_rule(p: &Problem, u: &[f64], what: &str) -> (usize, usize) {
+    let (g, scale) = adjoint(p, u);
+    let (mut checked, mut kinks) = (0, 0);
+    for (k, gk) in g.iter().enumerate() {
+        let Some((right, left)) = one_sided(p, u, k, scale) else { continue };
+        checked += 1;
+        if (right - left).abs() > 1e-4 * scale {
+            kinks += 1;
+        }
+        let want = rule(right, left);
+        assert!((gk - want).abs() <= 1e-5 * scale, "{what}, component {k}: adjoint {gk}, right {right}, left {left}, rule {want}");
+    }
+    (checked, kinks)
+}
+
+/// The speeds `r_1..` a plan of targets reaches as fast as the rate limits allow, as speed
+/// changes (the last one 0).
+fn plan_to(p: &Problem, targets: impl Fn(usize) -> f64) -> Vec<f64> {
+    let b = &p.instance.model.belt;
+    let t = p.n_vars();
+    let mut r = p.instance.start.r;
+    (0..t)
+        .map(|k| {
+            let u = if k + 1 == t { 0.0 } else { (targets(k) - r).clamp(b.u_min, b.u_max) };
+            r = b.next_speed(r, u);
+            u
+        })
+        .collect()
+}
+
+/// A ramp to `r_max` and a hold there (the case of issue 24): a fall of `u_k` moves every
+/// later clamped speed, so the left derivative is the sum along the whole run; a rise does
+/// nothing (right derivative 0). The component is the left derivative where slowing pays.
+#[test]
+fn a_run_of_steps_on_the_top_speed_gives_the_left_derivative_of_the_run() {
+    let p = tiny(2.25, 1.0);
+    let u = plan_to(&p, |_| 2.5);
+    assert_eq!(u[0], 0.25);
+    let (g, scale) = adjoint(&p, &u);
+    let (right, left) = one_sided(&p, &u, 0, scale).expect("one kink at u_0");
+    assert!(right.abs() <= 1e-9 * scale, "a rise is clamped: right derivative {right}");
+    assert!(left < -0.1 * scale, "slowing down pays on this surge: left derivative {left}");
+    assert_relative_eq!(g[0], left, max_relative = 1e-5);
+    let (checked, kinks) = assert_rule(&p, &u, "run on r_max");
+    assert!(checked >= u.len() - 1 && kinks >= 5, "{checked} checked, {kinks} kinks");
+}
+
+/// One step on `r_max`, then a slow-down: only `u_0`'s clamp binds.
+#[test]
+fn a_single_step_on_the_top_speed() {
+    let p = tiny(2.25, 1.0);
+    let mut u = plan_to(&p, |k| if k == 0 { 2.5 } else { 1.2 });
+    u[0] = 0.25;
+    let (checked, kinks) = assert_rule(&p, &u, "one step on r_max");
+    assert!(checked >= u.len() - 1 && kinks >= 1, "{checked} checked, {kinks} kinks");
+}
+
+/// A fall to `r_min` and a hold there, then a rise: on the run a fall is clamped (left
+/// derivative 0) and a rise moves every clamped speed.
+#[test]
+fn a_run_of_steps_on_the_slowest_speed() {
+    for surge in [0.0, 1.0] {
+        let p = tiny(0.75, surge);
+        let u = plan_to(&p, |k| if k < 7 { 0.5 } else { 1.5 });
+        let (g, scale) = adjoint(&p, &u);
+        let (right, left) = one_sided(&p, &u, 0, scale).expect("one kink at u_0");
+        assert!(left.abs() <= 1e-9 * scale, "a fall is clamped: left derivative {left}");
+        assert_relative_eq!(g[0], rule(right, left), epsilon = 1e-5 * scale);
+        let (checked, kinks) = assert_rule(&p, &u, "run on r_min");
+        assert!(checked >= u.len() - 2 && kinks >= 3, "surge {surge}: {checked} checked, {kinks} kinks");
+    }
+}
+
+/// A speed exactly on an integer inside the limits (`1.75 + 0.25 = 2`): the interpolation's
+/// kink makes the two sides of `u_0` differ; the rule holds on each.
+#[test]
+fn an_integer_speed() {
+    let p = tiny(1.75, 1.0);
+    let mut u = plan_to(&p, |_| 1.9);
+    u[0] = 0.25;
+    u[1] = -0.1;
+    assert_eq!(p.speeds(&u)[1], 2.0);
+    let (_, scale) = adjoint(&p, &u);
+    let (right, left) = one_sided(&p, &u, 0, scale).expect("one kink at u_0");
+    assert!((right - left).abs() > 1e-4 * scale, "an integer speed is a kink: {right} vs {left}");
+    assert_rule(&p, &u, "integer speed");
+}
+
+/// A load exactly at capacity: the gradient is the derivative of the side on which the
+/// load is below capacity (the station picks everything).
+#[test]
+fn a_load_exactly_at_capacity_takes_the_picks_everything_side() {
+    let mut p = tiny(1.3, 1.0);
+    // Little gold on the belt at the start: the loads rise when the forecast surge arrives.
+    p.instance.start.x[..16].fill(0.01);
+    let u = plan_to(&p, |_| 1.3);
+    let t = p.n_vars();
+    let loads = |p: &Problem, u: &[f64]| -> Vec<f64> {
+        let i = &p.instance;
+        let tr = rollout_traced(&i.model, &i.start, u, p.inflow(), None, &mut p.workspace());
+        tr.steps.iter().map(|s| s.load[0]).collect()
+    };
+    // With an unlimited station, find a step j >= 1 whose load is at least every earlier
+    // one: capacity = load_j then leaves steps 0..j unchanged and puts step j on the kink.
+    p.instance.model.belt.stations[0].capacity = 1e9;
+    let l = loads(&p, &u);
+    let j = (1..t).find(|&j| l[j] > 0.0 && l[..j].iter().all(|&a| a <= l[j])).expect("a rising load");
+    p.instance.model.belt.stations[0].capacity = l[j];
+    assert_eq!(loads(&p, &u)[j], p.instance.model.belt.stations[0].capacity);
+    let k = j - 1;
+    let (g, scale) = adjoint(&p, &u);
+    let (right, left) = one_sided(&p, &u, k, scale).expect("one kink at u_k");
+    assert!((right - left).abs() > 1e-4 * scale, "at capacity the sides differ: {right} vs {left}");
+    let mut up = u.clone();
+    up[k] += 1e-6;
+    let below_on_the_right = loads(&p, &up)[j] < l[j];
+    let want = if below_on_the_right { right } else { left };
+    assert_relative_eq!(g[k], want, epsilon = 1e-5 * scale);
+}
+
+/// Random plans over the whole box (clamps bind often): every component whose one-sided
+/// differences are clean obeys the rule, and many of them sit on kinks.
+#[test]
+fn random_plans_on_the_bounds_obey_the_rule() {
+    let (mut checked, mut kinks, mut total) = (0, 0, 0);
+    for (i, (name, term, metered)) in
+        [("paper-2mat", false, false), ("paper-3mat", true, false), ("lab-2mat", false, false), ("paper-3mat", false, true)]
+            .into_iter()
+            .enumerate()
+    {
+        for seed in 0..2u64 {
+            let p = random_problem(name, 700 + 10 * i as u64 + seed, term, metered);
+            let b = &p.instance.model.belt;
+            let mut s = Stream::new(seed, "grad-bounds-plan");
+            // Targets held for a while, each the slowest, the top or a random speed: the plan
+            // reaches them as fast as the rate limits allow and holds, so runs of steps
+            // exactly on a bound form.
+            let t = p.n_vars();
+            let targets: Vec<f64> = (0..t / 8 + 1)
+                .map(|_| match s.below(3) {
+                    0 => b.r_min,
+                    1 => b.r_max,
+                    _ => b.r_min + (b.r_max - b.r_min) * s.uniform(),
+                })
+                .collect();
+            let u = plan_to(&p, |k| targets[k / 8]);
+            let (c, kk) = assert_rule(&p, &u, &format!("{name} seed {seed}"));
+            checked += c;
+            kinks += kk;
+            total += u.len();
+        }
+    }
+    assert!(checked as f64 >= 0.8 * total as f64 && kinks >= 20, "{checked} of {total} checked, {kinks} kinks");
 }

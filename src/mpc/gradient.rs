@@ -4,30 +4,36 @@
 //!
 //! The forward pass repeats the step of [`crate::model::Belt::step`] (DESIGN.md section 2)
 //! so that it can keep the intermediate states; a test checks that both give the same
-//! value to rounding. At a kink (integer speed, a load exactly at capacity, a clamp exactly
-//! at a bound) the gradient returned is the one-sided derivative of the branch the forward
-//! pass took: for `r = s + f` the branch `floor(r)` (the left branch at an integer top speed), for `load == capacity` the
-//! "picks everything" branch; for `r + u` on a speed bound, the derivative passes through
-//! the clamp only when it points inward (the one-sided derivative of the direction that
-//! can improve `J`).
+//! value to rounding. Picking has no branch on `load > capacity` in the forward pass
+//! (the helpers are shared with the rollout).
 //!
-//! Cost at paper scale (n = 3, m = 40, T = 100; scratch timer, the fastest call on each of
-//! the 20 cold timing instances of `src/paper/timing.rs`, at commit ef446fc): the
-//! recording forward pass about 5.5-5.9 us, the sweep about 9.4-9.7 us. In the forward
-//! pass, picking has no branch on `load > capacity` ([`crate::model::Belt::step`] shares
-//! the helpers): near capacity that comparison flips from step to step and trial to
-//! trial, and taking it out cut the cold median solve by 10-15 % at the same values to the
-//! bit (about 7 % of the pass in the scratch timer, which replays one plan and so lets the
-//! branch predictor learn it). Measured the same way and not kept: one loop for the speed
-//! derivative's sums of all material blocks at once (9.8 -> 10.9 us per sweep), the sweep's
-//! picking without its branch (no change), picking before the shift from values computed
-//! off the unshifted state (forward 5.9 -> 7.0 us), and an AVX2 + FMA build (no gain; the
-//! passes are bound by loads and the step-to-step chain through picking, not by
-//! arithmetic). Measured at commit 54535cf on whole cold solves (interleaved, pinned) and
-//! not kept: the sweep's shift and the speed derivative's sum in one pass per block (the
-//! same values to the bit, median 1.89-1.95 -> 1.95-1.98 ms), and a release build with
-//! `codegen-units = 1` and fat LTO (median 1.90-2.49 ms against 1.86-2.23 ms for the
-//! default build: no gain).
+//! # What is returned at a kink
+//! `J` is piecewise smooth in `u`; its kinks come from the speed clamp, integer speeds and
+//! loads at capacity.
+//!
+//! - **Speed clamp and integer speeds.** A change of `u_k` moves `r_{k+1}` and, since
+//!   `r_{l+1} = clamp(r_l + u_l)` is monotone, moves every later speed the same way until a
+//!   clamp stops it: a rise passes a step that is free or on `r_min` and stops at one on
+//!   `r_max`; a fall passes a free step or one on `r_max` and stops at one on `r_min`
+//!   (a speed within `1e-9 (1 + r_max)` of a bound is on it; beyond the bound, clamped, `J`
+//!   is flat). At an integer speed `s` (within the same rounding) the interpolation's
+//!   derivative is taken from the branch above (shift `s`) for a rise and from the branch
+//!   below (shift `s - 1`, weight 1) for a fall.
+//!   The sweep carries both one-sided derivatives of `J` in each speed, `D+` (rise) and
+//!   `D-` (fall), exactly, along whole runs of clamped steps.
+//! - **Component reported.** For `u_k` with right derivative `D+` and left derivative `D-`,
+//!   the gradient holds the one-sided derivative of the side along which `J` rises faster:
+//!   `D+` if `D+ > 0` and `D+ >= -D-`, else `D-` if `D- < 0`, else 0 (neither side rises).
+//!   Where `J` is smooth both agree and this is the derivative. On a run at `r_max`, for
+//!   instance, `D+ = 0` and the component is the left derivative of the composed map
+//!   when slowing down pays, 0 otherwise.
+//! - **Load at capacity.** `load == capacity` takes the "picks everything" branch (the
+//!   derivative of the side where the load is below capacity).
+//!
+//! Cost at paper scale (n = 3, m = 40, T = 100): about 6 us for the recording forward
+//! pass and 10 us for the sweep; the one-sided bookkeeping is two scalars per step, plus a
+//! second speed derivative at the (rare) steps that sit exactly on an integer speed.
+//! Measurements are in `benchmarks/README.md`.
 
 use crate::model::{discharged, remaining_fraction, InfeedMode, Model};
 
@@ -137,6 +143,13 @@ impl GradWorkspace {
     fn fits(&self, problem: &Problem) -> bool {
         self.nm == problem.instance.model.state_len() && self.horizon == problem.n_vars()
     }
+}
+
+/// How close a speed must be to a bound or an integer to count as on it (volumes per step):
+/// `1e-9 (1 + r_max)`, far above the rounding of plans that land there, far below any step.
+#[inline]
+fn on_bound_tol(r_max: f64) -> f64 {
+    1e-9 * (1.0 + r_max)
 }
 
 /// The interpolation branch `(s, f)`, `r = s + f`, whose derivative the sweep returns: the
@@ -265,8 +278,8 @@ fn forward(model: &Model, x0: &[f64], r0: f64, u: &[f64], inflow: &[f64], termin
         }
         total += value;
         let raw = r + u[k];
-        // Within 1e-9 of a bound (where normalised plans land) the speed is on the bound.
-        let tol = 1e-9 * (1.0 + belt.r_max);
+        // Within rounding of a bound (where normalised plans land) the speed is on the bound.
+        let tol = on_bound_tol(belt.r_max);
         gw.clamp[k] = if raw > belt.r_max + tol || raw < belt.r_min - tol {
             Clamp::Strict
         } else if raw >= belt.r_max - tol {
@@ -382,8 +395,9 @@ fn backward(model: &Model, inflow: &[f64], terminal: Option<&[f64]>, gw: &mut Gr
         Some(tw) => gw.lam.copy_from_slice(tw),
         None => gw.lam.fill(0.0),
     }
-    // Adjoint of r_{k+1}.
-    let mut g_next = 0.0;
+    // One-sided derivatives of J in r_{k+1}: for a rise (`plus`) and for a fall (`minus`).
+    // The clamp is monotone, so a perturbation keeps its sign down the chain of speeds.
+    let (mut plus_next, mut minus_next) = (0.0, 0.0);
     for k in (0..gw.horizon).rev() {
         // Picking, stations in reverse order.
         let (pre_k, loads_k) = (&gw.pre[k * gw.pre_len..(k + 1) * gw.pre_len], &gw.loads[k * ns..(k + 1) * ns]);
@@ -403,6 +417,13 @@ fn backward(model: &Model, inflow: &[f64], terminal: Option<&[f64]>, gw: &mut Gr
         // which read past its end, are rewritten after), then block by block.
         let r = gw.r[k];
         let (s, f) = branch(r, belt.r_max);
+        // At an integer speed (within rounding) the interpolation has a kink: the branch
+        // above, `(s, 0)`, gives the derivative for a rise, the branch below, `(s - 1, 1)`,
+        // the one for a fall. The state adjoint is the same on both (same matrix).
+        let near = (r + 0.5) as usize;
+        let off = r - near as f64;
+        let kink = near >= 1 && off.abs() <= on_bound_tol(belt.r_max);
+        let (rise_branch, fall_branch) = if kink { ((near, off.max(0.0)), (near - 1, (1.0 + off).min(1.0))) } else { ((s, f), (s, f)) };
         let x = &gw.xs[k * nm..(k + 1) * nm];
         let q = &inflow[k * n..(k + 1) * n];
         if s < m {
@@ -411,27 +432,50 @@ fn backward(model: &Model, inflow: &[f64], terminal: Option<&[f64]>, gw: &mut Gr
                 *g = w * a + f * b;
             }
         }
-        let mut g_r = 0.0;
+        let (mut g_r, mut g_r_fall) = (0.0, 0.0);
         for i in 0..n {
             let xi = &x[i * m..(i + 1) * m];
             let gy = &gw.lam[i * m..(i + 1) * m];
             let c_out = if gw.targeted[i] { -econ.opportunity_cost[i] } else { 0.0 };
             let (up, _, dup, dentered) = infeed_terms(belt.infeed_mode, r, q[i]);
             adjoint_shift_ends(gy, &mut gw.gx[i * m..(i + 1) * m], s, f, c_out);
-            g_r += speed_derivative(xi, gy, s, f, up, dup, c_out);
+            g_r += speed_derivative(xi, gy, rise_branch.0, rise_branch.1, up, dup, c_out);
             g_r += econ.tipping_fee * dentered;
+            if kink {
+                g_r_fall += speed_derivative(xi, gy, fall_branch.0, fall_branch.1, up, dup, c_out);
+                g_r_fall += econ.tipping_fee * dentered;
+            }
+        }
+        if !kink {
+            g_r_fall = g_r;
         }
         std::mem::swap(&mut gw.lam, &mut gw.gx);
-        // On a bound the derivative passes only towards the inside (the one-sided
-        // derivative in the direction that can improve J); strictly clamped, J is flat.
-        let through = match gw.clamp[k] {
-            Clamp::Free => g_next,
-            Clamp::AtMax if g_next < 0.0 => g_next,
-            Clamp::AtMin if g_next > 0.0 => g_next,
-            _ => 0.0,
+        // Through the clamp of r_{k+1} = clamp(r_k + u_k): on the top speed only a fall
+        // passes, on the slowest only a rise, strictly clamped neither.
+        let (rise, fall) = match gw.clamp[k] {
+            Clamp::Free => (plus_next, minus_next),
+            Clamp::AtMax => (0.0, minus_next),
+            Clamp::AtMin => (plus_next, 0.0),
+            Clamp::Strict => (0.0, 0.0),
         };
-        grad[k] = through;
-        g_next = g_r + through;
+        grad[k] = steepest_ascent(rise, fall);
+        plus_next = g_r + rise;
+        minus_next = g_r_fall + fall;
+    }
+}
+
+/// The component reported for a variable with right derivative `rise` and left derivative
+/// `fall`: the one-sided derivative of the side along which `J` rises faster (`rise` if
+/// `rise > 0` and `rise >= -fall`, else `fall` if `fall < 0`), and 0 where neither side
+/// rises. Where `J` is smooth (`rise == fall`) that is the derivative itself.
+#[inline]
+fn steepest_ascent(rise: f64, fall: f64) -> f64 {
+    if rise > 0.0 && rise >= -fall {
+        rise
+    } else if fall < 0.0 {
+        fall
+    } else {
+        0.0
     }
 }
 
