@@ -310,3 +310,43 @@ fn random_plans_on_the_bounds_obey_the_rule() {
     }
     assert!(checked as f64 >= 0.8 * total as f64 && kinks >= 20, "{checked} of {total} checked, {kinks} kinks");
 }
+
+/// The speed-space derivatives `dJ/dr_k` against central differences of `J` as a function of
+/// the speeds (moving `r_k` alone changes `u_{k-1}` by `+h` and `u_k` by `-h`), on plans whose
+/// speeds stay strictly inside their limits.
+#[test]
+fn speed_derivatives_match_central_differences_in_the_speeds() {
+    for (i, (name, term, metered)) in
+        [("paper-3mat", false, false), ("lab-2mat", true, false), ("paper-3mat", false, true)].into_iter().enumerate()
+    {
+        let p = random_problem(name, 900 + i as u64, term, metered);
+        let b = &p.instance.model.belt;
+        let t = p.n_vars();
+        let mid = 0.5 * (b.r_min + b.r_max);
+        let u = plan_to(&p, |k| mid + 0.3 * (b.r_max - b.r_min) * (0.2 * k as f64).sin());
+        let mut gw = GradWorkspace::new(&p);
+        let mut g = vec![0.0; t];
+        value_and_gradient(&p, &u, &mut gw, &mut g);
+        let dr = gw.speed_derivatives().to_vec();
+        let scale = dr.iter().fold(0.0f64, |a, x| a.max(x.abs())).max(1e-12);
+        let mut ws = p.workspace();
+        let at = |k: usize, h: f64, ws: &mut lcv::model::Workspace| {
+            let mut v = u.clone();
+            v[k - 1] += h;
+            v[k] -= h;
+            p.value(&v, ws)
+        };
+        let mut checked = 0;
+        for k in 1..t {
+            let h = 1e-6;
+            let (a, c) =
+                ((at(k, h, &mut ws) - at(k, -h, &mut ws)) / (2.0 * h), (at(k, h / 4.0, &mut ws) - at(k, -h / 4.0, &mut ws)) / (h / 2.0));
+            if (a - c).abs() > 1e-7 * scale {
+                continue; // a kink inside the stencil
+            }
+            checked += 1;
+            assert!((dr[k] - a).abs() <= 1e-6 * scale, "{name}, speed {k}: {} vs central difference {a}", dr[k]);
+        }
+        assert!(checked >= t * 9 / 10, "{name}: only {checked} of {t} checked");
+    }
+}

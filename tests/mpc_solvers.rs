@@ -53,7 +53,7 @@ fn optimisers_reach_the_brute_force_optimum() {
         let best = brute_force(&p);
         let hold = p.value(&[0.0; 12], &mut p.workspace());
         assert!(best > hold + 1e-3, "the instance must reward acting ({best} vs hold {hold})");
-        for name in ["bfgs-fd", "bfgs-adjoint", "lbfgs-adjoint", "panoc", "lbfgsb"] {
+        for name in ["bfgs-fd", "bfgs-adjoint", "lbfgs-adjoint", "panoc", "lbfgsb", "spg-speed"] {
             let mut s = build(name, &starts(5)).unwrap();
             let rep = s.solve(&p, &[0.0; 12], &budget);
             assert!(rep.status.is_ok(), "{name}: {:?}", rep.status);

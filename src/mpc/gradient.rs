@@ -90,6 +90,8 @@ pub struct GradWorkspace {
     up: Vec<f64>,
     /// The stations, in order.
     picks: Vec<Pick>,
+    /// `dJ/dr_k` of the last sweep with the speeds as independent variables (`T`).
+    dr: Vec<f64>,
 }
 
 impl GradWorkspace {
@@ -112,6 +114,7 @@ impl GradWorkspace {
             targeted: Vec::with_capacity(n),
             up: vec![0.0; n],
             picks: Vec::with_capacity(ns),
+            dr: vec![0.0; t],
         };
         let fits = gw.prepare(problem);
         debug_assert!(fits);
@@ -138,6 +141,15 @@ impl GradWorkspace {
         }
         // The records of the stations' slices must have the widths this model's have.
         pre == self.pre_len
+    }
+
+    /// `dJ/dr_k`, `k = 0..T-1`, of the last gradient sweep, with the speeds as independent
+    /// variables (the speed-space view of [`crate::mpc::speed_space`], where no clamp acts):
+    /// the derivative through step `k`'s own transport and infeed and everything downstream
+    /// of its state, $ per (volume per step). At an integer speed, the rule of the module
+    /// doc picks the side. Entry 0 belongs to the current speed, which no plan changes.
+    pub fn speed_derivatives(&self) -> &[f64] {
+        &self.dr
     }
 
     fn fits(&self, problem: &Problem) -> bool {
@@ -459,6 +471,7 @@ fn backward(model: &Model, inflow: &[f64], terminal: Option<&[f64]>, gw: &mut Gr
             Clamp::Strict => (0.0, 0.0),
         };
         grad[k] = steepest_ascent(rise, fall);
+        gw.dr[k] = steepest_ascent(g_r, g_r_fall);
         plus_next = g_r + rise;
         minus_next = g_r_fall + fall;
     }

@@ -10,6 +10,7 @@
 
 pub mod build;
 pub mod gradient;
+pub mod speed_space;
 
 use std::time::Duration;
 

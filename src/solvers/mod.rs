@@ -9,6 +9,7 @@ mod panoc;
 pub mod quasi_newton;
 pub mod relaxation;
 pub mod scp;
+mod spg;
 
 pub use baselines::{local_target, maximise_1d, BestConstant, LocalRule};
 pub use constant::ConstantSpeed;
@@ -16,6 +17,7 @@ pub use lbfgsb::Lbfgsb;
 pub use multistart::MultiStart;
 pub use panoc::Panoc;
 pub use quasi_newton::QuasiNewton;
+pub use spg::{Spg, SpgSettings};
 
 /// The solver the MPC uses when none is named.
 pub const DEFAULT_SOLVER: &str = "lbfgs-adjoint";
@@ -35,6 +37,7 @@ pub const SOLVERS: &[(&str, &str)] = &[
     ("lbfgs-adjoint", "L-BFGS on the exact adjoint gradient, box projection (default)"),
     ("panoc", "OpEn's PANOC on the adjoint gradient over the box of speed changes"),
     ("lbfgsb", "rcompat-lbfgsb's L-BFGS-B (R's optim semantics) on the adjoint gradient over the box of speed changes"),
+    ("spg-speed", "spectral projected gradient over the speeds in the rate-limit polytope (exact projection), adjoint speed derivatives"),
     ("best-constant", "the best fixed speed over the horizon (grid + golden section)"),
     ("local", "per-station feedback: the slowest speed at which no station overflows"),
     ("scp-qp", "sequential convex programming, condensed QP subproblems in a box trust region (Clarabel)"),
@@ -78,6 +81,7 @@ fn build_one(name: &str, settings: &Settings) -> Result<Box<dyn Solver>> {
         "lbfgs-adjoint" => Ok(Box::new(QuasiNewton::lbfgs_adjoint(settings)?)),
         "panoc" => Ok(Box::new(Panoc::from_settings(settings)?)),
         "lbfgsb" => Ok(Box::new(Lbfgsb::from_settings(settings)?)),
+        "spg-speed" => Ok(Box::new(Spg::from_settings(settings)?)),
         "best-constant" => Ok(Box::new(BestConstant::from_settings(settings)?)),
         "local" => {
             if let Some(k) = settings.keys().next() {

@@ -1,0 +1,290 @@
+//! `spg-speed`: the spectral projected gradient method (Birgin, Martínez and Raydan, 2000)
+//! over the speeds `r_1..r_{T-1}` in the rate-limit polytope of [`crate::mpc::speed_space`].
+//!
+//! Each iteration takes the projected step `d = P(r + lambda g) - r` along the adjoint's
+//! speed derivatives `g = dJ/dr` (the clamp never acts inside the polytope, so a plan on a
+//! speed bound keeps its gradient), accepts `r + alpha d` by a non-monotone Armijo test
+//! against the worst of the last `memory` values, shrinking `alpha` by safeguarded
+//! quadratic interpolation, and sets the next spectral step
+//! `lambda = <s, s> / -<s, y>` (ascent form; `s` the step, `y` the gradient change),
+//! clamped to `[lambda_min, lambda_max]`. It stops when the projected gradient step
+//! `|P(r + g) - r|_inf` falls below `tol`, or on the budget. Working memory is allocated
+//! once per problem size and reused across solves.
+
+use std::time::Instant;
+
+use serde::Deserialize;
+
+use crate::mpc::gradient::{value_and_gradient, GradWorkspace};
+use crate::mpc::speed_space::{ProjectionWorkspace, SpeedPolytope};
+use crate::mpc::{Budget, Problem, SolveReport, Solver, Status};
+
+/// Settings of [`Spg`].
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct SpgSettings {
+    /// Stop when `|P(r + g) - r|_inf` is below this (volumes per step).
+    pub tol: f64,
+    /// Values remembered by the non-monotone test (1 makes it monotone).
+    pub memory: usize,
+    /// Armijo constant: accept when the gain is at least `armijo * alpha <g, d>`.
+    pub armijo: f64,
+    /// Smallest and largest spectral step ((volumes per step)^2 per $).
+    pub lambda_min: f64,
+    /// See `lambda_min`.
+    pub lambda_max: f64,
+}
+
+impl Default for SpgSettings {
+    fn default() -> Self {
+        SpgSettings { tol: 1e-7, memory: 10, armijo: 1e-4, lambda_min: 1e-10, lambda_max: 1e10 }
+    }
+}
+
+impl SpgSettings {
+    /// Checks every field's range; errors name `solver.spg-speed.FIELD`.
+    pub fn validate(&self) -> crate::Result<()> {
+        let bad = |f: &str, why: String| Err(crate::Error::invalid(format!("solver.spg-speed.{f}"), why));
+        if !(self.tol.is_finite() && self.tol > 0.0) {
+            return bad("tol", format!("{} must be a positive number", self.tol));
+        }
+        if !(1..=100).contains(&self.memory) {
+            return bad("memory", format!("{} must be between 1 and 100", self.memory));
+        }
+        if !(self.armijo > 0.0 && self.armijo < 1.0) {
+            return bad("armijo", format!("{} must lie in (0, 1)", self.armijo));
+        }
+        if !(self.lambda_min > 0.0 && self.lambda_min < self.lambda_max && self.lambda_max.is_finite()) {
+            return bad("lambda_max", format!("need 0 < lambda_min ({}) < lambda_max ({}) < inf", self.lambda_min, self.lambda_max));
+        }
+        Ok(())
+    }
+}
+
+/// Working memory for one problem size.
+#[derive(Clone, Debug)]
+struct Buffers {
+    horizon: usize,
+    gw: GradWorkspace,
+    proj: ProjectionWorkspace,
+    /// A plan in speed changes (`T`) for the rollouts, and its `u`-gradient (unused here).
+    u: Vec<f64>,
+    u_grad: Vec<f64>,
+    /// Speeds `r_1..r_{T-1}`: the iterate, a trial point, a point to project and its
+    /// projection; the direction; the gradients at the iterate and at the trial point.
+    r: Vec<f64>,
+    trial: Vec<f64>,
+    y: Vec<f64>,
+    p: Vec<f64>,
+    d: Vec<f64>,
+    g: Vec<f64>,
+    g_trial: Vec<f64>,
+    /// The last `memory` accepted values ($), oldest first.
+    recent: std::collections::VecDeque<f64>,
+}
+
+impl Buffers {
+    fn new(problem: &Problem, memory: usize) -> Self {
+        let t = problem.n_vars();
+        let n = t.saturating_sub(1);
+        Buffers {
+            horizon: t,
+            gw: GradWorkspace::new(problem),
+            proj: ProjectionWorkspace::default(),
+            u: vec![0.0; t],
+            u_grad: vec![0.0; t],
+            r: vec![0.0; n],
+            trial: vec![0.0; n],
+            y: vec![0.0; n],
+            p: vec![0.0; n],
+            d: vec![0.0; n],
+            g: vec![0.0; n],
+            g_trial: vec![0.0; n],
+            recent: std::collections::VecDeque::with_capacity(memory),
+        }
+    }
+}
+
+/// The spectral projected gradient solver over speeds.
+#[derive(Clone, Debug, Default)]
+pub struct Spg {
+    /// Its settings.
+    pub settings: SpgSettings,
+    buffers: Option<Buffers>,
+}
+
+impl Spg {
+    /// From settings (fields of [`SpgSettings`]), range-checked.
+    pub fn from_settings(settings: &super::Settings) -> crate::Result<Self> {
+        let s: SpgSettings = super::parse_settings("spg-speed", settings)?;
+        s.validate()?;
+        Ok(Spg { settings: s, buffers: None })
+    }
+}
+
+fn polytope(problem: &Problem) -> SpeedPolytope {
+    let b = &problem.instance.model.belt;
+    SpeedPolytope { r0: problem.instance.start.r, r_min: b.r_min, r_max: b.r_max, u_min: b.u_min, u_max: b.u_max }
+}
+
+/// `J` at the speeds `r` (`r_1..r_{T-1}`, the last change held at 0) and `dJ/dr` into `g`.
+#[allow(clippy::too_many_arguments)]
+fn evaluate(
+    problem: &Problem,
+    poly: &SpeedPolytope,
+    r: &[f64],
+    u: &mut [f64],
+    u_grad: &mut [f64],
+    gw: &mut GradWorkspace,
+    g: &mut [f64],
+) -> f64 {
+    let t = u.len();
+    poly.changes_of(r, &mut u[..t - 1]);
+    u[t - 1] = 0.0;
+    let v = value_and_gradient(problem, u, gw, u_grad);
+    g.copy_from_slice(&gw.speed_derivatives()[1..]);
+    v
+}
+
+/// `|P(r + g) - r|_inf`, the stationarity measure (uses `y` and `p` as scratch).
+fn projected_gradient_norm(
+    poly: &SpeedPolytope,
+    r: &[f64],
+    g: &[f64],
+    y: &mut [f64],
+    p: &mut [f64],
+    proj: &mut ProjectionWorkspace,
+) -> f64 {
+    for ((yk, rk), gk) in y.iter_mut().zip(r).zip(g) {
+        *yk = rk + gk;
+    }
+    poly.project(y, p, proj);
+    p.iter().zip(r).fold(0.0f64, |m, (a, b)| m.max((a - b).abs()))
+}
+
+impl Solver for Spg {
+    fn name(&self) -> &str {
+        "spg-speed"
+    }
+
+    fn solve(&mut self, problem: &Problem, start: &[f64], budget: &Budget) -> SolveReport {
+        let t0 = Instant::now();
+        let t = problem.n_vars();
+        if start.len() != t {
+            let mut ws = problem.workspace();
+            return SolveReport::scored(
+                problem,
+                vec![0.0; t],
+                Status::Failed("start plan has the wrong length".into()),
+                t0.elapsed(),
+                &mut ws,
+            );
+        }
+        if self.buffers.as_ref().is_none_or(|b| b.horizon != t) {
+            self.buffers = Some(Buffers::new(problem, self.settings.memory));
+        }
+        let st = &self.settings;
+        let b = self.buffers.as_mut().expect("buffers were just made");
+        let poly = polytope(problem);
+        let (mut evaluations, mut iterations) = (0, 0);
+        let mut converged = t < 2;
+        if t >= 2 {
+            // The start's speeds, projected (a start outside the rate limits is moved in).
+            poly.speeds_of(&start[..t - 1], &mut b.y);
+            poly.project(&b.y, &mut b.r, &mut b.proj);
+            let mut value = evaluate(problem, &poly, &b.r, &mut b.u, &mut b.u_grad, &mut b.gw, &mut b.g);
+            evaluations += 1;
+            b.recent.clear();
+            b.recent.push_back(value);
+            let first = projected_gradient_norm(&poly, &b.r, &b.g, &mut b.y, &mut b.p, &mut b.proj);
+            let mut lambda = if first > 0.0 { (1.0 / first).clamp(st.lambda_min, st.lambda_max) } else { 1.0 };
+            converged = first <= st.tol;
+            while !converged && iterations < budget.max_iterations && t0.elapsed() < budget.max_time {
+                iterations += 1;
+                // Direction: d = P(r + lambda g) - r.
+                for ((y, r), g) in b.y.iter_mut().zip(&b.r).zip(&b.g) {
+                    *y = r + lambda * g;
+                }
+                poly.project(&b.y, &mut b.p, &mut b.proj);
+                let mut gd = 0.0;
+                for (((d, p), r), g) in b.d.iter_mut().zip(&b.p).zip(&b.r).zip(&b.g) {
+                    *d = p - r;
+                    gd += g * *d;
+                }
+                if gd <= 0.0 {
+                    converged = true;
+                    break;
+                }
+                let worst = b.recent.iter().fold(f64::INFINITY, |m, v| m.min(*v));
+                let mut alpha = 1.0;
+                let accepted = loop {
+                    for ((x, r), d) in b.trial.iter_mut().zip(&b.r).zip(&b.d) {
+                        *x = r + alpha * d;
+                    }
+                    let v = evaluate(problem, &poly, &b.trial, &mut b.u, &mut b.u_grad, &mut b.gw, &mut b.g_trial);
+                    evaluations += 1;
+                    if v.is_finite() && v >= worst + st.armijo * alpha * gd {
+                        break Some(v);
+                    }
+                    if alpha < 1e-12 || t0.elapsed() >= budget.max_time {
+                        break None;
+                    }
+                    // Safeguarded quadratic interpolation of the gain along d.
+                    let drop = if v.is_finite() { value - v } else { f64::INFINITY };
+                    let a_q = 0.5 * gd * alpha * alpha / (drop + gd * alpha);
+                    alpha = if a_q.is_finite() && a_q >= 0.1 * alpha && a_q <= 0.5 * alpha { a_q } else { 0.5 * alpha };
+                };
+                let Some(v) = accepted else {
+                    break;
+                };
+                // Spectral step from s = trial - r and the gradient change (ascent form).
+                let (mut ss, mut sy) = (0.0, 0.0);
+                for (((x, r), gn), g) in b.trial.iter().zip(&b.r).zip(&b.g_trial).zip(&b.g) {
+                    let s = x - r;
+                    ss += s * s;
+                    sy -= s * (gn - g);
+                }
+                lambda = if sy > 0.0 { (ss / sy).clamp(st.lambda_min, st.lambda_max) } else { st.lambda_max.min(1e3) };
+                std::mem::swap(&mut b.r, &mut b.trial);
+                std::mem::swap(&mut b.g, &mut b.g_trial);
+                value = v;
+                if b.recent.len() == st.memory {
+                    b.recent.pop_front();
+                }
+                b.recent.push_back(v);
+                converged = projected_gradient_norm(&poly, &b.r, &b.g, &mut b.y, &mut b.p, &mut b.proj) <= st.tol;
+            }
+        }
+        let mut ws = problem.workspace();
+        let mut plan = vec![0.0; t];
+        if t >= 2 {
+            poly.changes_of(&b.r, &mut plan[..t - 1]);
+        }
+        let status = if converged { Status::Converged } else { Status::BudgetReached };
+        let mut rep = SolveReport::scored(problem, plan, status, t0.elapsed(), &mut ws);
+        rep.iterations = iterations;
+        rep.evaluations = evaluations + 1;
+        rep.gradient_evaluations = evaluations;
+        rep
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn settings_out_of_range_are_named() {
+        for (field, value) in [
+            ("tol", serde_json::json!(0.0)),
+            ("memory", serde_json::json!(0)),
+            ("armijo", serde_json::json!(1.5)),
+            ("lambda_max", serde_json::json!(1e-20)),
+        ] {
+            let mut s = crate::solvers::Settings::new();
+            s.insert(field.into(), value);
+            let e = Spg::from_settings(&s).unwrap_err().to_string();
+            assert!(e.contains(&format!("solver.spg-speed.{field}")), "{field}: {e}");
+        }
+    }
+}
