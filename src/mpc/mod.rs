@@ -15,6 +15,7 @@
 
 pub mod build;
 pub mod gradient;
+pub mod speed_space;
 
 use std::time::Duration;
 
