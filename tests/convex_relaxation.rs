@@ -191,7 +191,7 @@ fn degenerate_instances_are_handled() {
             let rep = s.solve(&p, &hold, &Budget::default());
             inst.check_plan(&rep.plan).unwrap();
             assert!(rep.value.is_finite());
-            assert!(!matches!(rep.status, Status::Failed(_)) || rep.value == v, "{}: {:?}", s.name(), rep.status);
+            assert!(rep.status.is_ok() || rep.value == v, "{}: {:?}", s.name(), rep.status);
             if let Some(b) = rep.bound {
                 assert!(b >= rep.value, "{}: bound {b} below {}", s.name(), rep.value);
             }

@@ -243,7 +243,7 @@ fn clarabel_failure_returns_best_plan_with_status() {
     for variant in [Variant::Qp, Variant::Socp] {
         let mut s = Scp::new(variant, ScpSettings { ipm_max_iter: 1, ..core() });
         let rep = s.solve(&p, &start, &Budget::default());
-        assert!(matches!(rep.status, lcv::mpc::Status::Failed(_)), "{variant:?}: {:?}", rep.status);
+        assert!(matches!(rep.status, lcv::mpc::Status::NumericalFailure(_)), "{variant:?}: {:?}", rep.status);
         assert!(rep.plan.iter().all(|v| v.is_finite()));
         inst.check_plan(&rep.plan).unwrap();
         assert!((rep.value - v0).abs() < 1e-12, "the start plan comes back");

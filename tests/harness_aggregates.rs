@@ -114,7 +114,7 @@ fn ranking_of_a_hand_made_table() {
     let ol = summarise_open_loop(&t, &["x".into(), "y".into()], 1.0, 1e-6, vec![prof, cert]).unwrap();
     // Medians over repetitions.
     let ay = ol.cells[0][1].as_ref().unwrap();
-    assert!(close(ay.value, 9.25) && close(ay.time_s, 0.4) && ay.status == "budget-reached" && ay.bound == Some(11.0));
+    assert!(close(ay.value, 9.25) && close(ay.time_s, 0.4) && ay.status == lcv::mpc::StatusKind::BudgetReached && ay.bound == Some(11.0));
     let ax = ol.cells[0][0].as_ref().unwrap();
     assert!(close(ax.time_s, 0.2));
     // Best values and gaps: A best 10, B best 8; bound 11 on A only.

@@ -263,9 +263,9 @@ settings = { samples = 0 }
     let want = inst.score(&plan, &mut ws);
     assert_eq!(rows[0][cv].parse::<f64>().unwrap(), want);
     assert_eq!(rows[0][cs], "converged");
-    // The liar's plan (hold) is scored at its true value and its solve marked failed.
+    // The liar's plan (hold) is scored at its true value and its solve marked rejected.
     let hold = inst.score(&vec![0.0; inst.horizon], &mut ws);
-    assert_eq!(rows[1][cs], "failed");
+    assert_eq!(rows[1][cs], "rejected");
     assert!(rows[1][cd].contains("differs from the true-model score"), "{}", rows[1][cd]);
     assert_eq!(rows[1][cv].parse::<f64>().unwrap(), hold);
     // Random search with no samples returns the start plan: the hold value.

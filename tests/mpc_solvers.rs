@@ -148,6 +148,7 @@ fn stall_test_stops_a_solve_that_gains_too_little() {
     // Window 1 with a tolerance no gain can meet: the test fires at the second iteration.
     let stalled = solve(r#"{"stall_window": 1, "stall_tol": 1e9}"#);
     assert_eq!(stalled.iterations, 2);
+    assert_eq!(stalled.status, lcv::mpc::Status::Stalled);
     // Off, the same solve runs on and ends with at least as good a plan.
     let free = solve(r#"{"stall_window": 0}"#);
     assert!(free.iterations > 2, "{} iterations", free.iterations);
@@ -155,7 +156,7 @@ fn stall_test_stops_a_solve_that_gains_too_little() {
 }
 
 /// `lbfgsb` (the external L-BFGS-B): a zero time budget ends at the start plan with
-/// `BudgetReached`; an iteration budget of 1 returns a plan at least as good as the start,
+/// `TimeLimit`; an iteration budget of 1 returns a plan at least as good as the start,
 /// inside the bounds; bad settings are named.
 #[test]
 fn lbfgsb_budgets_and_settings() {
@@ -165,7 +166,7 @@ fn lbfgsb_budgets_and_settings() {
     let v_hold = p.value(&hold, &mut p.workspace());
     let mut s = build("lbfgsb", &Settings::new()).unwrap();
     let none = s.solve(&p, &hold, &Budget { max_iterations: 200, max_time: Duration::ZERO });
-    assert_eq!(none.status, lcv::mpc::Status::BudgetReached);
+    assert_eq!(none.status, lcv::mpc::Status::TimeLimit);
     assert_eq!(none.value, v_hold);
     let one = s.solve(&p, &hold, &Budget { max_iterations: 1, max_time: Duration::from_secs(10) });
     assert!(one.status.is_ok(), "{:?}", one.status);

@@ -55,7 +55,7 @@ pub fn run(a: Args) -> Result<()> {
     }
     println!("solver      {}", a.solver);
     println!("value       {:.6} $", rep.value);
-    println!("status      {:?}", rep.status);
+    println!("status      {}", rep.status);
     println!("iterations  {}", rep.iterations);
     println!("evaluations {} ({} gradients)", rep.evaluations, rep.gradient_evaluations);
     println!("time        {:.3} ms", rep.wall_time.as_secs_f64() * 1e3);

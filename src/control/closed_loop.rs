@@ -214,11 +214,7 @@ pub fn run_capturing(cfg: &RunConfig, capture: &[usize]) -> Result<(RunLog, Vec<
             u0 = rep.plan[0];
             plan = rep.plan;
             solve_time = rep.wall_time.as_secs_f64();
-            status = match &rep.status {
-                crate::mpc::Status::Converged => "converged".into(),
-                crate::mpc::Status::BudgetReached => "budget-reached".into(),
-                crate::mpc::Status::Failed(e) => format!("failed: {e}"),
-            };
+            status = rep.status.to_string();
             iterations = rep.iterations;
         } else if cfg.controller == ControllerSpec::Local {
             let t0 = Instant::now();

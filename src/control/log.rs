@@ -17,7 +17,9 @@ pub struct StepLog {
     pub value: f64,
     /// Wall time of the controller's solve at this step (s); 0 for rules without a solve.
     pub solve_time_s: f64,
-    /// The solver's status (`converged`, `budget-reached`, `failed: ...`), or `none`.
+    /// The solver's status as [`crate::mpc::Status`] displays it (`converged`,
+    /// `time-limit`, `numerical-failure: why`, ...; `budget-reached` and `failed: why` in
+    /// older logs), or `none`.
     pub status: String,
     /// Solver iterations at this step.
     pub iterations: usize,

@@ -102,7 +102,7 @@ pub const CLOSED_LOOP_COLUMNS: Columns = &[
 ];
 
 /// Counts of the step statuses of a run, `status=count` joined by `;` in name order;
-/// a status `failed: why` counts as `failed`.
+/// a status `kind: why` counts as `kind`.
 pub fn status_counts(log: &RunLog) -> String {
     let mut counts = std::collections::BTreeMap::<&str, usize>::new();
     for s in &log.steps {

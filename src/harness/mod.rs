@@ -269,39 +269,35 @@ pub fn run_suite(suite: &Suite, dir: &Path, opts: &RunOptions) -> Result<RunStat
 }
 
 /// Checks a solver's report against the problem and scores its plan on the true model
-/// independently: returns the status to record (the solver's, or `Failed` with the reason
+/// independently: returns the status to record (the solver's, or `Rejected` with the reason
 /// when the plan has the wrong length or leaves the rate limits, the reported value differs
 /// from the true score, or a bound is below the plan's own value) and the true value ($).
 pub fn verify_report(problem: &Problem, rep: &SolveReport) -> (Status, f64) {
     let mut plan = rep.plan.clone();
     let mut ws = problem.workspace();
     if plan.len() != problem.n_vars() {
-        return (Status::Failed(format!("plan of {} entries for {} variables", plan.len(), problem.n_vars())), f64::NAN);
+        return (Status::Rejected(format!("plan of {} entries for {} variables", plan.len(), problem.n_vars())), f64::NAN);
     }
     let in_bounds = problem.instance.check_plan(&plan).is_ok();
     problem.sanitize(&mut plan);
     let value = problem.value(&plan, &mut ws);
     if !in_bounds {
-        return (Status::Failed("plan outside the rate limits (scored after projection)".into()), value);
+        return (Status::Rejected("plan outside the rate limits (scored after projection)".into()), value);
     }
     if !(rep.value - value).abs().le(&(1e-9 * value.abs().max(1.0))) {
-        return (Status::Failed(format!("reported value {} differs from the true-model score {value}", rep.value)), value);
+        return (Status::Rejected(format!("reported value {} differs from the true-model score {value}", rep.value)), value);
     }
     if let Some(b) = rep.bound {
         if b.is_nan() || b < value - 1e-9 * value.abs().max(1.0) {
-            return (Status::Failed(format!("certified bound {b} is below the true value {value} of its own plan")), value);
+            return (Status::Rejected(format!("certified bound {b} is below the true value {value} of its own plan")), value);
         }
     }
     (rep.status.clone(), value)
 }
 
-/// The status column and detail of a status.
+/// The status column and detail of a status (see [`crate::mpc::status`]).
 pub fn status_cells(s: &Status) -> (String, String) {
-    match s {
-        Status::Converged => ("converged".into(), String::new()),
-        Status::BudgetReached => ("budget-reached".into(), String::new()),
-        Status::Failed(why) => ("failed".into(), why.replace(['\n', '\r'], " ")),
-    }
+    (s.as_str().to_string(), s.detail())
 }
 
 fn run_open_loop(suite: &Suite, table: &mut Table, opts: &RunOptions, stats: &mut RunStats) -> Result<bool> {

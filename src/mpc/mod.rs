@@ -10,6 +10,7 @@
 
 pub mod build;
 pub mod gradient;
+pub mod status;
 
 use std::time::Duration;
 
@@ -17,6 +18,7 @@ use serde::Serialize;
 
 use crate::instance::Instance;
 use crate::model::{rollout, Workspace};
+pub use status::{Status, StatusKind};
 
 /// One MPC solve: the instance, with the forecast flattened once.
 #[derive(Clone, Debug)]
@@ -125,26 +127,6 @@ pub struct Budget {
 impl Default for Budget {
     fn default() -> Self {
         Budget { max_iterations: 200, max_time: Duration::from_millis(500) }
-    }
-}
-
-/// How a solve ended.
-#[derive(Clone, Debug, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Status {
-    /// The solver's own convergence test passed.
-    Converged,
-    /// Iterations or time ran out; the best plan so far is returned.
-    BudgetReached,
-    /// The solver failed; the returned plan is the best feasible one it had (possibly the
-    /// start), never NaN, never outside the bounds.
-    Failed(String),
-}
-
-impl Status {
-    /// Whether the status counts as a good finish (converged or budget reached).
-    pub fn is_ok(&self) -> bool {
-        !matches!(self, Status::Failed(_))
     }
 }
 

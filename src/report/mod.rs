@@ -12,6 +12,7 @@ use std::path::{Path, PathBuf};
 use crate::error::{Error, Result};
 use crate::harness::suite::{Profile, BEST_CONSTANT};
 use crate::harness::{read_meta, results_columns, results_stem, Meta, SuiteKind, Table};
+use crate::mpc::StatusKind;
 use aggregate::{median, relative_gap};
 
 /// One (instance, solver) pair, its repetitions summarised.
@@ -21,9 +22,10 @@ pub struct Cell {
     pub value: f64,
     /// Median wall time of the repetitions (s).
     pub time_s: f64,
-    /// `failed` if any repetition failed, else `budget-reached` if any reached its budget,
-    /// else `converged`.
-    pub status: String,
+    /// The worst finish of the repetitions (by [`StatusKind::severity`]: a failure, else a
+    /// budget limit, else stalled, else converged; the first one read among equals). Read
+    /// from the status column, which may hold the older `budget-reached` and `failed`.
+    pub status: StatusKind,
     /// First failure message, if any.
     pub detail: String,
     /// Median iterations.
@@ -117,6 +119,10 @@ pub fn summarise_open_loop(
             .ok_or_else(|| Error::invalid("results: solver", format!("`{}` is not a solver of the suite", r[cs])))?;
         reps[p][s].push(r);
     }
+    let kind_of = |r: &Vec<String>| -> Result<StatusKind> { r[cst].parse::<StatusKind>().map_err(|e| e.in_field(|_| "results: status".into())) };
+    for r in table.rows() {
+        kind_of(r)?;
+    }
     let mut cells: Vec<Vec<Option<Cell>>> = Vec::new();
     let mut instances = Vec::new();
     let mut all_times = Vec::new();
@@ -130,17 +136,13 @@ pub fn summarise_open_loop(
                 }
                 let vals: Vec<f64> = rs.iter().filter_map(|r| parse_f(&r[cv])).collect();
                 let times: Vec<f64> = rs.iter().filter_map(|r| parse_f(&r[ct])).collect();
-                let worst = if rs.iter().any(|r| r[cst] == "failed") {
-                    "failed"
-                } else if rs.iter().any(|r| r[cst] == "budget-reached") {
-                    "budget-reached"
-                } else {
-                    "converged"
-                };
+                // Parsed above: every status column is a kind.
+                let kinds = rs.iter().filter_map(|r| kind_of(r).ok());
+                let worst = kinds.fold(StatusKind::Converged, |w, k| if k.severity() > w.severity() { k } else { w });
                 Some(Cell {
                     value: median(&vals),
                     time_s: median(&times),
-                    status: worst.into(),
+                    status: worst,
                     detail: rs.iter().map(|r| r[cd].clone()).find(|d| !d.is_empty()).unwrap_or_default(),
                     iterations: median(&rs.iter().filter_map(|r| parse_f(&r[cit])).collect::<Vec<_>>()),
                     evaluations: median(&rs.iter().filter_map(|r| parse_f(&r[cev])).collect::<Vec<_>>()),
@@ -176,7 +178,7 @@ pub fn summarise_open_loop(
     })
 }
 
-/// Whether a cell is a success under a profile: status not failed, time within the
+/// Whether a cell is a success under a profile: status not a failure, time within the
 /// limit, gap to the best within `gap_tol`, and (if the profile asks) gap to the
 /// certified bound within `bound_gap_tol` (an instance without a bound fails that test).
 pub fn is_success(c: &Cell, profile: &Profile, time_limit_s: f64) -> bool {
@@ -184,7 +186,7 @@ pub fn is_success(c: &Cell, profile: &Profile, time_limit_s: f64) -> bool {
         None => true,
         Some(tol) => c.gap_bound.is_some_and(|g| g <= tol),
     };
-    c.status != "failed" && c.time_s <= time_limit_s && c.gap_best <= profile.gap_tol && bound_ok
+    c.status.is_ok() && c.time_s <= time_limit_s && c.gap_best <= profile.gap_tol && bound_ok
 }
 
 /// One line of the ranking table.
@@ -204,7 +206,7 @@ pub struct RankRow {
     pub max_gap: f64,
     /// Median gap to the certified bound, when bounds exist.
     pub median_bound_gap: Option<f64>,
-    /// Solves with status `failed`.
+    /// Solves whose status is a failure (`StatusKind::is_ok` false).
     pub failures: usize,
     /// Median iterations.
     pub median_iterations: f64,
@@ -253,7 +255,7 @@ impl OpenLoop {
                     median_gap: median(&gaps),
                     max_gap: gaps.iter().copied().fold(f64::NAN, f64::max),
                     median_bound_gap: (!bgaps.is_empty()).then(|| median(&bgaps)),
-                    failures: cs.iter().filter(|c| c.status == "failed").count(),
+                    failures: cs.iter().filter(|c| !c.status.is_ok()).count(),
                     median_iterations: median(&cs.iter().map(|c| c.iterations).collect::<Vec<_>>()),
                     median_evaluations: median(&cs.iter().map(|c| c.evaluations).collect::<Vec<_>>()),
                 }

@@ -23,7 +23,8 @@ impl ConstantSpeed {
         ConstantSpeed { target_r: Some(r) }
     }
 
-    /// From settings: optional `speed_r` (volumes per step).
+    /// From settings: optional `speed_r` (volumes per step), a finite number `>= 0`
+    /// (whether it is within the problem's `[r_min, r_max]` is checked at solve time).
     pub fn from_settings(settings: &super::Settings) -> crate::Result<Self> {
         #[derive(serde::Deserialize)]
         #[serde(deny_unknown_fields)]
@@ -32,7 +33,20 @@ impl ConstantSpeed {
             speed_r: Option<f64>,
         }
         let s: S = super::parse_settings("constant", settings)?;
+        if let Some(r) = s.speed_r {
+            super::check::finite_at_least("constant", "speed_r", r, 0.0)?;
+        }
         Ok(ConstantSpeed { target_r: s.speed_r })
+    }
+
+    /// Why the target is not a speed of `problem` (outside `[r_min, r_max]`, beyond a
+    /// relative rounding tolerance of 1e-9), or `None` when it is (or holds the speed).
+    pub fn check_target(&self, problem: &Problem) -> Option<String> {
+        let b = &problem.instance.model.belt;
+        let r = self.target_r?;
+        let tol = 1e-9 * b.r_max.abs().max(1.0);
+        let inside = r.is_finite() && r >= b.r_min - tol && r <= b.r_max + tol;
+        (!inside).then(|| format!("solver.constant.speed_r: {r} is outside the belt's speeds [{}, {}] (volumes per step)", b.r_min, b.r_max))
     }
 
     /// The plan of speed changes for `problem`.
@@ -60,10 +74,13 @@ impl Solver for ConstantSpeed {
         "constant"
     }
 
+    /// A target outside the problem's speeds gives [`Status::InvalidInput`] naming
+    /// `solver.constant.speed_r`, with the plan that ramps to the nearest speed limit.
     fn solve(&mut self, problem: &Problem, _start: &[f64], _budget: &Budget) -> SolveReport {
         let t0 = Instant::now();
         let mut ws = problem.workspace();
         let plan = self.plan(problem);
-        SolveReport::scored(problem, plan, Status::Converged, t0.elapsed(), &mut ws)
+        let status = self.check_target(problem).map_or(Status::Converged, Status::InvalidInput);
+        SolveReport::scored(problem, plan, status, t0.elapsed(), &mut ws)
     }
 }

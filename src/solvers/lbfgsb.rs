@@ -8,8 +8,8 @@
 //! the gradient at that point then costs the reverse sweep only. The crate has no wall
 //! time limit: past the budget's deadline the value closure returns NaN, which ends the
 //! run with an error, and the best plan evaluated so far is returned with
-//! [`Status::BudgetReached`]. R's codes map to statuses: 0 (converged) to `Converged`,
-//! 1 (iteration limit) to `BudgetReached`, 52 (the line search found no decrease, the
+//! [`Status::TimeLimit`]. R's codes map to statuses: 0 (converged) to `Converged`,
+//! 1 (iteration limit) to `IterationLimit`, 52 (the line search found no decrease, the
 //! usual end at a kink of `J`) to `Converged` with the best plan evaluated: it is a
 //! stationary point as far as the method can tell, as when our own line search gives up.
 //!
@@ -29,6 +29,8 @@
 
 use std::cell::RefCell;
 use std::time::Instant;
+
+use super::budget::Meter;
 
 use rcompat_lbfgsb::{optim_lbfgsb_with_gradient, Bounds, OptimControl};
 use serde::Deserialize;
@@ -50,6 +52,16 @@ pub struct LbfgsbSettings {
     pub pgtol: f64,
 }
 
+impl LbfgsbSettings {
+    /// Checks every setting's range; errors name `solver.lbfgsb.FIELD`.
+    pub fn validate(&self) -> crate::Result<()> {
+        let s = self;
+        super::check::count("lbfgsb", "memory", s.memory, 1, super::check::MAX_MEMORY)?;
+        super::check::finite_at_least("lbfgsb", "factr", s.factr, 0.0)?;
+        super::check::finite_at_least("lbfgsb", "pgtol", s.pgtol, 0.0)
+    }
+}
+
 impl Default for LbfgsbSettings {
     fn default() -> Self {
         LbfgsbSettings { memory: 8, factr: 1e7, pgtol: 0.0 }
@@ -65,15 +77,7 @@ impl Lbfgsb {
     /// From settings (`memory`, `factr`, `pgtol`).
     pub fn from_settings(settings: &super::Settings) -> crate::Result<Self> {
         let s: LbfgsbSettings = super::parse_settings("lbfgsb", settings)?;
-        if s.memory == 0 {
-            return Err(crate::Error::invalid("solver.lbfgsb.memory", "must be at least 1"));
-        }
-        if !(s.factr.is_finite() && s.factr >= 0.0) {
-            return Err(crate::Error::invalid("solver.lbfgsb.factr", format!("{} must be finite and at least 0", s.factr)));
-        }
-        if !(s.pgtol.is_finite() && s.pgtol >= 0.0) {
-            return Err(crate::Error::invalid("solver.lbfgsb.pgtol", format!("{} must be finite and at least 0", s.pgtol)));
-        }
+        s.validate()?;
         Ok(Lbfgsb { settings: s })
     }
 }
@@ -110,7 +114,7 @@ impl Solver for Lbfgsb {
 
     fn solve(&mut self, problem: &Problem, start: &[f64], budget: &Budget) -> SolveReport {
         let t0 = Instant::now();
-        let deadline = t0 + budget.max_time;
+        let meter = Meter::start(budget);
         let t = problem.n_vars();
         let mut lo = vec![problem.lower(); t];
         let mut hi = vec![problem.upper(); t];
@@ -135,7 +139,7 @@ impl Solver for Lbfgsb {
         });
         let value = |x: &[f64]| -> f64 {
             let mut s = shared.borrow_mut();
-            if Instant::now() >= deadline {
+            if meter.out_of_time() {
                 s.out_of_time = true;
                 return f64::NAN;
             }
@@ -169,11 +173,11 @@ impl Solver for Lbfgsb {
         let sh = shared.into_inner();
         let iterations = outcome.as_ref().map_or(sh.gradients, |r| r.counts.gradient);
         let status = match &outcome {
-            Ok(r) if r.convergence == 1 => Status::BudgetReached,
+            Ok(r) if r.convergence == 1 => Status::IterationLimit,
             Ok(_) => Status::Converged,
             // Past the deadline our NaN ends the run (as the initial or a later value).
-            Err(_) if sh.out_of_time => Status::BudgetReached,
-            Err(e) => Status::Failed(format!("lbfgsb: {e}")),
+            Err(_) if sh.out_of_time => Status::TimeLimit,
+            Err(e) => Status::NumericalFailure(format!("lbfgsb: {e}")),
         };
         // The best point evaluated (the crate's answer is among them).
         let mut rep = SolveReport::scored(problem, sh.best, status, t0.elapsed(), &mut ws);

@@ -2,6 +2,7 @@
 //! builds them by name with settings.
 
 mod baselines;
+pub mod budget;
 mod constant;
 mod lbfgsb;
 mod multistart;
@@ -10,7 +11,7 @@ pub mod quasi_newton;
 pub mod relaxation;
 pub mod scp;
 
-pub use baselines::{local_target, maximise_1d, BestConstant, LocalRule};
+pub use baselines::{local_target, maximise_1d, maximise_1d_within, BestConstant, LocalRule, Maximum};
 pub use constant::ConstantSpeed;
 pub use lbfgsb::Lbfgsb;
 pub use multistart::MultiStart;
@@ -93,5 +94,64 @@ fn build_one(name: &str, settings: &Settings) -> Result<Box<dyn Solver>> {
             "solver",
             format!("`{name}` is not a solver; known: {}", SOLVERS.iter().map(|(n, _)| *n).collect::<Vec<_>>().join(", ")),
         )),
+    }
+}
+
+/// Range checks of solver settings, shared by every settings struct's `validate()`: each
+/// error names the field as `solver.NAME.FIELD`.
+pub(crate) mod check {
+    use crate::error::{Error, Result};
+
+    /// Largest limited memory (pairs) any solver accepts: far beyond any use, and small
+    /// enough that its buffers (`2 * memory * T` numbers) stay modest.
+    pub const MAX_MEMORY: usize = 1000;
+
+    fn bad(solver: &str, field: &str, why: String) -> Error {
+        Error::invalid(format!("solver.{solver}.{field}"), why)
+    }
+
+    /// A count in `[lo, hi]`.
+    pub fn count(solver: &str, field: &str, v: usize, lo: usize, hi: usize) -> Result<()> {
+        if (lo..=hi).contains(&v) {
+            Ok(())
+        } else {
+            Err(bad(solver, field, format!("{v} must be in [{lo}, {hi}]")))
+        }
+    }
+
+    /// A finite number `>= lo`.
+    pub fn finite_at_least(solver: &str, field: &str, v: f64, lo: f64) -> Result<()> {
+        if v.is_finite() && v >= lo {
+            Ok(())
+        } else {
+            Err(bad(solver, field, format!("{v} must be a finite number >= {lo}")))
+        }
+    }
+
+    /// A finite number `> lo`.
+    pub fn finite_above(solver: &str, field: &str, v: f64, lo: f64) -> Result<()> {
+        if v.is_finite() && v > lo {
+            Ok(())
+        } else {
+            Err(bad(solver, field, format!("{v} must be a finite number > {lo}")))
+        }
+    }
+
+    /// A number in the open interval `(lo, hi)`.
+    pub fn open(solver: &str, field: &str, v: f64, lo: f64, hi: f64) -> Result<()> {
+        if v > lo && v < hi {
+            Ok(())
+        } else {
+            Err(bad(solver, field, format!("{v} must be in ({lo}, {hi})")))
+        }
+    }
+
+    /// A number in the half-open interval `[lo, hi)`.
+    pub fn closed_open(solver: &str, field: &str, v: f64, lo: f64, hi: f64) -> Result<()> {
+        if v >= lo && v < hi {
+            Ok(())
+        } else {
+            Err(bad(solver, field, format!("{v} must be in [{lo}, {hi})")))
+        }
     }
 }

@@ -2,9 +2,14 @@
 //! solves from `k` constant-speed plans (ramps to speeds evenly spaced over
 //! `[r_min, r_max]`, both ends included) and keeps the best plan. The landscape of `J` has
 //! genuine local optima (DESIGN.md section 5), so starts matter.
+//!
+//! The starts share the deadline of the solve (each gets the time left); each gets the
+//! whole iteration budget, as its own solve would. When the deadline passes before every
+//! start has run, the best plan so far is returned with [`Status::TimeLimit`].
 
 use std::time::Instant;
 
+use super::budget::Meter;
 use super::ConstantSpeed;
 use crate::mpc::{Budget, Problem, SolveReport, Solver, Status};
 
@@ -28,18 +33,20 @@ impl Solver for MultiStart {
 
     fn solve(&mut self, problem: &Problem, start: &[f64], budget: &Budget) -> SolveReport {
         let t0 = Instant::now();
+        let meter = Meter::start(budget);
         let mut best = self.inner.solve(problem, start, budget);
         let (mut it, mut ev, mut gr) = (best.iterations, best.evaluations, best.gradient_evaluations);
         let b = &problem.instance.model.belt;
         for j in 0..self.starts {
-            let left = budget.max_time.saturating_sub(t0.elapsed());
-            if left.is_zero() {
-                best.status = Status::BudgetReached;
+            if meter.out_of_time() {
+                if best.status.is_ok() {
+                    best.status = Status::TimeLimit;
+                }
                 break;
             }
             let w = if self.starts > 1 { j as f64 / (self.starts - 1) as f64 } else { 0.5 };
             let plan = ConstantSpeed::at(b.r_min + w * (b.r_max - b.r_min)).plan(problem);
-            let rep = self.inner.solve(problem, &plan, &Budget { max_time: left, ..*budget });
+            let rep = self.inner.solve(problem, &plan, &meter.remaining(budget.max_iterations));
             it += rep.iterations;
             ev += rep.evaluations;
             gr += rep.gradient_evaluations;

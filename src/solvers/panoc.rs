@@ -5,8 +5,11 @@
 use std::cell::RefCell;
 use std::time::Instant;
 
+use super::budget::Meter;
+
 use optimization_engine::constraints::Rectangle;
 use optimization_engine::panoc::{PANOCCache, PANOCOptimizer};
+use optimization_engine::core::ExitStatus;
 use optimization_engine::SolverError;
 use serde::Deserialize;
 
@@ -21,6 +24,14 @@ pub struct PanocSettings {
     pub tolerance: f64,
     /// L-BFGS memory of PANOC.
     pub memory: usize,
+}
+
+impl PanocSettings {
+    /// Checks every setting's range; errors name `solver.panoc.FIELD`.
+    pub fn validate(&self) -> crate::Result<()> {
+        super::check::open("panoc", "tolerance", self.tolerance, 0.0, 1.0)?;
+        super::check::count("panoc", "memory", self.memory, 1, super::check::MAX_MEMORY)
+    }
 }
 
 impl Default for PanocSettings {
@@ -39,12 +50,7 @@ impl Panoc {
     /// From settings (`tolerance`, `memory`).
     pub fn from_settings(settings: &super::Settings) -> crate::Result<Self> {
         let s: PanocSettings = super::parse_settings("panoc", settings)?;
-        if !(s.tolerance.is_finite() && s.tolerance > 0.0) {
-            return Err(crate::Error::invalid("solver.panoc.tolerance", format!("{} must be positive", s.tolerance)));
-        }
-        if s.memory == 0 {
-            return Err(crate::Error::invalid("solver.panoc.memory", "must be at least 1"));
-        }
+        s.validate()?;
         Ok(Panoc { settings: s, cache: None })
     }
 }
@@ -56,6 +62,7 @@ impl Solver for Panoc {
 
     fn solve(&mut self, problem: &Problem, start: &[f64], budget: &Budget) -> SolveReport {
         let t0 = Instant::now();
+        let meter = Meter::start(budget);
         let t = problem.n_vars();
         let belt = &problem.instance.model.belt;
         let tol = self.settings.tolerance * (belt.u_max - belt.u_min).max(1e-12);
@@ -89,18 +96,19 @@ impl Solver for Panoc {
                 Ok(())
             };
             let p = optimization_engine::Problem::new(&bounds, grad, cost);
-            let left = budget.max_time.saturating_sub(t0.elapsed());
+            let left = meter.time_left();
             let mut opt = PANOCOptimizer::new(p, &mut cache).with_max_iter(budget.max_iterations.max(1)).with_max_duration(left);
             opt.solve(&mut u)
         };
         self.cache = Some((t, tol, cache));
         let (st, iters) = match status {
             Ok(s) if s.has_converged() => (Status::Converged, s.iterations()),
-            Ok(s) => (Status::BudgetReached, s.iterations()),
+            Ok(s) if s.exit_status() == ExitStatus::NotConvergedOutOfTime => (Status::TimeLimit, s.iterations()),
+            Ok(s) => (Status::IterationLimit, s.iterations()),
             Err(e) => {
                 u = start.to_vec();
                 u.resize(t, 0.0);
-                (Status::Failed(format!("{e:?}")), 0)
+                (Status::NumericalFailure(format!("panoc: {e:?}")), 0)
             }
         };
         let (ne, ng) = *evals.borrow();

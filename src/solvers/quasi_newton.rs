@@ -84,6 +84,7 @@ use std::time::Instant;
 
 use serde::Deserialize;
 
+use super::budget::{Clock, Limit, Meter, StallTest};
 use crate::model::Workspace;
 use crate::mpc::gradient::{diff_dot, gradient_of_recorded, value_and_gradient, value_recorded, GradWorkspace};
 use crate::mpc::{Budget, Problem, SolveReport, Solver, Status};
@@ -201,6 +202,34 @@ pub const SEED_GRID: usize = 7;
 /// Golden-section steps of the seeding search (see [`Seed`]).
 pub const SEED_REFINE: usize = 5;
 
+/// Most line-search trials per iteration ([`QnSettings::max_backtracks`]): halving 1000
+/// times reaches 1e-301 of the first step.
+pub const MAX_BACKTRACKS: usize = 1000;
+/// Longest stall window ([`QnSettings::stall_window`]; its ring is allocated per solver).
+pub const MAX_STALL_WINDOW: usize = 10_000;
+/// Most restarts ([`QnSettings::restarts`]).
+pub const MAX_RESTARTS: usize = 100;
+
+impl QnSettings {
+    /// Checks every setting's range; errors name `solver.NAME.FIELD` (`name` is the
+    /// registered name). `memory` is checked whatever the solver (the full-memory ones
+    /// ignore it): at most [`super::check::MAX_MEMORY`].
+    pub fn validate(&self, name: &str) -> crate::Result<()> {
+        use super::check;
+        let s = self;
+        check::open(name, "armijo_c1", s.armijo_c1, 0.0, 1.0)?;
+        check::open(name, "backtrack", s.backtrack, 0.0, 1.0)?;
+        check::count(name, "max_backtracks", s.max_backtracks, 1, MAX_BACKTRACKS)?;
+        check::finite_at_least(name, "pg_tol", s.pg_tol, 0.0)?;
+        check::finite_at_least(name, "ftol", s.ftol, 0.0)?;
+        check::open(name, "fd_step", s.fd_step, 0.0, 1.0)?;
+        check::count(name, "stall_window", s.stall_window, 0, MAX_STALL_WINDOW)?;
+        check::finite_at_least(name, "stall_tol", s.stall_tol, 0.0)?;
+        check::count(name, "memory", s.memory, 0, check::MAX_MEMORY)?;
+        check::count(name, "restarts", s.restarts, 0, MAX_RESTARTS)
+    }
+}
+
 impl Default for QnSettings {
     fn default() -> Self {
         QnSettings {
@@ -255,8 +284,8 @@ struct Buffers {
     head: usize,
     best: Vec<f64>,
     pert: Vec<f64>,
-    /// `f` after each of the last iterations (a ring of `stall_window` values).
-    f_hist: Vec<f64>,
+    /// The stall test over the last `stall_window` iterations.
+    stall: StallTest,
     /// `Some(J(un))` when `gw` holds the recorded forward pass of `un` (the line search's
     /// accepted trial), so its gradient needs the reverse sweep only.
     recorded: Option<f64>,
@@ -269,10 +298,9 @@ struct Buffers {
     un_pass: Vec<f64>,
 }
 
-/// Counters of one solve.
+/// Counters of one solve (its iterations are counted by the [`Meter`]).
 #[derive(Default)]
 struct Count {
-    iterations: usize,
     evaluations: usize,
     gradients: usize,
 }
@@ -286,6 +314,7 @@ impl QuasiNewton {
     /// `bfgs-fd`: the paper's solver (forward differences, full BFGS, box projection).
     pub fn bfgs_fd(settings: &super::Settings) -> crate::Result<Self> {
         let mut s: QnSettings = super::parse_settings("bfgs-fd", settings)?;
+        s.validate("bfgs-fd")?;
         s.memory = 0;
         if !settings.contains_key("stall_window") {
             s.stall_window = 0;
@@ -306,12 +335,14 @@ impl QuasiNewton {
     /// `bfgs-adjoint`: full BFGS on the exact gradient.
     pub fn bfgs_adjoint(settings: &super::Settings) -> crate::Result<Self> {
         let s: QnSettings = super::parse_settings("bfgs-adjoint", settings)?;
+        s.validate("bfgs-adjoint")?;
         Ok(Self::new("bfgs-adjoint", GradientKind::Adjoint, Memory::Full, s))
     }
 
     /// `lbfgs-adjoint`: L-BFGS on the exact gradient (the default solver).
     pub fn lbfgs_adjoint(settings: &super::Settings) -> crate::Result<Self> {
         let s: QnSettings = super::parse_settings("lbfgs-adjoint", settings)?;
+        s.validate("lbfgs-adjoint")?;
         if s.memory == 0 {
             return Err(crate::Error::invalid("solver.lbfgs-adjoint.memory", "must be at least 1"));
         }
@@ -349,7 +380,7 @@ impl QuasiNewton {
                     head: 0,
                     best: vec![0.0; t],
                     pert: vec![0.0; t],
-                    f_hist: Vec::new(),
+                    stall: StallTest::default(),
                     recorded: None,
                     sv: vec![0.0; t],
                     yv: vec![0.0; t],
@@ -575,15 +606,18 @@ impl QuasiNewton {
     }
 
     /// Plain backtracking, `a = 1, 1/2, 1/4, ...` (or, with `interpolate`, the minimiser of
-    /// a quadratic model of the line); returns `f` at the first passing trial (left in
-    /// `b.un`).
-    fn backtracking_search(&self, problem: &Problem, b: &mut Buffers, f: f64, c: &mut Count) -> Option<f64> {
+    /// a quadratic model of the line); the first passing trial is left in `b.un`. The
+    /// deadline is checked before every trial.
+    fn backtracking_search<C: Clock>(&self, problem: &Problem, b: &mut Buffers, f: f64, c: &mut Count, meter: &Meter<C>) -> Search {
         let s = &self.settings;
         let mut a = 1.0;
         for _ in 0..s.max_backtracks {
+            if meter.out_of_time() {
+                return Search::OutOfTime(None);
+            }
             let (pass, fn_, lin) = self.trial(problem, b, a, f, c);
             if pass {
-                return Some(fn_);
+                return Search::Accepted;
             }
             a = if s.interpolate && lin < 0.0 {
                 // Minimiser of the quadratic through f(u), its slope `lin / a` and
@@ -599,22 +633,41 @@ impl QuasiNewton {
                 a * s.backtrack
             };
         }
-        None
+        Search::NoDecrease
     }
 
-    /// The line search over the exponents of the step (see [`bracket_exponent`]); returns
-    /// `f` at the accepted trial (left in `b.un`, its pass in `b.gw`).
-    fn bracketed_search(&self, problem: &Problem, b: &mut Buffers, f: f64, c: &mut Count) -> Option<f64> {
-        let last = self.settings.max_backtracks.checked_sub(1)?;
+    /// The line search over the exponents of the step (see [`bracket_exponent`]); the
+    /// accepted trial is left in `b.un`, its pass in `b.gw`. The deadline is checked before
+    /// every trial; once it has passed every further probe fails without a rollout, and
+    /// the best passing trial so far (if any) comes with [`Search::OutOfTime`].
+    fn bracketed_search<C: Clock>(&self, problem: &Problem, b: &mut Buffers, f: f64, c: &mut Count, meter: &Meter<C>) -> Search {
+        let Some(last) = self.settings.max_backtracks.checked_sub(1) else {
+            return Search::NoDecrease;
+        };
         b.recorded = None;
         let factor = self.settings.backtrack;
-        bracket_exponent(last, |e| self.trial(problem, b, factor.powi(e as i32), f, c).0)?;
-        b.un.copy_from_slice(&b.un_pass);
-        b.recorded.map(|v| -v)
+        let mut late = false;
+        let found = bracket_exponent(last, |e| {
+            if late || meter.out_of_time() {
+                late = true;
+                return false;
+            }
+            self.trial(problem, b, factor.powi(e as i32), f, c).0
+        });
+        let passed = b.recorded.map(|v| -v);
+        if passed.is_some() {
+            b.un.copy_from_slice(&b.un_pass);
+        }
+        match (late, found, passed) {
+            (true, _, p) => Search::OutOfTime(p),
+            (false, Some(_), Some(_)) => Search::Accepted,
+            _ => Search::NoDecrease,
+        }
     }
 
-    /// One local solve from `b.u`; leaves the result in `b.u` and returns `f = -J` there.
-    fn local_solve(&self, problem: &Problem, b: &mut Buffers, budget: &Budget, t0: Instant, iter_cap: usize, c: &mut Count) -> (f64, bool) {
+    /// One local solve from `b.u`, its iterations counted by `meter`; leaves the result in
+    /// `b.u` and returns `f = -J` there and how it ended.
+    fn local_solve<C: Clock>(&self, problem: &Problem, b: &mut Buffers, meter: &mut Meter<C>, c: &mut Count) -> (f64, End) {
         let s = &self.settings;
         let belt = &problem.instance.model.belt;
         let range = (belt.u_max - belt.u_min).max(1e-300);
@@ -622,20 +675,17 @@ impl QuasiNewton {
         project(problem, s.normalise, &mut b.u, &mut b.lo, &mut b.hi);
         b.un.copy_from_slice(&b.u);
         b.recorded = None;
-        b.f_hist.clear();
-        b.f_hist.resize(s.stall_window, f64::INFINITY);
+        b.stall.reset(s.stall_window, s.stall_tol);
         let mut f = b.value_grad(problem, self.gradient, s.fd_step * range, c);
         b.g.copy_from_slice(&b.gn);
         b.clear_memory();
         let mut scale = 0.0;
-        let mut done = false;
         let mut it = 0;
-        while it < iter_cap {
-            if t0.elapsed() >= budget.max_time {
-                break;
+        let end = loop {
+            if let Err(limit) = meter.next_iteration() {
+                break End::Limit(limit);
             }
             it += 1;
-            c.iterations += 1;
             // Free set and projected-gradient test.
             let mut pg = 0.0f64;
             for k in 0..t {
@@ -643,8 +693,7 @@ impl QuasiNewton {
                 pg = pg.max(step.abs());
             }
             if pg <= s.pg_tol * range {
-                done = true;
-                break;
+                break End::Converged;
             }
             let gmax = b.g.iter().fold(0.0f64, |a, g| a.max(g.abs())).max(1e-300);
             if scale == 0.0 {
@@ -661,25 +710,37 @@ impl QuasiNewton {
             }
             // Backtracking along the projected path, ended by Armijo; the bracketed search
             // replaces plain halving (not the interpolating variant).
-            let accepted = if s.bracket && self.gradient == GradientKind::Adjoint && !s.interpolate {
-                self.bracketed_search(problem, b, f, c)
+            let search = if s.bracket && self.gradient == GradientKind::Adjoint && !s.interpolate {
+                self.bracketed_search(problem, b, f, c, meter)
             } else {
-                self.backtracking_search(problem, b, f, c)
+                self.backtracking_search(problem, b, f, c, meter)
             };
-            let Some(_) = accepted else {
-                b.recorded = None;
-                // No decrease along the quasi-Newton path: one steepest-descent try left
-                // when memory was in use, else a stationary point for this method.
-                if b.n_pairs > 0 {
-                    b.clear_memory();
-                    scale = 0.5 * range / gmax;
+            match search {
+                Search::Accepted => {}
+                Search::NoDecrease => {
+                    b.recorded = None;
+                    // No decrease along the quasi-Newton path: one steepest-descent try left
+                    // when memory was in use, else a stationary point for this method.
+                    if b.n_pairs > 0 {
+                        b.clear_memory();
+                        scale = 0.5 * range / gmax;
+                        project(problem, s.normalise, &mut b.u, &mut b.lo, &mut b.hi);
+                        continue;
+                    }
                     project(problem, s.normalise, &mut b.u, &mut b.lo, &mut b.hi);
-                    continue;
+                    break End::Converged;
                 }
-                project(problem, s.normalise, &mut b.u, &mut b.lo, &mut b.hi);
-                done = true;
-                break;
-            };
+                Search::OutOfTime(passed) => {
+                    // Time ran out inside the line search: keep a passing trial (better
+                    // than `u`), without its gradient.
+                    b.recorded = None;
+                    if let Some(fnew) = passed {
+                        std::mem::swap(&mut b.u, &mut b.un);
+                        f = fnew;
+                    }
+                    break End::Limit(Limit::Time);
+                }
+            }
             let fnew = b.value_grad(problem, self.gradient, s.fd_step * range, c);
             if let Some(g0) = b.update(self.memory) {
                 if let Memory::Limited(_) = self.memory {
@@ -691,22 +752,46 @@ impl QuasiNewton {
             std::mem::swap(&mut b.g, &mut b.gn);
             f = fnew;
             if improvement <= s.ftol * f.abs().max(1.0) {
-                done = true;
-                break;
+                break End::Converged;
             }
-            if s.stall_window > 0 {
-                // f_hist[it % w] holds f from w iterations ago once the ring is full.
-                let w = s.stall_window;
-                let slot = it % w;
-                if it > w && b.f_hist[slot] - f <= s.stall_tol * f.abs().max(1.0) {
-                    done = true;
-                    break;
-                }
-                b.f_hist[slot] = f;
+            if b.stall.stalled(it, f) {
+                break End::Stalled;
             }
-        }
+        };
         project(problem, s.normalise, &mut b.u, &mut b.lo, &mut b.hi);
-        (f, done)
+        (f, end)
+    }
+}
+
+/// How a line search ended.
+enum Search {
+    /// A trial passed (the plan in `b.un`).
+    Accepted,
+    /// No trial passed.
+    NoDecrease,
+    /// The deadline passed during the search; `f` of a trial that had passed by then (the
+    /// plan in `b.un`).
+    OutOfTime(Option<f64>),
+}
+
+/// How a local solve ended.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum End {
+    /// The projected-gradient or `ftol` test, or no decrease along steepest descent.
+    Converged,
+    /// The stall test.
+    Stalled,
+    /// The budget.
+    Limit(Limit),
+}
+
+impl From<End> for Status {
+    fn from(e: End) -> Status {
+        match e {
+            End::Converged => Status::Converged,
+            End::Stalled => Status::Stalled,
+            End::Limit(l) => l.into(),
+        }
     }
 }
 
@@ -757,20 +842,23 @@ pub fn bracket_exponent(last: usize, mut passes: impl FnMut(usize) -> bool) -> O
 }
 
 /// Replaces `b.u` by the best constant-speed plan of the coarse search of [`Seed`] when
-/// that plan is worth more; returns the rollouts spent.
-fn seed_with_best_constant(problem: &Problem, b: &mut Buffers) -> usize {
+/// that plan is worth more; returns the rollouts spent and whether the search ran to the
+/// end (false: the deadline passed during it).
+fn seed_with_best_constant<C: Clock>(problem: &Problem, b: &mut Buffers, meter: &Meter<C>) -> (usize, bool) {
     let belt = &problem.instance.model.belt;
     let (ws, pert) = (&mut b.ws, &mut b.pert);
-    let (r, v, evals) = super::maximise_1d(belt.r_min, belt.r_max, SEED_GRID, SEED_REFINE, |r| {
+    let value = |r: f64| {
         super::ConstantSpeed::at(r).fill(problem, pert);
         problem.value(pert, ws)
-    });
+    };
+    let found = super::maximise_1d_within(belt.r_min, belt.r_max, SEED_GRID, SEED_REFINE, value, || meter.out_of_time());
+    let (r, v, evals) = (found.r, found.value, found.evaluations);
     b.un.copy_from_slice(&b.u);
     problem.sanitize(&mut b.un);
     if v > problem.value(&b.un, &mut b.ws) {
         super::ConstantSpeed::at(r).fill(problem, &mut b.u);
     }
-    evals + 1
+    (evals + 1, found.complete)
 }
 
 impl Solver for QuasiNewton {
@@ -779,18 +867,21 @@ impl Solver for QuasiNewton {
     }
 
     fn solve(&mut self, problem: &Problem, start: &[f64], budget: &Budget) -> SolveReport {
+        self.solve_metered(problem, start, &mut Meter::start(budget))
+    }
+}
+
+impl QuasiNewton {
+    /// [`Solver::solve`] with the budget metered by `meter` (any [`Clock`]: tests inject
+    /// one to reach the deadline at a chosen moment).
+    pub fn solve_metered<C: Clock>(&mut self, problem: &Problem, start: &[f64], meter: &mut Meter<C>) -> SolveReport {
         let t0 = Instant::now();
         let mut b = self.buffers(problem);
         let mut c = Count::default();
         if start.len() != b.t {
             let mut ws = problem.workspace();
-            let mut rep = SolveReport::scored(
-                problem,
-                vec![0.0; b.t],
-                Status::Failed("start plan has the wrong length".into()),
-                t0.elapsed(),
-                &mut ws,
-            );
+            let why = format!("start plan of {} entries for {} variables", start.len(), b.t);
+            let mut rep = SolveReport::scored(problem, vec![0.0; b.t], Status::InvalidInput(why), t0.elapsed(), &mut ws);
             rep.wall_time = t0.elapsed();
             self.mem = Some(b);
             return rep;
@@ -801,33 +892,44 @@ impl Solver for QuasiNewton {
             Seed::Always => true,
             Seed::Auto => start.iter().all(|v| *v == 0.0),
         };
+        let mut seed_complete = true;
         if seeded {
-            c.evaluations += seed_with_best_constant(problem, &mut b);
+            let (evals, complete) = seed_with_best_constant(problem, &mut b, meter);
+            c.evaluations += evals;
+            seed_complete = complete;
         }
-        let (mut best_f, mut converged) = self.local_solve(problem, &mut b, budget, t0, budget.max_iterations, &mut c);
+        let (mut best_f, mut end) = if seed_complete {
+            self.local_solve(problem, &mut b, meter, &mut c)
+        } else {
+            // The deadline passed while seeding: the seeded (or given) plan, projected.
+            project(problem, self.settings.normalise, &mut b.u, &mut b.lo, &mut b.hi);
+            (f64::INFINITY, End::Limit(Limit::Time))
+        };
         b.best.copy_from_slice(&b.u);
         let belt = &problem.instance.model.belt;
         let quarter = (b.t / 4).max(1);
         for j in 0..self.settings.restarts {
-            if c.iterations >= budget.max_iterations || t0.elapsed() >= budget.max_time {
+            if matches!(end, End::Limit(_)) {
+                break;
+            }
+            if let Err(limit) = meter.next_iteration_allowed() {
+                end = End::Limit(limit);
                 break;
             }
             let delta = if j % 2 == 0 { 0.25 } else { -0.25 } * (belt.u_max - belt.u_min) * (1 + j / 2) as f64;
             b.pert.copy_from_slice(&b.best);
             b.pert[..quarter].iter_mut().for_each(|v| *v += delta);
             b.u.copy_from_slice(&b.pert);
-            let cap = budget.max_iterations - c.iterations;
-            let (f, conv) = self.local_solve(problem, &mut b, budget, t0, cap, &mut c);
+            let (f, e) = self.local_solve(problem, &mut b, meter, &mut c);
             if f < best_f {
                 best_f = f;
-                converged = conv;
+                end = e;
                 b.best.copy_from_slice(&b.u);
             }
         }
-        let status = if converged { Status::Converged } else { Status::BudgetReached };
         let plan = b.best.clone();
-        let mut rep = SolveReport::scored(problem, plan, status, t0.elapsed(), &mut b.ws);
-        rep.iterations = c.iterations;
+        let mut rep = SolveReport::scored(problem, plan, end.into(), t0.elapsed(), &mut b.ws);
+        rep.iterations = meter.iterations();
         rep.evaluations = c.evaluations + 1;
         rep.gradient_evaluations = c.gradients;
         rep.wall_time = t0.elapsed();

@@ -16,6 +16,7 @@ use std::time::Instant;
 use clarabel::solver::SupportedConeT;
 use serde::Deserialize;
 
+use super::budget::Meter;
 use super::scp::lin::{plan_of, Layout};
 use super::scp::sparse::{clarabel_settings, Assembly, Conic};
 use crate::model::InfeedMode;
@@ -29,15 +30,30 @@ pub struct RelaxationSettings {
     pub tol: f64,
     /// Relative safety margin added to the bound for the solver's tolerance.
     pub margin: f64,
-    /// The LP gets at least this much time whatever the solve's budget (s): a bound is
-    /// not a real-time controller, and the paper-scale LP takes 10-50 s. 0 enforces the
-    /// budget strictly.
+    /// The LP gets at least this much time whatever the solve's budget (s; default 0:
+    /// the budget's time left is Clarabel's time limit). A bound is not a real-time
+    /// controller and the paper-scale LP takes 10-50 s, so a suite that wants bounds at
+    /// that scale within a short budget asks for more here (`benchmarks/paper-scale.toml`
+    /// sets 600).
     pub min_time_s: f64,
+}
+
+/// Largest [`RelaxationSettings::min_time_s`] (s): a day.
+pub const MAX_MIN_TIME_S: f64 = 86_400.0;
+
+impl RelaxationSettings {
+    /// Checks every setting's range; errors name `solver.relaxation.FIELD`.
+    pub fn validate(&self) -> crate::Result<()> {
+        use super::check;
+        check::open("relaxation", "tol", self.tol, 0.0, 1e-2)?;
+        check::finite_at_least("relaxation", "margin", self.margin, 0.0)?;
+        check::closed_open("relaxation", "min_time_s", self.min_time_s, 0.0, MAX_MIN_TIME_S)
+    }
 }
 
 impl Default for RelaxationSettings {
     fn default() -> Self {
-        RelaxationSettings { tol: 1e-8, margin: 1e-6, min_time_s: 600.0 }
+        RelaxationSettings { tol: 1e-8, margin: 1e-6, min_time_s: 0.0 }
     }
 }
 
@@ -56,15 +72,7 @@ impl Relaxation {
     /// From registry settings.
     pub fn from_settings(settings: &super::Settings) -> crate::Result<Self> {
         let s: RelaxationSettings = super::parse_settings("relaxation", settings)?;
-        if !(s.tol.is_finite() && s.tol > 0.0 && s.tol < 1e-2) {
-            return Err(crate::Error::invalid("solver.relaxation.tol", "must be in (0, 0.01)"));
-        }
-        if !(s.margin.is_finite() && s.margin >= 0.0) {
-            return Err(crate::Error::invalid("solver.relaxation.margin", "must be a finite number >= 0"));
-        }
-        if !(s.min_time_s.is_finite() && s.min_time_s >= 0.0) {
-            return Err(crate::Error::invalid("solver.relaxation.min_time_s", "must be a finite number >= 0"));
-        }
+        s.validate()?;
         Ok(Relaxation { settings: s, ..Default::default() })
     }
 }
@@ -465,8 +473,11 @@ impl Solver for Relaxation {
         "relaxation"
     }
 
+    /// Clarabel's time limit is the budget's time left, or `min_time_s` if that is more;
+    /// when it runs out the start plan is returned with [`Status::TimeLimit`] (no bound).
     fn solve(&mut self, problem: &Problem, start: &[f64], budget: &Budget) -> SolveReport {
         let t0 = Instant::now();
+        let meter = Meter::start(budget);
         let mut ws = problem.workspace();
         let mut start_plan = start.to_vec();
         if start_plan.len() != problem.n_vars() {
@@ -474,10 +485,14 @@ impl Solver for Relaxation {
         }
         problem.sanitize(&mut start_plan);
         let start_value = problem.value(&start_plan, &mut ws);
-        let limit = budget.max_time.as_secs_f64().max(self.settings.min_time_s);
+        let limit = meter.time_left().as_secs_f64().max(self.settings.min_time_s);
         let Some(b) = self.bound(problem, limit) else {
-            let why = "clarabel did not solve the relaxation; start plan returned";
-            return SolveReport::scored(problem, start_plan, Status::Failed(why.into()), t0.elapsed(), &mut ws);
+            let status = if meter.elapsed().as_secs_f64() >= limit {
+                Status::TimeLimit
+            } else {
+                Status::NumericalFailure("clarabel did not solve the relaxation; start plan returned".into())
+            };
+            return SolveReport::scored(problem, start_plan, status, t0.elapsed(), &mut ws);
         };
         let plan = plan_of(problem, &b.r);
         let v = problem.value(&plan, &mut ws);

@@ -18,6 +18,7 @@ use std::time::Instant;
 
 use serde::Deserialize;
 
+use super::budget::Meter;
 use crate::mpc::{Budget, Problem, SolveReport, Solver, Status};
 use lin::{plan_of, Layout, Nominal};
 pub use subproblem::{Form, RiskTerm, Subproblem, Trust};
@@ -108,6 +109,34 @@ pub enum FormName {
     Condensed,
     /// [`Form::FullState`].
     FullState,
+}
+
+/// Most extra SCP runs ([`ScpSettings::extra_starts`]).
+pub const MAX_EXTRA_STARTS: usize = 64;
+/// Most interior-point iterations per subproblem ([`ScpSettings::ipm_max_iter`]).
+pub const MAX_IPM_ITER: u32 = 10_000;
+
+impl ScpSettings {
+    /// Checks every setting's range; errors name `solver.NAME.FIELD` (`name` is the
+    /// registered name: `scp-qp`, `scp-socp`, `scp-risk`).
+    pub fn validate(&self, name: &str) -> crate::Result<()> {
+        use super::check;
+        let s = self;
+        check::finite_above(name, "radius", s.radius, 0.0)?;
+        check::finite_above(name, "radius_max", s.radius_max, 0.0)?;
+        if !(s.radius_min.is_finite() && s.radius_min > 0.0 && s.radius_min <= s.radius && s.radius <= s.radius_max) {
+            return Err(crate::Error::invalid(format!("solver.{name}.radius_min"), "need 0 < radius_min <= radius <= radius_max"));
+        }
+        check::finite_at_least(name, "prox", s.prox, 0.0)?;
+        check::open(name, "tol", s.tol, 0.0, 1e-2)?;
+        check::closed_open(name, "accept", s.accept, 0.0, 1.0)?;
+        check::finite_at_least(name, "rel_tol", s.rel_tol, 0.0)?;
+        check::finite_at_least(name, "kappa", s.kappa, 0.0)?;
+        check::count(name, "extra_starts", s.extra_starts, 0, MAX_EXTRA_STARTS)?;
+        check::count(name, "ipm_max_iter", s.ipm_max_iter as usize, 1, MAX_IPM_ITER as usize)?;
+        check::finite_at_least(name, "gain_stop", s.gain_stop, 0.0)?;
+        check::finite_at_least(name, "e_factor", s.e_factor, 0.0)
+    }
 }
 
 impl Default for ScpSettings {
@@ -211,34 +240,7 @@ impl Scp {
     /// From registry settings; `name` is the registered name.
     pub fn from_settings(name: &str, variant: Variant, settings: &super::Settings) -> crate::Result<Self> {
         let s: ScpSettings = super::parse_settings(name, settings)?;
-        let bad = |f: &str, why: &str| Err(crate::Error::invalid(format!("solver.{name}.{f}"), why.to_string()));
-        if !(s.radius.is_finite() && s.radius > 0.0) {
-            return bad("radius", "must be a positive number");
-        }
-        if !(s.radius_min.is_finite() && s.radius_min > 0.0 && s.radius_min <= s.radius && s.radius <= s.radius_max) {
-            return bad("radius_min", "need 0 < radius_min <= radius <= radius_max");
-        }
-        if !(s.prox.is_finite() && s.prox >= 0.0) {
-            return bad("prox", "must be a finite number >= 0");
-        }
-        if !(s.tol.is_finite() && s.tol > 0.0 && s.tol < 1e-2) {
-            return bad("tol", "must be in (0, 0.01)");
-        }
-        if !(s.accept.is_finite() && (0.0..1.0).contains(&s.accept)) {
-            return bad("accept", "must be in [0, 1)");
-        }
-        if !(s.gain_stop.is_finite() && s.gain_stop >= 0.0) {
-            return bad("gain_stop", "must be a finite number >= 0");
-        }
-        if !(s.rel_tol.is_finite() && s.rel_tol >= 0.0) {
-            return bad("rel_tol", "must be a finite number >= 0");
-        }
-        if s.ipm_max_iter == 0 {
-            return bad("ipm_max_iter", "must be at least 1");
-        }
-        if !(s.kappa.is_finite() && s.kappa >= 0.0) {
-            return bad("kappa", "must be a finite number >= 0");
-        }
+        s.validate(name)?;
         Ok(Scp::new(variant, s))
     }
 
@@ -268,12 +270,16 @@ impl Solver for Scp {
         }
     }
 
+    /// The warm-up, the SCP run and each extra start share the deadline (each gets the
+    /// time left, which also bounds every Clarabel solve); each gets the whole iteration
+    /// budget.
     fn solve(&mut self, problem: &Problem, start: &[f64], budget: &Budget) -> SolveReport {
         let t0 = Instant::now();
+        let meter = Meter::start(budget);
         let mut best = match self.warm.as_mut() {
             Some(qn) => {
-                let w = qn.solve(problem, start, budget);
-                let left = Budget { max_iterations: budget.max_iterations, max_time: budget.max_time.saturating_sub(t0.elapsed()) };
+                let w = qn.solve(problem, start, &meter.remaining(budget.max_iterations));
+                let left = meter.remaining(budget.max_iterations);
                 let warmup_seconds = t0.elapsed().as_secs_f64();
                 let mut rep = self.solve_from(problem, &w.plan, &left);
                 self.stats.warmup_seconds = warmup_seconds;
@@ -291,13 +297,15 @@ impl Solver for Scp {
             let b = &problem.instance.model.belt;
             let (mut iters, mut evals) = (best.iterations, best.evaluations);
             for s in 0..k {
-                let left = budget.max_time.saturating_sub(t0.elapsed());
-                if left.is_zero() {
+                if meter.out_of_time() {
+                    if best.status.is_ok() {
+                        best.status = Status::TimeLimit;
+                    }
                     break;
                 }
                 let target = b.r_min + (b.r_max - b.r_min) * (s as f64 + 0.5) / k as f64;
                 let plan = super::ConstantSpeed::at(target).plan(problem);
-                let rep = self.solve_from(problem, &plan, &Budget { max_iterations: budget.max_iterations, max_time: left });
+                let rep = self.solve_from(problem, &plan, &meter.remaining(budget.max_iterations));
                 iters += rep.iterations;
                 evals += rep.evaluations;
                 if rep.value > best.value {
@@ -313,9 +321,13 @@ impl Solver for Scp {
 }
 
 impl Scp {
-    /// One SCP run from the plan `start`.
+    /// One SCP run from the plan `start`. The deadline is checked before every
+    /// subproblem (also the retries at a smaller radius) and passed to Clarabel as its
+    /// time limit; a subproblem that fails once time is up ends the run with
+    /// [`Status::TimeLimit`] and the best plan so far.
     fn solve_from(&mut self, problem: &Problem, start: &[f64], budget: &Budget) -> SolveReport {
         let t0 = Instant::now();
+        let mut meter = Meter::start(budget);
         let mut ws = problem.workspace();
         let t = problem.n_vars();
         let mut plan = start.to_vec();
@@ -366,17 +378,14 @@ impl Scp {
             _ => st.radius * scale,
         };
         let mut best_value = self.nom.value;
-        let mut iterations = 0;
-        let mut status = Status::BudgetReached;
-        let mut failures = 0usize;
+        let status;
         let mut model0: Option<f64> = None;
         let mut risk_term = RiskTerm::default();
-        'outer: while iterations < budget.max_iterations {
-            if t0.elapsed() >= budget.max_time {
-                status = Status::BudgetReached;
+        loop {
+            if let Err(limit) = meter.next_iteration() {
+                status = limit.into();
                 break;
             }
-            let remaining = budget.max_time.saturating_sub(t0.elapsed()).as_secs_f64();
             if model0.is_none() {
                 if risk {
                     risk_term = risk::term(problem, &self.nom, st.kappa, &mut ws);
@@ -392,27 +401,36 @@ impl Scp {
                 } else {
                     // Reference: the model's value at d = 0 (a tiny region).
                     sub.set_radius(1e-7);
-                    let r = sub.solve(remaining);
+                    let r = sub.solve(meter.time_left().as_secs_f64());
                     self.stats.conic_solves += 1;
                     self.stats.conic_iterations += r.conic.iterations as usize;
                     self.stats.conic_seconds += r.conic.seconds;
                     model0 = Some(if r.value.is_finite() { r.value } else { cur_obj });
                     sub.set_radius(radius);
+                    if meter.out_of_time() {
+                        status = Status::TimeLimit;
+                        break;
+                    }
                 }
             } else {
                 sub.set_radius(radius);
             }
-            iterations += 1;
-            let r = sub.solve(remaining);
+            let r = sub.solve(meter.time_left().as_secs_f64());
             self.stats.conic_solves += 1;
             self.stats.conic_iterations += r.conic.iterations as usize;
             self.stats.conic_seconds += r.conic.seconds;
             if !r.value.is_finite() {
-                failures += 1;
+                if meter.out_of_time() {
+                    // Clarabel was most likely cut by its time limit.
+                    status = Status::TimeLimit;
+                    break;
+                }
+                // Retry in a smaller region (the next iteration, after the budget check).
                 radius *= 0.25;
                 if radius < st.radius_min * scale {
-                    status = Status::Failed(format!("clarabel: {:?} at every trust radius; best plan so far returned", r.conic.status));
-                    break 'outer;
+                    let why = format!("clarabel: {:?} at every trust radius; best plan so far returned", r.conic.status);
+                    status = Status::NumericalFailure(why);
+                    break;
                 }
                 continue;
             }
@@ -476,7 +494,7 @@ impl Scp {
                 break;
             }
         }
-        let _ = failures;
+        let iterations = meter.iterations();
         self.last_radius = Some(radius);
         self.sub = Some(sub);
         let mut rep = SolveReport::scored(problem, plan, status, t0.elapsed(), &mut ws);
