@@ -170,7 +170,6 @@ fn bound_is_exact_without_freedom() {
 /// a station covering the last volume.
 #[test]
 fn degenerate_instances_are_handled() {
-    use lcv::mpc::Status;
     for (t, fixed) in [(1, false), (2, false), (6, true)] {
         let mut inst = random_instance(900 + t as u64, 2, 6, t);
         if fixed {

@@ -222,10 +222,14 @@ fn the_deadline_stops_a_quasi_newton_solve_at_the_first_check_past_it() {
         };
         // Unlimited (the clock never moves): how many reads a whole solve makes.
         let reads = Cell::new(0usize);
-        let free = make().solve_metered(&p, &hold, &mut Meter::with_clock(&budget, || {
-            reads.set(reads.get() + 1);
-            Duration::ZERO
-        }));
+        let free = make().solve_metered(
+            &p,
+            &hold,
+            &mut Meter::with_clock(&budget, || {
+                reads.set(reads.get() + 1);
+                Duration::ZERO
+            }),
+        );
         let total = reads.get();
         assert!(total > free.iterations + 1, "{name}: {total} reads for {} iterations", free.iterations);
         for expire_after in [0, 1, 2, 3, 5, 8, 13, 21, 34, total / 3, total / 2, total - 2] {

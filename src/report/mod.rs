@@ -119,7 +119,8 @@ pub fn summarise_open_loop(
             .ok_or_else(|| Error::invalid("results: solver", format!("`{}` is not a solver of the suite", r[cs])))?;
         reps[p][s].push(r);
     }
-    let kind_of = |r: &Vec<String>| -> Result<StatusKind> { r[cst].parse::<StatusKind>().map_err(|e| e.in_field(|_| "results: status".into())) };
+    let kind_of =
+        |r: &Vec<String>| -> Result<StatusKind> { r[cst].parse::<StatusKind>().map_err(|e| e.in_field(|_| "results: status".into())) };
     for r in table.rows() {
         kind_of(r)?;
     }

@@ -72,7 +72,14 @@ pub struct Maximum {
 
 /// [`maximise_1d`], asking `stop` before every evaluation after the first grid point and
 /// ending with the best point so far when it says yes (the deadline of a solve).
-pub fn maximise_1d_within(lo: f64, hi: f64, grid: usize, refine: usize, mut value: impl FnMut(f64) -> f64, mut stop: impl FnMut() -> bool) -> Maximum {
+pub fn maximise_1d_within(
+    lo: f64,
+    hi: f64,
+    grid: usize,
+    refine: usize,
+    mut value: impl FnMut(f64) -> f64,
+    mut stop: impl FnMut() -> bool,
+) -> Maximum {
     if hi <= lo {
         return Maximum { r: lo, value: value(lo), evaluations: 1, complete: true };
     }

@@ -46,7 +46,8 @@ impl ConstantSpeed {
         let r = self.target_r?;
         let tol = 1e-9 * b.r_max.abs().max(1.0);
         let inside = r.is_finite() && r >= b.r_min - tol && r <= b.r_max + tol;
-        (!inside).then(|| format!("solver.constant.speed_r: {r} is outside the belt's speeds [{}, {}] (volumes per step)", b.r_min, b.r_max))
+        (!inside)
+            .then(|| format!("solver.constant.speed_r: {r} is outside the belt's speeds [{}, {}] (volumes per step)", b.r_min, b.r_max))
     }
 
     /// The plan of speed changes for `problem`.

@@ -8,8 +8,8 @@ use std::time::Instant;
 use super::budget::Meter;
 
 use optimization_engine::constraints::Rectangle;
-use optimization_engine::panoc::{PANOCCache, PANOCOptimizer};
 use optimization_engine::core::ExitStatus;
+use optimization_engine::panoc::{PANOCCache, PANOCOptimizer};
 use optimization_engine::SolverError;
 use serde::Deserialize;
 

@@ -18,7 +18,10 @@
 //! Stops when the projected gradient step `|P(u - g) - u|_inf` falls below `pg_tol` times
 //! the rate range, when one iteration improves `f` by less than `ftol * max(1, |f|)`, when
 //! the last `stall_window` iterations together improved it by less than
-//! `stall_tol * max(1, |f|)` (not for `bfgs-fd`), or on the budget. The line search scores
+//! `stall_tol * max(1, |f|)` (not for `bfgs-fd`; reported as [`Status::Stalled`]), or on
+//! the budget (a [`Meter`]: checked at every iteration and before every line-search trial
+//! and seeding rollout, so a solve stops at the first check past its deadline with the
+//! best plan so far). The line search scores
 //! its trials with the adjoint's recording forward pass, so the accepted trial's gradient
 //! costs the reverse sweep only.
 //!
