@@ -170,7 +170,6 @@ fn bound_is_exact_without_freedom() {
 /// a station covering the last volume.
 #[test]
 fn degenerate_instances_are_handled() {
-    use lcv::mpc::Status;
     for (t, fixed) in [(1, false), (2, false), (6, true)] {
         let mut inst = random_instance(900 + t as u64, 2, 6, t);
         if fixed {
@@ -191,7 +190,7 @@ fn degenerate_instances_are_handled() {
             let rep = s.solve(&p, &hold, &Budget::default());
             inst.check_plan(&rep.plan).unwrap();
             assert!(rep.value.is_finite());
-            assert!(!matches!(rep.status, Status::Failed(_)) || rep.value == v, "{}: {:?}", s.name(), rep.status);
+            assert!(rep.status.is_ok() || rep.value == v, "{}: {:?}", s.name(), rep.status);
             if let Some(b) = rep.bound {
                 assert!(b >= rep.value, "{}: bound {b} below {}", s.name(), rep.value);
             }

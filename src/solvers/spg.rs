@@ -11,12 +11,11 @@
 //! `|P(r + g) - r|_inf` falls below `tol`, or on the budget. Working memory is allocated
 //! once per problem size and reused across solves.
 
-use std::time::Instant;
-
 use serde::Deserialize;
 
 use crate::mpc::gradient::{value_and_gradient, GradWorkspace};
 use crate::mpc::speed_space::{ProjectionWorkspace, SpeedPolytope};
+use super::budget::{Limit, Meter};
 use crate::mpc::{Budget, Problem, SolveReport, Solver, Status};
 
 /// Settings of [`Spg`].
@@ -168,17 +167,12 @@ impl Solver for Spg {
     }
 
     fn solve(&mut self, problem: &Problem, start: &[f64], budget: &Budget) -> SolveReport {
-        let t0 = Instant::now();
+        let mut meter = Meter::start(budget);
         let t = problem.n_vars();
         if start.len() != t {
             let mut ws = problem.workspace();
-            return SolveReport::scored(
-                problem,
-                vec![0.0; t],
-                Status::Failed("start plan has the wrong length".into()),
-                t0.elapsed(),
-                &mut ws,
-            );
+            let why = format!("start plan of {} entries for {t} variables", start.len());
+            return SolveReport::scored(problem, vec![0.0; t], Status::InvalidInput(why), meter.elapsed(), &mut ws);
         }
         if self.buffers.as_ref().is_none_or(|b| b.horizon != t) {
             self.buffers = Some(Buffers::new(problem, self.settings.memory));
@@ -186,8 +180,9 @@ impl Solver for Spg {
         let st = &self.settings;
         let b = self.buffers.as_mut().expect("buffers were just made");
         let poly = polytope(problem);
-        let (mut evaluations, mut iterations) = (0, 0);
+        let mut evaluations = 0;
         let mut converged = t < 2;
+        let mut stop: Option<Limit> = None;
         if t >= 2 {
             // The start's speeds, projected (a start outside the rate limits is moved in).
             poly.speeds_of(&start[..t - 1], &mut b.y);
@@ -199,8 +194,11 @@ impl Solver for Spg {
             let first = projected_gradient_norm(&poly, &b.r, &b.g, &mut b.y, &mut b.p, &mut b.proj);
             let mut lambda = if first > 0.0 { (1.0 / first).clamp(st.lambda_min, st.lambda_max) } else { 1.0 };
             converged = first <= st.tol;
-            while !converged && iterations < budget.max_iterations && t0.elapsed() < budget.max_time {
-                iterations += 1;
+            while !converged {
+                if let Err(limit) = meter.next_iteration() {
+                    stop = Some(limit);
+                    break;
+                }
                 // Direction: d = P(r + lambda g) - r.
                 for ((y, r), g) in b.y.iter_mut().zip(&b.r).zip(&b.g) {
                     *y = r + lambda * g;
@@ -226,7 +224,11 @@ impl Solver for Spg {
                     if v.is_finite() && v >= worst + st.armijo * alpha * gd {
                         break Some(v);
                     }
-                    if alpha < 1e-12 || t0.elapsed() >= budget.max_time {
+                    if alpha < 1e-12 {
+                        break None;
+                    }
+                    if let Err(limit) = meter.check_time() {
+                        stop = Some(limit);
                         break None;
                     }
                     // Safeguarded quadratic interpolation of the gain along d.
@@ -260,9 +262,14 @@ impl Solver for Spg {
         if t >= 2 {
             poly.changes_of(&b.r, &mut plan[..t - 1]);
         }
-        let status = if converged { Status::Converged } else { Status::BudgetReached };
-        let mut rep = SolveReport::scored(problem, plan, status, t0.elapsed(), &mut ws);
-        rep.iterations = iterations;
+        // A line search that found no gain down to a step of 1e-12 has stalled.
+        let status = match (converged, stop) {
+            (true, _) => Status::Converged,
+            (false, Some(limit)) => limit.into(),
+            (false, None) => Status::Stalled,
+        };
+        let mut rep = SolveReport::scored(problem, plan, status, meter.elapsed(), &mut ws);
+        rep.iterations = meter.iterations();
         rep.evaluations = evaluations + 1;
         rep.gradient_evaluations = evaluations;
         rep
