@@ -58,11 +58,20 @@ impl Error {
         }
     }
 
-    /// Process exit status: 2 for bad input, 1 for anything else.
+    /// Process exit status: 2 for bad input (including a path that is missing, of the wrong
+    /// kind, unreadable or not text), 1 for anything else.
     pub fn exit_code(&self) -> i32 {
+        use std::io::ErrorKind as K;
         match self {
             Error::Invalid { .. } | Error::Parse { .. } => 2,
-            Error::Io { source, .. } if source.kind() == std::io::ErrorKind::NotFound => 2,
+            Error::Io { source, .. }
+                if matches!(
+                    source.kind(),
+                    K::NotFound | K::IsADirectory | K::NotADirectory | K::InvalidData | K::PermissionDenied | K::AlreadyExists
+                ) =>
+            {
+                2
+            }
             _ => 1,
         }
     }

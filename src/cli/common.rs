@@ -20,6 +20,15 @@ pub fn steps_for_hours(f: &Formulation, hours: f64) -> Result<usize> {
     Ok((steps as usize).max(1))
 }
 
+/// Checks output file `out` of flag `field` before any work (exit 2 naming the flag): `-`
+/// passes; otherwise it must be writable as a regular file and be none of `inputs` (flag,
+/// path if given), compared canonicalised, so an output never destroys an input. An
+/// output that does not exist yet is fine.
+pub fn check_output(field: &str, out: &str, inputs: &[(&str, Option<&str>)]) -> Result<()> {
+    let given: Vec<(&str, &str)> = inputs.iter().filter_map(|(f, p)| p.map(|p| (*f, p))).collect();
+    crate::io::check_output_file(field, out, &given)
+}
+
 /// Writes `text` to `path` atomically, or to stdout for `-`.
 pub fn write_out(path: &str, text: &str) -> Result<()> {
     if path == "-" {

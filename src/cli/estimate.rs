@@ -2,7 +2,7 @@
 
 use std::fmt::Write as _;
 
-use super::common::{load_formulation, write_out};
+use super::common::{check_output, load_formulation, write_out};
 use crate::error::{Error, Result};
 use crate::estimation::CameraEstimator;
 use crate::formulation::Forecast;
@@ -50,6 +50,20 @@ fn step_of(t: f64, dt: f64) -> usize {
 
 /// Runs the filter over the log and writes the estimate.
 pub fn run(a: Args) -> Result<()> {
+    let times_default = coco_times_path(&a.detections);
+    let inputs = [
+        ("--formulation", a.formulation.as_deref()),
+        ("--detections", Some(a.detections.as_str())),
+        ("--frame-times", a.frame_times.as_deref().or(Some(times_default.as_str()))),
+        ("--speeds", a.speeds.as_deref()),
+    ];
+    check_output("--out", &a.out, &inputs)?;
+    if let Some(report) = &a.report {
+        check_output("--report", report, &inputs)?;
+        if report != "-" && (report == &a.out || crate::io::same_file(report.as_ref(), a.out.as_ref())) {
+            return Err(Error::invalid("--report", format!("{report} is also --out")));
+        }
+    }
     let f = load_formulation(&a.formulation)?;
     let model = f.model();
     let dt = f.belt.step_s;

@@ -1,6 +1,6 @@
 //! `lcv infeed`: the infeed realisation of a formulation as CSV.
 
-use super::common::{load_formulation, steps_for_hours, write_out};
+use super::common::{check_output, load_formulation, steps_for_hours, write_out};
 use crate::error::Result;
 use crate::infeed::write_csv;
 
@@ -23,6 +23,7 @@ pub struct Args {
 
 /// Generates and writes the series.
 pub fn run(a: Args) -> Result<()> {
+    check_output("--out", &a.out, &[("--formulation", a.formulation.as_deref())])?;
     let f = load_formulation(&a.formulation)?;
     let steps = steps_for_hours(&f, a.hours)?;
     let series = f.infeed_series(steps, a.seed.unwrap_or(f.seed))?;

@@ -3,7 +3,7 @@
 
 use std::path::PathBuf;
 
-use crate::error::Result;
+use crate::error::{Error, Result};
 
 /// Arguments of `lcv report`.
 #[derive(Debug, clap::Args)]
@@ -14,6 +14,10 @@ pub struct Args {
 
 /// Writes the report files and lists them.
 pub fn run(a: Args) -> Result<()> {
+    if !a.dir.is_dir() {
+        let why = if a.dir.exists() { "is not a directory" } else { "does not exist" };
+        return Err(Error::invalid("DIR", format!("{} {why}: give a results directory of `lcv bench`", a.dir.display())));
+    }
     for p in crate::report::write_report(&a.dir)? {
         println!("{}", p.display());
     }

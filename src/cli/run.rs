@@ -36,10 +36,14 @@ pub struct Args {
     /// Solver settings as a JSON object, e.g. '{"restarts": 2}' or '{"starts": 3}'.
     #[arg(long)]
     pub settings: Option<String>,
-    /// Output directory: `log.json` (every step) and `steps.csv`.
+    /// Output directory: `log.json` (every step) and `steps.csv`, written together (the
+    /// directory is replaced whole); an existing one may hold only those two files.
     #[arg(long)]
     pub out: Option<String>,
 }
+
+/// Files of a run directory.
+pub const RUN_FILES: &[&str] = &["log.json", "steps.csv"];
 
 /// Parses a terminal-value kind.
 pub fn parse_terminal(s: &str) -> std::result::Result<crate::formulation::Terminal, String> {
@@ -87,6 +91,9 @@ fn controller_solver(c: &ControllerSpec) -> String {
 
 /// Runs the loop, prints the summary, writes the log.
 pub fn run(a: Args) -> Result<()> {
+    if let Some(dir) = &a.out {
+        crate::io::check_output_dir("--out", std::path::Path::new(dir), RUN_FILES)?;
+    }
     let mut f = load_formulation(&a.formulation)?;
     if let Some(fc) = a.forecast {
         f.mpc.forecast = fc;
@@ -119,10 +126,12 @@ pub fn run(a: Args) -> Result<()> {
         log.deadline_misses()
     );
     if let Some(dir) = &a.out {
-        std::fs::create_dir_all(dir).map_err(|e| crate::Error::io(dir, e))?;
         let names: Vec<String> = f.model().belt.stations.iter().map(|s| s.name.clone()).collect();
-        crate::io::write_atomic(format!("{dir}/log.json"), to_json(&log).as_bytes())?;
-        crate::io::write_atomic(format!("{dir}/steps.csv"), log_csv(&log, &names).as_bytes())?;
+        let (json, csv) = (to_json(&log), log_csv(&log, &names));
+        let dir = std::path::Path::new(dir);
+        // Checked again: the directory may have changed during the run.
+        crate::io::check_output_dir("--out", dir, RUN_FILES)?;
+        crate::io::write_dir_atomic(dir, &[(RUN_FILES[0], json.as_bytes()), (RUN_FILES[1], csv.as_bytes())])?;
     }
     Ok(())
 }

@@ -11,8 +11,11 @@ use crate::mpc::{Budget, Problem};
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// Instance JSON (from `lcv snapshot`).
-    #[arg(long)]
-    pub instance: String,
+    #[arg(long, required_unless_present = "list")]
+    pub instance: Option<String>,
+    /// Print the solver names with a one-line description each, and exit.
+    #[arg(long, conflicts_with = "instance")]
+    pub list: bool,
     /// Solver name (see `lcv solve --list`).
     #[arg(long, default_value = crate::solvers::DEFAULT_SOLVER)]
     pub solver: String,
@@ -30,10 +33,21 @@ pub struct Args {
     pub json: bool,
 }
 
+/// The registered solvers, one a line: name, then its description (`crate::solvers::SOLVERS`).
+pub fn solver_list() -> String {
+    let width = crate::solvers::SOLVERS.iter().map(|(n, _)| n.len()).max().unwrap_or(0);
+    crate::solvers::SOLVERS.iter().map(|(n, d)| format!("{n:<width$}  {d}\n")).collect()
+}
+
 /// Solves and prints value, status, iterations, time and the bound if any.
 pub fn run(a: Args) -> Result<()> {
-    let text = crate::io::read_text(&a.instance)?;
-    let inst = Instance::from_json_str(&text, &a.instance)?;
+    if a.list {
+        print!("{}", solver_list());
+        return Ok(());
+    }
+    let path = a.instance.as_deref().ok_or_else(|| Error::invalid("--instance", "missing: give the instance JSON"))?;
+    let text = crate::io::read_text(path)?;
+    let inst = Instance::from_json_str(&text, path)?;
     let settings = match &a.settings {
         Some(s) => match serde_json::from_str::<serde_json::Value>(s) {
             Ok(serde_json::Value::Object(m)) => m,

@@ -3,8 +3,13 @@
 //! shardable and mergeable. Tables and figures come from [`crate::report`].
 //!
 //! Output directory of a run: `meta.json` (the suite as run, its hash, the shard, the
-//! machine, run statistics), `results.csv` + `results.json` (open loop) or
-//! `closed_loop.csv` + `closed_loop.json` (closed loop).
+//! number of rows of the suite, the machine, run statistics), `results.csv` +
+//! `results.json` (open loop) or `closed_loop.csv` + `closed_loop.json` (closed loop).
+//!
+//! `meta.json` is written before the first row, so a directory holding rows always says
+//! which suite they belong to: a run into a directory of another suite, or into one
+//! holding results without a `meta.json`, is refused. A merge counts each shard's rows
+//! against the shard's share of the suite instead of trusting its `complete` flag.
 
 pub mod closed_loop;
 pub mod machine;
@@ -128,6 +133,10 @@ pub struct Meta {
     pub suite_hash: String,
     /// The shard this directory holds (`1/1` for a whole or merged run).
     pub shard: Shard,
+    /// Rows of the whole suite (every shard); `None` in directories written before it was
+    /// recorded (resuming one with `lcv bench` records it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub jobs: Option<usize>,
     /// Shard directories merged into this one, if merged.
     #[serde(default)]
     pub merged_from: Vec<String>,
@@ -190,12 +199,17 @@ fn write_meta(dir: &Path, meta: &Meta) -> Result<()> {
     crate::io::write_atomic(dir.join("meta.json"), (serde_json::to_string_pretty(meta).expect("serialisable") + "\n").as_bytes())
 }
 
-/// The meta of `dir` for `suite` and `shard`: the existing one when resuming (it must be
-/// the same suite and shard), or a new one.
-fn open_meta(dir: &Path, suite: &Suite, shard: Shard) -> Result<Meta> {
+/// Files of a results directory that only `lcv bench` writes.
+const RESULT_FILES: &[&str] = &["meta.json", "results.csv", "results.json", "closed_loop.csv", "closed_loop.json"];
+
+/// The meta of `dir` for `suite` and `shard` (`jobs` rows in the whole suite): the
+/// existing one when resuming (it must be the same suite, shard and row count), or a new
+/// one. A directory holding results but no `meta.json` (written by an older build killed
+/// before its end) is refused: nothing says which suite its rows belong to.
+fn open_meta(dir: &Path, suite: &Suite, shard: Shard, jobs: usize) -> Result<Meta> {
     let hash = suite_hash(suite);
     if dir.join("meta.json").exists() {
-        let meta = read_meta(dir)?;
+        let mut meta = read_meta(dir)?;
         if meta.suite_hash != hash {
             return Err(Error::invalid(
                 "--out",
@@ -205,12 +219,30 @@ fn open_meta(dir: &Path, suite: &Suite, shard: Shard) -> Result<Meta> {
         if meta.shard != shard {
             return Err(Error::invalid("--shard", format!("{} holds shard {}, not {shard}", dir.display(), meta.shard)));
         }
+        if meta.jobs.is_some_and(|j| j != jobs) {
+            return Err(Error::invalid(
+                "--out",
+                format!(
+                    "{} was run when the suite had {} rows, it now has {jobs} (an instance file changed?); use a new directory",
+                    dir.display(),
+                    meta.jobs.unwrap_or(0)
+                ),
+            ));
+        }
+        meta.jobs = Some(jobs);
         return Ok(meta);
+    }
+    if let Some(f) = RESULT_FILES[1..].iter().find(|f| dir.join(f).exists()) {
+        return Err(Error::invalid(
+            "--out",
+            format!("{} holds {f} but no meta.json: nothing says which suite its rows belong to; use a new directory", dir.display()),
+        ));
     }
     Ok(Meta {
         schema: META_SCHEMA.into(),
         suite_hash: hash,
         shard,
+        jobs: Some(jobs),
         merged_from: vec![],
         machine: Machine::detect(),
         runs: vec![],
@@ -234,8 +266,46 @@ pub fn results_columns(kind: SuiteKind) -> table::Columns {
     }
 }
 
+/// The unit a row of a suite of `kind` belongs to, which [`Shard::owns`] assigns: the
+/// (instance, solver) pair of open-loop job `job` (`repetitions` rows each), or the
+/// closed-loop run itself.
+pub fn job_unit(kind: SuiteKind, repetitions: usize, job: u64) -> usize {
+    match kind {
+        SuiteKind::OpenLoop => job as usize / repetitions.max(1),
+        SuiteKind::ClosedLoop => job as usize,
+    }
+}
+
+/// Number of rows of `shard` in a suite of `kind` with `jobs` rows in all.
+pub fn shard_rows(kind: SuiteKind, repetitions: usize, jobs: usize, shard: Shard) -> usize {
+    (0..jobs as u64).filter(|&j| shard.owns(job_unit(kind, repetitions, j))).count()
+}
+
+/// Checks that every row of `table` is one of `shard`'s rows of a suite of `jobs` rows
+/// (`what` names the directory in the error).
+fn check_rows_belong(table: &Table, suite: &Suite, jobs: usize, shard: Shard, field: &str, what: &str) -> Result<()> {
+    for r in table.rows() {
+        let job: u64 = r[0].parse().expect("checked on load");
+        if job >= jobs as u64 || !shard.owns(job_unit(suite.kind, suite.repetitions, job)) {
+            return Err(Error::invalid(
+                field,
+                format!("{what}: row of job {job} is not a row of shard {shard} of this suite ({jobs} rows); use a new directory"),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Number of closed-loop runs of a closed-loop suite (formulations x seeds x controllers,
+/// with `best-constant`).
+fn closed_loop_jobs(suite: &Suite) -> usize {
+    let c = suite.closed_loop.as_ref().expect("validated closed-loop suite");
+    c.formulations.len() * suite.closed_loop_seeds().len() * (c.controllers.len() + usize::from(c.best_constant))
+}
+
 /// Runs (or resumes) `suite` into `dir`: every row of the shard not yet present is
-/// measured and written at once. Returns this invocation's statistics.
+/// measured and written at once. `meta.json` is written before the first row and again
+/// at the end. Returns this invocation's statistics.
 pub fn run_suite(suite: &Suite, dir: &Path, opts: &RunOptions) -> Result<RunStats> {
     let t0 = Instant::now();
     if suite.kind == SuiteKind::OpenLoop {
@@ -251,19 +321,38 @@ pub fn run_suite(suite: &Suite, dir: &Path, opts: &RunOptions) -> Result<RunStat
         })?),
         SuiteKind::OpenLoop => None,
     };
-    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir.display().to_string(), e))?;
-    let mut meta = open_meta(dir, suite, opts.shard)?;
-    let mut table = Table::open(dir, results_stem(suite.kind), results_columns(suite.kind))?;
     let mut stats = RunStats { started: machine::now_utc(), ..Default::default() };
+    let t_inst = Instant::now();
+    let (instance_jobs, jobs) = match suite.kind {
+        SuiteKind::OpenLoop => {
+            let ij = suite.instance_jobs()?;
+            let n = ij.len() * suite.solvers.len() * suite.repetitions;
+            (ij, n)
+        }
+        SuiteKind::ClosedLoop => (Vec::new(), closed_loop_jobs(suite)),
+    };
+    stats.instance_s += t_inst.elapsed().as_secs_f64();
+    if dir.exists() && !dir.is_dir() {
+        return Err(Error::invalid("--out", format!("{} exists and is not a directory", dir.display())));
+    }
+    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir.display().to_string(), e))?;
+    let mut meta = open_meta(dir, suite, opts.shard, jobs)?;
+    crate::io::remove_stale_temps(dir, RESULT_FILES);
+    // Recorded before the first row: a kill from here on leaves a directory that names its
+    // suite, and an invocation marked incomplete until it ends.
+    meta.runs.push(stats.clone());
+    write_meta(dir, &meta)?;
+    let mut table = Table::open(dir, results_stem(suite.kind), results_columns(suite.kind))?;
+    check_rows_belong(&table, suite, jobs, opts.shard, "--out", &dir.display().to_string())?;
     let complete = match runner {
-        None => run_open_loop(suite, &mut table, opts, &mut stats)?,
+        None => run_open_loop(suite, &instance_jobs, &mut table, opts, &mut stats)?,
         Some(r) => closed_loop::run_closed_loop(suite, r, &mut table, opts, &mut stats)?,
     };
-    stats.complete = complete;
+    stats.complete = complete && table.len() == shard_rows(suite.kind, suite.repetitions, jobs, opts.shard);
     stats.wall_s = t0.elapsed().as_secs_f64();
     stats.overhead_s = (stats.wall_s - stats.solve_s - stats.instance_s).max(0.0);
     table.save()?;
-    meta.runs.push(stats.clone());
+    *meta.runs.last_mut().expect("pushed above") = stats.clone();
     write_meta(dir, &meta)?;
     Ok(stats)
 }
@@ -304,10 +393,7 @@ pub fn status_cells(s: &Status) -> (String, String) {
     }
 }
 
-fn run_open_loop(suite: &Suite, table: &mut Table, opts: &RunOptions, stats: &mut RunStats) -> Result<bool> {
-    let t_inst = Instant::now();
-    let jobs = suite.instance_jobs()?;
-    stats.instance_s += t_inst.elapsed().as_secs_f64();
+fn run_open_loop(suite: &Suite, jobs: &[suite::InstanceJob], table: &mut Table, opts: &RunOptions, stats: &mut RunStats) -> Result<bool> {
     let (ns, reps) = (suite.solvers.len(), suite.repetitions);
     let budget = suite.budget();
     let mut complete = true;
@@ -378,11 +464,19 @@ fn run_open_loop(suite: &Suite, table: &mut Table, opts: &RunOptions, stats: &mu
     Ok(complete)
 }
 
-/// Merges shard directories into `out`: every shard `1..=N` of one suite exactly once;
-/// the merged rows equal those of an unsharded run (in job order).
+/// Merges shard directories into `out`: every shard `1..=N` of one suite exactly once,
+/// each holding exactly its rows (counted against the suite, not taken from its
+/// `complete` flag); the merged rows equal those of an unsharded run (in job order).
+/// `out` must not be one of the shards.
 pub fn merge(inputs: &[&Path], out: &Path) -> Result<Meta> {
     if inputs.is_empty() {
         return Err(Error::invalid("merge", "give the shard directories to merge"));
+    }
+    if let Some(d) = inputs.iter().find(|d| crate::io::same_file(out, d)) {
+        return Err(Error::invalid("--out", format!("{} is also the shard {}; merging would overwrite it", out.display(), d.display())));
+    }
+    if out.exists() && !out.is_dir() {
+        return Err(Error::invalid("--out", format!("{} exists and is not a directory", out.display())));
     }
     let metas: Vec<Meta> = inputs.iter().map(|d| read_meta(d)).collect::<Result<_>>()?;
     let first = &metas[0];
@@ -404,10 +498,39 @@ pub fn merge(inputs: &[&Path], out: &Path) -> Result<Meta> {
         return Err(Error::invalid("merge", format!("shard {}/{n} is missing", k + 1)));
     }
     let kind = first.suite.kind;
+    let reps = first.suite.repetitions;
+    let jobs = first.jobs.ok_or_else(|| {
+        Error::invalid(
+            "merge",
+            format!(
+                "{}: written before shards recorded their row count; resume each shard once with this build \
+                 (`lcv bench --suite FILE --out DIR --shard K/N`, nothing is rerun) to record it",
+                inputs[0].display()
+            ),
+        )
+    })?;
     let mut table = Table::new(results_columns(kind));
-    for d in inputs {
+    for (d, m) in inputs.iter().zip(&metas) {
+        if m.jobs != Some(jobs) {
+            return Err(Error::invalid(
+                "merge",
+                format!("{} records {:?} rows for the suite, {} records {jobs}", d.display(), m.jobs, inputs[0].display()),
+            ));
+        }
         let p = d.join(format!("{}.csv", results_stem(kind)));
-        table.load_csv(&crate::io::read_text(&p)?, &p.display().to_string())?;
+        let mut shard = Table::new(results_columns(kind));
+        shard.load_csv(&crate::io::read_text(&p)?, &p.display().to_string())?;
+        check_rows_belong(&shard, &first.suite, jobs, m.shard, "merge", &d.display().to_string())?;
+        let want = shard_rows(kind, reps, jobs, m.shard);
+        if shard.len() != want {
+            return Err(Error::invalid(
+                "merge",
+                format!("{}: shard {} holds {} rows of its {want}; resume it first", d.display(), m.shard, shard.len()),
+            ));
+        }
+        for r in shard.rows() {
+            table.insert(r.clone())?;
+        }
     }
     std::fs::create_dir_all(out).map_err(|e| Error::io(out.display().to_string(), e))?;
     table.set_files(out, results_stem(kind));
@@ -416,6 +539,7 @@ pub fn merge(inputs: &[&Path], out: &Path) -> Result<Meta> {
         schema: META_SCHEMA.into(),
         suite_hash: first.suite_hash.clone(),
         shard: Shard::default(),
+        jobs: Some(jobs),
         merged_from: inputs.iter().map(|d| d.display().to_string()).collect(),
         machine: first.machine.clone(),
         runs: metas.iter().flat_map(|m| m.runs.iter().cloned()).collect(),
