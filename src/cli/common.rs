@@ -29,6 +29,19 @@ pub fn check_output(field: &str, out: &str, inputs: &[(&str, Option<&str>)]) -> 
     crate::io::check_output_file(field, out, &given)
 }
 
+/// The recorded infeed CSV formulation `f` reads (`infeed.csv`, resolved against the
+/// formulation file), if its infeed source is `csv`: an input an output must not overwrite.
+pub fn infeed_csv_input(f: &Formulation) -> Option<String> {
+    if f.infeed.source != crate::formulation::InfeedSource::Csv {
+        return None;
+    }
+    let rel = f.infeed.csv.as_deref()?;
+    Some(match &f.base_dir {
+        Some(d) if std::path::Path::new(rel).is_relative() => d.join(rel).to_string_lossy().into_owned(),
+        _ => rel.to_string(),
+    })
+}
+
 /// Writes `text` to `path` atomically, or to stdout for `-`.
 pub fn write_out(path: &str, text: &str) -> Result<()> {
     if path == "-" {

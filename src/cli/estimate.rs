@@ -2,7 +2,7 @@
 
 use std::fmt::Write as _;
 
-use super::common::{check_output, load_formulation, write_out};
+use super::common::{check_output, infeed_csv_input, load_formulation, write_out};
 use crate::error::{Error, Result};
 use crate::estimation::CameraEstimator;
 use crate::formulation::Forecast;
@@ -65,6 +65,12 @@ pub fn run(a: Args) -> Result<()> {
         }
     }
     let f = load_formulation(&a.formulation)?;
+    let csv = infeed_csv_input(&f);
+    let recorded = [("the formulation's infeed.csv", csv.as_deref())];
+    check_output("--out", &a.out, &recorded)?;
+    if let Some(report) = &a.report {
+        check_output("--report", report, &recorded)?;
+    }
     let model = f.model();
     let dt = f.belt.step_s;
     let format = match a.format {

@@ -1,6 +1,6 @@
 //! `lcv infeed`: the infeed realisation of a formulation as CSV.
 
-use super::common::{check_output, load_formulation, steps_for_hours, write_out};
+use super::common::{check_output, infeed_csv_input, load_formulation, steps_for_hours, write_out};
 use crate::error::Result;
 use crate::infeed::write_csv;
 
@@ -25,6 +25,7 @@ pub struct Args {
 pub fn run(a: Args) -> Result<()> {
     check_output("--out", &a.out, &[("--formulation", a.formulation.as_deref())])?;
     let f = load_formulation(&a.formulation)?;
+    check_output("--out", &a.out, &[("the formulation's infeed.csv", infeed_csv_input(&f).as_deref())])?;
     let steps = steps_for_hours(&f, a.hours)?;
     let series = f.infeed_series(steps, a.seed.unwrap_or(f.seed))?;
     let names: Vec<String> = f.materials.iter().map(|m| m.name.clone()).collect();
