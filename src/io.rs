@@ -33,7 +33,8 @@ fn is_temp_of(name: &str, target: &str) -> bool {
 
 /// Whether `name` is `<target>.<digits>[.<digits>...].<suffix>`.
 fn is_temp_with(name: &str, target: &str, suffix: &str) -> bool {
-    let Some(rest) = name.strip_prefix(target).and_then(|r| r.strip_prefix('.')).and_then(|r| r.strip_suffix(suffix)).and_then(|r| r.strip_suffix('.'))
+    let Some(rest) =
+        name.strip_prefix(target).and_then(|r| r.strip_prefix('.')).and_then(|r| r.strip_suffix(suffix)).and_then(|r| r.strip_suffix('.'))
     else {
         return false;
     };
@@ -130,7 +131,10 @@ pub fn check_output_dir(field: &str, dir: &Path, owned: &[&str]) -> Result<()> {
         if !ours || !e.file_type().is_ok_and(|t| t.is_file()) {
             return Err(Error::invalid(
                 field,
-                format!("{shown} holds `{name}`, which this command did not write; give a new directory (it replaces only {})", owned.join(", ")),
+                format!(
+                    "{shown} holds `{name}`, which this command did not write; give a new directory (it replaces only {})",
+                    owned.join(", ")
+                ),
             ));
         }
     }
