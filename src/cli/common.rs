@@ -14,6 +14,28 @@ pub fn steps_for_hours(f: &Formulation, hours: f64) -> Result<usize> {
     crate::stats::steps_for_hours(f.belt.step_s, hours, "--hours")
 }
 
+/// Checks output file `out` of flag `field` before any work (exit 2 naming the flag): `-`
+/// passes; otherwise it must be writable as a regular file and be none of `inputs` (flag,
+/// path if given), compared canonicalised, so an output never destroys an input. An
+/// output that does not exist yet is fine.
+pub fn check_output(field: &str, out: &str, inputs: &[(&str, Option<&str>)]) -> Result<()> {
+    let given: Vec<(&str, &str)> = inputs.iter().filter_map(|(f, p)| p.map(|p| (*f, p))).collect();
+    crate::io::check_output_file(field, out, &given)
+}
+
+/// The recorded infeed CSV formulation `f` reads (`infeed.csv`, resolved against the
+/// formulation file), if its infeed source is `csv`: an input an output must not overwrite.
+pub fn infeed_csv_input(f: &Formulation) -> Option<String> {
+    if f.infeed.source != crate::formulation::InfeedSource::Csv {
+        return None;
+    }
+    let rel = f.infeed.csv.as_deref()?;
+    Some(match &f.base_dir {
+        Some(d) if std::path::Path::new(rel).is_relative() => d.join(rel).to_string_lossy().into_owned(),
+        _ => rel.to_string(),
+    })
+}
+
 /// Writes `text` to `path` atomically, or to stdout for `-`.
 pub fn write_out(path: &str, text: &str) -> Result<()> {
     if path == "-" {
