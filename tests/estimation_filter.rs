@@ -434,3 +434,252 @@ fn repeated_frames_of_one_step_are_averaged() {
     assert_eq!(a.variance(), b.variance());
     assert_eq!(a.rejections().accepted, 6);
 }
+
+/// `small` fed by a metered feeder (units per step whatever the speed).
+fn small_metered() -> Formulation {
+    Formulation::from_toml_str(
+        r#"
+name = "small-metered"
+[belt]
+length_m = 2.0
+volumes = 8
+step_s = 1.0
+speed_min_m_s = 0.1
+speed_max_m_s = 0.5
+speed_initial_m_s = 0.3
+accel_max_m_s2 = 0.02
+[[materials]]
+name = "a"
+price = 1.0
+infeed_per_min = 60.0
+[[materials]]
+name = "b"
+price = 2.0
+infeed_per_min = 30.0
+[[stations]]
+material = "a"
+start_m = 1.0
+end_m = 1.5
+capacity_per_min = 30.0
+[[stations]]
+material = "b"
+start_m = 1.25
+end_m = 2.0
+capacity_per_min = 300.0
+[infeed]
+mode = "metered"
+cv = 0.3
+"#,
+        "small-metered",
+    )
+    .unwrap()
+}
+
+/// Independent prediction and update of one material by dense matrices: the predicted mean
+/// is the true model step, its Jacobians (state and infeed) are central differences of it,
+/// `P = Jx P0 Jx^T + je je^T V` (no process noise), then the textbook update with the
+/// window `first..first+lambda` and the joint infeed posterior
+/// `phi + V (H je)^T S^-1 (z - H x)`, clamped at 0. Returns (x, P, infeed posterior).
+#[allow(clippy::too_many_arguments)]
+fn dense_step(
+    model: &Model,
+    x0: &[f64],
+    p0: &DMatrix<f64>,
+    i: usize,
+    r: f64,
+    phi: &[f64],
+    var: f64,
+    first: usize,
+    z: &[f64],
+) -> (DMatrix<f64>, DMatrix<f64>, f64) {
+    let m = model.n_volumes();
+    let lambda = z.len();
+    let spec = quiet();
+    let h = 1e-6;
+    let xp_all = model_step(model, x0, r, phi);
+    let mut jx = DMatrix::zeros(m, m);
+    for k in 0..m {
+        let (mut xp, mut xm) = (x0.to_vec(), x0.to_vec());
+        xp[i * m + k] += h;
+        xm[i * m + k] -= h;
+        let (fp, fm) = (model_step(model, &xp, r, phi), model_step(model, &xm, r, phi));
+        for j in 0..m {
+            jx[(j, k)] = (fp[i * m + j] - fm[i * m + j]) / (2.0 * h);
+        }
+    }
+    let mut ph = phi.to_vec();
+    ph[i] += h;
+    let fp = model_step(model, x0, r, &ph);
+    ph[i] -= 2.0 * h;
+    let fm = model_step(model, x0, r, &ph);
+    let je = DMatrix::from_fn(m, 1, |j, _| (fp[i * m + j] - fm[i * m + j]) / (2.0 * h));
+    let p = &jx * p0 * jx.transpose() + &je * je.transpose() * var;
+    let x = DMatrix::from_fn(m, 1, |j, _| xp_all[i * m + j]);
+    let mut hm = DMatrix::zeros(lambda, m);
+    for a in 0..lambda {
+        hm[(a, first + a)] = 1.0;
+    }
+    let rd = DMatrix::from_fn(lambda, lambda, |a, b| {
+        if a == b {
+            spec.measurement_var + spec.measurement_var_per_unit * x[(first + a, 0)].max(0.0)
+        } else {
+            0.0
+        }
+    });
+    let s_inv = (&hm * &p * hm.transpose() + &rd).try_inverse().unwrap();
+    let innov = DMatrix::from_column_slice(lambda, 1, z) - &hm * &x;
+    let k = &p * hm.transpose() * &s_inv;
+    let x_post = &x + &k * &innov;
+    let ikh = DMatrix::identity(m, m) - &k * &hm;
+    let p_post = &ikh * &p * ikh.transpose() + &k * rd * k.transpose();
+    let phi_post = (phi[i] + var * ((&hm * &je).transpose() * &s_inv * &innov)[(0, 0)]).max(0.0);
+    (x_post, p_post, phi_post)
+}
+
+/// Predict then update with a camera window that starts at volume `first > 0`, on a hopper
+/// and on a metered feeder (entry weight `1/r`, and all in volume 0 at `r = 0`), at speeds
+/// whose entry vector ends before, inside and beyond the window: mean, covariance and the
+/// joint infeed posterior against [`dense_step`].
+#[test]
+fn update_with_an_offset_window_matches_the_dense_filter_on_hopper_and_metered_infeed() {
+    for f in [small(""), small_metered()] {
+        let model = f.model();
+        let (n, m) = (model.n_materials(), model.n_volumes());
+        let x0 = random_state(&model, 11);
+        let mut rng = Stream::new(12, "test-offset");
+        let p0: Vec<DMatrix<f64>> = (0..n)
+            .map(|_| {
+                let a = DMatrix::from_fn(m, m, |_, _| rng.normal() * 0.3);
+                &a * a.transpose() + DMatrix::identity(m, m) * 0.05
+            })
+            .collect();
+        for (r, first, lambda) in [(0.0, 0, 2), (0.0, 1, 3), (0.6, 2, 3), (1.37, 2, 3), (2.0, 2, 3), (3.5, 2, 3), (3.5, 3, 2)] {
+            let phi = [1.1, 0.4];
+            let var = [0.3, 0.2];
+            let mut ekf = Ekf::new(&model, &quiet(), &x0, 0.0, lambda);
+            for i in 0..n {
+                let block = ekf.covariance_mut(i);
+                for a in 0..m {
+                    for b in 0..m {
+                        block[a * m + b] = p0[i][(a, b)];
+                    }
+                }
+            }
+            ekf.predict(r, &phi, &var);
+            // Measurements well away from the prediction, so the infeed posterior moves.
+            let z: Vec<f64> = (0..n * lambda).map(|k| 0.5 + 0.9 * k as f64).collect();
+            assert_eq!(ekf.update(first, lambda, &z), 0);
+            for i in 0..n {
+                let (x_want, p_want, phi_want) = dense_step(&model, &x0, &p0[i], i, r, &phi, var[i], first, &z[i * lambda..(i + 1) * lambda]);
+                let ctx = format!("{} r {r} window {first}+{lambda} material {i}", f.name);
+                assert_abs_diff_eq!(ekf.infeed()[i], phi_want, epsilon = 1e-6);
+                for a in 0..m {
+                    assert!((ekf.x()[i * m + a] - x_want[(a, 0)]).abs() < 1e-6, "{ctx}: x[{a}]");
+                    for b in 0..m {
+                        assert!((ekf.covariance(i)[a * m + b] - p_want[(a, b)]).abs() < 1e-6, "{ctx}: P[{a},{b}]");
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// The infeed posterior by hand: hopper at `r = 3.5` on an empty known belt, no noise but
+/// the measurement's: `e = (1, 1, 1, 0.5, 0, ...)`, `P = V e e^T`. A window of volumes 2..4
+/// sees `H e = (1, 0.5)`, `H x = phi (1, 0.5)`; with `R = rI`,
+/// `S^-1 = (I - V h h^T / (r + V |h|^2)) / r`, so with `V = 1`, `r = 0.25`, `|h|^2 = 1.25`,
+/// `h^T S^-1 y = h^T y / (r + V |h|^2) = h^T y / 1.5`.
+#[test]
+fn infeed_posterior_of_an_offset_window_by_hand() {
+    let f = small("");
+    let model = f.model();
+    let spec = EstimationSpec { measurement_var: 0.25, measurement_var_per_unit: 0.0, ..quiet() };
+    let mut ekf = Ekf::new(&model, &spec, &vec![0.0; 16], 0.0, 2);
+    ekf.predict(3.5, &[2.0, 0.0], &[1.0, 0.0]);
+    // x = phi e = (2, 2, 2, 1, 0, ...); measured (3, 2) in volumes 2, 3: y = (1, 1).
+    assert_eq!(&ekf.x()[..5], &[2.0, 2.0, 2.0, 1.0, 0.0]);
+    assert_eq!(ekf.update(2, 2, &[3.0, 2.0, 0.0, 0.0]), 0);
+    // h^T y = 1 + 0.5 = 1.5 -> posterior 2 + 1 * 1.5 / 1.5 = 3.
+    assert_abs_diff_eq!(ekf.infeed()[0], 3.0, epsilon = 1e-12);
+    // Every volume the infeed entered moves by its entry weight times the innovation of phi:
+    // volume 0 (unseen) from 2 to 3, volume 3 from 1 to 1.5.
+    assert_abs_diff_eq!(ekf.x()[0], 3.0, epsilon = 1e-12);
+    assert_abs_diff_eq!(ekf.x()[3], 1.5, epsilon = 1e-12);
+}
+
+/// The metered entry vector by hand on an empty known belt: `q = 5` per step at `r = 2.5`
+/// spreads density 2 over volumes 0, 1 and half of volume 2 (entry weights 0.4, 0.4, 0.2);
+/// at `r = 0.5` all of it lands in volume 0 (weight 1/r times the covered fraction 0.5);
+/// at `r = 0` all of it lands in volume 0 (weight 1). The covariance is `V e e^T`.
+#[test]
+fn metered_entry_vector_by_hand() {
+    let model = small_metered().model();
+    let m = model.n_volumes();
+    for (r, e) in [(2.5, vec![0.4, 0.4, 0.2, 0.0]), (0.5, vec![1.0, 0.0, 0.0, 0.0]), (0.0, vec![1.0, 0.0, 0.0, 0.0])] {
+        let mut ekf = Ekf::new(&model, &quiet(), &vec![0.0; 16], 0.0, 2);
+        ekf.predict(r, &[5.0, 0.0], &[2.0, 0.0]);
+        let p = ekf.covariance(0);
+        for a in 0..4 {
+            assert_abs_diff_eq!(ekf.x()[a], 5.0 * e[a], epsilon = 1e-12);
+            for b in 0..4 {
+                assert_abs_diff_eq!(p[a * m + b], 2.0 * e[a] * e[b], epsilon = 1e-12);
+            }
+        }
+    }
+}
+
+fn assert_symmetric_psd(ekf: &Ekf, m: usize, ctx: &str) {
+    for i in 0..2 {
+        let p = DMatrix::from_row_slice(m, m, ekf.covariance(i));
+        let scale = p.amax().max(1.0);
+        let asym = (&p - p.transpose()).amax();
+        assert!(asym <= 1e-12 * scale, "{ctx} material {i}: asymmetry {asym}");
+        let min = p.symmetric_eigenvalues().min();
+        assert!(min > -1e-9 * scale, "{ctx} material {i}: smallest eigenvalue {min}");
+        assert!(p.iter().all(|v| v.is_finite()), "{ctx}: finite");
+    }
+}
+
+/// Symmetric positive semidefinite covariance under abrupt speed changes (stops, jumps to
+/// the full belt length, fractional speeds) with an offset window, on both infeed modes,
+/// with some updates refused (a NaN measurement): a refused material keeps exactly its
+/// predicted mean and covariance, the other is updated.
+#[test]
+fn covariance_stays_symmetric_psd_under_speed_changes_and_refused_updates() {
+    for f in [small(""), small_metered()] {
+        let model = f.model();
+        let m = model.n_volumes();
+        let spec = EstimationSpec { measurement_var: 0.05, ..EstimationSpec::default() };
+        let x0 = random_state(&model, 21);
+        let mut ekf = Ekf::new(&model, &spec, &x0, 0.7, 3);
+        let mut truth = x0.clone();
+        let mut rng = Stream::new(22, "psd-speeds");
+        let speeds = [0.0, 8.0, 0.0, 0.3, 2.7, 7.99, 0.0, 1.0, 4.5, 0.01, 3.0, 0.0];
+        let mut refused_seen = 0;
+        for k in 0..120 {
+            let r = speeds[k % speeds.len()];
+            let phi = [1.0 + 0.5 * rng.uniform(), 0.5 * rng.uniform()];
+            truth = model_step(&model, &truth, r, &phi);
+            ekf.predict(r, &[1.2, 0.3], &[0.2, 0.05]);
+            assert_symmetric_psd(&ekf, m, &format!("{} step {k} predicted", f.name));
+            let mut z: Vec<f64> = (0..2).flat_map(|i| (0..3).map(move |a| (i, a))).map(|(i, a)| truth[i * m + 2 + a] + 0.2 * rng.normal()).collect();
+            let refuse = k % 5 == 2;
+            if refuse {
+                z[1] = f64::NAN;
+            }
+            let before = (ekf.x().to_vec(), ekf.covariance(0).to_vec(), ekf.covariance(1).to_vec());
+            let refused = ekf.update(2, 3, &z);
+            if refuse {
+                assert_eq!(refused, 1);
+                refused_seen += 1;
+                assert_eq!(&ekf.x()[..m], &before.0[..m], "refused: mean as predicted");
+                assert_eq!(ekf.covariance(0), &before.1[..], "refused: covariance as predicted");
+                assert_ne!(ekf.covariance(1), &before.2[..], "the other material is updated");
+            } else {
+                assert_eq!(refused, 0);
+            }
+            assert_symmetric_psd(&ekf, m, &format!("{} step {k} updated", f.name));
+        }
+        assert_eq!(refused_seen, 24);
+    }
+}
