@@ -2,7 +2,7 @@
 //!
 //! Paper scale (`paper-3mat`, n = 3, m = 40, T = 100) for the SCP solvers, cold (from
 //! holding the speed) and warm (the next step from the shifted plan); the relaxation on
-//! `lab-2mat` (its paper-scale LP takes seconds, see `tests/convex_figures.rs`).
+//! `lab-2mat` (its paper-scale LP takes seconds, see `benches/convex_figures.rs`).
 
 use std::time::Duration;
 

@@ -1,5 +1,7 @@
-//! Paper-scale figures of the convex solvers (n = 3, m = 40, T = 100). Long: run with
-//! `cargo test --release --test convex_figures -- --ignored --nocapture`.
+//! The one asserting check kept from the convex figures (the figures themselves are the
+//! bench `benches/convex_figures.rs`): on a `lab-2mat` snapshot (n = 2, m = 20, T = 80)
+//! the relaxation's certified bound dominates holding the speed and both SCP plans, so
+//! the certified gap `(bound - best) / |bound|` is `>= 0`, and it is tight (below 50 %).
 
 use std::time::Duration;
 
@@ -7,280 +9,26 @@ use lcv::formulation::{Forecast, Formulation};
 use lcv::instance::snapshot;
 use lcv::mpc::{Budget, Problem, Solver};
 use lcv::solvers::relaxation::Relaxation;
-use lcv::solvers::scp::{Form, Scp, ScpSettings, Variant};
-
-fn median(v: &mut [f64]) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(|a, b| a.partial_cmp(b).unwrap());
-    let k = v.len();
-    if k % 2 == 1 {
-        v[k / 2]
-    } else {
-        0.5 * (v[k / 2 - 1] + v[k / 2])
-    }
-}
-
-fn instances(count: usize) -> Vec<Problem> {
-    let f = Formulation::load("paper-3mat").unwrap();
-    let kind = match std::env::var("LCV_FIG_FORECAST").as_deref() {
-        Ok("oracle") => Forecast::Oracle,
-        Ok("persistence") => Forecast::Persistence,
-        _ => Forecast::Mean,
-    };
-    (0..count).map(|k| Problem::new(snapshot(&f, 120 + 97 * k, 0.3, f.seed + k as u64, kind).unwrap())).collect()
-}
+use lcv::solvers::scp::{Scp, ScpSettings, Variant};
 
 #[test]
-#[ignore = "paper-scale benchmark, a few minutes"]
-fn paper_scale_figures() {
-    let count: usize = std::env::var("LCV_FIG_COUNT").ok().and_then(|v| v.parse().ok()).unwrap_or(10);
-    let with_relax = std::env::var("LCV_FIG_NO_RELAX").is_err();
-    let probs = instances(count);
-    let budget = Budget { max_iterations: 200, max_time: Duration::from_secs(5) };
-    let mut rows = Vec::new();
-    let mut gaps = Vec::new();
-    for (k, p) in probs.iter().enumerate() {
-        let hold = vec![0.0; p.n_vars()];
-        let mut ws = p.workspace();
-        let v_hold = p.value(&hold, &mut ws);
-        let mut line = format!("inst {k:2} hold {v_hold:9.4}");
-        let mut best = v_hold;
-        for variant in [Variant::Qp, Variant::Socp] {
-            if std::env::var("LCV_FIG_QP_ONLY").is_ok() && variant != Variant::Qp {
-                continue;
-            }
-            let settings: ScpSettings = std::env::var("LCV_FIG_SETTINGS")
-                .map_or_else(|_| ScpSettings::default(), |j| serde_json::from_str(&j).expect("settings JSON"));
-            let mut s = Scp::new(variant, settings);
-            if let Ok(f) = std::env::var("LCV_FIG_FORM") {
-                s.form = match f.as_str() {
-                    "full" => Form::FullState,
-                    "delay" => Form::Delay,
-                    _ => Form::Condensed,
-                };
-            }
-            let rep = s.solve(p, &hold, &budget);
-            let st = &s.stats;
-            best = best.max(rep.value);
-            line += &format!(
-                " | {} {:9.4} {:6.1} ms it {:2} acc {:2} ipm {:3} clarabel {:4.1}%",
-                s.name(),
-                rep.value,
-                rep.wall_time.as_secs_f64() * 1e3,
-                st.iterations,
-                st.accepted,
-                st.conic_iterations,
-                100.0 * st.conic_seconds / st.total_seconds.max(1e-12)
-            );
-            rows.push((s.name().to_string(), rep.value, rep.wall_time.as_secs_f64(), st.clone()));
-            if k == 0 {
-                eprintln!("{} subproblem: {:?} (vars, rows, nnz)", s.name(), st.size);
-            }
-        }
-        if with_relax {
-            let mut r = Relaxation::default();
-            let rep = r.solve(p, &hold, &Budget { max_iterations: 1, max_time: Duration::from_secs(120) });
-            best = best.max(rep.value);
-            if let Some(b) = rep.bound {
-                let gap = (b - best) / b.abs();
-                gaps.push(gap);
-                line += &format!(
-                    " | relaxation plan {:9.4} bound {:9.4} gap {:5.2}% {:6.0} ms {:?}",
-                    rep.value,
-                    b,
-                    100.0 * gap,
-                    rep.wall_time.as_secs_f64() * 1e3,
-                    r.size
-                );
-            } else {
-                line += &format!(" | relaxation {:?}", rep.status);
-            }
-        }
-        eprintln!("{line}");
-    }
-    for name in ["scp-qp", "scp-socp"] {
-        let mut t: Vec<f64> = rows.iter().filter(|r| r.0 == name).map(|r| r.2 * 1e3).collect();
-        let mut it: Vec<f64> = rows.iter().filter(|r| r.0 == name).map(|r| r.3.iterations as f64).collect();
-        let share: f64 = rows.iter().filter(|r| r.0 == name).map(|r| r.3.conic_seconds).sum::<f64>()
-            / rows.iter().filter(|r| r.0 == name).map(|r| r.3.total_seconds).sum::<f64>();
-        eprintln!(
-            "{name}: median time {:.1} ms, median iterations {}, clarabel share {:.0}%",
-            median(&mut t),
-            median(&mut it),
-            100.0 * share
-        );
-    }
-    if !gaps.is_empty() {
-        eprintln!("relaxation: median certified gap {:.2}%", 100.0 * median(&mut gaps));
-    }
-}
-
-#[test]
-#[ignore = "profiling of single subproblem solves at paper scale"]
-fn paper_scale_subproblem_profile() {
-    use lcv::solvers::scp::lin::{Layout, Nominal};
-    use lcv::solvers::scp::{Subproblem, Trust};
-    let p = &instances(1)[0];
-    let lay = Layout::new(p);
-    let mut nom = Nominal::default();
+fn certified_gap_is_nonnegative_on_a_lab_snapshot() {
+    let f = Formulation::load("lab-2mat").unwrap();
+    let p = Problem::new(snapshot(&f, 40, f.initial_speed_m_s(), f.seed, Forecast::Mean).unwrap());
+    // An iteration budget only: the time limit is never what stops a solve.
+    let budget = Budget { max_iterations: 50, max_time: Duration::from_secs(3600) };
+    let hold = vec![0.0; p.n_vars()];
     let mut ws = p.workspace();
-    let r = p.speeds(&vec![0.0; p.n_vars()]);
-    nom.compute(p, &lay, &r, &mut ws);
-    for form in [Form::Delay, Form::Condensed] {
-        for tol in [1e-7, 1e-5] {
-            for trust in [Trust::Box { weight: 0.0003 }, Trust::Ball] {
-                let mut sub = Subproblem::new(lay.clone(), form, trust, 0, tol, true);
-                let t0 = std::time::Instant::now();
-                sub.assemble(p, &nom, 0.3, None);
-                let ta = t0.elapsed().as_secs_f64() * 1e3;
-                for radius in [1e-7, 0.3, 0.3] {
-                    sub.set_radius(radius);
-                    let r = sub.solve(10.0);
-                    eprintln!(
-                        "{form:?} tol {tol:e} {trust:?} radius {radius:e}: assemble {ta:.1} ms, solve {:.1} ms, ipm {}, {:?}, value {:.5}",
-                        r.conic.seconds * 1e3,
-                        r.conic.iterations,
-                        r.conic.status,
-                        r.value
-                    );
-                }
-            }
-        }
-    }
-}
-
-/// Open-loop Monte Carlo of the risk-aware plan against the risk-neutral one: true starts
-/// are sampled from the estimate's variance (`v = (0.3 x)^2 + 0.01`, truncated at 0),
-/// both plans are scored on each sampled start.
-#[test]
-#[ignore = "paper-scale Monte Carlo, about a minute"]
-fn risk_open_loop_monte_carlo() {
-    use lcv::instance::Instance;
-    use lcv::rng::Stream;
-    let count: usize = std::env::var("LCV_FIG_COUNT").ok().and_then(|v| v.parse().ok()).unwrap_or(6);
-    let kappa: f64 = std::env::var("LCV_FIG_KAPPA").ok().and_then(|v| v.parse().ok()).unwrap_or(1.0);
-    let samples = 200;
-    let budget = Budget { max_iterations: 100, max_time: Duration::from_secs(10) };
-    let (mut d_mean, mut d_p10) = (Vec::new(), Vec::new());
-    for (k, p) in instances(count).into_iter().enumerate() {
-        let mut inst: Instance = p.instance.clone();
-        inst.start_variance = Some(inst.start.x.iter().map(|x| (0.3 * x).powi(2) + 0.01).collect());
-        let p = Problem::new(inst.clone());
-        let hold = vec![0.0; p.n_vars()];
-        let first = Scp::new(Variant::Socp, ScpSettings::default()).solve(&p, &hold, &budget);
-        // Both continue from the same converged neutral plan (a restart alone can improve).
-        let neutral = Scp::new(Variant::Socp, ScpSettings::default()).solve(&p, &first.plan, &budget);
-        let risk = Scp::new(Variant::Risk, ScpSettings { kappa, ..ScpSettings::default() }).solve(&p, &neutral.plan, &budget);
-        let mut g = Stream::new(k as u64, "risk-mc");
-        let (mut vn, mut vr) = (Vec::new(), Vec::new());
-        for _ in 0..samples {
-            let mut s = inst.clone();
-            for (x, v) in s.start.x.iter_mut().zip(inst.start_variance.as_ref().unwrap()) {
-                *x = (*x + v.sqrt() * g.normal()).max(0.0);
-            }
-            let mut ws = lcv::model::Workspace::new(&s.model);
-            vn.push(s.score(&neutral.plan, &mut ws));
-            vr.push(s.score(&risk.plan, &mut ws));
-        }
-        let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
-        let sd = |v: &[f64]| (v.iter().map(|x| (x - mean(v)).powi(2)).sum::<f64>() / (v.len() - 1) as f64).sqrt();
-        let p10 = |v: &mut Vec<f64>| {
-            v.sort_by(|a, b| a.partial_cmp(b).unwrap());
-            v[v.len() / 10]
-        };
-        let (mn, mr, sn, sr) = (mean(&vn), mean(&vr), sd(&vn), sd(&vr));
-        let (pn, pr) = (p10(&mut vn), p10(&mut vr));
-        d_mean.push(mr - mn);
-        d_p10.push(pr - pn);
-        let sp = |u: &[f64]| {
-            let r = p.speeds(u);
-            (r.iter().sum::<f64>() / r.len() as f64, r.iter().cloned().fold(f64::INFINITY, f64::min), r.iter().cloned().fold(0.0, f64::max))
-        };
-        eprintln!("inst {k}: speeds (mean, min, max) neutral {:?} risk {:?}", sp(&neutral.plan), sp(&risk.plan));
-        eprintln!(
-            "inst {k}: neutral mean {mn:.4} sd {sn:.4} p10 {pn:.4} ({:.0} ms) | risk(kappa {kappa}) mean {mr:.4} sd {sr:.4} p10 {pr:.4} ({:.0} ms, {:?})",
-            neutral.wall_time.as_secs_f64() * 1e3,
-            risk.wall_time.as_secs_f64() * 1e3,
-            risk.status
-        );
-    }
-    eprintln!("risk - neutral: median mean {:.4}, median p10 {:.4}", median(&mut d_mean), median(&mut d_p10));
-}
-
-/// Warm start as in a closed loop: solve the instance at step K from holding the speed,
-/// then the instance at step K+1 from the shifted plan; report the second solve.
-#[test]
-#[ignore = "paper-scale benchmark"]
-fn warm_start_figures() {
-    let count: usize = std::env::var("LCV_FIG_COUNT").ok().and_then(|v| v.parse().ok()).unwrap_or(10);
-    let f = Formulation::load("paper-3mat").unwrap();
-    let budget = Budget { max_iterations: 200, max_time: Duration::from_secs(5) };
-    let kind = match std::env::var("LCV_FIG_FORECAST").as_deref() {
-        Ok("oracle") => Forecast::Oracle,
-        _ => Forecast::Mean,
-    };
+    let mut best = p.value(&hold, &mut ws);
     for variant in [Variant::Qp, Variant::Socp] {
-        let (mut times, mut its) = (Vec::new(), Vec::new());
-        let settings: ScpSettings =
-            std::env::var("LCV_FIG_SETTINGS").map_or_else(|_| ScpSettings::default(), |j| serde_json::from_str(&j).expect("settings JSON"));
-        let mut s = Scp::new(variant, settings);
-        for k in 0..count {
-            let at = 120 + 97 * k;
-            let p0 = Problem::new(snapshot(&f, at, 0.3, f.seed + k as u64, kind).unwrap());
-            let p1 = Problem::new(snapshot(&f, at + 1, 0.3, f.seed + k as u64, kind).unwrap());
-            let r0 = s.solve(&p0, &vec![0.0; p0.n_vars()], &budget);
-            let r1 = s.solve(&p1, &Problem::shift_plan(&r0.plan), &budget);
-            times.push(r1.wall_time.as_secs_f64() * 1e3);
-            its.push(r1.iterations as f64);
-        }
-        eprintln!("{} warm-started: median time {:.1} ms, median iterations {}", s.name(), median(&mut times), median(&mut its));
+        let rep = Scp::new(variant, ScpSettings::default()).solve(&p, &hold, &budget);
+        assert!(rep.status.is_ok(), "{variant:?}: {:?}", rep.status);
+        best = best.max(rep.value);
     }
-}
-
-/// The SCP rows of the tolerance table in `formulations/CONVEX.md`: median time (best of
-/// 3 per instance) and value gap to `bfgs-fd` from the same start on the paper's timing
-/// instances, cold (20 snapshots, hold start) and warm (60 closed-loop solves with the
-/// closed loop's start plans). Solver `LCV_FIG_SOLVER` (default `scp-qp`) with settings
-/// `LCV_FIG_SETTINGS` (JSON).
-#[test]
-#[ignore = "paper-scale benchmark, a few minutes"]
-fn scp_protocol_figures() {
-    let name = std::env::var("LCV_FIG_SOLVER").unwrap_or_else(|_| "scp-qp".into());
-    let settings: lcv::solvers::Settings =
-        std::env::var("LCV_FIG_SETTINGS").map_or_else(|_| Default::default(), |j| serde_json::from_str(&j).expect("settings JSON"));
-    let budget = Budget { max_iterations: 200, max_time: Duration::from_secs(10) };
-    let cold: Vec<(Problem, Vec<f64>)> = lcv::paper::instances()
-        .unwrap()
-        .into_iter()
-        .map(|p| {
-            let hold = vec![0.0; p.n_vars()];
-            (p, hold)
-        })
-        .collect();
-    for (label, set) in [("cold", cold), ("warm", lcv::paper::warm_instances().unwrap())] {
-        let mut fd = lcv::solvers::build("bfgs-fd", &Default::default()).unwrap();
-        let mut s = lcv::solvers::build(&name, &settings).unwrap();
-        let (mut times, mut gaps) = (Vec::new(), Vec::new());
-        for (p, start) in &set {
-            let reference = fd.solve(p, start, &budget).value;
-            let mut best = f64::INFINITY;
-            let mut value = f64::NAN;
-            for _ in 0..3 {
-                let rep = s.solve(p, start, &budget);
-                best = best.min(rep.wall_time.as_secs_f64());
-                value = rep.value;
-            }
-            times.push(best);
-            gaps.push(100.0 * (value - reference) / reference.abs());
-        }
-        let mean = gaps.iter().sum::<f64>() / gaps.len() as f64;
-        let worst = gaps.iter().copied().fold(f64::INFINITY, f64::min);
-        println!(
-            "{name} {label}: median {:.2} ms, mean gap to bfgs-fd {mean:+.3} %, worst {worst:+.3} % ({} instances)",
-            1e3 * median(&mut times),
-            set.len()
-        );
-    }
+    let rep = Relaxation::default().solve(&p, &hold, &Budget { max_iterations: 1, max_time: Duration::from_secs(3600) });
+    best = best.max(rep.value);
+    let bound = rep.bound.expect("the relaxation certifies a bound");
+    let gap = (bound - best) / bound.abs();
+    assert!(gap >= -1e-9, "bound {bound} below the best plan {best} (gap {gap})");
+    assert!(gap < 0.5, "gap {gap}: bound {bound}, best {best}");
 }
