@@ -14,9 +14,17 @@ fn simulate_items_estimate_reports_errors_as_json() {
     let rmse = v["rmse"].as_array().unwrap();
     let mean = v["mean_per_volume"].as_array().unwrap();
     assert_eq!(rmse.len(), 3);
-    for (r, m) in rmse.iter().zip(mean) {
+    assert_eq!(mean.len(), 3);
+    // Bounds independent of the filter: items are counted per volume, so the counts are at
+    // least Poisson-dispersed around their mean `mu` and guessing `mu` everywhere has an
+    // RMSE of about `sqrt(mu)`; the filter sees the first 12 of 40 volumes and must do
+    // clearly better (measured 0.22-0.32 against sqrt(mu) = 0.53-0.65). Whole items
+    // cannot be located exactly: the RMSE stays above a tenth of that.
+    for (k, (r, m)) in rmse.iter().zip(mean).enumerate() {
         let (r, m) = (r.as_f64().unwrap(), m.as_f64().unwrap());
-        assert!(r.is_finite() && r > 0.0 && m > 0.0, "rmse {r}, mean {m}");
+        assert!(m > 0.1 && m < 1.0, "material {k}: mean {m} items per volume");
+        assert!(r < 0.75 * m.sqrt(), "material {k}: rmse {r} vs sqrt(mean) {}", m.sqrt());
+        assert!(r > 0.1 * m.sqrt(), "material {k}: rmse {r} implausibly small");
     }
     assert_eq!(v["rmse_per_volume"][0].as_array().unwrap().len(), 40);
     assert!(v["rejections"]["accepted"].as_u64().unwrap() > 100);
