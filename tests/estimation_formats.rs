@@ -85,6 +85,7 @@ fn committed_fixtures_agree_across_formats() {
     // The belt-coordinate log of the same run gives the same measurement vectors.
     let (belt, _) = read_log(&fixture("paper3-items-belt.jsonl"), Format::Jsonl, None, &calib, dt).unwrap();
     let space = lcv::perception::MeasurementSpace::from_formulation(&f);
+    assert_eq!(belt.len(), jsonl.len());
     for (a, b) in jsonl.iter().zip(&belt) {
         let (mut za, mut zb) = (vec![0.0; space.len()], vec![0.0; space.len()]);
         let mut rej = Rejections::default();
@@ -163,7 +164,9 @@ fn estimate_cli_runs_on_every_fixture_and_agrees() {
         outs.iter().map(|t| t.lines().skip(1).map(|l| l.split(',').map(|c| c.parse().unwrap()).collect()).collect()).collect();
     assert_eq!(rows[0].len(), 18);
     for other in &rows[1..] {
+        assert_eq!(other.len(), rows[0].len());
         for (a, b) in rows[0].iter().zip(other) {
+            assert_eq!(a.len(), b.len());
             for (x, y) in a.iter().zip(b) {
                 assert_abs_diff_eq!(x, y, epsilon = 1e-6);
             }
@@ -214,4 +217,33 @@ fn estimate_cli_runs_on_every_fixture_and_agrees() {
     assert_eq!(st.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&st.stderr).contains("--format"));
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A log written by hand (`tests/fixtures/hand-lab2-belt.jsonl`, its README works the
+/// numbers out) for `lab-2mat`, whose window starts at volume 2: the measurement vectors
+/// and the rejections are the hand values.
+#[test]
+fn hand_made_detections_give_the_hand_measurement_vector() {
+    let f = Formulation::load("lab-2mat").unwrap();
+    let calib = Calibration::from_formulation(&f);
+    let (frames, rej) = read_log(&fixture("hand-lab2-belt.jsonl"), Format::Jsonl, None, &calib, f.belt.step_s).unwrap();
+    assert_eq!(rej.total(), 0, "{:?}", rej.messages);
+    assert_eq!(frames.len(), 2);
+    assert_eq!((frames[0].detections.len(), frames[1].detections.len()), (7, 1));
+    let space = lcv::perception::MeasurementSpace::from_formulation(&f);
+    assert_eq!((space.first, space.lambda, space.len()), (2, 8, 16));
+    let want: [[f64; 16]; 2] = [
+        [0.5, 0.5, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.5, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.25],
+        [0.08, 0.4, 0.4, 0.12, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    ];
+    let mut rej = Rejections::default();
+    for (k, (frame, want)) in frames.iter().zip(&want).enumerate() {
+        let mut z = vec![0.0; space.len()];
+        space.accumulate(frame, &mut z, &mut rej);
+        for (j, (a, b)) in z.iter().zip(want).enumerate() {
+            assert!((a - b).abs() < 1e-12, "frame {k} entry {j}: {a} vs {b} by hand");
+        }
+    }
+    // Frame 1: one below the threshold, one unknown class; 5 + 1 boxes used.
+    assert_eq!((rej.below_threshold, rej.unknown_class, rej.accepted), (1, 1, 6));
 }

@@ -127,9 +127,19 @@ fn run_report_shard_merge_from_the_command_line() {
     let (code, _, err) =
         lcv(&["bench", "merge", "--out", merged.to_str().unwrap(), d.join("s1").to_str().unwrap(), d.join("s2").to_str().unwrap()]);
     assert_eq!(code, 0, "{err}");
-    let rows = |dir: &PathBuf| std::fs::read_to_string(dir.join("results.csv")).unwrap().lines().count();
-    assert_eq!(rows(&merged), rows(&out));
-    assert_eq!(rows(&out), 1 + 2 * 2);
+    // The merged rows are the unsharded rows, cell by cell, but for the timing columns.
+    let untimed = |dir: &PathBuf| -> Vec<Vec<String>> {
+        let (recs, partial) = lcv::harness::table::parse_csv(&std::fs::read_to_string(dir.join("results.csv")).unwrap());
+        assert!(!partial, "{}", dir.display());
+        let timing: Vec<bool> = recs[0].iter().map(|c| lcv::harness::TIMING_COLUMNS.contains(&c.as_str())).collect();
+        assert!(timing.iter().any(|t| *t), "the table has timing columns");
+        recs.iter()
+            .map(|r| r.iter().zip(&timing).filter(|(_, t)| !**t).map(|(c, _)| c.clone()).collect())
+            .collect()
+    };
+    let (m, w) = (untimed(&merged), untimed(&out));
+    assert_eq!(w.len(), 1 + 2 * 2, "header and 2 instances x 2 solvers");
+    assert_eq!(m, w);
     // A closed-loop suite runs through the control module's closed loop.
     let cl = d.join("cl.toml");
     std::fs::write(
