@@ -124,7 +124,25 @@ fn infeed_csv_round_trips_through_a_csv_formulation() {
     let generated = f.infeed_series(180, f.seed).unwrap();
     let names: Vec<String> = f.materials.iter().map(|m| m.name.clone()).collect();
     let back = lcv::infeed::read_csv(csv.to_str().unwrap(), &names, f.infeed_scale(), 180, 1.0).unwrap();
+    assert_eq!(back.values.len(), generated.values.len());
+    assert_eq!(back.values.len(), 180 * names.len());
     for (a, b) in generated.values.iter().zip(&back.values) {
         assert!((a - b).abs() <= 1e-12 * a.abs().max(1.0));
+    }
+}
+
+/// `lcv rollout` on the hand-scored instance `tests/data/hand-3step.json` (its README
+/// works the values out): holding the speed is worth 2.1, slowing to r = 0.5 is worth 2.05.
+#[test]
+fn rollout_of_a_hand_scored_instance() {
+    let inst = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/hand-3step.json");
+    for (plan, want) in [("0\n0\n0\n", 2.1), ("-0.5\n0\n0\n", 2.05)] {
+        let controls = tmp(&format!("hand-{want}.csv"));
+        std::fs::write(&controls, format!("u\n{plan}")).unwrap();
+        let (code, out, err) = lcv(&["rollout", "--instance", inst, "--controls", controls.to_str().unwrap(), "--json"]);
+        assert_eq!(code, 0, "{err}");
+        let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+        let total = v["total"].as_f64().unwrap();
+        assert!((total - want).abs() < 1e-12, "plan {plan:?}: {total} vs {want} by hand");
     }
 }

@@ -9,7 +9,7 @@ use lcv::harness::{self, ClosedLoopJob, RunOptions, Shard, Suite, TIMING_COLUMNS
 use lcv::mpc::{Budget, Problem, SolveReport, Solver, Status};
 use lcv::plant::{LcvPlant, Plant};
 use lcv::rng::Stream;
-use lcv::solvers::{ConstantSpeed, Settings};
+use lcv::solvers::Settings;
 
 /// Random search over plans: `samples` plans of uniform speed changes from a seeded
 /// stream, keeping the best (plus the start).
@@ -223,53 +223,46 @@ fn sharded_and_merged_equals_unsharded() {
     }
 }
 
+/// Values scored against hand values: the suite runs the hand-scored instance
+/// `tests/data/hand-3step.json` (its README works the values out: holding r = 1 is worth
+/// 2.1, the constant-speed plan to r = 0.5 is worth 2.05).
 #[test]
 fn values_are_scored_independently_and_liars_fail() {
+    let dir = tmp("verify");
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::copy(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/hand-3step.json"), dir.join("hand.json")).unwrap();
     let text = r#"
 name = "verify"
 time_limit_s = 5.0
 [[instances]]
-name = "p3"
-formulation = "paper-3mat"
-steps = [200]
+name = "h"
+files = ["hand.json"]
 [[solvers]]
 name = "constant"
-settings = { speed_r = 1.2 }
+settings = { speed_r = 0.5 }
 [[solvers]]
 name = "liar"
 [[solvers]]
 name = "random-search"
 settings = { samples = 0 }
 "#;
-    let suite = Suite::from_toml_str(text, "verify.toml").unwrap();
-    let dir = tmp("verify");
-    harness::run_suite(&suite, &dir, &opts()).unwrap();
-    let t = lcv::harness::Table::open(&dir, "results", harness::OPEN_LOOP_COLUMNS).unwrap();
+    std::fs::write(dir.join("verify.toml"), text).unwrap();
+    let suite = Suite::load(dir.join("verify.toml").to_str().unwrap()).unwrap();
+    let out = dir.join("out");
+    harness::run_suite(&suite, &out, &opts()).unwrap();
+    let t = lcv::harness::Table::open(&out, "results", harness::OPEN_LOOP_COLUMNS).unwrap();
     let rows: Vec<&Vec<String>> = t.rows().collect();
+    assert_eq!(rows.len(), 3);
     let (cv, cs, cd) = (t.col("value").unwrap(), t.col("status").unwrap(), t.col("detail").unwrap());
-    // Independent route: the same snapshot and plan scored by the instance itself.
-    let f = lcv::formulation::Formulation::load("paper-3mat").unwrap();
-    let inst = lcv::instance::snapshot(
-        &f,
-        200,
-        f.initial_speed_m_s(),
-        lcv::harness::suite::derived_seeds(0, "bench-seeds:p3", 1)[0],
-        f.mpc.forecast,
-    )
-    .unwrap();
-    let p = Problem::new(inst.clone());
-    let plan = ConstantSpeed::at(1.2).plan(&p);
-    let mut ws = p.workspace();
-    let want = inst.score(&plan, &mut ws);
-    assert_eq!(rows[0][cv].parse::<f64>().unwrap(), want);
+    let value = |k: usize| rows[k][cv].parse::<f64>().unwrap();
+    assert!((value(0) - 2.05).abs() < 1e-12, "constant to r = 0.5: {} vs 2.05 by hand", value(0));
     assert_eq!(rows[0][cs], "converged");
     // The liar's plan (hold) is scored at its true value and its solve marked failed.
-    let hold = inst.score(&vec![0.0; inst.horizon], &mut ws);
     assert_eq!(rows[1][cs], "failed");
     assert!(rows[1][cd].contains("differs from the true-model score"), "{}", rows[1][cd]);
-    assert_eq!(rows[1][cv].parse::<f64>().unwrap(), hold);
+    assert!((value(1) - 2.1).abs() < 1e-12, "liar (hold): {} vs 2.1 by hand", value(1));
     // Random search with no samples returns the start plan: the hold value.
-    assert_eq!(rows[2][cv].parse::<f64>().unwrap(), hold);
+    assert!((value(2) - 2.1).abs() < 1e-12, "random search (hold): {} vs 2.1 by hand", value(2));
     let _ = std::fs::remove_dir_all(dir);
 }
 
