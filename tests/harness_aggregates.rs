@@ -41,7 +41,12 @@ fn shifted_geometric_mean_by_hand() {
     assert!(close(choose_shift(&[1.0, 2.0, 3.0, 4.0, 100.0]), 0.3));
     // Millisecond times get a sub-millisecond shift, not seconds.
     assert!(close(choose_shift(&[0.002, 0.004, 0.001]), 0.0002));
-    assert_eq!(normalise_by_best(&[2.0, 1.0, 4.0]), vec![2.0, 1.0, 4.0]);
+    // Normalised by the best (smallest finite) mean, 0.5 here: 0.5 / 0.5 = 1, 1.5 / 0.5 = 3.
+    assert_eq!(normalise_by_best(&[1.0, 0.5, 1.5]), vec![2.0, 1.0, 3.0]);
+    // A solver without a mean (NaN, infinite) does not set the best.
+    let n = normalise_by_best(&[f64::INFINITY, 4.0, 8.0, f64::NAN]);
+    assert_eq!((n[0], n[1], n[2]), (f64::INFINITY, 1.0, 2.0));
+    assert!(n[3].is_nan());
 }
 
 #[test]
