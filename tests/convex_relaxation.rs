@@ -3,9 +3,9 @@
 
 mod convex_util;
 
-use convex_util::{grid_search, random_instance, random_metered_instance};
+use convex_util::{budget, grid_search, random_instance, random_metered_instance};
 use lcv::instance::Instance;
-use lcv::mpc::{Budget, Problem, Solver};
+use lcv::mpc::{Problem, Solver};
 use lcv::rng::Stream;
 use lcv::solvers::relaxation::{metered_share, state_bounds, Relaxation};
 use lcv::solvers::scp::{Scp, ScpSettings, Variant};
@@ -29,7 +29,7 @@ fn check_bound_dominates(inst: Instance, seed: u64) -> Result<(), TestCaseError>
     let p = Problem::new(inst);
     let hold = vec![0.0; p.n_vars()];
     let mut relax = Relaxation::default();
-    let rep = relax.solve(&p, &hold, &Budget::default());
+    let rep = relax.solve(&p, &hold, &budget());
     let bound = rep.bound.unwrap_or_else(|| {
         panic!(
             "the relaxation solves: {:?} r_min {} r_max {} r0 {}",
@@ -50,7 +50,7 @@ fn check_bound_dominates(inst: Instance, seed: u64) -> Result<(), TestCaseError>
         prop_assert!(v <= bound, "grid plan {v} above bound {bound}");
     }
     for variant in [Variant::Qp, Variant::Socp] {
-        let r = Scp::new(variant, ScpSettings::default()).solve(&p, &hold, &Budget::default());
+        let r = Scp::new(variant, ScpSettings::default()).solve(&p, &hold, &budget());
         best = best.max(r.value);
         prop_assert!(r.value <= bound, "{variant:?} {} above bound {bound}", r.value);
     }
@@ -59,26 +59,69 @@ fn check_bound_dominates(inst: Instance, seed: u64) -> Result<(), TestCaseError>
     Ok(())
 }
 
+/// The shape and the belt of a random instance, drawn field by field (so proptest
+/// shrinks towards small belts, short horizons and simple speeds): `n` materials, `m`
+/// volumes, horizon `t`; the speed range `r_min .. r_min + span` (capped at `m`), the rate
+/// limit `du`, where the start speed sits in the range, a factor on every station's
+/// capacity (tight to never binding), and whether what is left at the end is priced.
+/// The rest (stations, prices, start, forecast) comes from `seed`.
+#[derive(Clone, Debug)]
+struct Shape {
+    n: usize,
+    m: usize,
+    t: usize,
+    r_min: f64,
+    span: f64,
+    du: f64,
+    start: f64,
+    capacity: f64,
+    terminal: bool,
+    seed: u64,
+}
+
+fn shapes() -> impl Strategy<Value = Shape> {
+    (1usize..=3, 3usize..=9, 1usize..=10, 0.05f64..1.2, 0.0f64..2.5, 0.05f64..0.8, 0.0f64..=1.0, 0.1f64..4.0, any::<bool>(), 0u64..1_000_000)
+        .prop_map(|(n, m, t, r_min, span, du, start, capacity, terminal, seed)| Shape { n, m, t, r_min, span, du, start, capacity, terminal, seed })
+}
+
+/// The instance of `shape`; `stop` lets the belt stop (`r_min = 0`, metered only: a
+/// hopper belt at rest takes nothing in).
+fn build(shape: &Shape, metered: bool, stop: bool) -> Instance {
+    let Shape { n, m, t, seed, .. } = *shape;
+    let mut inst = if metered { random_metered_instance(seed, n, m, t) } else { random_instance(seed, n, m, t) };
+    let b = &mut inst.model.belt;
+    b.r_min = if stop { 0.0 } else { shape.r_min.min(m as f64) };
+    b.r_max = (b.r_min + shape.span).min(m as f64);
+    b.u_min = -shape.du;
+    b.u_max = shape.du;
+    b.stations.iter_mut().for_each(|s| s.capacity *= shape.capacity);
+    inst.start.r = (b.r_min + shape.start * (b.r_max - b.r_min)).clamp(b.r_min, b.r_max);
+    if !shape.terminal {
+        inst.terminal = None;
+    } else if inst.terminal.is_none() {
+        inst.terminal = Some((0..n * m).map(|k| 0.1 * (k % 5) as f64 - 0.2).collect());
+    }
+    inst.validate().expect("the drawn instance is valid");
+    inst
+}
+
 proptest! {
     #![proptest_config(ProptestConfig { cases: 24, failure_persistence: None, ..ProptestConfig::default() })]
 
     /// A bound below a feasible value is a bug: the bound must dominate the value of every
-    /// plan tried (hopper infeed).
+    /// plan tried (hopper infeed), over belts of 1-3 materials, 3-9 volumes, horizons of
+    /// 1-10 steps, fixed to wide speed ranges, slack to binding stations.
     #[test]
-    fn bound_dominates_every_plan(seed in 0u64..1_000_000) {
-        check_bound_dominates(random_instance(seed, 2, 7, 8), seed)?;
+    fn bound_dominates_every_plan(shape in shapes()) {
+        check_bound_dominates(build(&shape, false, false), shape.seed)?;
     }
 
     /// The same with a metered feeder, whose share of the feed per volume (`q / r` over
-    /// the first `r` volumes) is relaxed by McCormick envelopes on `share * r`.
+    /// the first `r` volumes) is relaxed by McCormick envelopes on `share * r`; the belt
+    /// may stop (at r = 0 all of the feed lands in volume 0).
     #[test]
-    fn metered_bound_dominates_every_plan(seed in 0u64..1_000_000) {
-        let mut inst = random_metered_instance(seed, 2, 7, 8);
-        if seed % 4 == 0 {
-            // The belt may stop: at r = 0 all of the feed lands in volume 0.
-            inst.model.belt.r_min = 0.0;
-        }
-        check_bound_dominates(inst, seed)?;
+    fn metered_bound_dominates_every_plan(shape in shapes(), stop in any::<bool>()) {
+        check_bound_dominates(build(&shape, true, stop), shape.seed)?;
     }
 }
 
@@ -159,7 +202,7 @@ fn bound_is_exact_without_freedom() {
         let hold = vec![0.0; p.n_vars()];
         let mut ws = p.workspace();
         let v = p.value(&hold, &mut ws);
-        let rep = Relaxation::default().solve(&p, &hold, &Budget::default());
+        let rep = Relaxation::default().solve(&p, &hold, &budget());
         let bound = rep.bound.unwrap();
         assert!(bound >= v, "seed {seed}: bound {bound} below {v}");
         assert!(bound - v < 1e-5 * (1.0 + v.abs()), "seed {seed}: bound {bound} vs exact {v}");
@@ -188,7 +231,7 @@ fn degenerate_instances_are_handled() {
             lcv::solvers::by_name("scp-socp").unwrap(),
             lcv::solvers::by_name("relaxation").unwrap(),
         ] {
-            let rep = s.solve(&p, &hold, &Budget::default());
+            let rep = s.solve(&p, &hold, &budget());
             inst.check_plan(&rep.plan).unwrap();
             assert!(rep.value.is_finite());
             assert!(!matches!(rep.status, Status::Failed(_)) || rep.value == v, "{}: {:?}", s.name(), rep.status);

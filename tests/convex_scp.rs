@@ -3,7 +3,7 @@
 
 mod convex_util;
 
-use convex_util::{grid_search, random_instance, reference_multistart};
+use convex_util::{budget, grid_search, random_instance, reference_multistart};
 use lcv::mpc::{Budget, Problem, Solver};
 use lcv::solvers::scp::lin::{Layout, Nominal};
 use lcv::solvers::scp::{Form, Scp, ScpSettings, Subproblem, Trust, Variant, Warmup};
@@ -139,7 +139,7 @@ fn scp_plans_are_valid_and_monotone() {
         let mut ws = p.workspace();
         let v0 = p.value(&start, &mut ws);
         for variant in [Variant::Qp, Variant::Socp] {
-            let rep = scp(variant).solve(&p, &start, &Budget::default());
+            let rep = scp(variant).solve(&p, &start, &budget());
             assert!(rep.plan.iter().all(|v| v.is_finite()));
             inst.check_plan(&rep.plan).expect("plan within the rate limits");
             assert_eq!(*rep.plan.last().unwrap(), 0.0);
@@ -164,14 +164,14 @@ fn scp_at_least_bfgs_fd_reference() {
         let (_, grid_plan, _) = grid_search(&p, 5);
         let hold = vec![0.0; p.n_vars()];
         let multistart = reference_multistart(&p, &[hold.clone(), grid_plan.clone()], 60);
-        let bfgs_fd = lcv::solvers::by_name("bfgs-fd").unwrap().solve(&p, &hold, &Budget::default()).value;
+        let bfgs_fd = lcv::solvers::by_name("bfgs-fd").unwrap().solve(&p, &hold, &budget()).value;
         let reference = multistart.max(bfgs_fd);
-        let registered = lcv::solvers::by_name("scp-qp").unwrap().solve(&p, &hold, &Budget::default()).value;
+        let registered = lcv::solvers::by_name("scp-qp").unwrap().solve(&p, &hold, &budget()).value;
         assert!(
             registered >= reference - 0.01 * reference.abs().max(1.0),
             "seed {seed}: scp-qp {registered} more than 1 % below the reference {reference}"
         );
-        let alone = scp(Variant::Qp).solve(&p, &hold, &Budget::default()).value;
+        let alone = scp(Variant::Qp).solve(&p, &hold, &budget()).value;
         core_short += usize::from(alone < reference - 0.01 * reference.abs().max(1.0));
     }
     assert!(core_short >= 1, "the SCP loop alone met the reference everywhere: the known shortfall is gone, update the docs");
@@ -185,16 +185,19 @@ fn scp_after_warmup_is_at_least_the_warmup() {
     for seed in 0..6 {
         let p = Problem::new(random_instance(300 + seed, 2, 8, 10));
         let hold = vec![0.0; p.n_vars()];
-        let alone = lcv::solvers::by_name("lbfgs-adjoint").unwrap().solve(&p, &hold, &Budget::default());
+        let alone = lcv::solvers::by_name("lbfgs-adjoint").unwrap().solve(&p, &hold, &budget());
         let mut s = Scp::new(Variant::Qp, ScpSettings { warmup: Warmup::LbfgsAdjoint, ..ScpSettings::default() });
-        let both = s.solve(&p, &hold, &Budget::default());
+        let both = s.solve(&p, &hold, &budget());
         assert!(both.status.is_ok(), "seed {seed}: {:?}", both.status);
         assert!(both.value >= alone.value - 1e-12 * alone.value.abs().max(1.0), "seed {seed}: {} < {}", both.value, alone.value);
         assert!(
             both.iterations >= alone.iterations && both.evaluations > alone.evaluations,
             "seed {seed}: counts must include the warm-up"
         );
-        assert!(s.stats.warmup_seconds > 0.0 && s.stats.warmup_seconds <= both.wall_time.as_secs_f64());
+        // No wall-clock assertion on the warm-up's time; without a warm-up it is exactly 0.
+        let mut cold = Scp::new(Variant::Qp, ScpSettings { warmup: Warmup::None, ..ScpSettings::default() });
+        cold.solve(&p, &hold, &budget());
+        assert_eq!(cold.stats.warmup_seconds, 0.0);
     }
     let bad = serde_json::from_str(r#"{"warmup": "newton"}"#).unwrap();
     let e = lcv::solvers::build("scp-qp", &bad).err().unwrap().to_string();
@@ -212,15 +215,15 @@ fn scp_risk_reduces_to_socp_and_is_valid() {
         inst.start_variance = Some(inst.start.x.iter().map(|x| (0.5 * x).powi(2)).collect());
         let p = Problem::new(inst.clone());
         let hold = vec![0.0; p.n_vars()];
-        let neutral = scp(Variant::Socp).solve(&p, &hold, &Budget::default());
-        let zero = Scp::new(Variant::Risk, ScpSettings { kappa: 0.0, ..core() }).solve(&p, &hold, &Budget::default());
+        let neutral = scp(Variant::Socp).solve(&p, &hold, &budget());
+        let zero = Scp::new(Variant::Risk, ScpSettings { kappa: 0.0, ..core() }).solve(&p, &hold, &budget());
         assert!(
             (zero.value - neutral.value).abs() < 1e-3 * (1.0 + neutral.value.abs()),
             "seed {seed}: {} vs {}",
             zero.value,
             neutral.value
         );
-        let risky = Scp::new(Variant::Risk, ScpSettings { kappa: 2.0, ..core() }).solve(&p, &neutral.plan, &Budget::default());
+        let risky = Scp::new(Variant::Risk, ScpSettings { kappa: 2.0, ..core() }).solve(&p, &neutral.plan, &budget());
         inst.check_plan(&risky.plan).unwrap();
         let mut ws = p.workspace();
         let (sn, sr) = (std_of(&p, &p.speeds(&neutral.plan), &mut ws), std_of(&p, &p.speeds(&risky.plan), &mut ws));
@@ -242,7 +245,7 @@ fn clarabel_failure_returns_best_plan_with_status() {
     let v0 = p.value(&s0, &mut ws);
     for variant in [Variant::Qp, Variant::Socp] {
         let mut s = Scp::new(variant, ScpSettings { ipm_max_iter: 1, ..core() });
-        let rep = s.solve(&p, &start, &Budget::default());
+        let rep = s.solve(&p, &start, &budget());
         assert!(matches!(rep.status, lcv::mpc::Status::Failed(_)), "{variant:?}: {:?}", rep.status);
         assert!(rep.plan.iter().all(|v| v.is_finite()));
         inst.check_plan(&rep.plan).unwrap();
@@ -270,6 +273,24 @@ fn registry_builds_convex_solvers_and_rejects_bad_settings() {
     picks.insert("picks".into(), serde_json::json!("volume"));
     picks.insert("form".into(), serde_json::json!("full-state"));
     assert!(lcv::solvers::build("scp-qp", &picks).is_ok());
+    // The settings take effect: parsed into the solver, and its subproblem carries the
+    // full state (the states and per-volume picks as variables, not only the speeds).
+    let mut full = Scp::from_settings("scp-qp", Variant::Qp, &picks).unwrap();
+    assert_eq!(full.settings.picks, lcv::solvers::scp::Picks::Volume);
+    assert_eq!(full.settings.form, lcv::solvers::scp::FormName::FullState);
+    assert_eq!(full.form, Form::FullState);
+    let mut plain = Scp::from_settings("scp-qp", Variant::Qp, &lcv::solvers::Settings::new()).unwrap();
+    assert_eq!(plain.settings.picks, lcv::solvers::scp::Picks::Station);
+    assert_eq!(plain.form, Form::Delay);
+    let p = Problem::new(random_instance(77, 2, 6, 5));
+    let hold = vec![0.0; p.n_vars()];
+    let budget = Budget { max_iterations: 3, max_time: std::time::Duration::from_secs(3600) };
+    full.solve(&p, &hold, &budget);
+    plain.solve(&p, &hold, &budget);
+    let (vf, vp) = (full.stats.size.0, plain.stats.size.0);
+    // The full state carries the n m states of every step as variables besides the speeds.
+    let nm = p.instance.model.state_len();
+    assert!(vf >= nm * p.n_vars() && vf > vp, "full-state {vf} variables vs delay form {vp}");
 }
 
 /// Extra constant-speed starts never return a worse plan than the given start alone, and
@@ -280,8 +301,8 @@ fn extra_starts_keep_the_best_plan() {
         let inst = random_instance(800 + seed, 2, 8, 10);
         let p = Problem::new(inst.clone());
         let hold = vec![0.0; p.n_vars()];
-        let one = scp(Variant::Qp).solve(&p, &hold, &Budget::default());
-        let many = Scp::new(Variant::Qp, ScpSettings { extra_starts: 3, ..core() }).solve(&p, &hold, &Budget::default());
+        let one = scp(Variant::Qp).solve(&p, &hold, &budget());
+        let many = Scp::new(Variant::Qp, ScpSettings { extra_starts: 3, ..core() }).solve(&p, &hold, &budget());
         inst.check_plan(&many.plan).unwrap();
         let mut ws = p.workspace();
         assert!((p.value(&many.plan, &mut ws) - many.value).abs() < 1e-12);
@@ -306,9 +327,9 @@ fn gain_stop_ends_after_a_small_accepted_step() {
         let start = vec![0.0; p.n_vars()];
         let v0 = p.value(&start, &mut p.workspace());
         let mut eager = Scp::new(Variant::Qp, ScpSettings { gain_stop: 1e9, ..core() });
-        let a = eager.solve(&p, &start, &Budget::default());
+        let a = eager.solve(&p, &start, &budget());
         let mut free = Scp::new(Variant::Qp, ScpSettings { gain_stop: 0.0, ..core() });
-        let b = free.solve(&p, &start, &Budget::default());
+        let b = free.solve(&p, &start, &budget());
         inst.check_plan(&a.plan).expect("plan within the rate limits");
         assert!(a.value >= v0 - 1e-12);
         assert!(eager.stats.accepted <= 1, "seed {seed}: {} accepted steps", eager.stats.accepted);

@@ -13,8 +13,16 @@ fn surge() -> Formulation {
     Formulation::from_toml_str(include_str!("data/designed-surge.toml"), "designed-surge").unwrap()
 }
 
+/// `f` with an iteration budget only (the formulation's default 200 iterations, no
+/// effective time limit): a run never depends on the machine's speed.
+fn untimed(f: &Formulation) -> Formulation {
+    let mut f = f.clone();
+    f.mpc.max_time_ms = Some(3_600_000.0);
+    f
+}
+
 fn run_of(f: &Formulation, c: ControllerSpec, steps: usize, seed: u64) -> RunLog {
-    run(&RunConfig::new(f, c, steps, seed)).unwrap()
+    run(&RunConfig::new(&untimed(f), c, steps, seed)).unwrap()
 }
 
 fn mpc() -> ControllerSpec {
@@ -36,7 +44,7 @@ fn same_seed_same_numbers() {
 #[test]
 fn captured_solves_are_the_ones_the_loop_posed() {
     let f = Formulation::load("paper-2mat").unwrap();
-    let cfg = RunConfig::new(&f, mpc(), 60, 4);
+    let cfg = RunConfig::new(&untimed(&f), mpc(), 60, 4);
     let (log, caps) = run_capturing(&cfg, &[10, 30, 500]).unwrap();
     // Capturing changes nothing (but the wall times), and steps past the run are skipped.
     let key = |l: &RunLog| l.steps.iter().map(|s| (s.speed_m_s, s.value, s.iterations)).collect::<Vec<_>>();
@@ -48,7 +56,7 @@ fn captured_solves_are_the_ones_the_loop_posed() {
         // The start speed is the speed the plant ran at that step.
         assert!((model.speed_from_r(c.problem.instance.start.r) - log.steps[c.step].speed_m_s).abs() < 1e-12);
         // Re-solving from the captured start reproduces the loop's next speed.
-        let rep = solver.solve(&c.problem, &c.start, &lcv::mpc::Budget::default());
+        let rep = solver.solve(&c.problem, &c.start, &Budget { max_iterations: 200, max_time: Duration::from_secs(3600) });
         let next = model.belt.next_speed(c.problem.instance.start.r, rep.plan[0]);
         assert!((model.speed_from_r(next) - log.steps[c.step + 1].speed_m_s).abs() < 1e-12);
     }

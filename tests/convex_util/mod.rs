@@ -3,8 +3,14 @@
 
 use lcv::instance::{Instance, INSTANCE_SCHEMA};
 use lcv::model::{Belt, Economics, InfeedMode, Model, State, Station};
-use lcv::mpc::Problem;
+use lcv::mpc::{Budget, Problem};
 use lcv::rng::Stream;
+
+/// The solvers' default iteration budget (200) with no effective time limit: a test
+/// never depends on the machine's speed.
+pub fn budget() -> Budget {
+    Budget { max_iterations: 200, max_time: std::time::Duration::from_secs(3600) }
+}
 
 /// A random small instance: `n` materials, `m` volumes, horizon `t`, one or two
 /// stations per material, random prices, infeed, start and (sometimes) terminal prices.
