@@ -42,7 +42,8 @@ fn paper_writes_every_output() {
     // Without --oracle there is no oracle column value and no oracle run.
     assert!(json["rows"][0]["oracle_mean"].is_null());
     assert!(!runs.contains("oracle-mpc"));
-    assert!(json["protocol_time_s"].as_f64().unwrap() > 0.0);
+    // A time is reported (no assertion on its size: that is the machine's).
+    assert!(json["protocol_time_s"].as_f64().is_some_and(|t| t.is_finite() && t >= 0.0));
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -73,7 +74,9 @@ fn paper_oracle_runs_only_when_asked_and_are_timed_apart() {
     assert!((mean - (oracle[0] + oracle[1]) / 2.0).abs() < 1e-9 * mean.abs().max(1.0));
     let (total, protocol, extra) =
         (json["wall_time_s"].as_f64().unwrap(), json["protocol_time_s"].as_f64().unwrap(), json["oracle_time_s"].as_f64().unwrap());
-    assert!(protocol > 0.0 && extra > 0.0 && protocol + extra <= total + 1e-6, "{protocol} + {extra} vs {total}");
+    // The oracle's time is kept apart from the protocol's: both reported, and (one clock,
+    // nested intervals) the parts fit in the whole whatever the machine's speed.
+    assert!(protocol >= 0.0 && extra >= 0.0 && protocol + extra <= total + 1e-6, "{protocol} + {extra} vs {total}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 
