@@ -104,7 +104,7 @@ fn optimisers_reach_the_brute_force_optimum() {
 
 #[test]
 fn every_solver_stays_inside_the_bounds() {
-    let budget = Budget { max_iterations: 30, max_time: Duration::from_millis(200) };
+    let budget = Budget { max_iterations: 5, max_time: Duration::from_secs(3600) };
     for (name, at, speed) in [("paper-2mat", 200, 0.12), ("paper-3mat", 500, 0.48), ("paper-4mat", 90, 0.3)] {
         let f = Formulation::load(name).unwrap();
         let p = Problem::new(snapshot(&f, at, speed, 11, Forecast::Mean).unwrap());

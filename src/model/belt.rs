@@ -246,6 +246,25 @@ mod tests {
         }
     }
 
+    /// `x = (1, 2, 3, 4)`: what leaves past the last volume, worked out by hand.
+    #[test]
+    fn discharged_by_hand() {
+        let x = [1.0, 2.0, 3.0, 4.0];
+        // Half a volume: half of the last volume.
+        assert_eq!(discharged(&x, 0, 0.5), 2.0);
+        assert_eq!(discharged(&x, 0, 0.0), 0.0);
+        // 1.5 volumes: half of (4) + half of (3 + 4).
+        assert_eq!(discharged(&x, 1, 0.5), 5.5);
+        assert_eq!(discharged(&x, 1, 0.0), 4.0);
+        // 2.25 volumes: 0.75 (3 + 4) + 0.25 (2 + 3 + 4).
+        assert_eq!(discharged(&x, 2, 0.25), 7.5);
+        // 3.5 volumes: 0.5 (2 + 3 + 4) + 0.5 (1 + 2 + 3 + 4).
+        assert_eq!(discharged(&x, 3, 0.5), 9.5);
+        // The whole belt and more: everything.
+        assert_eq!(discharged(&x, 4, 0.0), 10.0);
+        assert_eq!(discharged(&x, 6, 0.5), 10.0);
+    }
+
     #[test]
     fn remaining_fraction_by_hand() {
         assert_eq!(remaining_fraction(4.0, 1.0), 0.75);
