@@ -570,7 +570,8 @@ fn update_with_an_offset_window_matches_the_dense_filter_on_hopper_and_metered_i
             let z: Vec<f64> = (0..n * lambda).map(|k| 0.5 + 0.9 * k as f64).collect();
             assert_eq!(ekf.update(first, lambda, &z), 0);
             for i in 0..n {
-                let (x_want, p_want, phi_want) = dense_step(&model, &x0, &p0[i], i, r, &phi, var[i], first, &z[i * lambda..(i + 1) * lambda]);
+                let (x_want, p_want, phi_want) =
+                    dense_step(&model, &x0, &p0[i], i, r, &phi, var[i], first, &z[i * lambda..(i + 1) * lambda]);
                 let ctx = format!("{} r {r} window {first}+{lambda} material {i}", f.name);
                 assert_abs_diff_eq!(ekf.infeed()[i], phi_want, epsilon = 1e-6);
                 for a in 0..m {
@@ -662,7 +663,8 @@ fn covariance_stays_symmetric_psd_under_speed_changes_and_refused_updates() {
             truth = model_step(&model, &truth, r, &phi);
             ekf.predict(r, &[1.2, 0.3], &[0.2, 0.05]);
             assert_symmetric_psd(&ekf, m, &format!("{} step {k} predicted", f.name));
-            let mut z: Vec<f64> = (0..2).flat_map(|i| (0..3).map(move |a| (i, a))).map(|(i, a)| truth[i * m + 2 + a] + 0.2 * rng.normal()).collect();
+            let mut z: Vec<f64> =
+                (0..2).flat_map(|i| (0..3).map(move |a| (i, a))).map(|(i, a)| truth[i * m + 2 + a] + 0.2 * rng.normal()).collect();
             let refuse = k % 5 == 2;
             if refuse {
                 z[1] = f64::NAN;
@@ -681,5 +683,66 @@ fn covariance_stays_symmetric_psd_under_speed_changes_and_refused_updates() {
             assert_symmetric_psd(&ekf, m, &format!("{} step {k} updated", f.name));
         }
         assert_eq!(refused_seen, 24);
+    }
+}
+
+/// A measurement far below the prediction would drive the infeed posterior negative: it
+/// is clamped at 0 (the set-up of `infeed_posterior_of_an_offset_window_by_hand`, measured
+/// (-10, -10): `2 + (-12 - 0.5 * 11) / 1.5 < 0`).
+#[test]
+fn infeed_posterior_is_clamped_at_zero() {
+    let model = small("").model();
+    let spec = EstimationSpec { measurement_var: 0.25, measurement_var_per_unit: 0.0, ..quiet() };
+    let mut ekf = Ekf::new(&model, &spec, &vec![0.0; 16], 0.0, 2);
+    ekf.predict(3.5, &[2.0, 0.0], &[1.0, 0.0]);
+    assert_eq!(ekf.update(2, 2, &[-10.0, -10.0, 0.0, 0.0]), 0);
+    assert_eq!(ekf.infeed()[0], 0.0);
+}
+
+/// The noise terms of the prediction by hand, from a known belt (`P = 0`).
+///
+/// A: material 0 at `x = (0, 2, 0, ...)`, hopper at `r = 0.5` (`f = 0.5`) with `phi = 1`:
+/// transport gives `xt = (0.5, 1, 1, 0, ...)`, entry `e = (0.5, 0, ...)`; with
+/// interpolation variance 1, arrival variance 0.2 per unit, process noise `0.01 + 0.1 x`:
+/// `P_00 = 0.25 * 0.5 + 0.2 * 0.5 + 0.01 + 0.1 * 0.5 = 0.285`, `P_11 = P_22 = 0.25 + 0.01 +
+/// 0.1 = 0.36`, 0.01 on every other volume, nothing off the diagonal.
+///
+/// B: material 0 at 1 in volumes 4 and 5 (the station of capacity 0.5), at rest: the
+/// station is saturated (load 2), each volume keeps 3/4, and the pick noise per unit picked
+/// (0.4) adds `0.4 * 0.5 * 1 / 2 = 0.1` on each of the two volumes.
+#[test]
+fn prediction_noise_terms_by_hand() {
+    let model = small("").model();
+    let m = 8;
+    let spec =
+        EstimationSpec { process_var: 0.01, process_var_per_unit: 0.1, interpolation_var: 1.0, infeed_var_per_unit: Some(0.2), ..quiet() };
+    let mut x0 = vec![0.0; 16];
+    x0[1] = 2.0;
+    let mut ekf = Ekf::new(&model, &spec, &x0, 0.0, 2);
+    ekf.predict(0.5, &[1.0, 0.0], &[0.0, 0.0]);
+    let p = ekf.covariance(0);
+    let mut want = [0.01; 8];
+    want[0] = 0.285;
+    want[1] = 0.36;
+    want[2] = 0.36;
+    for a in 0..m {
+        for b in 0..m {
+            let w = if a == b { want[a] } else { 0.0 };
+            assert_abs_diff_eq!(p[a * m + b], w, epsilon = 1e-12);
+        }
+    }
+    let spec = EstimationSpec { pick_var_per_unit: 0.4, ..quiet() };
+    let mut x0 = vec![0.0; 16];
+    x0[4] = 1.0;
+    x0[5] = 1.0;
+    let mut ekf = Ekf::new(&model, &spec, &x0, 0.0, 2);
+    ekf.predict(0.0, &[0.0, 0.0], &[0.0, 0.0]);
+    assert_abs_diff_eq!(ekf.x()[4], 0.75, epsilon = 1e-12);
+    let p = ekf.covariance(0);
+    for a in 0..m {
+        for b in 0..m {
+            let w = if a == b && (a == 4 || a == 5) { 0.1 } else { 0.0 };
+            assert_abs_diff_eq!(p[a * m + b], w, epsilon = 1e-12);
+        }
     }
 }

@@ -155,3 +155,21 @@ fn ranking_of_a_hand_made_table() {
     // Scaling points: sizes 1*10*5 = 50 and 1*20*5 = 100.
     assert_eq!(ol.scaling_points(1), vec![(50.0, 0.4), (100.0, 0.1)]);
 }
+
+/// Edge cases of the aggregates, by hand.
+#[test]
+fn aggregate_edge_cases_by_hand() {
+    // A success is charged its time, but never more than the limit.
+    assert_eq!(charged_time(3.0, true, 2.0), 2.0);
+    // All-zero times still get a positive shift (1 ns).
+    assert_eq!(choose_shift(&[0.0, 0.0, 0.0]), 1e-9);
+    // Only finite means set the best: -inf does not.
+    let n = normalise_by_best(&[f64::NEG_INFINITY, 2.0, 4.0]);
+    assert_eq!((n[0], n[1], n[2]), (f64::NEG_INFINITY, 1.0, 2.0));
+    // Two solvers at time 0 tie (ratio 1), a slower one is infinitely worse.
+    assert_eq!(performance_ratios(&[vec![Some(0.0), Some(0.0), Some(1.0)]]), vec![vec![1.0, 1.0, f64::INFINITY]]);
+    // Points with x or y <= 0 are left out of the log-log fit: y = 5 x^3 on the rest.
+    let pts = [(0.0, 4.0), (2.0, 0.0), (-1.0, 3.0), (1.0, 5.0), (10.0, 5000.0), (100.0, 5e6)];
+    let (b, a) = loglog_fit(&pts).unwrap();
+    assert!((b - 3.0).abs() < 1e-12 && (a - 5f64.log10()).abs() < 1e-12, "slope {b}, intercept {a}");
+}

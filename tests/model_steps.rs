@@ -171,3 +171,67 @@ fn rollout_sums_step_values_and_clamps_speed() {
     let jt = lcv::model::rollout(&m, &start, &u, &inflow, Some(&t), &mut ws);
     assert_abs_diff_eq!(jt - j, 0.5 * xf.iter().sum::<f64>(), epsilon = 1e-12);
 }
+
+/// The belt's own checks name the field (`Model::validate` with prefix `model`).
+#[test]
+fn belt_validation_names_the_field() {
+    let ok = model(4, InfeedMode::Hopper, vec![Station { name: "s".into(), material: 0, first: 1, end: 3, capacity: 1.0 }]);
+    ok.validate("model").unwrap();
+    let cases: [(fn(&mut Model), &str); 4] = [
+        (|m| m.belt.r_max = 4.5, "model.belt.r_max: 4.5 volumes per step is beyond the belt's 4 volumes"),
+        (|m| m.belt.stations[0].end = 1, "model.belt.stations[0].end"),
+        (|m| m.belt.stations[0].end = 5, "model.belt.stations[0].end"),
+        (|m| m.belt.stations[0].capacity = -1.0, "model.belt.stations[0].capacity"),
+    ];
+    for (k, (edit, want)) in cases.into_iter().enumerate() {
+        let mut bad = ok.clone();
+        edit(&mut bad);
+        let e = bad.validate("model").unwrap_err();
+        assert!(e.to_string().starts_with(want), "case {k}: {e}");
+        assert_eq!(e.exit_code(), 2);
+    }
+}
+
+/// A workspace fits a model only with the same state, materials and stations.
+#[test]
+fn workspace_fits_only_its_sizes() {
+    let st = |first: usize| Station { name: "s".into(), material: 0, first, end: first + 1, capacity: 1.0 };
+    let one = model(4, InfeedMode::Hopper, vec![st(1)]);
+    let ws = Workspace::new(&one);
+    assert!(ws.fits(&one));
+    assert!(!ws.fits(&model(4, InfeedMode::Hopper, vec![st(1), st(2)])), "another station count");
+    assert!(!ws.fits(&model(5, InfeedMode::Hopper, vec![st(1)])), "another belt length");
+    // Same state length (1 x 4 = 2 x 2) and station count, other material count.
+    let two = model(2, InfeedMode::Hopper, vec![Station { name: "t".into(), material: 1, first: 0, end: 1, capacity: 1.0 }]);
+    assert_eq!((two.state_len(), two.n_materials()), (one.state_len(), 2));
+    assert!(!ws.fits(&two), "another material count");
+}
+
+/// The hand-scored line of `tests/data/hand-3step.json` (price 2, opportunity cost 1, a
+/// station of capacity 0.5 on volume 1 of 2, start (1, 0) at r = 1, infeed 0.4), held at
+/// r = 1: step values 1.0, 0.3, 0.8; the belt ends at (0.4, 0), so terminal prices (1, 10)
+/// add 0.4: total 2.5, traced and untraced.
+#[test]
+fn traced_rollout_adds_the_terminal_value() {
+    let m = model(2, InfeedMode::Hopper, vec![Station { name: "s".into(), material: 0, first: 1, end: 2, capacity: 0.5 }]);
+    let start = State { x: vec![1.0, 0.0], r: 1.0 };
+    let (u, inflow, terminal) = ([0.0; 3], [0.4; 3], [1.0, 10.0]);
+    let mut ws = Workspace::new(&m);
+    let tr = lcv::model::rollout_traced(&m, &start, &u, &inflow, Some(&terminal), &mut ws);
+    assert_eq!(tr.r, vec![1.0; 3]);
+    let values: Vec<f64> = tr.steps.iter().map(|s| s.value).collect();
+    close(&values, &[1.0, 0.3, 0.8]);
+    assert_abs_diff_eq!(tr.terminal, 0.4, epsilon = 1e-12);
+    assert_abs_diff_eq!(tr.total, 2.5, epsilon = 1e-12);
+    assert_abs_diff_eq!(lcv::model::rollout(&m, &start, &u, &inflow, Some(&terminal), &mut ws), 2.5, epsilon = 1e-12);
+}
+
+/// What the stations of one material picked, by hand.
+#[test]
+fn picked_of_sums_the_stations_of_a_material() {
+    let mut acc = StepAccount::new(2, 3);
+    acc.picked = vec![1.0, 2.0, 4.0];
+    let materials = [0usize, 1, 0];
+    assert_eq!(acc.picked_of(0, materials.iter().copied()), 5.0);
+    assert_eq!(acc.picked_of(1, materials.iter().copied()), 2.0);
+}
