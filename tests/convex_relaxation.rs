@@ -80,8 +80,30 @@ struct Shape {
 }
 
 fn shapes() -> impl Strategy<Value = Shape> {
-    (1usize..=3, 3usize..=9, 1usize..=10, 0.05f64..1.2, 0.0f64..2.5, 0.05f64..0.8, 0.0f64..=1.0, 0.1f64..4.0, any::<bool>(), 0u64..1_000_000)
-        .prop_map(|(n, m, t, r_min, span, du, start, capacity, terminal, seed)| Shape { n, m, t, r_min, span, du, start, capacity, terminal, seed })
+    (
+        1usize..=3,
+        3usize..=9,
+        1usize..=10,
+        0.05f64..1.2,
+        0.0f64..2.5,
+        0.05f64..0.8,
+        0.0f64..=1.0,
+        0.1f64..4.0,
+        any::<bool>(),
+        0u64..1_000_000,
+    )
+        .prop_map(|(n, m, t, r_min, span, du, start, capacity, terminal, seed)| Shape {
+            n,
+            m,
+            t,
+            r_min,
+            span,
+            du,
+            start,
+            capacity,
+            terminal,
+            seed,
+        })
 }
 
 /// The instance of `shape`; `stop` lets the belt stop (`r_min = 0`, metered only: a

@@ -133,9 +133,7 @@ fn run_report_shard_merge_from_the_command_line() {
         assert!(!partial, "{}", dir.display());
         let timing: Vec<bool> = recs[0].iter().map(|c| lcv::harness::TIMING_COLUMNS.contains(&c.as_str())).collect();
         assert!(timing.iter().any(|t| *t), "the table has timing columns");
-        recs.iter()
-            .map(|r| r.iter().zip(&timing).filter(|(_, t)| !**t).map(|(c, _)| c.clone()).collect())
-            .collect()
+        recs.iter().map(|r| r.iter().zip(&timing).filter(|(_, t)| !**t).map(|(c, _)| c.clone()).collect()).collect()
     };
     let (m, w) = (untimed(&merged), untimed(&out));
     assert_eq!(w.len(), 1 + 2 * 2, "header and 2 instances x 2 solvers");
