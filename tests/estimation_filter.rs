@@ -595,7 +595,7 @@ fn infeed_posterior_of_an_offset_window_by_hand() {
     let f = small("");
     let model = f.model();
     let spec = EstimationSpec { measurement_var: 0.25, measurement_var_per_unit: 0.0, ..quiet() };
-    let mut ekf = Ekf::new(&model, &spec, &vec![0.0; 16], 0.0, 2);
+    let mut ekf = Ekf::new(&model, &spec, &[0.0; 16], 0.0, 2);
     ekf.predict(3.5, &[2.0, 0.0], &[1.0, 0.0]);
     // x = phi e = (2, 2, 2, 1, 0, ...); measured (3, 2) in volumes 2, 3: y = (1, 1).
     assert_eq!(&ekf.x()[..5], &[2.0, 2.0, 2.0, 1.0, 0.0]);
@@ -617,7 +617,7 @@ fn metered_entry_vector_by_hand() {
     let model = small_metered().model();
     let m = model.n_volumes();
     for (r, e) in [(2.5, vec![0.4, 0.4, 0.2, 0.0]), (0.5, vec![1.0, 0.0, 0.0, 0.0]), (0.0, vec![1.0, 0.0, 0.0, 0.0])] {
-        let mut ekf = Ekf::new(&model, &quiet(), &vec![0.0; 16], 0.0, 2);
+        let mut ekf = Ekf::new(&model, &quiet(), &[0.0; 16], 0.0, 2);
         ekf.predict(r, &[5.0, 0.0], &[2.0, 0.0]);
         let p = ekf.covariance(0);
         for a in 0..4 {
@@ -693,7 +693,7 @@ fn covariance_stays_symmetric_psd_under_speed_changes_and_refused_updates() {
 fn infeed_posterior_is_clamped_at_zero() {
     let model = small("").model();
     let spec = EstimationSpec { measurement_var: 0.25, measurement_var_per_unit: 0.0, ..quiet() };
-    let mut ekf = Ekf::new(&model, &spec, &vec![0.0; 16], 0.0, 2);
+    let mut ekf = Ekf::new(&model, &spec, &[0.0; 16], 0.0, 2);
     ekf.predict(3.5, &[2.0, 0.0], &[1.0, 0.0]);
     assert_eq!(ekf.update(2, 2, &[-10.0, -10.0, 0.0, 0.0]), 0);
     assert_eq!(ekf.infeed()[0], 0.0);
@@ -716,7 +716,7 @@ fn prediction_noise_terms_by_hand() {
     let m = 8;
     let spec =
         EstimationSpec { process_var: 0.01, process_var_per_unit: 0.1, interpolation_var: 1.0, infeed_var_per_unit: Some(0.2), ..quiet() };
-    let mut x0 = vec![0.0; 16];
+    let mut x0 = [0.0; 16];
     x0[1] = 2.0;
     let mut ekf = Ekf::new(&model, &spec, &x0, 0.0, 2);
     ekf.predict(0.5, &[1.0, 0.0], &[0.0, 0.0]);
@@ -732,7 +732,7 @@ fn prediction_noise_terms_by_hand() {
         }
     }
     let spec = EstimationSpec { pick_var_per_unit: 0.4, ..quiet() };
-    let mut x0 = vec![0.0; 16];
+    let mut x0 = [0.0; 16];
     x0[4] = 1.0;
     x0[5] = 1.0;
     let mut ekf = Ekf::new(&model, &spec, &x0, 0.0, 2);

@@ -177,7 +177,8 @@ fn rollout_sums_step_values_and_clamps_speed() {
 fn belt_validation_names_the_field() {
     let ok = model(4, InfeedMode::Hopper, vec![Station { name: "s".into(), material: 0, first: 1, end: 3, capacity: 1.0 }]);
     ok.validate("model").unwrap();
-    let cases: [(fn(&mut Model), &str); 4] = [
+    type Edit = fn(&mut Model);
+    let cases: [(Edit, &str); 4] = [
         (|m| m.belt.r_max = 4.5, "model.belt.r_max: 4.5 volumes per step is beyond the belt's 4 volumes"),
         (|m| m.belt.stations[0].end = 1, "model.belt.stations[0].end"),
         (|m| m.belt.stations[0].end = 5, "model.belt.stations[0].end"),
