@@ -41,7 +41,12 @@ fn shifted_geometric_mean_by_hand() {
     assert!(close(choose_shift(&[1.0, 2.0, 3.0, 4.0, 100.0]), 0.3));
     // Millisecond times get a sub-millisecond shift, not seconds.
     assert!(close(choose_shift(&[0.002, 0.004, 0.001]), 0.0002));
-    assert_eq!(normalise_by_best(&[2.0, 1.0, 4.0]), vec![2.0, 1.0, 4.0]);
+    // Normalised by the best (smallest finite) mean, 0.5 here: 0.5 / 0.5 = 1, 1.5 / 0.5 = 3.
+    assert_eq!(normalise_by_best(&[1.0, 0.5, 1.5]), vec![2.0, 1.0, 3.0]);
+    // A solver without a mean (NaN, infinite) does not set the best.
+    let n = normalise_by_best(&[f64::INFINITY, 4.0, 8.0, f64::NAN]);
+    assert_eq!((n[0], n[1], n[2]), (f64::INFINITY, 1.0, 2.0));
+    assert!(n[3].is_nan());
 }
 
 #[test]
@@ -149,4 +154,22 @@ fn ranking_of_a_hand_made_table() {
     assert_eq!(ol.success(1), vec![vec![true, false], vec![false, false]]);
     // Scaling points: sizes 1*10*5 = 50 and 1*20*5 = 100.
     assert_eq!(ol.scaling_points(1), vec![(50.0, 0.4), (100.0, 0.1)]);
+}
+
+/// Edge cases of the aggregates, by hand.
+#[test]
+fn aggregate_edge_cases_by_hand() {
+    // A success is charged its time, but never more than the limit.
+    assert_eq!(charged_time(3.0, true, 2.0), 2.0);
+    // All-zero times still get a positive shift (1 ns).
+    assert_eq!(choose_shift(&[0.0, 0.0, 0.0]), 1e-9);
+    // Only finite means set the best: -inf does not.
+    let n = normalise_by_best(&[f64::NEG_INFINITY, 2.0, 4.0]);
+    assert_eq!((n[0], n[1], n[2]), (f64::NEG_INFINITY, 1.0, 2.0));
+    // Two solvers at time 0 tie (ratio 1), a slower one is infinitely worse.
+    assert_eq!(performance_ratios(&[vec![Some(0.0), Some(0.0), Some(1.0)]]), vec![vec![1.0, 1.0, f64::INFINITY]]);
+    // Points with x or y <= 0 are left out of the log-log fit: y = 5 x^3 on the rest.
+    let pts = [(0.0, 4.0), (2.0, 0.0), (-1.0, 3.0), (1.0, 5.0), (10.0, 5000.0), (100.0, 5e6)];
+    let (b, a) = loglog_fit(&pts).unwrap();
+    assert!((b - 3.0).abs() < 1e-12 && (a - 5f64.log10()).abs() < 1e-12, "slope {b}, intercept {a}");
 }
