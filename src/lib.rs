@@ -11,6 +11,7 @@
 
 pub mod cli;
 pub mod control;
+pub mod csvio;
 pub mod error;
 pub mod estimation;
 pub mod forecast;

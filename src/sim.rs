@@ -163,28 +163,21 @@ pub fn read_speed_profile(text: &str, origin: &str, model: &Model, steps: usize)
         .collect()
 }
 
-/// The trace as CSV: `time_s,speed_m_s,infeed_<mat>...,picked_<station>...,discharged_<mat>...,value,cumulative[,x_<mat>_<j>...]`.
+/// The trace as CSV: `time_s,speed_m_s,infeed_<mat>...,picked_<station>...,discharged_<mat>...,value,cumulative[,x_<mat>_<j>...]`
+/// (header fields quoted where a name needs it).
 pub fn trace_csv(model: &Model, rows: &[TraceRow]) -> String {
     use std::fmt::Write;
-    let mut s = String::from("time_s,speed_m_s");
-    for m in &model.materials {
-        let _ = write!(s, ",infeed_{m}");
-    }
-    for st in &model.belt.stations {
-        let _ = write!(s, ",picked_{}", st.name);
-    }
-    for m in &model.materials {
-        let _ = write!(s, ",discharged_{m}");
-    }
-    s.push_str(",value,cumulative");
+    let mut header: Vec<String> = vec!["time_s".into(), "speed_m_s".into()];
+    header.extend(model.materials.iter().map(|m| format!("infeed_{m}")));
+    header.extend(model.belt.stations.iter().map(|st| format!("picked_{}", st.name)));
+    header.extend(model.materials.iter().map(|m| format!("discharged_{m}")));
+    header.extend(["value".into(), "cumulative".into()]);
     if rows.first().is_some_and(|r| r.state.is_some()) {
         for m in &model.materials {
-            for j in 0..model.n_volumes() {
-                let _ = write!(s, ",x_{m}_{j}");
-            }
+            header.extend((0..model.n_volumes()).map(|j| format!("x_{m}_{j}")));
         }
     }
-    s.push('\n');
+    let mut s = crate::csvio::record(&header);
     for r in rows {
         let _ = write!(s, "{},{}", r.time_s, r.speed_m_s);
         for v in r.infeed.iter().chain(&r.picked).chain(&r.discharged) {

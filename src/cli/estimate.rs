@@ -6,7 +6,7 @@ use super::common::{load_formulation, write_out};
 use crate::error::{Error, Result};
 use crate::estimation::CameraEstimator;
 use crate::formulation::Forecast;
-use crate::perception::formats::{coco_times_path, guess_format, read_log, Format};
+use crate::perception::formats::{coco_times_path, guess_format, read_log_with, Format, LogOptions};
 use crate::perception::{Calibration, Frame};
 use crate::sim::read_speed_profile;
 
@@ -22,9 +22,13 @@ pub struct Args {
     /// Log format; default from the path.
     #[arg(long)]
     pub format: Option<Format>,
-    /// COCO frame-time map `image_id,time_s`; default `<log>.times.csv` if it exists, else `image_id * dt`.
+    /// COCO frame-time map `image_id,time_s` (or `file_name,time_s` for a dataset
+    /// document); default `<log>.times.csv` if it exists, else the images' `time_s`.
     #[arg(long)]
     pub frame_times: Option<String>,
+    /// COCO without a frame-time map: time each image `image_id * dt`.
+    #[arg(long, conflicts_with = "frame_times")]
+    pub image_id_times: bool,
     /// Belt speed CSV `time_s,speed_m_s` (held between rows); default the speeds in the
     /// log's frames, else `--speed`.
     #[arg(long)]
@@ -58,12 +62,21 @@ pub fn run(a: Args) -> Result<()> {
         None => guess_format(&a.detections)
             .ok_or_else(|| Error::invalid("--format", format!("cannot tell the format of `{}`; give jsonl, coco or yolo", a.detections)))?,
     };
+    if format != Format::Coco {
+        for (given, flag) in [(a.frame_times.is_some(), "--frame-times"), (a.image_id_times, "--image-id-times")] {
+            if given {
+                return Err(Error::invalid(flag, format!("applies to COCO logs only; `{}` is read as {format:?}", a.detections)));
+            }
+        }
+    }
     let times = a.frame_times.clone().or_else(|| {
         let p = coco_times_path(&a.detections);
-        (format == Format::Coco && std::path::Path::new(&p).exists()).then_some(p)
+        (format == Format::Coco && !a.image_id_times && std::path::Path::new(&p).exists()).then_some(p)
     });
     let calib = Calibration::from_formulation(&f);
-    let (frames, rej) = read_log(&a.detections, format, times.as_deref(), &calib, dt)?;
+    let classes = f.camera_classes();
+    let opts = LogOptions { frame_times: times.as_deref(), image_id_times: a.image_id_times, classes: &classes, calib: &calib, dt };
+    let (frames, rej) = read_log_with(&a.detections, format, &opts)?;
     let steps = frames.last().map_or(0, |fr| step_of(fr.time_s, dt) + 1);
     if steps == 0 {
         return Err(Error::invalid("--detections", format!("`{}` holds no usable frame ({})", a.detections, rej.summary())));
@@ -85,18 +98,14 @@ pub fn run(a: Args) -> Result<()> {
     let mean = f.mean_infeed(steps)?;
     let names = &model.materials;
     let m = model.n_volumes();
-    let mut s = String::from("step,time_s,speed_m_s,frames");
+    let mut header: Vec<String> = ["step", "time_s", "speed_m_s", "frames"].map(String::from).to_vec();
     for prefix in ["x", "sd"] {
         for name in names {
-            for j in 0..m {
-                let _ = write!(s, ",{prefix}_{name}_{j}");
-            }
+            header.extend((0..m).map(|j| format!("{prefix}_{name}_{j}")));
         }
     }
-    for name in names {
-        let _ = write!(s, ",infeed_{name}");
-    }
-    s.push('\n');
+    header.extend(names.iter().map(|name| format!("infeed_{name}")));
+    let mut s = crate::csvio::record(&header);
     let mut next = 0;
     let mut speed_m_s = constant;
     for k in 0..steps {

@@ -3,7 +3,7 @@
 use serde::Serialize;
 
 use super::common::to_json;
-use crate::error::{Error, Result};
+use crate::error::Result;
 use crate::instance::Instance;
 
 /// Arguments of `lcv rollout`.
@@ -35,21 +35,12 @@ struct StepRow {
     value: f64,
 }
 
-/// Reads a controls CSV: a header with a `u` column, then one number per row.
+/// Reads a controls CSV: a header with a `u` column, then one finite number per row (read
+/// by [`crate::csvio::Table`]: byte-order mark, quoted fields and `#` comments accepted).
 pub fn read_controls(text: &str, origin: &str) -> Result<Vec<f64>> {
-    let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty() && !l.starts_with('#'));
-    let (_, header) = lines.next().ok_or_else(|| Error::parse(origin, "empty file: expected a header with a `u` column"))?;
-    let cols: Vec<&str> = header.split(',').map(str::trim).collect();
-    let c = cols.iter().position(|c| *c == "u").ok_or_else(|| Error::parse(origin, "line 1: no `u` column"))?;
-    lines
-        .map(|(ln, l)| {
-            let cell = l.split(',').nth(c).map(str::trim).unwrap_or("");
-            cell.parse::<f64>()
-                .ok()
-                .filter(|v| v.is_finite())
-                .ok_or_else(|| Error::parse(origin, format!("line {}: `{cell}` is not a finite number", ln + 1)))
-        })
-        .collect()
+    let t = crate::csvio::Table::parse(text, origin, "with a `u` column")?;
+    let c = t.column("u")?;
+    (0..t.rows.len()).map(|r| t.number(r, c)).collect()
 }
 
 /// Scores the controls and prints per-step values and `J`.

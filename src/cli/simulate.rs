@@ -65,6 +65,12 @@ pub fn parse_plant(s: &str) -> std::result::Result<PlantKind, String> {
 
 /// Runs the simulation and prints the summary.
 pub fn run(a: Args) -> Result<()> {
+    if a.belt_coords && (a.detections_out.is_none() || a.log_format != crate::perception::formats::Format::Jsonl) {
+        return Err(Error::invalid(
+            "--belt-coords",
+            format!("applies to a `--detections-out` log in JSON Lines only (here {:?}; COCO and YOLO are in pixels)", a.log_format),
+        ));
+    }
     let f = load_formulation(&a.formulation)?;
     let steps = steps_for_hours(&f, a.hours)?;
     let seed = a.seed.unwrap_or(f.seed);
@@ -106,12 +112,11 @@ fn run_estimate(
     speeds: &SpeedPlan,
     seed: u64,
 ) -> Result<()> {
-    use crate::perception::formats::{write_log, Format};
+    use crate::perception::formats::write_log;
     let mut est = crate::estimation::CameraEstimator::new(f, seed)?;
     if a.detections_out.is_some() {
         est.record = true;
-        est.coords =
-            if a.belt_coords && a.log_format == Format::Jsonl { crate::perception::Coords::Belt } else { crate::perception::Coords::Pixel };
+        est.coords = if a.belt_coords { crate::perception::Coords::Belt } else { crate::perception::Coords::Pixel };
     }
     let mean = f.mean_infeed(infeed.steps())?;
     let rep = crate::estimation::evaluate(plant, &mut est, infeed, speeds, f.mpc.forecast, &mean);

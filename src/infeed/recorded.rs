@@ -1,6 +1,9 @@
 //! Infeed given as data: a piecewise schedule of compositions, or a recorded CSV log.
 
+use std::fmt::Write as _;
+
 use super::InfeedSeries;
+use crate::csvio::Table;
 use crate::error::{Error, Result};
 
 /// A piecewise-constant infeed: each segment holds from its start time to the next one.
@@ -34,40 +37,34 @@ fn sample_hold(times: &[f64], rows: &[Vec<f64>], n: usize, steps: usize, dt_s: f
 }
 
 /// Parses a recorded infeed CSV: header `time_s,<material>,...` (every material of the
-/// formulation, any order), then rows of time (s, increasing) and values in physical
-/// units; `scale` converts them to per-step units. Sampled by zero-order hold.
+/// formulation, any order, names quoted where they hold a comma), then rows of time (s,
+/// increasing) and values in physical units; `scale` converts them to per-step units.
+/// Sampled by zero-order hold. Read by [`crate::csvio::Table`]: a byte-order mark, quoted
+/// fields and `#` comment lines are accepted; errors name the file, line and column.
 pub fn read_csv_str(text: &str, origin: &str, materials: &[String], scale: f64, steps: usize, dt_s: f64) -> Result<InfeedSeries> {
-    let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty() && !l.starts_with('#'));
-    let (_, header) = lines.next().ok_or_else(|| Error::parse(origin, "empty file: expected a header `time_s,<material>,...`"))?;
-    let cols: Vec<&str> = header.split(',').map(str::trim).collect();
-    if cols.first() != Some(&"time_s") {
-        return Err(Error::parse(origin, format!("line 1: first column must be `time_s`, found `{}`", cols.first().unwrap_or(&""))));
+    let t = Table::parse(text, origin, "`time_s,<material>,...`")?;
+    if t.header.first().map(String::as_str) != Some("time_s") {
+        return Err(Error::parse(
+            origin,
+            format!("header: first column must be `time_s`, found `{}`", t.header.first().map_or("", String::as_str)),
+        ));
     }
-    let mut index = Vec::with_capacity(materials.len());
-    for m in materials {
-        let c = cols.iter().position(|c| c == m).ok_or_else(|| Error::parse(origin, format!("line 1: no column for material `{m}`")))?;
-        index.push(c);
-    }
-    let (mut times, mut rows) = (Vec::new(), Vec::new());
-    for (ln, line) in lines {
-        let cells: Vec<&str> = line.split(',').map(str::trim).collect();
-        if cells.len() != cols.len() {
-            return Err(Error::parse(origin, format!("line {}: {} cells, the header has {}", ln + 1, cells.len(), cols.len())));
-        }
+    let index = materials.iter().map(|m| t.column(m)).collect::<Result<Vec<usize>>>()?;
+    t.require_full_rows()?;
+    let (mut times, mut rows) = (Vec::with_capacity(t.rows.len()), Vec::with_capacity(t.rows.len()));
+    for r in 0..t.rows.len() {
         let num = |c: usize| -> Result<f64> {
-            let v: f64 = cells[c]
-                .parse()
-                .map_err(|_| Error::parse(origin, format!("line {}: `{}` in column `{}` is not a number", ln + 1, cells[c], cols[c])))?;
-            if !v.is_finite() || (c > 0 && v < 0.0) {
-                return Err(Error::parse(origin, format!("line {}: {v} in column `{}` must be finite and >= 0", ln + 1, cols[c])));
+            let v = t.number(r, c)?;
+            if c > 0 && v < 0.0 {
+                return Err(t.error_at(r, c, format!("{v} must be finite and >= 0")));
             }
             Ok(v)
         };
-        let t = num(0)?;
-        if times.last().is_some_and(|&p| t <= p) {
-            return Err(Error::parse(origin, format!("line {}: time {t} is not after the previous row", ln + 1)));
+        let time = num(0)?;
+        if times.last().is_some_and(|&p| time <= p) {
+            return Err(t.error_at(r, 0, format!("time {time} is not after the previous row")));
         }
-        times.push(t);
+        times.push(time);
         rows.push(index.iter().map(|&c| num(c).map(|v| v * scale)).collect::<Result<Vec<f64>>>()?);
     }
     if rows.is_empty() {
@@ -82,19 +79,14 @@ pub fn read_csv(path: &str, materials: &[String], scale: f64, steps: usize, dt_s
     read_csv_str(&text, path, materials, scale, steps, dt_s)
 }
 
-/// Writes a series as CSV (`time_s,<material>,...`), values divided by `scale` to give
-/// physical units, so [`read_csv_str`] reads it back.
+/// Writes a series as CSV (`time_s,<material>,...`, names quoted where CSV needs it),
+/// values divided by `scale` to give physical units, so [`read_csv_str`] reads it back.
 pub fn write_csv(series: &InfeedSeries, materials: &[String], scale: f64, dt_s: f64) -> String {
-    let mut s = String::from("time_s");
-    for m in materials {
-        s.push(',');
-        s.push_str(m);
-    }
-    s.push('\n');
+    let mut s = crate::csvio::record(std::iter::once("time_s").chain(materials.iter().map(String::as_str)));
     for k in 0..series.steps() {
-        s.push_str(&format!("{}", k as f64 * dt_s));
+        let _ = write!(s, "{}", k as f64 * dt_s);
         for v in series.at(k) {
-            s.push_str(&format!(",{}", v / scale));
+            let _ = write!(s, ",{}", v / scale);
         }
         s.push('\n');
     }
@@ -126,8 +118,10 @@ mod tests {
         let e = read_csv_str("time_s,a\n0,1\n0,2\n", "t.csv", &mats, 1.0, 3, 1.0).unwrap_err();
         assert!(e.to_string().contains("not after"), "{e}");
         let e = read_csv_str("time_s,b\n0,1\n", "t.csv", &mats, 1.0, 3, 1.0).unwrap_err();
-        assert!(e.to_string().contains("material `a`"), "{e}");
+        assert!(e.to_string().contains("no column `a`"), "{e}");
         let e = read_csv_str("time_s,a\n0,NaN\n", "t.csv", &mats, 1.0, 3, 1.0).unwrap_err();
         assert!(e.to_string().contains("finite"), "{e}");
+        let e = read_csv_str("time_s,a\n0,-1\n", "t.csv", &mats, 1.0, 3, 1.0).unwrap_err();
+        assert_eq!(e.to_string(), "t.csv: line 2, column `a`: -1 must be finite and >= 0");
     }
 }

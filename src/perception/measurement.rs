@@ -115,6 +115,10 @@ impl MeasurementSpace {
             rej.reject(Reject::BadBox, || format!("{}: box {:?} score {} is not finite and positive", here(), b, d.score));
             return None;
         }
+        if !(0.0..=1.0).contains(&d.score) {
+            rej.reject(Reject::BadBox, || format!("{}: score {} is outside [0, 1]", here(), d.score));
+            return None;
+        }
         let material = match self.classes.material(d.class) {
             None => {
                 rej.reject(Reject::UnknownClass, || format!("{}: class {} is not in the class map", here(), d.class));

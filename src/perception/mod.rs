@@ -60,13 +60,13 @@ pub struct Frame {
 /// Why a detection or frame was not used.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Reject {
-    /// A NaN, infinite, zero or negative box coordinate, or a NaN score.
+    /// A NaN, infinite, zero or negative box coordinate, or a score not in `[0, 1]`.
     BadBox,
     /// A class id not in the class map.
     UnknownClass,
     /// A box (partly) outside the image, or wholly off the belt.
     OutsideImage,
-    /// A frame not after the previous one.
+    /// A frame not after the previous one, or at a negative or non-finite time.
     OutOfOrder,
     /// A line or record that could not be parsed (truncated file, bad JSON).
     Malformed,
@@ -77,13 +77,13 @@ pub enum Reject {
 /// Counts of what was not used, and why; the first messages name frame and detection.
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct Rejections {
-    /// Boxes with NaN, infinite, zero or negative entries.
+    /// Boxes with NaN, infinite, zero or negative entries, or a score not in `[0, 1]`.
     pub bad_box: usize,
     /// Detections of a class the class map does not know.
     pub unknown_class: usize,
     /// Boxes outside the image (or off the belt).
     pub outside_image: usize,
-    /// Frames out of time order (skipped whole).
+    /// Frames out of time order or at a negative or non-finite time (skipped whole).
     pub out_of_order: usize,
     /// Lines or records that could not be parsed.
     pub malformed: usize,
