@@ -38,6 +38,8 @@ impl Table {
         let mut header: Option<Vec<String>> = None;
         let mut rows = Vec::new();
         let mut rec = csv::StringRecord::new();
+        let bytes = text.as_bytes();
+        let (mut line, mut seen) = (1u64, 0usize);
         loop {
             match rd.read_record(&mut rec) {
                 Ok(false) => break,
@@ -45,7 +47,9 @@ impl Table {
                     if rec.iter().all(str::is_empty) {
                         continue;
                     }
-                    let line = rec.position().map_or(0, |p| p.line());
+                    let at = record_start(bytes, rec.position().map_or(0, |p| p.byte() as usize));
+                    line += bytes[seen..at].iter().filter(|&&b| b == b'\n').count() as u64;
+                    seen = at;
                     let cells: Vec<String> = rec.iter().map(str::to_string).collect();
                     if header.is_none() {
                         header = Some(cells);
@@ -54,7 +58,9 @@ impl Table {
                     }
                 }
                 Err(e) => {
-                    let line = e.position().map_or(String::new(), |p| format!("line {}: ", p.line()));
+                    let at = record_start(bytes, e.position().map_or(seen, |p| p.byte() as usize)).max(seen);
+                    let line = line + bytes[seen..at].iter().filter(|&&b| b == b'\n').count() as u64;
+                    let line = format!("line {line}: ");
                     return Err(Error::parse(origin, format!("{line}not valid CSV: {e}")));
                 }
             }
@@ -112,6 +118,24 @@ impl Table {
     }
 }
 
+/// The byte where the record the csv crate reports at `from` begins: its position is where
+/// it started reading, before the blank and comment lines it skips.
+fn record_start(bytes: &[u8], from: usize) -> usize {
+    let mut at = from.min(bytes.len());
+    loop {
+        let rest = &bytes[at..];
+        if rest.starts_with(b"\r\n") {
+            at += 2;
+        } else if rest.starts_with(b"\n") || rest.starts_with(b"\r") {
+            at += 1;
+        } else if rest.starts_with(b"#") {
+            at += rest.iter().position(|&b| b == b'\n').map_or(rest.len(), |p| p + 1);
+        } else {
+            return at;
+        }
+    }
+}
+
 /// One CSV line (with its `\n`) of `fields`, each quoted only where CSV needs it (a
 /// comma, a quote or a line break; a first field starting with `#`, read as a comment
 /// otherwise). Cells are trimmed on reading, so leading or trailing spaces do not survive.
@@ -154,9 +178,9 @@ mod tests {
 
     #[test]
     fn bom_quotes_comments_and_blank_lines() {
-        let t = Table::parse("\u{feff}time_s, \"PET, clear\"\n# note\n\n0,\"1.5\"\n", "a.csv", "").unwrap();
-        assert_eq!(t.header, vec!["time_s", "PET, clear"]);
-        assert_eq!(t.rows, vec![(4, vec!["0".to_string(), "1.5".to_string()])]);
+        let t = Table::parse("\u{feff}time_s,\"PET, clear\", hdpe \n# note\n\n0,\"1.5\",2\n", "a.csv", "").unwrap();
+        assert_eq!(t.header, vec!["time_s", "PET, clear", "hdpe"]);
+        assert_eq!(t.rows, vec![(4, vec!["0".to_string(), "1.5".to_string(), "2".to_string()])]);
         assert_eq!(t.number(0, 1).unwrap(), 1.5);
     }
 
@@ -164,6 +188,10 @@ mod tests {
     fn errors_name_file_line_and_column() {
         let t = Table::parse("a,b\n1,2\n3,x\n", "f.csv", "").unwrap();
         assert_eq!(t.number(1, 1).unwrap_err().to_string(), "f.csv: line 3, column `b`: `x` is not a number");
+        // Lines counted across comments, blank lines and a quoted line break.
+        let t = Table::parse("a,b\n# c\n\n\"x\ny\",2\n\n# d\n5,z\n", "f.csv", "").unwrap();
+        assert_eq!(t.rows.iter().map(|r| r.0).collect::<Vec<_>>(), vec![4, 8]);
+        assert_eq!(t.number(1, 1).unwrap_err().to_string(), "f.csv: line 8, column `b`: `z` is not a number");
         assert_eq!(t.column("c").unwrap_err().to_string(), "f.csv: header: no column `c` (found `a,b`)");
         let e = Table::parse("a,a\n", "f.csv", "").unwrap_err();
         assert!(e.to_string().contains("`a` appears twice"), "{e}");

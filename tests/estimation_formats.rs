@@ -129,7 +129,8 @@ fn bad_content_is_counted_with_frame_and_detection() {
     // A truncated COCO file keeps its complete records.
     let mut rej = Rejections::default();
     let coco = r#"[{"image_id": 1, "category_id": 0, "bbox": [1, 2, 3, 4], "score": 0.9}, {"image_id": 2, "category_id": 1, "bbox": [5, 6, 7, 8], "score": 0.8}, {"image_id": 3, "categ"#;
-    let frames = formats::read_coco(coco, "r.json", None, 1.0, &mut rej).unwrap();
+    let how = formats::CocoRead { times: formats::CocoTimes::ImageId(1.0), classes: &[], image_px: None };
+    let frames = formats::read_coco(coco, "r.json", &how, &mut rej).unwrap();
     assert_eq!(frames.len(), 2);
     assert_eq!(frames[1].detections[0].bbox, [5.0, 6.0, 7.0, 8.0]);
     assert_eq!(rej.malformed, 1);
