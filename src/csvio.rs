@@ -118,6 +118,14 @@ impl Table {
     }
 }
 
+/// The finite numbers of column `column` of the CSV `text` (from `origin`), one per data
+/// row; `expected` describes the header for the error on an empty file.
+pub fn read_column(text: &str, origin: &str, column: &str, expected: &str) -> Result<Vec<f64>> {
+    let t = Table::parse(text, origin, expected)?;
+    let c = t.column(column)?;
+    (0..t.rows.len()).map(|r| t.number(r, c)).collect()
+}
+
 /// The byte where the record the csv crate reports at `from` begins: its position is where
 /// it started reading, before the blank and comment lines it skips.
 fn record_start(bytes: &[u8], from: usize) -> usize {

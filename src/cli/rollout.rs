@@ -36,11 +36,9 @@ struct StepRow {
 }
 
 /// Reads a controls CSV: a header with a `u` column, then one finite number per row (read
-/// by [`crate::csvio::Table`]: byte-order mark, quoted fields and `#` comments accepted).
+/// by [`crate::csvio::read_column`]: byte-order mark, quoted fields and `#` comments accepted).
 pub fn read_controls(text: &str, origin: &str) -> Result<Vec<f64>> {
-    let t = crate::csvio::Table::parse(text, origin, "with a `u` column")?;
-    let c = t.column("u")?;
-    (0..t.rows.len()).map(|r| t.number(r, c)).collect()
+    crate::csvio::read_column(text, origin, "u", "with a `u` column")
 }
 
 /// Scores the controls and prints per-step values and `J`.
