@@ -76,9 +76,10 @@ impl Table {
 
     /// The index of column `name`, or an error naming it and the header found.
     pub fn column(&self, name: &str) -> Result<usize> {
-        self.header.iter().position(|c| c == name).ok_or_else(|| {
-            Error::parse(&self.origin, format!("header: no column `{name}` (found `{}`)", self.header.join(",")))
-        })
+        self.header
+            .iter()
+            .position(|c| c == name)
+            .ok_or_else(|| Error::parse(&self.origin, format!("header: no column `{name}` (found `{}`)", self.header.join(","))))
     }
 
     /// The cell of data row `r` in column `c` (`""` past the end of a short row).

@@ -247,7 +247,10 @@ fn frame_time_maps_with_a_wrong_header_or_row_are_refused_naming_the_field() {
             .unwrap_err()
             .to_string()
     };
-    assert_eq!(read("frame,time_s\n1,1\n"), "t.csv: header: no column `image_id` or `file_name` (found `frame,time_s`); expected `image_id,time_s`");
+    assert_eq!(
+        read("frame,time_s\n1,1\n"),
+        "t.csv: header: no column `image_id` or `file_name` (found `frame,time_s`); expected `image_id,time_s`"
+    );
     assert_eq!(read("image_id,t\n1,1\n"), "t.csv: header: no column `time_s` (found `image_id,t`)");
     assert_eq!(read("image_id,time_s\n1,-1e6\n"), "t.csv: line 2, column `time_s`: -1000000 s is negative");
     assert_eq!(read("image_id,time_s\n1,NaN\n"), "t.csv: line 2, column `time_s`: NaN is not finite");
@@ -344,7 +347,7 @@ fn estimate_output_quotes_a_material_name_with_a_comma() {
     let cols = lcv::csvio::Table::parse(&text, "est", "").unwrap();
     assert_eq!(cols.header.len(), 4 + 2 * 3 * m + 3);
     assert_eq!(cols.header[4 + 2 * m], "x_PET, clear_0");
-    assert!(header.contains(&format!(",\"x_PET, clear_0\",")), "{header}");
+    assert!(header.contains(",\"x_PET, clear_0\","), "{header}");
     assert_eq!(cols.header.last().unwrap(), "infeed_PET, clear");
     assert!(cols.rows.iter().all(|(_, r)| r.len() == cols.header.len()));
 }

@@ -16,7 +16,8 @@ pub struct Args {
     /// Formulation file or built-in name; default `paper-3mat`.
     #[arg(long)]
     pub formulation: Option<String>,
-    /// Detection log: a `.jsonl` file, a COCO results `.json`, or a YOLO label directory.
+    /// Detection log: a `.jsonl` file, a COCO `.json` (results array or dataset document), or
+    /// a YOLO label directory.
     #[arg(long)]
     pub detections: String,
     /// Log format; default from the path.

@@ -387,7 +387,10 @@ pub fn read_coco(text: &str, origin: &str, how: &CocoRead, rej: &mut Rejections)
         let d = read_document(body, origin, how, rej)?;
         (Some(d.images), d.annotations, d.categories)
     } else {
-        return Err(Error::parse(origin, "a COCO file is a results array `[ {...}, ... ]` or a dataset document `{\"images\": [...], ...}`"));
+        return Err(Error::parse(
+            origin,
+            "a COCO file is a results array `[ {...}, ... ]` or a dataset document `{\"images\": [...], ...}`",
+        ));
     };
     let map = match how.times {
         CocoTimes::Map(t, torigin) => Some((parse_time_map(t, torigin)?, torigin)),
@@ -426,7 +429,10 @@ pub fn read_coco(text: &str, origin: &str, how: &CocoRead, rej: &mut Rejections)
             frames.push(frame(im.id, ts));
         }
     } else if let Some((TimeMap::ByName(_), torigin)) = &map {
-        return Err(Error::parse(*torigin, format!("keyed by `file_name`, but `{origin}` is a results array without file names: key it by `image_id`")));
+        return Err(Error::parse(
+            *torigin,
+            format!("keyed by `file_name`, but `{origin}` is a results array without file names: key it by `image_id`"),
+        ));
     }
     for (k, (id, mut det)) in records.into_iter().enumerate() {
         if let Some(cats) = &categories {
@@ -438,7 +444,9 @@ pub fn read_coco(text: &str, origin: &str, how: &CocoRead, rej: &mut Rejections)
                 }
                 None => {
                     let c = det.class;
-                    rej.reject(Reject::UnknownClass, || format!("{origin}: annotations[{k}] (image {id}): category {c} is not in `categories`"));
+                    rej.reject(Reject::UnknownClass, || {
+                        format!("{origin}: annotations[{k}] (image {id}): category {c} is not in `categories`")
+                    });
                     continue;
                 }
             }
@@ -542,9 +550,9 @@ pub fn read_yolo_dir(dir: &Path, calib: &Calibration, dt: f64, rej: &mut Rejecti
         let digits: String = stem.chars().rev().take_while(char::is_ascii_digit).collect::<Vec<_>>().into_iter().rev().collect();
         let frame = digits.parse::<u64>().unwrap_or(out.len() as u64);
         let time_s = match &times {
-            Some((map, origin)) => {
-                *map.get(&name).ok_or_else(|| Error::parse(origin, format!("no row for label file `{name}`: every label file needs its time")))?
-            }
+            Some((map, origin)) => *map
+                .get(&name)
+                .ok_or_else(|| Error::parse(origin, format!("no row for label file `{name}`: every label file needs its time")))?,
             None => frame as f64 * dt,
         };
         let text = std::fs::read_to_string(&p).map_err(|e| Error::io(p.display().to_string(), e))?;
