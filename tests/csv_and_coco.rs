@@ -233,6 +233,14 @@ fn coco_image_times_come_from_the_map_the_document_or_image_ids_when_asked() {
     // Images of another size than the calibration's.
     let e = read(&small_document(h + 100.0, "", ""), CocoTimes::ImageId(1.0)).unwrap_err();
     assert!(e.to_string().contains("images[0] (id 7)"), "{e}");
+    // An image or a category listed twice.
+    let twice = small_document(h, "", "").replace(r#""id": 9, "file_name""#, r#""id": 7, "file_name""#);
+    let e = read(&twice, CocoTimes::ImageId(1.0)).unwrap_err();
+    assert!(e.to_string().contains("images[1]: id 7 appears twice"), "{e}");
+    let twice =
+        small_document(h, "", "").replace(r#""supercategory": "plastic"}"#, r#""supercategory": "plastic"}, {"id": 5, "name": "hdpe"}"#);
+    let e = read(&twice, CocoTimes::ImageId(1.0)).unwrap_err();
+    assert!(e.to_string().contains("categories[1]: id 5 appears twice"), "{e}");
     // A JSON object that is neither shape.
     let e = read(r#"{"frames": []}"#, CocoTimes::ImageId(1.0)).unwrap_err();
     assert!(e.to_string().contains("results array") && e.to_string().contains("dataset document"), "{e}");

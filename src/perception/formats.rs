@@ -307,23 +307,30 @@ struct CocoDocument {
 /// fields ignored); a bad annotation is counted, a bad image or category is an error.
 fn read_document(text: &str, origin: &str, how: &CocoRead, rej: &mut Rejections) -> Result<CocoDocument> {
     let doc: serde_json::Value = serde_json::from_str(text).map_err(|e| Error::parse(origin, format!("not a JSON document: {e}")))?;
-    let obj = doc.as_object().ok_or_else(|| Error::parse(origin, "expected a JSON object"))?;
+    let serde_json::Value::Object(mut obj) = doc else {
+        return Err(Error::parse(origin, "expected a JSON object"));
+    };
     if !obj.contains_key("images") && !obj.contains_key("annotations") {
         return Err(Error::parse(
             origin,
             "a COCO file is a results array `[{\"image_id\", \"category_id\", \"bbox\", \"score\"}, ...]` or a dataset document `{\"images\": [...], \"annotations\": [...], \"categories\": [...]}`",
         ));
     }
-    let list = |key: &str| -> Result<&[serde_json::Value]> {
-        match obj.get(key) {
-            None => Ok(&[]),
+    let has_categories = obj.contains_key("categories");
+    let mut list = |key: &str| -> Result<Vec<serde_json::Value>> {
+        match obj.remove(key) {
+            None => Ok(Vec::new()),
             Some(serde_json::Value::Array(a)) => Ok(a),
             Some(_) => Err(Error::parse(origin, format!("`{key}` must be an array"))),
         }
     };
-    let mut images = Vec::new();
-    for (k, v) in list("images")?.iter().enumerate() {
-        let im: CocoImage = serde_json::from_value(v.clone()).map_err(|e| Error::parse(origin, format!("images[{k}]: {e}")))?;
+    let mut images: Vec<CocoImage> = Vec::new();
+    let mut ids = std::collections::HashSet::new();
+    for (k, v) in list("images")?.into_iter().enumerate() {
+        let im: CocoImage = serde_json::from_value(v).map_err(|e| Error::parse(origin, format!("images[{k}]: {e}")))?;
+        if !ids.insert(im.id) {
+            return Err(Error::parse(origin, format!("images[{k}]: id {} appears twice", im.id)));
+        }
         if let (Some((w, h)), Some(iw), Some(ih)) = (how.image_px, im.width, im.height) {
             if (iw - w).abs() > 0.5 || (ih - h).abs() > 0.5 {
                 return Err(Error::parse(
@@ -339,32 +346,33 @@ fn read_document(text: &str, origin: &str, how: &CocoRead, rej: &mut Rejections)
         }
         images.push(im);
     }
-    let categories = match obj.get("categories") {
-        None => None,
-        Some(_) => {
-            let mut map = std::collections::HashMap::new();
-            for (k, v) in list("categories")?.iter().enumerate() {
-                let c: CocoCategory =
-                    serde_json::from_value(v.clone()).map_err(|e| Error::parse(origin, format!("categories[{k}]: {e}")))?;
-                let name = c.name.trim();
-                let class = if how.classes.is_empty() {
-                    Ok(c.id)
-                } else {
-                    how.classes
-                        .iter()
-                        .find(|s| s.name.trim().eq_ignore_ascii_case(name))
-                        .or_else(|| how.classes.iter().find(|s| s.material.as_deref().is_some_and(|m| m.eq_ignore_ascii_case(name))))
-                        .map(|s| s.id)
-                        .ok_or_else(|| format!("category {} `{name}` names no detector class or material of the formulation", c.id))
-                };
-                map.insert(c.id, class);
+    let categories = if has_categories {
+        let mut map = std::collections::HashMap::new();
+        for (k, v) in list("categories")?.into_iter().enumerate() {
+            let c: CocoCategory = serde_json::from_value(v).map_err(|e| Error::parse(origin, format!("categories[{k}]: {e}")))?;
+            if map.contains_key(&c.id) {
+                return Err(Error::parse(origin, format!("categories[{k}]: id {} appears twice", c.id)));
             }
-            Some(map)
+            let name = c.name.trim();
+            let class = if how.classes.is_empty() {
+                Ok(c.id)
+            } else {
+                how.classes
+                    .iter()
+                    .find(|s| s.name.trim().eq_ignore_ascii_case(name))
+                    .or_else(|| how.classes.iter().find(|s| s.material.as_deref().is_some_and(|m| m.eq_ignore_ascii_case(name))))
+                    .map(|s| s.id)
+                    .ok_or_else(|| format!("category {} `{name}` names no detector class or material of the formulation", c.id))
+            };
+            map.insert(c.id, class);
         }
+        Some(map)
+    } else {
+        None
     };
     let mut annotations = Vec::new();
-    for (k, v) in list("annotations")?.iter().enumerate() {
-        match coco_record(v.clone(), 1.0) {
+    for (k, v) in list("annotations")?.into_iter().enumerate() {
+        match coco_record(v, 1.0) {
             Ok(r) => annotations.push(r),
             Err(e) => rej.reject(Reject::Malformed, || format!("{origin}: annotations[{k}]: {e}")),
         }
