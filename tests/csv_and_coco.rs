@@ -216,6 +216,11 @@ fn coco_image_times_come_from_the_map_the_document_or_image_ids_when_asked() {
     let map = "\u{feff}image_id,time_s,note\n\"7\",\"1.0\",x\n9,\"4\",\"y, z\"\n";
     let fr = read(&small_document(h, r#", "time_s": 3.5"#, ""), CocoTimes::Map(map, "t.csv")).unwrap();
     assert_eq!(fr.iter().map(|f| (f.frame, f.time_s)).collect::<Vec<_>>(), vec![(7, 1.0), (9, 4.0)]);
+    // A map by file name; a file name with `NaN` in it stays a name, a bare NaN box is a bad box.
+    let doc = small_document(h, "", "").replace("b.png", "NaN.png").replace("[200, 60, 40, 20]", "[NaN, 60, 40, 20]");
+    let fr = read(&doc, CocoTimes::Map("file_name,time_s\n\"NaN.png\",1\na.png,2\n", "t.csv")).unwrap();
+    assert_eq!(fr.iter().map(|f| (f.frame, f.time_s)).collect::<Vec<_>>(), vec![(9, 1.0), (7, 2.0)]);
+    assert!(fr[0].detections[0].bbox[0].is_nan());
     // An image missing from the map is an error naming it and the map.
     let e = read(&small_document(h, "", ""), CocoTimes::Map("image_id,time_s\n7,1\n", "t.csv")).unwrap_err();
     assert!(e.to_string().contains("image 9 (`b.png`) is not in the frame-time map `t.csv`"), "{e}");

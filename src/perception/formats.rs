@@ -64,9 +64,37 @@ impl std::str::FromStr for Format {
     }
 }
 
-/// Bare `NaN` / `Infinity` tokens (Python's `json` writes them) become `null`.
+/// Bare `NaN` / `Infinity` tokens (Python's `json` writes them) become `null`; strings
+/// (a file name `NaN.png`) are left as they are.
 fn nan_to_null(s: &str) -> String {
-    s.replace("-Infinity", "null").replace("Infinity", "null").replace("NaN", "null")
+    let b = s.as_bytes();
+    let mut out = Vec::with_capacity(b.len());
+    let (mut i, mut in_string) = (0, false);
+    'scan: while i < b.len() {
+        let c = b[i];
+        if in_string {
+            if c == b'\\' && i + 1 < b.len() {
+                out.extend_from_slice(&b[i..i + 2]);
+                i += 2;
+                continue;
+            }
+            in_string = c != b'"';
+        } else if c == b'"' {
+            in_string = true;
+        } else {
+            for tok in ["-Infinity", "Infinity", "NaN"] {
+                if b[i..].starts_with(tok.as_bytes()) {
+                    out.extend_from_slice(b"null");
+                    i += tok.len();
+                    continue 'scan;
+                }
+            }
+        }
+        out.push(c);
+        i += 1;
+    }
+    // Only ASCII tokens outside strings were replaced: the bytes are still UTF-8.
+    String::from_utf8(out).unwrap_or_else(|e| String::from_utf8_lossy(e.as_bytes()).into_owned())
 }
 
 fn bbox_of(v: &[Option<f64>]) -> [f64; 4] {
