@@ -5,7 +5,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 use crate::forecast::{forecast, ForecastInputs};
-use crate::formulation::{Forecast, Formulation, MAX_STEPS};
+use crate::formulation::{Forecast, Formulation, MAX_PRICE, MAX_QUANTITY, MAX_STEPS};
 use crate::model::{rollout, rollout_traced, Model, RolloutTrace, State, Workspace};
 use crate::plant::{LcvPlant, Plant};
 
@@ -44,12 +44,13 @@ impl Instance {
             return Err(Error::invalid("schema", format!("`{}`, expected `{INSTANCE_SCHEMA}`", self.schema)));
         }
         self.model.validate("model")?;
+        self.check_magnitudes()?;
         let (n, nm) = (self.model.n_materials(), self.model.state_len());
         if self.start.x.len() != nm {
             return Err(Error::invalid("start.x", format!("{} values, expected materials x volumes = {nm}", self.start.x.len())));
         }
-        if let Some((j, v)) = self.start.x.iter().enumerate().find(|(_, v)| !(v.is_finite() && **v >= 0.0)) {
-            return Err(Error::invalid(format!("start.x[{j}]"), format!("{v} must be finite and >= 0")));
+        if let Some((j, v)) = self.start.x.iter().enumerate().find(|(_, v)| !(v.is_finite() && **v >= 0.0 && **v <= MAX_QUANTITY)) {
+            return Err(Error::invalid(format!("start.x[{j}]"), format!("{v} must be finite, >= 0 and at most {MAX_QUANTITY:e}")));
         }
         let b = &self.model.belt;
         if !(self.start.r >= b.r_min && self.start.r <= b.r_max) {
@@ -71,24 +72,48 @@ impl Instance {
             if row.len() != n {
                 return Err(Error::invalid(format!("forecast[{l}]"), format!("{} values, expected {n}", row.len())));
             }
-            if let Some((i, v)) = row.iter().enumerate().find(|(_, v)| !(v.is_finite() && **v >= 0.0)) {
-                return Err(Error::invalid(format!("forecast[{l}][{i}]"), format!("{v} must be finite and >= 0")));
+            if let Some((i, v)) = row.iter().enumerate().find(|(_, v)| !(v.is_finite() && **v >= 0.0 && **v <= MAX_QUANTITY)) {
+                return Err(Error::invalid(format!("forecast[{l}][{i}]"), format!("{v} must be finite, >= 0 and at most {MAX_QUANTITY:e}")));
             }
         }
         if let Some(v) = &self.start_variance {
             if v.len() != nm {
                 return Err(Error::invalid("start_variance", format!("{} values, expected {nm}", v.len())));
             }
-            if let Some((j, x)) = v.iter().enumerate().find(|(_, x)| !(x.is_finite() && **x >= 0.0)) {
-                return Err(Error::invalid(format!("start_variance[{j}]"), format!("{x} must be finite and >= 0")));
+            let hi = MAX_QUANTITY * MAX_QUANTITY;
+            if let Some((j, x)) = v.iter().enumerate().find(|(_, x)| !(x.is_finite() && **x >= 0.0 && **x <= hi)) {
+                return Err(Error::invalid(format!("start_variance[{j}]"), format!("{x} must be finite, >= 0 and at most {hi:e}")));
             }
         }
         if let Some(t) = &self.terminal {
             if t.len() != nm {
                 return Err(Error::invalid("terminal", format!("{} values, expected {nm}", t.len())));
             }
-            if let Some((j, v)) = t.iter().enumerate().find(|(_, v)| !v.is_finite()) {
-                return Err(Error::invalid(format!("terminal[{j}]"), format!("{v} is not finite")));
+            if let Some((j, v)) = t.iter().enumerate().find(|(_, v)| !(v.is_finite() && v.abs() <= MAX_PRICE)) {
+                return Err(Error::invalid(format!("terminal[{j}]"), format!("{v} is not a finite price within [-{MAX_PRICE:e}, {MAX_PRICE:e}]")));
+            }
+        }
+        Ok(())
+    }
+
+    /// The plausible ranges of the model's prices and capacities (the formulation's, see
+    /// `formulations/README.md`): prices within [`MAX_PRICE`] $/unit, capacities at most
+    /// [`MAX_QUANTITY`] per step.
+    fn check_magnitudes(&self) -> Result<()> {
+        let e = &self.model.economics;
+        let prices = e.price.iter().enumerate().map(|(i, v)| (format!("model.economics.price[{i}]"), *v));
+        let costs = e.opportunity_cost.iter().enumerate().map(|(i, v)| (format!("model.economics.opportunity_cost[{i}]"), *v));
+        for (field, v) in prices.chain(costs).chain([("model.economics.tipping_fee".to_string(), e.tipping_fee)]) {
+            if v.abs() > MAX_PRICE {
+                return Err(Error::invalid(field, format!("{v} is outside the plausible range [-{MAX_PRICE:e}, {MAX_PRICE:e}] $/unit")));
+            }
+        }
+        for (k, st) in self.model.belt.stations.iter().enumerate() {
+            if st.capacity > MAX_QUANTITY {
+                return Err(Error::invalid(
+                    format!("model.belt.stations[{k}].capacity"),
+                    format!("{} per step is beyond the plausible limit {MAX_QUANTITY:e}", st.capacity),
+                ));
             }
         }
         Ok(())
@@ -152,7 +177,7 @@ pub fn snapshot(f: &Formulation, at_step: usize, speed_m_s: f64, seed: u64, kind
         truth: Some((&infeed, at_step)),
         blend_steps: f.mpc.blend_s.unwrap_or(30.0) / model.dt_s,
     };
-    Ok(Instance {
+    let inst = Instance {
         schema: INSTANCE_SCHEMA.into(),
         name: format!("{}@step{at_step}", f.name),
         terminal: f.terminal_weights(&model),
@@ -161,5 +186,13 @@ pub fn snapshot(f: &Formulation, at_step: usize, speed_m_s: f64, seed: u64, kind
         forecast: forecast(kind, &inputs, horizon),
         start_variance: None,
         model,
-    })
+    };
+    let plausible = |v: &f64| v.is_finite() && v.abs() <= MAX_QUANTITY;
+    if !(inst.start.x.iter().all(plausible) && inst.forecast.iter().flatten().all(plausible)) {
+        return Err(Error::Failed(format!(
+            "the snapshot of {} at step {at_step} has a quantity that is not finite or beyond {MAX_QUANTITY:e}",
+            f.name
+        )));
+    }
+    Ok(inst)
 }

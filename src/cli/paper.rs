@@ -1,11 +1,18 @@
 //! `lcv paper`: the paper's experiment on the built-in formulations.
 
 use crate::control::ObserverKind;
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::formulation::PlantKind;
 use crate::paper::{run as run_paper, PaperConfig};
 
 use super::simulate::parse_plant;
+
+/// Largest `--runs` and `--sweep-runs`: runs per material count or per sweep variant.
+pub const MAX_RUNS: usize = 10_000;
+/// Largest `--hours` per run.
+pub const MAX_HOURS: f64 = 1000.0;
+/// Runs per sweep variant when `--sweep-runs` is not given.
+pub const DEFAULT_SWEEP_RUNS: usize = 5;
 
 /// Arguments of `lcv paper`.
 #[derive(Debug, clap::Args)]
@@ -38,9 +45,9 @@ pub struct Args {
     /// perfect knowledge is worth, timed apart from the paper's protocol.
     #[arg(long)]
     pub oracle: bool,
-    /// Runs per variant of the sweep.
-    #[arg(long, default_value_t = 5)]
-    pub sweep_runs: usize,
+    /// Runs per variant of the sweep (with `--sweep`); default 5.
+    #[arg(long, requires = "sweep")]
+    pub sweep_runs: Option<usize>,
     /// Skip the per-solve timing table of every solver.
     #[arg(long)]
     pub no_timings: bool,
@@ -67,6 +74,7 @@ pub fn run(a: Args) -> Result<()> {
         return Ok(());
     }
     crate::solvers::by_name(&a.solver)?;
+    check(&a)?;
     let cfg = PaperConfig {
         runs: a.runs,
         hours: a.hours,
@@ -77,7 +85,7 @@ pub fn run(a: Args) -> Result<()> {
         out: a.out.clone().into(),
         quiet: a.quiet,
         sweep: a.sweep,
-        sweep_runs: a.sweep_runs,
+        sweep_runs: a.sweep_runs.unwrap_or(DEFAULT_SWEEP_RUNS),
         timings: !a.no_timings,
         readme_only: a.readme_only,
         oracle: a.oracle,
@@ -85,5 +93,32 @@ pub fn run(a: Args) -> Result<()> {
     let s = run_paper(&cfg)?;
     print!("{}", crate::paper::tables_markdown(&s));
     println!("written to {}", a.out);
+    Ok(())
+}
+
+/// Checks the sizes and lists of the arguments before anything runs; errors name the option.
+fn check(a: &Args) -> Result<()> {
+    if a.readme_only {
+        return Ok(());
+    }
+    if !(1..=MAX_RUNS).contains(&a.runs) {
+        return Err(Error::invalid("--runs", format!("{} is outside 1..={MAX_RUNS}", a.runs)));
+    }
+    if let Some(n) = a.sweep_runs {
+        if !(1..=MAX_RUNS).contains(&n) {
+            return Err(Error::invalid("--sweep-runs", format!("{n} is outside 1..={MAX_RUNS}")));
+        }
+    }
+    if !(a.hours.is_finite() && a.hours > 0.0 && a.hours <= MAX_HOURS) {
+        return Err(Error::invalid("--hours", format!("{} must be in (0, {MAX_HOURS}]", a.hours)));
+    }
+    for (j, n) in a.materials.iter().enumerate() {
+        if crate::formulation::builtin(&format!("paper-{n}mat")).is_none() {
+            return Err(Error::invalid("--materials", format!("{n}: no built-in formulation `paper-{n}mat` (2, 3 or 4)")));
+        }
+        if a.materials[..j].contains(n) {
+            return Err(Error::invalid("--materials", format!("{n} is listed twice (it would give duplicated rows)")));
+        }
+    }
     Ok(())
 }

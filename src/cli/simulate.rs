@@ -26,11 +26,11 @@ pub struct Args {
     /// Plant (`lcv` or `items`); default the formulation's.
     #[arg(long, value_parser = parse_plant)]
     pub plant: Option<PlantKind>,
-    /// Per-step trace, `.csv` or `.json` by extension.
+    /// Per-step trace, `.csv` or `.json` by extension (`-`: CSV on stdout).
     #[arg(long)]
     pub trace: Option<String>,
     /// Include the full state after each step in the trace.
-    #[arg(long)]
+    #[arg(long, requires = "trace")]
     pub with_state: bool,
     /// Print the summary as JSON.
     #[arg(long)]
@@ -65,6 +65,12 @@ pub fn parse_plant(s: &str) -> std::result::Result<PlantKind, String> {
 
 /// Runs the simulation and prints the summary.
 pub fn run(a: Args) -> Result<()> {
+    if let Some(path) = &a.trace {
+        let ext = std::path::Path::new(path).extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
+        if path != "-" && !matches!(ext.as_deref(), Some("csv" | "json")) {
+            return Err(Error::invalid("--trace", format!("`{path}`: the trace is written as .csv or .json (by extension), or `-` for CSV on stdout")));
+        }
+    }
     let f = load_formulation(&a.formulation)?;
     let steps = steps_for_hours(&f, a.hours)?;
     let seed = a.seed.unwrap_or(f.seed);
@@ -86,8 +92,10 @@ pub fn run(a: Args) -> Result<()> {
         return run_estimate(&a, &f, plant.as_mut(), &infeed, &speeds, seed);
     }
     let res = simulate(plant.as_mut(), &infeed, &speeds, a.trace.is_some(), a.with_state);
+    check_finite(&res)?;
     if let Some(path) = &a.trace {
-        let text = if path.ends_with(".json") { to_json(&res.trace) } else { trace_csv(&model, &res.trace) };
+        let json = path.to_ascii_lowercase().ends_with(".json");
+        let text = if json { to_json(&res.trace) } else { trace_csv(&model, &res.trace) };
         write_out(path, &text)?;
     }
     if a.json {
@@ -96,6 +104,23 @@ pub fn run(a: Args) -> Result<()> {
         print_summary(&f.name, &res);
     }
     Ok(())
+}
+
+/// Refuses to write a result with a number that is not finite (a bound that validation
+/// missed would show here rather than in a file).
+fn check_finite(res: &SimResult) -> Result<()> {
+    let s = &res.summary;
+    let scalars = [("value", s.value), ("value_per_hour", s.value_per_hour), ("average_speed_m_s", s.average_speed_m_s)];
+    let lists = [("infeed", &s.infeed), ("picked", &s.picked), ("missed", &s.missed)];
+    let bad = scalars
+        .into_iter()
+        .find(|(_, v)| !v.is_finite())
+        .map(|(n, v)| format!("{n} = {v}"))
+        .or_else(|| lists.into_iter().find(|(_, v)| v.iter().any(|x| !x.is_finite())).map(|(n, _)| format!("{n} has a non-finite entry")));
+    match bad {
+        Some(what) => Err(Error::Failed(format!("the simulation gave a result that is not finite ({what}); nothing written"))),
+        None => Ok(()),
+    }
 }
 
 fn run_estimate(

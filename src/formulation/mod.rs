@@ -24,6 +24,40 @@ pub const MAX_STATE_HORIZON: usize = 50_000_000;
 /// Largest number of simulated steps in one run (about 116 days at 1 s).
 pub const MAX_STEPS: usize = 10_000_000;
 
+/// Largest belt length (m): ten kilometres, beyond any conveyor of a sorting plant.
+pub const MAX_LENGTH_M: f64 = 1e4;
+/// Largest time step (s): one hour.
+pub const MAX_STEP_S: f64 = 3600.0;
+/// Largest belt speed (m/s); sorting belts run below 5 m/s.
+pub const MAX_SPEED_M_S: f64 = 100.0;
+/// Largest acceleration or deceleration of the belt (m/s^2), about 10 g.
+pub const MAX_ACCEL_M_S2: f64 = 100.0;
+/// Largest magnitude of a price, opportunity cost or tipping fee ($/unit).
+pub const MAX_PRICE: f64 = 1e6;
+/// Largest mean infeed: per metre of belt (hopper) or per minute (metered), and the
+/// largest station capacity (units per minute).
+pub const MAX_RATE: f64 = 1e6;
+/// Largest coefficient of variation of an infeed fluctuation or drift.
+pub const MAX_CV: f64 = 10.0;
+/// Largest duration of any time constant or time of a formulation (s): about 31.7 years.
+pub const MAX_DURATION_S: f64 = 1e9;
+/// Largest expected number of surge starts per hour (one a second).
+pub const MAX_SURGES_PER_HOUR: f64 = 3600.0;
+/// Largest duration of one surge (s): one day.
+pub const MAX_SURGE_DURATION_S: f64 = 86_400.0;
+/// Largest expected number of surges on at once (`rate_per_hour * duration_s / 3600`):
+/// the generator keeps the active surges in a list.
+pub const MAX_CONCURRENT_SURGES: f64 = 1000.0;
+/// Largest peak relative increase of a surge (101 times the mean at the peak).
+pub const MAX_SURGE_INTENSITY: f64 = 100.0;
+/// Largest iteration budget of one solve.
+pub const MAX_ITERATIONS: usize = 10_000_000;
+/// Largest wall-time budget of one solve (ms): about 11.6 days.
+pub const MAX_TIME_MS: f64 = 1e9;
+/// Largest quantity of one material in one control volume, or entering in one step, in an
+/// MPC instance (units): a belt of [`MAX_LENGTH_M`] at [`MAX_RATE`] per metre holds 1e10.
+pub const MAX_QUANTITY: f64 = 1e12;
+
 impl Formulation {
     /// Parses and validates a formulation from TOML text; `origin` names it in errors.
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self> {

@@ -5,7 +5,11 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::{MAX_MATERIALS, MAX_STATE_HORIZON, MAX_STATIONS, MAX_VOLUMES};
+use super::{
+    MAX_ACCEL_M_S2, MAX_CONCURRENT_SURGES, MAX_CV, MAX_DURATION_S, MAX_ITERATIONS, MAX_LENGTH_M, MAX_MATERIALS, MAX_PRICE, MAX_RATE,
+    MAX_SPEED_M_S, MAX_STATE_HORIZON, MAX_STATIONS, MAX_STEP_S, MAX_SURGES_PER_HOUR, MAX_SURGE_DURATION_S, MAX_SURGE_INTENSITY,
+    MAX_TIME_MS, MAX_VOLUMES,
+};
 use crate::error::{Error, Result};
 use crate::model::InfeedMode;
 
@@ -302,6 +306,24 @@ fn non_negative(field: &str, v: f64) -> Result<f64> {
     }
 }
 
+/// `v` finite and at most `hi` (the plausible range of `formulations/README.md`).
+fn at_most(field: &str, v: f64, hi: f64) -> Result<f64> {
+    if finite(field, v)? <= hi {
+        Ok(v)
+    } else {
+        Err(Error::invalid(field, format!("{v} is beyond the plausible limit {hi:e}")))
+    }
+}
+
+/// `v` finite with `|v| <= hi`.
+fn magnitude(field: &str, v: f64, hi: f64) -> Result<f64> {
+    if finite(field, v)?.abs() <= hi {
+        Ok(v)
+    } else {
+        Err(Error::invalid(field, format!("{v} is outside the plausible range [-{hi:e}, {hi:e}]")))
+    }
+}
+
 impl Formulation {
     /// Index of the material called `name`.
     pub fn material_index(&self, name: &str) -> Option<usize> {
@@ -319,10 +341,10 @@ impl Formulation {
         if b.volumes == 0 || b.volumes > MAX_VOLUMES {
             return Err(Error::invalid("belt.volumes", format!("{} is outside 1..={MAX_VOLUMES}", b.volumes)));
         }
-        positive("belt.length_m", b.length_m)?;
-        positive("belt.step_s", b.step_s)?;
-        non_negative("belt.speed_min_m_s", b.speed_min_m_s)?;
-        finite("belt.speed_max_m_s", b.speed_max_m_s)?;
+        at_most("belt.length_m", positive("belt.length_m", b.length_m)?, MAX_LENGTH_M)?;
+        at_most("belt.step_s", positive("belt.step_s", b.step_s)?, MAX_STEP_S)?;
+        at_most("belt.speed_min_m_s", non_negative("belt.speed_min_m_s", b.speed_min_m_s)?, MAX_SPEED_M_S)?;
+        at_most("belt.speed_max_m_s", b.speed_max_m_s, MAX_SPEED_M_S)?;
         if b.speed_max_m_s < b.speed_min_m_s {
             return Err(Error::invalid("belt.speed_max_m_s", format!("{} is below speed_min_m_s {}", b.speed_max_m_s, b.speed_min_m_s)));
         }
@@ -341,9 +363,9 @@ impl Formulation {
                 return Err(Error::invalid("belt.speed_initial_m_s", format!("{v} is outside [{}, {}]", b.speed_min_m_s, b.speed_max_m_s)));
             }
         }
-        non_negative("belt.accel_max_m_s2", b.accel_max_m_s2)?;
+        at_most("belt.accel_max_m_s2", non_negative("belt.accel_max_m_s2", b.accel_max_m_s2)?, MAX_ACCEL_M_S2)?;
         if let Some(d) = b.decel_max_m_s2 {
-            non_negative("belt.decel_max_m_s2", d)?;
+            at_most("belt.decel_max_m_s2", non_negative("belt.decel_max_m_s2", d)?, MAX_ACCEL_M_S2)?;
         }
         let n = self.materials.len();
         if n == 0 || n > MAX_MATERIALS {
@@ -354,9 +376,9 @@ impl Formulation {
             if m.name.is_empty() || self.materials[..i].iter().any(|o| o.name == m.name) {
                 return Err(Error::invalid(f("name"), format!("`{}` is empty or used twice", m.name)));
             }
-            finite(&f("price"), m.price)?;
+            magnitude(&f("price"), m.price, MAX_PRICE)?;
             if let Some(o) = m.opportunity_cost {
-                finite(&f("opportunity_cost"), o)?;
+                magnitude(&f("opportunity_cost"), o, MAX_PRICE)?;
             }
             let (want, other) = match self.infeed.mode {
                 InfeedMode::Hopper => ("infeed_per_m", m.infeed_per_min),
@@ -372,7 +394,7 @@ impl Formulation {
             if self.infeed.source == InfeedSource::Generated {
                 match mean {
                     Some(v) => {
-                        non_negative(&f(want), v)?;
+                        at_most(&f(want), non_negative(&f(want), v)?, MAX_RATE)?;
                     }
                     None => return Err(Error::invalid(f(want), "missing: the generated infeed needs a mean per material")),
                 }
@@ -394,7 +416,7 @@ impl Formulation {
             if s.end_m <= s.start_m {
                 return Err(Error::invalid(f("end_m"), format!("{} is not after start_m {}", s.end_m, s.start_m)));
             }
-            non_negative(&f("capacity_per_min"), s.capacity_per_min)?;
+            at_most(&f("capacity_per_min"), non_negative(&f("capacity_per_min"), s.capacity_per_min)?, MAX_RATE)?;
         }
         self.validate_infeed(n)?;
         self.validate_perception()?;
@@ -403,15 +425,35 @@ impl Formulation {
 
     fn validate_infeed(&self, n: usize) -> Result<()> {
         let inf = &self.infeed;
-        finite("infeed.tipping_fee", inf.tipping_fee)?;
-        non_negative("infeed.cv", inf.cv)?;
-        positive("infeed.correlation_s", inf.correlation_s)?;
-        non_negative("infeed.drift_cv", inf.drift_cv)?;
-        positive("infeed.drift_correlation_s", inf.drift_correlation_s)?;
+        magnitude("infeed.tipping_fee", inf.tipping_fee, MAX_PRICE)?;
+        at_most("infeed.cv", non_negative("infeed.cv", inf.cv)?, MAX_CV)?;
+        at_most("infeed.correlation_s", positive("infeed.correlation_s", inf.correlation_s)?, MAX_DURATION_S)?;
+        at_most("infeed.drift_cv", non_negative("infeed.drift_cv", inf.drift_cv)?, MAX_CV)?;
+        at_most("infeed.drift_correlation_s", positive("infeed.drift_correlation_s", inf.drift_correlation_s)?, MAX_DURATION_S)?;
         if let Some(s) = &inf.surges {
-            non_negative("infeed.surges.rate_per_hour", s.rate_per_hour)?;
-            positive("infeed.surges.duration_s", s.duration_s)?;
-            non_negative("infeed.surges.intensity", s.intensity)?;
+            at_most("infeed.surges.rate_per_hour", non_negative("infeed.surges.rate_per_hour", s.rate_per_hour)?, MAX_SURGES_PER_HOUR)?;
+            at_most("infeed.surges.duration_s", positive("infeed.surges.duration_s", s.duration_s)?, MAX_SURGE_DURATION_S)?;
+            at_most("infeed.surges.intensity", non_negative("infeed.surges.intensity", s.intensity)?, MAX_SURGE_INTENSITY)?;
+            let concurrent = s.rate_per_hour * s.duration_s / 3600.0;
+            if concurrent > MAX_CONCURRENT_SURGES {
+                return Err(Error::invalid(
+                    "infeed.surges.rate_per_hour",
+                    format!(
+                        "{} per hour of {} s each is {concurrent} surges on at once, beyond the limit {MAX_CONCURRENT_SURGES}",
+                        s.rate_per_hour, s.duration_s
+                    ),
+                ));
+            }
+            if let Some(names) = &s.materials {
+                if names.is_empty() {
+                    return Err(Error::invalid("infeed.surges.materials", "is empty: name at least one material, or omit it for all"));
+                }
+                for (j, name) in names.iter().enumerate() {
+                    if names[..j].contains(name) {
+                        return Err(Error::invalid(format!("infeed.surges.materials[{j}]"), format!("`{name}` is listed twice")));
+                    }
+                }
+            }
             for (j, name) in s.materials.iter().flatten().enumerate() {
                 if self.material_index(name).is_none() {
                     return Err(Error::invalid(format!("infeed.surges.materials[{j}]"), format!("`{name}` is not one of the materials")));
@@ -425,7 +467,7 @@ impl Formulation {
                 }
                 for (k, seg) in inf.schedule.iter().enumerate() {
                     let f = |x: &str| format!("infeed.schedule[{k}].{x}");
-                    non_negative(&f("start_s"), seg.start_s)?;
+                    at_most(&f("start_s"), non_negative(&f("start_s"), seg.start_s)?, MAX_DURATION_S)?;
                     if k == 0 && seg.start_s != 0.0 {
                         return Err(Error::invalid(f("start_s"), "the first segment must start at 0"));
                     }
@@ -436,7 +478,8 @@ impl Formulation {
                         return Err(Error::invalid(f("infeed"), format!("{} values; one per material ({n}) is needed", seg.infeed.len())));
                     }
                     for (i, &v) in seg.infeed.iter().enumerate() {
-                        non_negative(&format!("infeed.schedule[{k}].infeed[{i}]"), v)?;
+                        let field = format!("infeed.schedule[{k}].infeed[{i}]");
+                        at_most(&field, non_negative(&field, v)?, MAX_RATE)?;
                     }
                 }
             }
@@ -471,7 +514,7 @@ impl Formulation {
             ));
         }
         if let Some(b) = mpc.blend_s {
-            positive("mpc.blend_s", b)?;
+            at_most("mpc.blend_s", positive("mpc.blend_s", b)?, MAX_DURATION_S)?;
         }
         if let Some(w) = mpc.terminal_sort_fraction {
             if !(0.0..=1.0).contains(&finite("mpc.terminal_sort_fraction", w)?) {
@@ -479,7 +522,23 @@ impl Formulation {
             }
         }
         if let Some(t) = mpc.max_time_ms {
-            positive("mpc.max_time_ms", t)?;
+            at_most("mpc.max_time_ms", positive("mpc.max_time_ms", t)?, MAX_TIME_MS)?;
+        }
+        if let Some(i) = mpc.max_iterations {
+            if i > MAX_ITERATIONS {
+                return Err(Error::invalid("mpc.max_iterations", format!("{i} is beyond the limit {MAX_ITERATIONS}")));
+            }
+        }
+        if let Some(name) = &mpc.solver {
+            if !crate::solvers::SOLVERS.iter().any(|(n, _)| n == name) {
+                return Err(Error::invalid(
+                    "mpc.solver",
+                    format!(
+                        "`{name}` is not a solver; known: {}",
+                        crate::solvers::SOLVERS.iter().map(|(n, _)| *n).collect::<Vec<_>>().join(", ")
+                    ),
+                ));
+            }
         }
         Ok(())
     }

@@ -137,12 +137,7 @@ pub(super) fn run_closed_loop(
     stats: &mut RunStats,
 ) -> Result<bool> {
     let c = suite.closed_loop.as_ref().expect("validated");
-    let formulations: Vec<Formulation> = c
-        .formulations
-        .iter()
-        .enumerate()
-        .map(|(k, f)| suite.load_formulation(f).map_err(|e| e.in_field(|field| format!("closed_loop.formulations[{k}] ({field})"))))
-        .collect::<Result<_>>()?;
+    let formulations: Vec<Formulation> = suite.closed_loop_formulations()?;
     let seeds = suite.closed_loop_seeds();
     let best = ControllerSpec { name: BEST_CONSTANT.into(), solver: None, label: None, settings: Default::default() };
     let mut controllers: Vec<&ControllerSpec> = Vec::new();

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
-use crate::formulation::{Forecast, Formulation};
+use crate::formulation::{Forecast, Formulation, MAX_ITERATIONS, MAX_STEPS, MAX_VOLUMES};
 use crate::instance::{snapshot, Instance};
 use crate::mpc::Budget;
 use crate::rng::Stream;
@@ -230,6 +230,45 @@ fn check(cond: bool, field: impl Into<String>, reason: impl Into<String>) -> Res
     }
 }
 
+/// Every entry of `values` differs from the ones before it; the error names the repeat.
+fn distinct<T: PartialEq + std::fmt::Display>(values: &[T], field: &dyn Fn(usize) -> String) -> Result<()> {
+    for (j, v) in values.iter().enumerate() {
+        check(!values[..j].contains(v), field(j), format!("{v} is listed twice (it would give duplicated rows)"))?;
+    }
+    Ok(())
+}
+
+/// Fields that are lists of a suite table, where an empty list given explicitly says
+/// nothing (it would fall back to a default silently) and is rejected.
+const NON_EMPTY_IF_GIVEN: &[&str] = &["seeds", "steps", "files", "volumes", "horizon_steps", "formulations", "controllers"];
+
+/// Rejects `key = []` for the keys of [`NON_EMPTY_IF_GIVEN`] in `table` (at `prefix`).
+fn no_empty_lists(table: &toml::Table, prefix: &str) -> Result<()> {
+    for key in NON_EMPTY_IF_GIVEN {
+        if let Some(toml::Value::Array(a)) = table.get(*key) {
+            check(!a.is_empty(), format!("{prefix}{key}"), "is empty: list at least one entry, or leave the field out")?;
+        }
+    }
+    Ok(())
+}
+
+/// Controller kinds a closed-loop suite may name (the runner's contract).
+pub const CONTROLLERS: &[&str] = &["mpc", "oracle-mpc", "constant", "best-constant", "local"];
+
+/// Largest number of seeds drawn (`seed_count`) or snapshot steps drawn (`random_steps.count`).
+pub const MAX_DRAWN: usize = MAX_JOBS;
+
+/// Largest wall-time limit of one solve (s): about 11.6 days.
+pub const MAX_TIME_LIMIT_S: f64 = 1e6;
+
+fn solver_known(name: &str) -> bool {
+    crate::solvers::SOLVERS.iter().any(|(n, _)| *n == name)
+}
+
+fn solver_names() -> String {
+    crate::solvers::SOLVERS.iter().map(|(n, _)| *n).collect::<Vec<_>>().join(", ")
+}
+
 fn unique<'a>(names: impl Iterator<Item = &'a str>, field: &dyn Fn(usize) -> String) -> Result<()> {
     let names: Vec<&str> = names.collect();
     for (k, n) in names.iter().enumerate() {
@@ -249,8 +288,24 @@ impl Suite {
             let at = e.span().map(|sp| format!(" (line {})", text[..sp.start.min(text.len())].matches('\n').count() + 1));
             Error::parse(origin, e.message().to_string() + &at.unwrap_or_default())
         })?;
+        Self::check_raw(&text.parse::<toml::Table>().map_err(|e| Error::parse(origin, e.message()))?)?;
         s.validate()?;
         Ok(s)
+    }
+
+    /// What the typed suite cannot tell: a list given empty (`seeds = []`).
+    fn check_raw(raw: &toml::Table) -> Result<()> {
+        if let Some(toml::Value::Array(sets)) = raw.get("instances") {
+            for (k, set) in sets.iter().enumerate() {
+                if let toml::Value::Table(t) = set {
+                    no_empty_lists(t, &format!("instances[{k}]."))?;
+                }
+            }
+        }
+        if let Some(toml::Value::Table(c)) = raw.get("closed_loop") {
+            no_empty_lists(c, "closed_loop.")?;
+        }
+        Ok(())
     }
 
     /// Loads and validates a suite file.
@@ -266,11 +321,15 @@ impl Suite {
         check(!self.name.is_empty() && !self.name.contains(['/', '\\']), "name", "must be a non-empty name without slashes")?;
         check((1..=1000).contains(&self.repetitions), "repetitions", format!("{} is outside 1..=1000", self.repetitions))?;
         check(
-            self.time_limit_s.is_finite() && self.time_limit_s > 0.0,
+            self.time_limit_s.is_finite() && self.time_limit_s > 0.0 && self.time_limit_s <= MAX_TIME_LIMIT_S,
             "time_limit_s",
-            format!("{} must be a positive number of seconds", self.time_limit_s),
+            format!("{} must be a positive number of seconds, at most {MAX_TIME_LIMIT_S:e}", self.time_limit_s),
         )?;
-        check(self.max_iterations >= 1, "max_iterations", "must be at least 1")?;
+        check(
+            (1..=MAX_ITERATIONS).contains(&self.max_iterations),
+            "max_iterations",
+            format!("{} is outside 1..={MAX_ITERATIONS}", self.max_iterations),
+        )?;
         check(self.gap_floor.is_finite() && self.gap_floor > 0.0, "gap_floor", format!("{} must be positive", self.gap_floor))?;
         match self.kind {
             SuiteKind::OpenLoop => self.validate_open_loop()?,
@@ -296,20 +355,45 @@ impl Suite {
                 check(!set.steps.is_empty() || set.random_steps.is_some(), f("steps"), "give snapshot `steps` or `random_steps`")?;
                 check(set.steps.is_empty() || set.random_steps.is_none(), f("random_steps"), "give `steps` or `random_steps`, not both")?;
                 if let Some(r) = &set.random_steps {
-                    check(r.count >= 1, f("random_steps.count"), "must be at least 1")?;
+                    check(
+                        (1..=MAX_DRAWN).contains(&r.count),
+                        f("random_steps.count"),
+                        format!("{} is outside 1..={MAX_DRAWN}", r.count),
+                    )?;
                     check(r.min <= r.max, f("random_steps.max"), format!("{} is below min {}", r.max, r.min))?;
+                    check(r.max <= MAX_STEPS, f("random_steps.max"), format!("{} is beyond the step limit {MAX_STEPS}", r.max))?;
                 }
+                for (j, step) in set.steps.iter().enumerate() {
+                    check(*step <= MAX_STEPS, format!("instances[{k}].steps[{j}]"), format!("{step} is beyond the step limit {MAX_STEPS}"))?;
+                }
+                distinct(&set.steps, &|j| format!("instances[{k}].steps[{j}]"))?;
                 check(set.seeds.is_empty() || set.seed_count.is_none(), f("seed_count"), "give `seeds` or `seed_count`, not both")?;
-                check(set.seed_count != Some(0), f("seed_count"), "must be at least 1")?;
+                if let Some(c) = set.seed_count {
+                    check((1..=MAX_DRAWN).contains(&c), f("seed_count"), format!("{c} is outside 1..={MAX_DRAWN}"))?;
+                }
+                distinct(&set.seeds, &|j| format!("instances[{k}].seeds[{j}]"))?;
                 if let Some(v) = set.speed_m_s {
                     check(v.is_finite() && v >= 0.0, f("speed_m_s"), format!("{v} must be a finite speed >= 0"))?;
                 }
                 for (j, m) in set.volumes.iter().enumerate() {
-                    check(*m >= 1, format!("instances[{k}].volumes[{j}]"), "must be at least 1")?;
+                    check((1..=MAX_VOLUMES).contains(m), format!("instances[{k}].volumes[{j}]"), format!("{m} is outside 1..={MAX_VOLUMES}"))?;
                 }
+                distinct(&set.volumes, &|j| format!("instances[{k}].volumes[{j}]"))?;
                 for (j, t) in set.horizon_steps.iter().enumerate() {
                     check(*t >= 1, format!("instances[{k}].horizon_steps[{j}]"), "must be at least 1")?;
                 }
+                distinct(&set.horizon_steps, &|j| format!("instances[{k}].horizon_steps[{j}]"))?;
+                let snapshots = [
+                    if set.seeds.is_empty() { set.seed_count.unwrap_or(1) } else { set.seeds.len() },
+                    set.random_steps.as_ref().map_or(set.steps.len(), |r| r.count),
+                    set.volumes.len().max(1),
+                    set.horizon_steps.len().max(1),
+                    self.solvers.len(),
+                    self.repetitions,
+                ]
+                .iter()
+                .fold(1usize, |a, b| a.saturating_mul(*b));
+                check(snapshots <= MAX_JOBS, format!("instances[{k}]"), format!("the set expands to more than {MAX_JOBS} solves"))?;
             } else {
                 let snapshot_only = !set.steps.is_empty()
                     || set.random_steps.is_some()
@@ -345,14 +429,46 @@ impl Suite {
         check(self.instances.is_empty(), "instances", "a `closed-loop` suite takes no [[instances]] (give closed_loop.formulations)")?;
         check(self.solvers.is_empty(), "solvers", "a `closed-loop` suite takes no [[solvers]] (give closed_loop.controllers)")?;
         check(!c.formulations.is_empty(), "closed_loop.formulations", "needs at least one formulation")?;
+        distinct(&c.formulations, &|j| format!("closed_loop.formulations[{j}]"))?;
         check(c.seeds.is_empty() || c.seed_count.is_none(), "closed_loop.seed_count", "give `seeds` or `seed_count`, not both")?;
-        check(c.seed_count != Some(0), "closed_loop.seed_count", "must be at least 1")?;
+        if let Some(n) = c.seed_count {
+            check((1..=MAX_DRAWN).contains(&n), "closed_loop.seed_count", format!("{n} is outside 1..={MAX_DRAWN}"))?;
+        }
+        distinct(&c.seeds, &|j| format!("closed_loop.seeds[{j}]"))?;
         check(c.hours.is_finite() && c.hours > 0.0 && c.hours <= 1000.0, "closed_loop.hours", format!("{} must be in (0, 1000]", c.hours))?;
         check(!c.controllers.is_empty(), "closed_loop.controllers", "needs at least one controller")?;
         let labels: Vec<String> = c.controllers.iter().map(|c| c.label()).collect();
         unique(labels.iter().map(|s| s.as_str()), &|k| format!("closed_loop.controllers[{k}].label"))?;
+        let seeds = if c.seeds.is_empty() { c.seed_count.unwrap_or(1) } else { c.seeds.len() };
+        let runs = [c.formulations.len(), seeds, c.controllers.len() + 1].iter().fold(1usize, |a, b| a.saturating_mul(*b));
+        check(runs <= MAX_JOBS, "closed_loop", format!("the suite expands to more than {MAX_JOBS} runs"))?;
         for (k, ctl) in c.controllers.iter().enumerate() {
-            check(!ctl.name.is_empty(), format!("closed_loop.controllers[{k}].name"), "must not be empty")?;
+            let f = |x: &str| format!("closed_loop.controllers[{k}].{x}");
+            check(
+                CONTROLLERS.contains(&ctl.name.as_str()),
+                f("name"),
+                format!("`{}` is not a controller; known: {}", ctl.name, CONTROLLERS.join(", ")),
+            )?;
+            let mpc = matches!(ctl.name.as_str(), "mpc" | "oracle-mpc");
+            if let Some(s) = &ctl.solver {
+                check(mpc, f("solver"), format!("`{}` takes no solver (only mpc and oracle-mpc do)", ctl.name))?;
+                check(solver_known(s), f("solver"), format!("`{s}` is not a solver; known: {}", solver_names()))?;
+                crate::solvers::build(s, &ctl.settings).map_err(|e| e.in_field(|field| format!("{} ({field})", f("settings"))))?;
+            }
+            match ctl.name.as_str() {
+                "constant" => {
+                    for (key, v) in &ctl.settings {
+                        check(key == "speed_m_s", f(&format!("settings.{key}")), "`constant` takes only `speed_m_s`")?;
+                        check(v.as_f64().is_some_and(f64::is_finite), f("settings.speed_m_s"), format!("{v} is not a speed in m/s"))?;
+                    }
+                }
+                "best-constant" | "local" => {
+                    if let Some(key) = ctl.settings.keys().next() {
+                        return Err(Error::invalid(f(&format!("settings.{key}")), format!("`{}` takes no settings", ctl.name)));
+                    }
+                }
+                _ => {}
+            }
             if c.best_constant {
                 check(
                     ctl.label() != BEST_CONSTANT,
@@ -394,6 +510,43 @@ impl Suite {
         } else {
             Formulation::load(name)
         }
+    }
+
+    /// Loads the formulations of a closed-loop suite and checks what needs them, before any
+    /// run: the run length, each `constant` speed against the belt, and the settings of an
+    /// MPC controller without a `solver` against the formulation's solver. Errors name
+    /// `closed_loop.formulations[j]` or `closed_loop.controllers[k]`.
+    pub fn closed_loop_formulations(&self) -> Result<Vec<Formulation>> {
+        let c = self.closed_loop.as_ref().ok_or_else(|| Error::invalid("closed_loop", "missing"))?;
+        let mut out = Vec::with_capacity(c.formulations.len());
+        for (j, name) in c.formulations.iter().enumerate() {
+            let at = |field: &str| format!("closed_loop.formulations[{j}] ({field})");
+            let f = self.load_formulation(name).map_err(|e| e.in_field(at))?;
+            super::closed_loop::steps_for_hours(&f, c.hours)?;
+            for (k, ctl) in c.controllers.iter().enumerate() {
+                let field = |x: &str| format!("closed_loop.controllers[{k}].{x}");
+                match ctl.name.as_str() {
+                    "constant" => {
+                        if let Some(v) = ctl.settings.get("speed_m_s").and_then(|v| v.as_f64()) {
+                            let (lo, hi) = (f.belt.speed_min_m_s, f.belt.speed_max_m_s);
+                            check(
+                                v >= lo && v <= hi,
+                                field("settings.speed_m_s"),
+                                format!("{v} m/s is outside the belt's [{lo}, {hi}] of `{name}`"),
+                            )?;
+                        }
+                    }
+                    "mpc" | "oracle-mpc" if ctl.solver.is_none() => {
+                        let s = f.mpc.solver.as_deref().unwrap_or(crate::solvers::DEFAULT_SOLVER);
+                        crate::solvers::build(s, &ctl.settings)
+                            .map_err(|e| e.in_field(|x| format!("{} ({x}, the solver `{s}` of `{name}`)", field("settings"))))?;
+                    }
+                    _ => {}
+                }
+            }
+            out.push(f);
+        }
+        Ok(out)
     }
 
     /// Checks that every solver is known to `build` (normally [`crate::solvers::build`])

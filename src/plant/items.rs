@@ -18,9 +18,15 @@
 //!    attempt misses with `miss_probability` and takes an item of another material with
 //!    `wrong_pick_probability`. Wrong picks leave the belt without being counted as picks
 //!    (so the open-loop mass balance shows them); [`ItemPlant::wrong_picks`] totals them.
+//!
+//! Sizes: [`ItemPlant::check`] rejects a formulation that would put more than
+//! [`MAX_ITEMS`] items on the belt at its peak mean infeed ([`crate::plant::build`] calls
+//! it), and a belt never holds more than [`MAX_ITEMS_ON_BELT`]: items that would land
+//! beyond it stay in the feeder (they are not counted as infeed).
 
 use super::Plant;
-use crate::formulation::{Formulation, ItemsSpec, PickOrder};
+use crate::error::{Error, Result};
+use crate::formulation::{Formulation, InfeedSource, ItemsSpec, PickOrder};
 use crate::model::{InfeedMode, Model, StepAccount};
 use crate::rng::Stream;
 
@@ -40,6 +46,12 @@ pub struct Item {
     /// Quantity it carries (formulation units; 1 for `items`).
     pub quantity: f64,
 }
+
+/// Largest expected number of items on the belt at the formulation's peak mean infeed.
+pub const MAX_ITEMS: f64 = 1e6;
+
+/// Most items the belt ever holds (48 bytes each: about 200 MB).
+pub const MAX_ITEMS_ON_BELT: usize = 4_000_000;
 
 /// A Poisson number of mean `mean` (multiplication method up to 50, rounded normal above).
 pub(crate) fn poisson(rng: &mut Stream, mean: f64) -> usize {
@@ -86,6 +98,66 @@ impl ItemPlant {
             wrong: vec![0.0; n],
             rng: Stream::new(seed, "items-plant"),
             model,
+        }
+    }
+
+    /// Checks that the item plant of `f` stays within [`MAX_ITEMS`]: per material, the peak
+    /// mean infeed (the generator's mean times `1 + intensity` for a material that surges,
+    /// or the largest schedule value) over the item quantity, times the belt length
+    /// (hopper) or the transit time at the slowest speed, or the initial one when the
+    /// slowest is 0 (metered). A recorded CSV infeed is not known here; the belt's
+    /// [`MAX_ITEMS_ON_BELT`] bounds it. The error names the largest contributor.
+    pub fn check(f: &Formulation) -> Result<()> {
+        let hopper = f.infeed.mode == InfeedMode::Hopper;
+        let b = &f.belt;
+        let transit_s = {
+            let v = if b.speed_min_m_s > 0.0 { b.speed_min_m_s } else { f.initial_speed_m_s() };
+            if v > 0.0 {
+                b.length_m / v
+            } else {
+                f64::INFINITY
+            }
+        };
+        let mut total = 0.0;
+        let mut worst: Option<(f64, String)> = None;
+        for (i, m) in f.materials.iter().enumerate() {
+            let (peak, field) = match f.infeed.source {
+                InfeedSource::Generated => {
+                    let mean = if hopper { m.infeed_per_m } else { m.infeed_per_min }.unwrap_or(0.0);
+                    let surge = f.infeed.surges.as_ref().map_or(0.0, |s| match &s.materials {
+                        Some(names) if !names.contains(&m.name) => 0.0,
+                        _ => s.intensity,
+                    });
+                    (mean * (1.0 + surge), format!("materials[{i}].{}", if hopper { "infeed_per_m" } else { "infeed_per_min" }))
+                }
+                InfeedSource::Schedule => {
+                    let (k, v) = f.infeed.schedule.iter().enumerate().map(|(k, s)| (k, s.infeed[i])).fold((0, 0.0), |a, b| if b.1 > a.1 { b } else { a });
+                    (v, format!("infeed.schedule[{k}].infeed[{i}]"))
+                }
+                InfeedSource::Csv => (0.0, String::new()),
+            };
+            let q = f.item_size(i).3;
+            let count = if peak <= 0.0 {
+                0.0
+            } else if hopper {
+                peak * b.length_m / q
+            } else {
+                peak / 60.0 * transit_s / q
+            };
+            total += count;
+            if worst.as_ref().is_none_or(|w| count > w.0) {
+                worst = Some((count, field));
+            }
+        }
+        match worst {
+            Some((_, field)) if !(total <= MAX_ITEMS) => Err(Error::invalid(
+                field,
+                format!(
+                    "the items plant would hold about {total:.3e} items on the belt at the peak mean infeed, beyond the limit {MAX_ITEMS:e} \
+                     (lower the infeed or raise items.sizes[].quantity)"
+                ),
+            )),
+            _ => Ok(()),
         }
     }
 
@@ -169,7 +241,7 @@ impl Plant for ItemPlant {
                 InfeedMode::Hopper => r * inflow[i],
                 InfeedMode::Metered => inflow[i],
             };
-            let count = poisson(&mut self.rng, units / q);
+            let count = poisson(&mut self.rng, units / q).min(MAX_ITEMS_ON_BELT - self.items.len().min(MAX_ITEMS_ON_BELT));
             self.acc.infeed[i] = count as f64 * q;
             self.add_items(i, count, stretch);
         }

@@ -36,6 +36,9 @@ use crate::formulation::{Formulation, PlantKind};
 pub fn build(f: &Formulation, kind: PlantKind, seed: u64) -> Result<Box<dyn Plant>> {
     match kind {
         PlantKind::Lcv => Ok(Box::new(LcvPlant::new(f.model(), &f.initial_state()))),
-        PlantKind::Items => Ok(Box::new(ItemPlant::new(f, seed))),
+        PlantKind::Items => {
+            ItemPlant::check(f)?;
+            Ok(Box::new(ItemPlant::new(f, seed)))
+        }
     }
 }
