@@ -5,7 +5,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 use crate::forecast::{forecast, ForecastInputs};
-use crate::formulation::{Forecast, Formulation, MAX_PRICE, MAX_QUANTITY, MAX_STEPS};
+use crate::formulation::{show, Forecast, Formulation, MAX_PRICE, MAX_QUANTITY, MAX_STEPS};
 use crate::model::{rollout, rollout_traced, Model, RolloutTrace, State, Workspace};
 use crate::plant::{LcvPlant, Plant};
 
@@ -50,7 +50,7 @@ impl Instance {
             return Err(Error::invalid("start.x", format!("{} values, expected materials x volumes = {nm}", self.start.x.len())));
         }
         if let Some((j, v)) = self.start.x.iter().enumerate().find(|(_, v)| !(v.is_finite() && **v >= 0.0 && **v <= MAX_QUANTITY)) {
-            return Err(Error::invalid(format!("start.x[{j}]"), format!("{v} must be finite, >= 0 and at most {MAX_QUANTITY:e}")));
+            return Err(Error::invalid(format!("start.x[{j}]"), format!("{} must be finite, >= 0 and at most {MAX_QUANTITY:e}", show(*v))));
         }
         let b = &self.model.belt;
         if !(self.start.r >= b.r_min && self.start.r <= b.r_max) {
@@ -73,7 +73,10 @@ impl Instance {
                 return Err(Error::invalid(format!("forecast[{l}]"), format!("{} values, expected {n}", row.len())));
             }
             if let Some((i, v)) = row.iter().enumerate().find(|(_, v)| !(v.is_finite() && **v >= 0.0 && **v <= MAX_QUANTITY)) {
-                return Err(Error::invalid(format!("forecast[{l}][{i}]"), format!("{v} must be finite, >= 0 and at most {MAX_QUANTITY:e}")));
+                return Err(Error::invalid(
+                    format!("forecast[{l}][{i}]"),
+                    format!("{} must be finite, >= 0 and at most {MAX_QUANTITY:e}", show(*v)),
+                ));
             }
         }
         if let Some(v) = &self.start_variance {
@@ -82,7 +85,10 @@ impl Instance {
             }
             let hi = MAX_QUANTITY * MAX_QUANTITY;
             if let Some((j, x)) = v.iter().enumerate().find(|(_, x)| !(x.is_finite() && **x >= 0.0 && **x <= hi)) {
-                return Err(Error::invalid(format!("start_variance[{j}]"), format!("{x} must be finite, >= 0 and at most {hi:e}")));
+                return Err(Error::invalid(
+                    format!("start_variance[{j}]"),
+                    format!("{} must be finite, >= 0 and at most {hi:e}", show(*x)),
+                ));
             }
         }
         if let Some(t) = &self.terminal {
@@ -90,7 +96,10 @@ impl Instance {
                 return Err(Error::invalid("terminal", format!("{} values, expected {nm}", t.len())));
             }
             if let Some((j, v)) = t.iter().enumerate().find(|(_, v)| !(v.is_finite() && v.abs() <= MAX_PRICE)) {
-                return Err(Error::invalid(format!("terminal[{j}]"), format!("{v} is not a finite price within [-{MAX_PRICE:e}, {MAX_PRICE:e}]")));
+                return Err(Error::invalid(
+                    format!("terminal[{j}]"),
+                    format!("{} is not a finite price within [-{MAX_PRICE:e}, {MAX_PRICE:e}]", show(*v)),
+                ));
             }
         }
         Ok(())
@@ -105,14 +114,17 @@ impl Instance {
         let costs = e.opportunity_cost.iter().enumerate().map(|(i, v)| (format!("model.economics.opportunity_cost[{i}]"), *v));
         for (field, v) in prices.chain(costs).chain([("model.economics.tipping_fee".to_string(), e.tipping_fee)]) {
             if v.abs() > MAX_PRICE {
-                return Err(Error::invalid(field, format!("{v} is outside the plausible range [-{MAX_PRICE:e}, {MAX_PRICE:e}] $/unit")));
+                return Err(Error::invalid(
+                    field,
+                    format!("{} is outside the plausible range [-{MAX_PRICE:e}, {MAX_PRICE:e}] $/unit", show(v)),
+                ));
             }
         }
         for (k, st) in self.model.belt.stations.iter().enumerate() {
             if st.capacity > MAX_QUANTITY {
                 return Err(Error::invalid(
                     format!("model.belt.stations[{k}].capacity"),
-                    format!("{} per step is beyond the plausible limit {MAX_QUANTITY:e}", st.capacity),
+                    format!("{} per step is beyond the plausible limit {MAX_QUANTITY:e}", show(st.capacity)),
                 ));
             }
         }

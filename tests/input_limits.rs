@@ -74,7 +74,12 @@ fn physical_quantities_are_bounded_at_their_documented_limits() {
         ("tipping_fee = 0.0", "tipping_fee = 1e6", "tipping_fee = 1e300", "infeed.tipping_fee"),
         ("accel_max_m_s2 = 0.02", "accel_max_m_s2 = 100.0", "accel_max_m_s2 = 1e9", "belt.accel_max_m_s2"),
         ("forecast = \"mean\"", "forecast = \"mean\"\nmax_time_ms = 1e9", "forecast = \"mean\"\nmax_time_ms = 1e300", "mpc.max_time_ms"),
-        ("forecast = \"mean\"", "forecast = \"mean\"\nmax_iterations = 10000000", "forecast = \"mean\"\nmax_iterations = 10000001", "mpc.max_iterations"),
+        (
+            "forecast = \"mean\"",
+            "forecast = \"mean\"\nmax_iterations = 10000000",
+            "forecast = \"mean\"\nmax_iterations = 10000001",
+            "mpc.max_iterations",
+        ),
     ];
     for (from, ok, bad, field) in cases {
         Formulation::from_toml_str(&paper3(from, ok), "ok.toml").unwrap_or_else(|e| panic!("`{ok}` is at the limit: {e}"));
@@ -100,6 +105,13 @@ fn surge_materials_may_not_be_empty_or_repeated() {
     assert_eq!(invalid_field(&base), "infeed.surges.materials");
     let twice = paper3("intensity = 2.0", "intensity = 2.0\nmaterials = [\"pet\", \"pet\"]");
     assert_eq!(invalid_field(&twice), "infeed.surges.materials[1]");
+}
+
+#[test]
+fn an_item_size_given_twice_is_rejected() {
+    let text = paper3("[[items.sizes]]", "[[items.sizes]]\nmaterial = \"pet\"\nlength_m = 0.2\nwidth_m = 0.1\n\n[[items.sizes]]");
+    let f = invalid_field(&text);
+    assert!(f.starts_with("items.sizes[") && f.ends_with("].material"), "{f}");
 }
 
 // ---------------------------------------------------------------- the items plant
@@ -248,6 +260,8 @@ fn suite_lists_may_not_repeat_or_come_empty() {
     let p = write("dup.toml", &format!("{OPEN}steps = [10]\nseeds = [1, 1]{SOLVER}"));
     exits_2_naming(lcv(&["bench", "--suite", &p, "--out", tmp("dup-out").to_str().unwrap()]), "instances[0].seeds[1]");
     Suite::from_toml_str(&format!("{OPEN}steps = [10]\nseeds = [1, 2]{SOLVER}"), "s.toml").unwrap();
+    let files = "name = \"s\"\ntime_limit_s = 1.0\n[[instances]]\nname = \"f\"\nfiles = [\"a.json\", \"b.json\", \"a.json\"]\n";
+    assert_eq!(suite_field(&format!("{files}{SOLVER}")), "instances[0].files[2]");
 }
 
 const CLOSED: &str = r#"

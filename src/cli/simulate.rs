@@ -68,7 +68,10 @@ pub fn run(a: Args) -> Result<()> {
     if let Some(path) = &a.trace {
         let ext = std::path::Path::new(path).extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
         if path != "-" && !matches!(ext.as_deref(), Some("csv" | "json")) {
-            return Err(Error::invalid("--trace", format!("`{path}`: the trace is written as .csv or .json (by extension), or `-` for CSV on stdout")));
+            return Err(Error::invalid(
+                "--trace",
+                format!("`{path}`: the trace is written as .csv or .json (by extension), or `-` for CSV on stdout"),
+            ));
         }
     }
     let f = load_formulation(&a.formulation)?;
@@ -112,11 +115,10 @@ fn check_finite(res: &SimResult) -> Result<()> {
     let s = &res.summary;
     let scalars = [("value", s.value), ("value_per_hour", s.value_per_hour), ("average_speed_m_s", s.average_speed_m_s)];
     let lists = [("infeed", &s.infeed), ("picked", &s.picked), ("missed", &s.missed)];
-    let bad = scalars
-        .into_iter()
-        .find(|(_, v)| !v.is_finite())
-        .map(|(n, v)| format!("{n} = {v}"))
-        .or_else(|| lists.into_iter().find(|(_, v)| v.iter().any(|x| !x.is_finite())).map(|(n, _)| format!("{n} has a non-finite entry")));
+    let bad =
+        scalars.into_iter().find(|(_, v)| !v.is_finite()).map(|(n, v)| format!("{n} = {v}")).or_else(|| {
+            lists.into_iter().find(|(_, v)| v.iter().any(|x| !x.is_finite())).map(|(n, _)| format!("{n} has a non-finite entry"))
+        });
     match bad {
         Some(what) => Err(Error::Failed(format!("the simulation gave a result that is not finite ({what}); nothing written"))),
         None => Ok(()),

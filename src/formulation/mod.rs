@@ -58,6 +58,16 @@ pub const MAX_TIME_MS: f64 = 1e9;
 /// MPC instance (units): a belt of [`MAX_LENGTH_M`] at [`MAX_RATE`] per metre holds 1e10.
 pub const MAX_QUANTITY: f64 = 1e12;
 
+/// A number for an error message: as written when moderate, in exponent form when huge
+/// or tiny (so `1e300` does not print 301 digits).
+pub(crate) fn show(v: f64) -> String {
+    if v == 0.0 || !v.is_finite() || (1e-6..1e15).contains(&v.abs()) {
+        format!("{v}")
+    } else {
+        format!("{v:e}")
+    }
+}
+
 impl Formulation {
     /// Parses and validates a formulation from TOML text; `origin` names it in errors.
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self> {

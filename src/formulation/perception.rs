@@ -328,6 +328,9 @@ impl Formulation {
                 if self.material_index(&z.material).is_none() {
                     return Err(Error::invalid(f("material"), format!("`{}` is not one of the materials", z.material)));
                 }
+                if it.sizes[..k].iter().any(|o| o.material == z.material) {
+                    return Err(Error::invalid(f("material"), format!("`{}` has a size already (only the first would count)", z.material)));
+                }
                 check(&f("length_m"), z.length_m, 1e-6, self.belt.length_m)?;
                 check(&f("width_m"), z.width_m, 1e-6, 1e3)?;
                 check(&f("size_cv"), z.size_cv, 0.0, 2.0)?;

@@ -311,7 +311,7 @@ fn at_most(field: &str, v: f64, hi: f64) -> Result<f64> {
     if finite(field, v)? <= hi {
         Ok(v)
     } else {
-        Err(Error::invalid(field, format!("{v} is beyond the plausible limit {hi:e}")))
+        Err(Error::invalid(field, format!("{} is beyond the plausible limit {hi:e}", super::show(v))))
     }
 }
 
@@ -320,7 +320,7 @@ fn magnitude(field: &str, v: f64, hi: f64) -> Result<f64> {
     if finite(field, v)?.abs() <= hi {
         Ok(v)
     } else {
-        Err(Error::invalid(field, format!("{v} is outside the plausible range [-{hi:e}, {hi:e}]")))
+        Err(Error::invalid(field, format!("{} is outside the plausible range [-{hi:e}, {hi:e}]", super::show(v))))
     }
 }
 

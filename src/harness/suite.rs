@@ -355,16 +355,16 @@ impl Suite {
                 check(!set.steps.is_empty() || set.random_steps.is_some(), f("steps"), "give snapshot `steps` or `random_steps`")?;
                 check(set.steps.is_empty() || set.random_steps.is_none(), f("random_steps"), "give `steps` or `random_steps`, not both")?;
                 if let Some(r) = &set.random_steps {
-                    check(
-                        (1..=MAX_DRAWN).contains(&r.count),
-                        f("random_steps.count"),
-                        format!("{} is outside 1..={MAX_DRAWN}", r.count),
-                    )?;
+                    check((1..=MAX_DRAWN).contains(&r.count), f("random_steps.count"), format!("{} is outside 1..={MAX_DRAWN}", r.count))?;
                     check(r.min <= r.max, f("random_steps.max"), format!("{} is below min {}", r.max, r.min))?;
                     check(r.max <= MAX_STEPS, f("random_steps.max"), format!("{} is beyond the step limit {MAX_STEPS}", r.max))?;
                 }
                 for (j, step) in set.steps.iter().enumerate() {
-                    check(*step <= MAX_STEPS, format!("instances[{k}].steps[{j}]"), format!("{step} is beyond the step limit {MAX_STEPS}"))?;
+                    check(
+                        *step <= MAX_STEPS,
+                        format!("instances[{k}].steps[{j}]"),
+                        format!("{step} is beyond the step limit {MAX_STEPS}"),
+                    )?;
                 }
                 distinct(&set.steps, &|j| format!("instances[{k}].steps[{j}]"))?;
                 check(set.seeds.is_empty() || set.seed_count.is_none(), f("seed_count"), "give `seeds` or `seed_count`, not both")?;
@@ -376,7 +376,11 @@ impl Suite {
                     check(v.is_finite() && v >= 0.0, f("speed_m_s"), format!("{v} must be a finite speed >= 0"))?;
                 }
                 for (j, m) in set.volumes.iter().enumerate() {
-                    check((1..=MAX_VOLUMES).contains(m), format!("instances[{k}].volumes[{j}]"), format!("{m} is outside 1..={MAX_VOLUMES}"))?;
+                    check(
+                        (1..=MAX_VOLUMES).contains(m),
+                        format!("instances[{k}].volumes[{j}]"),
+                        format!("{m} is outside 1..={MAX_VOLUMES}"),
+                    )?;
                 }
                 distinct(&set.volumes, &|j| format!("instances[{k}].volumes[{j}]"))?;
                 for (j, t) in set.horizon_steps.iter().enumerate() {
@@ -403,6 +407,7 @@ impl Suite {
                     || set.forecast.is_some()
                     || !set.volumes.is_empty()
                     || !set.horizon_steps.is_empty();
+                distinct(&set.files, &|j| format!("instances[{k}].files[{j}]"))?;
                 let what = if set.timing_set.is_some() { "timing_set" } else { "files" };
                 check(!snapshot_only, f(what), "a set of instance files takes no snapshot fields (steps, seeds, sweeps...)")?;
             }

@@ -131,7 +131,13 @@ impl ItemPlant {
                     (mean * (1.0 + surge), format!("materials[{i}].{}", if hopper { "infeed_per_m" } else { "infeed_per_min" }))
                 }
                 InfeedSource::Schedule => {
-                    let (k, v) = f.infeed.schedule.iter().enumerate().map(|(k, s)| (k, s.infeed[i])).fold((0, 0.0), |a, b| if b.1 > a.1 { b } else { a });
+                    let (k, v) =
+                        f.infeed
+                            .schedule
+                            .iter()
+                            .enumerate()
+                            .map(|(k, s)| (k, s.infeed[i]))
+                            .fold((0, 0.0), |a, b| if b.1 > a.1 { b } else { a });
                     (v, format!("infeed.schedule[{k}].infeed[{i}]"))
                 }
                 InfeedSource::Csv => (0.0, String::new()),
