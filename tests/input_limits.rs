@@ -163,6 +163,21 @@ fn the_item_count_is_limited_before_the_plant_is_built() {
     assert_eq!(code, 0, "{err}");
 }
 
+#[test]
+fn the_kalman_filter_size_is_limited_before_it_is_built() {
+    // 3 materials x 5000^2 volumes = 7.5e7 covariance entries, beyond 5e7; the MPC alone
+    // (materials x volumes x horizon = 3 x 5000 x 100) is fine.
+    let text = paper3("volumes = 40", "volumes = 5000");
+    let f = Formulation::from_toml_str(&text, "t").unwrap();
+    match f.check_filter_size() {
+        Err(lcv::Error::Invalid { field, .. }) => assert_eq!(field, "belt.volumes"),
+        other => panic!("{other:?}"),
+    }
+    Formulation::load("paper-4mat").unwrap().check_filter_size().unwrap();
+    let p = write("filter.toml", &text);
+    exits_2_naming(lcv(&["simulate", "--formulation", &p, "--estimate", "--hours", "0.001"]), "belt.volumes");
+}
+
 // ---------------------------------------------------------------- instances
 
 fn snapshot_json() -> serde_json::Value {

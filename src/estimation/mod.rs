@@ -76,6 +76,7 @@ impl CameraEstimator {
     /// estimate starts at the formulation's initial state (an empty belt) with
     /// `[estimation] initial_var`.
     pub fn new(f: &Formulation, seed: u64) -> Result<Self> {
+        f.check_filter_size()?;
         let model = f.model();
         let space = MeasurementSpace::from_formulation(f);
         let lambda = space.lambda;

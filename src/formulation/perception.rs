@@ -256,6 +256,10 @@ impl Default for EstimationSpec {
     }
 }
 
+/// Largest number of f64 values the Kalman filter may hold (400 MB), like
+/// [`super::MAX_STATE_HORIZON`] for the MPC.
+pub const MAX_FILTER_ENTRIES: usize = 50_000_000;
+
 fn check(field: &str, v: f64, lo: f64, hi: f64) -> Result<()> {
     if v.is_finite() && v >= lo && v <= hi {
         Ok(())
@@ -313,6 +317,30 @@ impl Formulation {
         } else {
             c.classes
         }
+    }
+
+    /// Checks that the Kalman filter of this formulation fits [`MAX_FILTER_ENTRIES`]: its
+    /// covariance has `materials x volumes^2` entries, its update `2 lambda^2 + 6 lambda
+    /// volumes` more for a window of `lambda` volumes. Called before the filter is built
+    /// (the MPC alone needs no covariance, so this is not part of [`Formulation::validate`]).
+    pub fn check_filter_size(&self) -> Result<()> {
+        let (n, m) = (self.materials.len(), self.belt.volumes);
+        let (_, lambda) = self.camera_window();
+        let size = n
+            .saturating_mul(m)
+            .saturating_mul(m)
+            .saturating_add(lambda.saturating_mul(lambda).saturating_mul(2))
+            .saturating_add(lambda.saturating_mul(m).saturating_mul(6));
+        if size > MAX_FILTER_ENTRIES {
+            return Err(Error::invalid(
+                "belt.volumes",
+                format!(
+                    "the Kalman filter of {n} materials on {m} volumes needs {size} numbers, beyond the limit {MAX_FILTER_ENTRIES} \
+                     (fewer volumes, or the truth observer)"
+                ),
+            ));
+        }
+        Ok(())
     }
 
     /// Checks `[items]`, `[camera]` and `[estimation]`; errors name the field.
