@@ -156,7 +156,7 @@ impl ItemPlant {
             }
         }
         match worst {
-            Some((_, field)) if !(total <= MAX_ITEMS) => Err(Error::invalid(
+            Some((_, field)) if total > MAX_ITEMS => Err(Error::invalid(
                 field,
                 format!(
                     "the items plant would hold about {total:.3e} items on the belt at the peak mean infeed, beyond the limit {MAX_ITEMS:e} \
