@@ -316,7 +316,9 @@ fn closed_loop_controllers_are_checked_before_the_first_run() {
     let rows = std::fs::read_to_string(out.join("closed_loop.csv")).unwrap_or_default();
     assert!(rows.lines().count() <= 1, "no run before the check: {rows}");
     let p = write("cl-fast.toml", &fast);
-    exits_2_naming(lcv(&["bench", "--suite", &p, "--out", tmp("cl-fast-out").to_str().unwrap()]), "closed_loop.controllers[0]");
+    let out = tmp("cl-fast-out");
+    exits_2_naming(lcv(&["bench", "--suite", &p, "--out", out.to_str().unwrap()]), "closed_loop.controllers[0]");
+    assert!(!out.exists(), "nothing written before the check");
 }
 
 #[test]

@@ -308,11 +308,15 @@ impl Suite {
         Ok(())
     }
 
-    /// Loads and validates a suite file.
+    /// Loads and validates a suite file; a closed-loop suite's formulations are loaded
+    /// and checked against its controllers too ([`Suite::closed_loop_formulations`]).
     pub fn load(path: &str) -> Result<Self> {
         let text = crate::io::read_text(path)?;
         let mut s = Self::from_toml_str(&text, path)?;
         s.base_dir = Path::new(path).parent().map(|p| p.to_path_buf());
+        if s.kind == SuiteKind::ClosedLoop {
+            s.closed_loop_formulations()?;
+        }
         Ok(s)
     }
 
