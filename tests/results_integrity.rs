@@ -193,6 +193,12 @@ fn outputs_never_overwrite_inputs() {
     assert_bad(&r, &["--out", "infeed.csv"], "infeed over the recorded infeed");
     assert_eq!(std::fs::read_to_string(&form).unwrap(), text);
     assert_eq!(std::fs::read_to_string(&csv).unwrap(), csv_before);
+    // simulate: --trace or --detections-out over the recorded infeed.
+    let r = lcv(&["simulate", "--formulation", s(&form), "--hours", "0.01", "--trace", &via]);
+    assert_bad(&r, &["--trace", "infeed.csv"], "simulate trace over the recorded infeed");
+    let r = lcv(&["simulate", "--formulation", s(&form), "--hours", "0.01", "--estimate", "--detections-out", s(&csv)]);
+    assert_bad(&r, &["--detections-out", "infeed.csv"], "simulate detections over the recorded infeed");
+    assert_eq!(std::fs::read_to_string(&csv).unwrap(), csv_before);
     // A new output beside the inputs is fine.
     let r = lcv(&["infeed", "--formulation", s(&form), "--hours", "0.01", "--out", s(&d.join("copy.csv"))]);
     assert_eq!(r.0, 0, "{}", r.2);
