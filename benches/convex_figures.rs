@@ -16,7 +16,6 @@ use lcv::solvers::relaxation::Relaxation;
 use lcv::solvers::scp::{Form, Scp, ScpSettings, Variant};
 use lcv::stats::median;
 
-
 fn instances(count: usize) -> Vec<Problem> {
     let f = Formulation::load("paper-3mat").unwrap();
     let kind = match std::env::var("LCV_FIG_FORECAST").as_deref() {
@@ -100,12 +99,7 @@ fn paper_scale_figures() {
         let it: Vec<f64> = rows.iter().filter(|r| r.0 == name).map(|r| r.3.iterations as f64).collect();
         let share: f64 = rows.iter().filter(|r| r.0 == name).map(|r| r.3.conic_seconds).sum::<f64>()
             / rows.iter().filter(|r| r.0 == name).map(|r| r.3.total_seconds).sum::<f64>();
-        eprintln!(
-            "{name}: median time {:.1} ms, median iterations {}, clarabel share {:.0}%",
-            median(&t),
-            median(&it),
-            100.0 * share
-        );
+        eprintln!("{name}: median time {:.1} ms, median iterations {}, clarabel share {:.0}%", median(&t), median(&it), 100.0 * share);
     }
     if !gaps.is_empty() {
         eprintln!("relaxation: median certified gap {:.2}%", 100.0 * median(&gaps));

@@ -96,7 +96,7 @@ fn report_and_bench_merge_name_the_bad_file_or_shard() {
     check(&[
         (vec!["report", bad.to_str().unwrap()], "line 2: column `value`"),
         (vec!["report", torn.to_str().unwrap()], "meta.json"),
-        (vec!["report", d.join("nowhere").to_str().unwrap()], "meta.json"),
+        (vec!["report", d.join("nowhere").to_str().unwrap()], "nowhere"),
         (vec!["bench", "merge", "--out", m, s1], "shard 2/2 is missing"),
         (vec!["bench", "merge", "--out", m, s1, s1], "shard 1/2"),
         (vec!["bench", "merge", "--out", m, s1, whole.to_str().unwrap()], "shard"),

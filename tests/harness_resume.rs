@@ -69,9 +69,11 @@ fn resume_after_a_second_kill_and_after_a_torn_header() {
     assert_eq!((st.rows_skipped, st.rows_written, st.complete), (9, 7, true));
     assert_eq!(untimed(&part, "results"), want);
 
-    // Killed while the header itself was written: nothing to keep, everything redone.
+    // Killed while the header itself was written (after `meta.json`, which comes first):
+    // nothing to keep, everything redone.
     let torn = tmp("torn");
-    std::fs::create_dir_all(&torn).unwrap();
+    harness::run_suite(&suite, &torn, &RunOptions { limit: Some(0), ..Default::default() }).unwrap();
+    assert!(torn.join("meta.json").is_file(), "meta.json is written before the first row");
     std::fs::write(torn.join("results.csv"), "job,instance,se").unwrap();
     let st = harness::run_suite(&suite, &torn, &RunOptions::default()).unwrap();
     assert_eq!((st.rows_skipped, st.rows_written, st.complete), (0, 16, true));
@@ -79,7 +81,7 @@ fn resume_after_a_second_kill_and_after_a_torn_header() {
 
     // A complete first line that is not the table's header is an error naming the line.
     let wrong = tmp("wrong");
-    std::fs::create_dir_all(&wrong).unwrap();
+    harness::run_suite(&suite, &wrong, &RunOptions { limit: Some(0), ..Default::default() }).unwrap();
     std::fs::write(wrong.join("results.csv"), "job,instance\n0,x\n").unwrap();
     let e = harness::run_suite(&suite, &wrong, &RunOptions::default()).unwrap_err();
     assert!(e.to_string().contains("results.csv") && e.to_string().contains("line 1"), "{e}");

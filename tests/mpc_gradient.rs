@@ -337,7 +337,7 @@ fn speed_derivatives_match_central_differences_in_the_speeds() {
             p.value(&v, ws)
         };
         let mut checked = 0;
-        for k in 1..t {
+        for (k, dk) in dr.iter().enumerate().skip(1) {
             let h = 1e-6;
             let (a, c) =
                 ((at(k, h, &mut ws) - at(k, -h, &mut ws)) / (2.0 * h), (at(k, h / 4.0, &mut ws) - at(k, -h / 4.0, &mut ws)) / (h / 2.0));
@@ -345,7 +345,7 @@ fn speed_derivatives_match_central_differences_in_the_speeds() {
                 continue; // a kink inside the stencil
             }
             checked += 1;
-            assert!((dr[k] - a).abs() <= 1e-6 * scale, "{name}, speed {k}: {} vs central difference {a}", dr[k]);
+            assert!((dk - a).abs() <= 1e-6 * scale, "{name}, speed {k}: {dk} vs central difference {a}");
         }
         assert!(checked >= t * 9 / 10, "{name}: only {checked} of {t} checked");
     }

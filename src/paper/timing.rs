@@ -154,7 +154,7 @@ pub fn freeze_timing_sets(dir: &std::path::Path) -> Result<Vec<std::path::PathBu
 }
 
 /// The solvers of the paper's timing table (`bfgs-fd`, the reference, is always timed).
-pub const TIMED_SOLVERS: &[&str] = &["bfgs-fd", "bfgs-adjoint", "lbfgs-adjoint", "panoc", "lbfgsb", "best-constant", "local"];
+pub const TIMED_SOLVERS: &[&str] = &["bfgs-fd", "bfgs-adjoint", "lbfgs-adjoint", "panoc", "lbfgsb", "spg-speed", "best-constant", "local"];
 
 /// Solves every instance of both protocols with every solver, budget 200 iterations and
 /// 10 s, one thread, the fastest of 3 repetitions; `bfgs-fd` first (the reference). Rows:

@@ -8,14 +8,16 @@
 //! quadratic interpolation, and sets the next spectral step
 //! `lambda = <s, s> / -<s, y>` (ascent form; `s` the step, `y` the gradient change),
 //! clamped to `[lambda_min, lambda_max]`. It stops when the projected gradient step
-//! `|P(r + g) - r|_inf` falls below `tol`, or on the budget. Working memory is allocated
+//! `|P(r + g) - r|_inf` falls below `tol`, when the best value stalls (as the quasi-Newton
+//! solvers' stall test), or on the budget, and returns the best iterate (the non-monotone
+//! test lets an iterate fall below it). Working memory is allocated
 //! once per problem size and reused across solves.
 
 use serde::Deserialize;
 
+use super::budget::{Limit, Meter, StallTest};
 use crate::mpc::gradient::{value_and_gradient, GradWorkspace};
 use crate::mpc::speed_space::{ProjectionWorkspace, SpeedPolytope};
-use super::budget::{Limit, Meter};
 use crate::mpc::{Budget, Problem, SolveReport, Solver, Status};
 
 /// Settings of [`Spg`].
@@ -32,11 +34,16 @@ pub struct SpgSettings {
     pub lambda_min: f64,
     /// See `lambda_min`.
     pub lambda_max: f64,
+    /// Stall test: stop when the best value of the last `stall_window` iterations rose by
+    /// less than `stall_tol * max(1, |J|)` (0 turns it off).
+    pub stall_window: usize,
+    /// Relative gain over `stall_window` iterations below which the solve stops.
+    pub stall_tol: f64,
 }
 
 impl Default for SpgSettings {
     fn default() -> Self {
-        SpgSettings { tol: 1e-7, memory: 10, armijo: 1e-4, lambda_min: 1e-10, lambda_max: 1e10 }
+        SpgSettings { tol: 1e-7, memory: 10, armijo: 1e-4, lambda_min: 1e-10, lambda_max: 1e10, stall_window: 10, stall_tol: 1e-6 }
     }
 }
 
@@ -55,6 +62,12 @@ impl SpgSettings {
         }
         if !(self.lambda_min > 0.0 && self.lambda_min < self.lambda_max && self.lambda_max.is_finite()) {
             return bad("lambda_max", format!("need 0 < lambda_min ({}) < lambda_max ({}) < inf", self.lambda_min, self.lambda_max));
+        }
+        if self.stall_window > 1000 {
+            return bad("stall_window", format!("{} must be at most 1000", self.stall_window));
+        }
+        if !(self.stall_tol.is_finite() && self.stall_tol >= 0.0) {
+            return bad("stall_tol", format!("{} must be a finite number >= 0", self.stall_tol));
         }
         Ok(())
     }
@@ -80,6 +93,9 @@ struct Buffers {
     g_trial: Vec<f64>,
     /// The last `memory` accepted values ($), oldest first.
     recent: std::collections::VecDeque<f64>,
+    /// The best speeds seen (the non-monotone iterates may fall below them) and the stall test.
+    best: Vec<f64>,
+    stall: StallTest,
 }
 
 impl Buffers {
@@ -100,6 +116,8 @@ impl Buffers {
             g: vec![0.0; n],
             g_trial: vec![0.0; n],
             recent: std::collections::VecDeque::with_capacity(memory),
+            best: vec![0.0; n],
+            stall: StallTest::new(0, 0.0),
         }
     }
 }
@@ -191,6 +209,9 @@ impl Solver for Spg {
             evaluations += 1;
             b.recent.clear();
             b.recent.push_back(value);
+            b.best.copy_from_slice(&b.r);
+            let mut best_value = value;
+            b.stall.reset(st.stall_window, st.stall_tol);
             let first = projected_gradient_norm(&poly, &b.r, &b.g, &mut b.y, &mut b.p, &mut b.proj);
             let mut lambda = if first > 0.0 { (1.0 / first).clamp(st.lambda_min, st.lambda_max) } else { 1.0 };
             converged = first <= st.tol;
@@ -254,15 +275,23 @@ impl Solver for Spg {
                     b.recent.pop_front();
                 }
                 b.recent.push_back(v);
+                if v > best_value {
+                    best_value = v;
+                    b.best.copy_from_slice(&b.r);
+                }
+                if b.stall.stalled(meter.iterations(), -best_value) {
+                    break;
+                }
                 converged = projected_gradient_norm(&poly, &b.r, &b.g, &mut b.y, &mut b.p, &mut b.proj) <= st.tol;
             }
         }
         let mut ws = problem.workspace();
         let mut plan = vec![0.0; t];
         if t >= 2 {
-            poly.changes_of(&b.r, &mut plan[..t - 1]);
+            poly.changes_of(&b.best, &mut plan[..t - 1]);
         }
-        // A line search that found no gain down to a step of 1e-12 has stalled.
+        // Stopped by neither test nor budget: the stall test, or a line search that found no
+        // gain down to a step of 1e-12.
         let status = match (converged, stop) {
             (true, _) => Status::Converged,
             (false, Some(limit)) => limit.into(),
