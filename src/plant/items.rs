@@ -101,12 +101,12 @@ impl ItemPlant {
         }
     }
 
-    /// Checks that the item plant of `f` stays within [`MAX_ITEMS`]: per material, the peak
+    /// Checks that the item plant of `f` stays within `MAX_ITEMS`: per material, the peak
     /// mean infeed (the generator's mean times `1 + intensity` for a material that surges,
     /// or the largest schedule value) over the item quantity, times the belt length
     /// (hopper) or the transit time at the slowest speed, or the initial one when the
     /// slowest is 0 (metered). A recorded CSV infeed is not known here; the belt's
-    /// [`MAX_ITEMS_ON_BELT`] bounds it. The error names the largest contributor.
+    /// `MAX_ITEMS_ON_BELT` bounds it. The error names the largest contributor.
     pub fn check(f: &Formulation) -> Result<()> {
         let hopper = f.infeed.mode == InfeedMode::Hopper;
         let b = &f.belt;

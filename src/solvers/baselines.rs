@@ -26,7 +26,7 @@ pub const MAX_REFINE: usize = 1000;
 
 impl BestConstant {
     /// From settings: `grid` (default 17, in `[2, MAX_GRID]`), `refine` (default 20, at
-    /// most [`MAX_REFINE`]).
+    /// most `MAX_REFINE`).
     pub fn from_settings(settings: &super::Settings) -> crate::Result<Self> {
         #[derive(serde::Deserialize)]
         #[serde(deny_unknown_fields)]

@@ -156,7 +156,7 @@ pub const MAX_RESTARTS: usize = 100;
 impl QnSettings {
     /// Checks every setting's range; errors name `solver.NAME.FIELD` (`name` is the
     /// registered name). `memory` is checked whatever the solver (the full-memory ones
-    /// ignore it): at most [`super::check::MAX_MEMORY`].
+    /// ignore it): at most `MAX_MEMORY` (1000).
     pub fn validate(&self, name: &str) -> crate::Result<()> {
         use super::check;
         let s = self;
