@@ -20,6 +20,11 @@ use crate::mpc::gradient::{value_and_gradient, GradWorkspace};
 use crate::mpc::speed_space::{ProjectionWorkspace, SpeedPolytope};
 use crate::mpc::{Budget, Problem, SolveReport, Solver, Status};
 
+/// The spectral step taken after a step along which `J` was not concave (`-<s, y> <= 0`,
+/// where the Barzilai-Borwein quotient has no meaning): large, so the projection decides
+/// how far the next trial goes ((volumes per step)^2 per $).
+const NONCONCAVE_LAMBDA: f64 = 1e3;
+
 /// Settings of [`Spg`].
 #[derive(Clone, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
@@ -267,7 +272,7 @@ impl Solver for Spg {
                     ss += s * s;
                     sy -= s * (gn - g);
                 }
-                lambda = if sy > 0.0 { (ss / sy).clamp(st.lambda_min, st.lambda_max) } else { st.lambda_max.min(1e3) };
+                lambda = if sy > 0.0 { (ss / sy).clamp(st.lambda_min, st.lambda_max) } else { st.lambda_max.min(NONCONCAVE_LAMBDA) };
                 std::mem::swap(&mut b.r, &mut b.trial);
                 std::mem::swap(&mut b.g, &mut b.g_trial);
                 value = v;
