@@ -255,6 +255,9 @@ fn suite_sizes_are_limited_before_anything_is_drawn() {
     assert_eq!(suite_field(&far), "instances[0].steps[0]");
     let time = format!("{OPEN}steps = [10]{SOLVER}").replacen("time_limit_s = 1.0", "time_limit_s = 1e300", 1);
     assert_eq!(suite_field(&time), "time_limit_s");
+    // Found by the fuzz test: a positive time too small to be a duration is no budget.
+    let tiny = format!("{OPEN}steps = [10]{SOLVER}").replacen("time_limit_s = 1.0", "time_limit_s = 1e-320", 1);
+    assert_eq!(suite_field(&tiny), "time_limit_s");
     let cl = CLOSED.replacen("seeds = [5]", "seed_count = 1000000000", 1);
     assert_eq!(suite_field(&cl), "closed_loop.seed_count");
     let p = write("count.toml", &count);
@@ -363,4 +366,11 @@ fn simulate_refuses_options_that_do_not_apply() {
     let (code, _, err) = lcv(&["simulate", "--hours", "0.01", "--trace", csv.to_str().unwrap()]);
     assert_eq!(code, 0, "{err}");
     assert!(std::fs::read_to_string(&csv).unwrap().lines().count() > 1);
+}
+
+#[test]
+fn an_mpc_budget_below_a_microsecond_is_rejected() {
+    let text = paper3("[mpc]\n", "[mpc]\nmax_time_ms = 1e-320\n");
+    assert_eq!(invalid_field(&text), "mpc.max_time_ms");
+    Formulation::from_toml_str(&paper3("[mpc]\n", "[mpc]\nmax_time_ms = 0.001\n"), "ok.toml").unwrap();
 }

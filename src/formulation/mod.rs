@@ -58,6 +58,8 @@ pub const MAX_SURGE_INTENSITY: f64 = 100.0;
 pub const MAX_ITERATIONS: usize = 10_000_000;
 /// Largest wall-time budget of one solve (ms): about 11.6 days.
 pub const MAX_TIME_MS: f64 = 1e9;
+/// Smallest MPC solve budget (ms): a microsecond.
+pub const MIN_TIME_MS: f64 = 1e-3;
 /// Largest quantity of one material in one control volume, or entering in one step, in an
 /// MPC instance (units): a belt of [`MAX_LENGTH_M`] at [`MAX_RATE`] per metre holds 1e10.
 pub const MAX_QUANTITY: f64 = 1e12;

@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 use super::{
     MAX_ACCEL_M_S2, MAX_CONCURRENT_SURGES, MAX_CV, MAX_DURATION_S, MAX_ITERATIONS, MAX_LENGTH_M, MAX_MATERIALS, MAX_PRICE, MAX_RATE,
     MAX_SPEED_M_S, MAX_STATE_HORIZON, MAX_STATIONS, MAX_STEP_S, MAX_SURGES_PER_HOUR, MAX_SURGE_DURATION_S, MAX_SURGE_INTENSITY,
-    MAX_TIME_MS, MAX_VOLUMES,
+    MAX_TIME_MS, MAX_VOLUMES, MIN_TIME_MS,
 };
 use crate::error::{Error, Result};
 use crate::model::InfeedMode;
@@ -523,6 +523,9 @@ impl Formulation {
         }
         if let Some(t) = mpc.max_time_ms {
             at_most("mpc.max_time_ms", positive("mpc.max_time_ms", t)?, MAX_TIME_MS)?;
+            if t < MIN_TIME_MS {
+                return Err(Error::invalid("mpc.max_time_ms", format!("{t} ms is below {MIN_TIME_MS} ms (a microsecond)")));
+            }
         }
         if let Some(i) = mpc.max_iterations {
             if i > MAX_ITERATIONS {

@@ -260,6 +260,9 @@ pub const MAX_DRAWN: usize = MAX_JOBS;
 
 /// Largest wall-time limit of one solve (s): about 11.6 days.
 pub const MAX_TIME_LIMIT_S: f64 = 1e6;
+/// Smallest wall-time limit of one solve (s): a microsecond (a smaller positive number is
+/// no time at all once converted to a duration).
+pub const MIN_TIME_LIMIT_S: f64 = 1e-6;
 
 fn solver_known(name: &str) -> bool {
     crate::solvers::SOLVERS.iter().any(|(n, _)| *n == name)
@@ -325,9 +328,9 @@ impl Suite {
         check(!self.name.is_empty() && !self.name.contains(['/', '\\']), "name", "must be a non-empty name without slashes")?;
         check((1..=1000).contains(&self.repetitions), "repetitions", format!("{} is outside 1..=1000", self.repetitions))?;
         check(
-            self.time_limit_s.is_finite() && self.time_limit_s > 0.0 && self.time_limit_s <= MAX_TIME_LIMIT_S,
+            self.time_limit_s.is_finite() && self.time_limit_s >= MIN_TIME_LIMIT_S && self.time_limit_s <= MAX_TIME_LIMIT_S,
             "time_limit_s",
-            format!("{} must be a positive number of seconds, at most {MAX_TIME_LIMIT_S:e}", self.time_limit_s),
+            format!("{} must be a number of seconds in [{MIN_TIME_LIMIT_S:e}, {MAX_TIME_LIMIT_S:e}]", self.time_limit_s),
         )?;
         check(
             (1..=MAX_ITERATIONS).contains(&self.max_iterations),

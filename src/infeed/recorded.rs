@@ -5,6 +5,7 @@ use std::fmt::Write as _;
 use super::InfeedSeries;
 use crate::csvio::Table;
 use crate::error::{Error, Result};
+use crate::formulation::MAX_QUANTITY;
 
 /// A piecewise-constant infeed: each segment holds from its start time to the next one.
 #[derive(Clone, Debug, PartialEq)]
@@ -57,6 +58,25 @@ pub fn read_csv_str(text: &str, origin: &str, materials: &[String], scale: f64, 
             let v = t.number(r, c)?;
             if c > 0 && v < 0.0 {
                 return Err(t.error_at(r, c, format!("{v} must be finite and >= 0")));
+            }
+            if c > 0 && v * scale > MAX_QUANTITY {
+                let per_step = crate::formulation::show(v * scale);
+                return Err(t.error_at(
+                    r,
+                    c,
+                    format!("{} is {per_step} per step, above the limit {MAX_QUANTITY:e}", crate::formulation::show(v)),
+                ));
+            }
+            if c == 0 && v > crate::formulation::MAX_DURATION_S {
+                return Err(t.error_at(
+                    r,
+                    c,
+                    format!(
+                        "time {} s is beyond the longest run ({:e} s)",
+                        crate::formulation::show(v),
+                        crate::formulation::MAX_DURATION_S
+                    ),
+                ));
             }
             Ok(v)
         };
