@@ -62,6 +62,18 @@ pub struct Args {
     /// `src/paper/timing_set.rs`), then stop.
     #[arg(long, value_name = "DIR")]
     pub freeze_timing_sets: Option<String>,
+    /// Run the paper's physical experiment on the digital twin instead (`lab-2mat` on the
+    /// item plant through the camera and filter; `src/paper/lab.rs`), writing into --out
+    /// (the published one: `--out paper/lab/`); --runs is its runs per plant.
+    #[arg(long, conflicts_with_all = ["sweep", "oracle", "readme_only", "freeze_timing_sets", "materials", "hours", "plant", "no_timings"])]
+    pub lab: bool,
+    /// Minutes per lab run (with --lab).
+    #[arg(long, requires = "lab", default_value_t = crate::paper::lab::DEFAULT_LAB_MINUTES)]
+    pub lab_minutes: f64,
+    /// Runs per variant of the lab's conditions study (mix held, sorter at half and twice
+    /// its rate; with --lab; 0 skips it).
+    #[arg(long, requires = "lab", default_value_t = crate::paper::lab::DEFAULT_VARIANT_RUNS)]
+    pub lab_variant_runs: usize,
 }
 
 /// Runs the experiment and prints the table.
@@ -74,6 +86,20 @@ pub fn run(a: Args) -> Result<()> {
         return Ok(());
     }
     crate::solvers::by_name(&a.solver)?;
+    if a.lab {
+        let cfg = crate::paper::lab::LabConfig {
+            runs: a.runs,
+            minutes: a.lab_minutes,
+            variant_runs: a.lab_variant_runs,
+            solver: a.solver,
+            out: a.out.clone().into(),
+            quiet: a.quiet,
+        };
+        let s = crate::paper::lab::run_lab(&cfg)?;
+        print!("{}", crate::paper::lab_table_markdown(&s));
+        println!("written to {}", a.out);
+        return Ok(());
+    }
     check(&a)?;
     let cfg = PaperConfig {
         runs: a.runs,

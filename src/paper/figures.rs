@@ -27,7 +27,7 @@ fn fig_err(e: impl std::fmt::Display) -> Error {
 }
 
 /// Draws named line series `(label, points)` into an SVG written to `path`.
-fn line_chart(path: &Path, title: &str, x_desc: &str, y_desc: &str, series: &[(String, Vec<(f64, f64)>)]) -> Result<()> {
+pub(super) fn line_chart(path: &Path, title: &str, x_desc: &str, y_desc: &str, series: &[(String, Vec<(f64, f64)>)]) -> Result<()> {
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (960, 480)).into_drawing_area();
@@ -67,7 +67,7 @@ fn line_chart(path: &Path, title: &str, x_desc: &str, y_desc: &str, series: &[(S
 }
 
 /// Moving average of `v` over `w` steps (trailing), for readable per-step curves.
-fn smooth(v: &[f64], w: usize) -> Vec<f64> {
+pub(super) fn smooth(v: &[f64], w: usize) -> Vec<f64> {
     let mut out = Vec::with_capacity(v.len());
     let mut acc = 0.0;
     for (k, x) in v.iter().enumerate() {
@@ -174,6 +174,66 @@ pub fn profit_rate_chart(rows: &[Row], path: &Path) -> Result<()> {
                     (r.materials as f64 + off, m, s)
                 })
                 .collect();
+            chart
+                .draw_series(pts.iter().map(|&(x, m, s)| PathElement::new(vec![(x, m - s), (x, m + s)], c.stroke_width(2))))
+                .map_err(fig_err)?;
+            chart
+                .draw_series(pts.iter().map(|&(x, m, _)| Circle::new((x, m), 5, c.filled())))
+                .map_err(fig_err)?
+                .label(*label)
+                .legend(move |(x, y)| Circle::new((x + 10, y), 5, c.filled()));
+        }
+        chart.configure_series_labels().background_style(WHITE.mix(0.85)).border_style(BLACK).draw().map_err(fig_err)?;
+        root.present().map_err(fig_err)?;
+    }
+    crate::io::write_atomic(path, svg.as_bytes())
+}
+
+/// Error-bar chart of categories (x at 1, 2, ... labelled by `cases[k].0`), each with the
+/// series `labels` as (mean, standard deviation), written to `path`.
+pub(super) fn category_error_bars(
+    path: &Path,
+    title: &str,
+    y_desc: &str,
+    labels: &[&str],
+    cases: &[(String, Vec<(f64, f64)>)],
+) -> Result<()> {
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (900, 480)).into_drawing_area();
+        root.fill(&WHITE).map_err(fig_err)?;
+        let all = cases.iter().flat_map(|(_, v)| v.iter());
+        let ymax = all.clone().map(|(m, s)| m + s).fold(1.0f64, f64::max) * 1.1;
+        let ymin = all.map(|(m, s)| m - s).fold(0.0f64, f64::min);
+        let k = cases.len() as f64;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 20))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(70)
+            .build_cartesian_2d(0.4..k + 0.6, ymin..ymax)
+            .map_err(fig_err)?;
+        let name = |x: &f64| {
+            let i = x.round();
+            if (x - i).abs() < 1e-6 && i >= 1.0 && i <= k {
+                cases[i as usize - 1].0.clone()
+            } else {
+                String::new()
+            }
+        };
+        chart
+            .configure_mesh()
+            .y_desc(y_desc)
+            .x_labels(4 * cases.len() + 1)
+            .x_label_formatter(&name)
+            .disable_x_mesh()
+            .draw()
+            .map_err(fig_err)?;
+        let width = 0.5 / labels.len().max(1) as f64;
+        for (j, label) in labels.iter().enumerate() {
+            let c = COLOURS[j % COLOURS.len()];
+            let off = (j as f64 - (labels.len() as f64 - 1.0) / 2.0) * width;
+            let pts: Vec<(f64, f64, f64)> = cases.iter().enumerate().map(|(i, (_, v))| (i as f64 + 1.0 + off, v[j].0, v[j].1)).collect();
             chart
                 .draw_series(pts.iter().map(|&(x, m, s)| PathElement::new(vec![(x, m - s), (x, m + s)], c.stroke_width(2))))
                 .map_err(fig_err)?;

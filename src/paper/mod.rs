@@ -4,6 +4,8 @@
 //! CSV, JSON, LaTeX), SVG figures, and an optional sensitivity sweep.
 
 mod figures;
+pub mod lab;
+mod lab_report;
 mod readme;
 mod tables;
 mod timing;
@@ -18,6 +20,7 @@ use crate::control::{run_many, ControllerSpec, ObserverKind, RunConfig, RunLog};
 use crate::error::{Error, Result};
 use crate::formulation::{Formulation, PlantKind};
 
+pub use lab_report::table_markdown as lab_table_markdown;
 pub use tables::{markdown as tables_markdown, summarise, Row};
 pub use timing::{
     capture_cold, capture_warm, freeze_timing_sets, instances, solver_timings, timing_markdown, warm_instances, TimingRow, TIMED_SOLVERS,
@@ -100,28 +103,53 @@ pub fn experiment(f: &Formulation, cfg: &PaperConfig, label: &str) -> Result<(Ve
         return Err(Error::invalid("--hours", format!("{} must be in (0, 1000]", cfg.hours)));
     }
     let steps = crate::stats::steps_for_hours(f.belt.step_s, cfg.hours, "--hours")?;
-    let model = f.model();
+    let protocol = Protocol { solver: &cfg.solver, steps, plant: cfg.plant, observer: cfg.observer, oracle: cfg.oracle, quiet: cfg.quiet };
+    experiment_runs(&vec![f.clone(); cfg.runs], &protocol, label)
+}
+
+/// How every run of an experiment is driven.
+#[derive(Clone, Copy, Debug)]
+pub struct Protocol<'a> {
+    /// The MPC's solver.
+    pub solver: &'a str,
+    /// Steps per run.
+    pub steps: usize,
+    /// Plant; default each formulation's.
+    pub plant: Option<PlantKind>,
+    /// What the MPC sees.
+    pub observer: ObserverKind,
+    /// Also run the oracle MPC, timed apart.
+    pub oracle: bool,
+    /// No progress bars.
+    pub quiet: bool,
+}
+
+/// [`experiment`] with one formulation per run: run `i` is `fs[i]` with seed
+/// `fs[i].seed + i` (the lab study gives each run its own hopper schedule).
+pub fn experiment_runs(fs: &[Formulation], p: &Protocol, label: &str) -> Result<(Vec<Triple>, ExperimentTimes)> {
     let base = |c: ControllerSpec, i: usize| {
-        let mut rc = RunConfig::new(f, c, steps, f.seed.wrapping_add(i as u64));
-        rc.plant = cfg.plant.unwrap_or(f.plant);
-        rc.observer = cfg.observer;
+        let f = &fs[i];
+        let mut rc = RunConfig::new(f, c, p.steps, f.seed.wrapping_add(i as u64));
+        rc.plant = p.plant.unwrap_or(f.plant);
+        rc.observer = p.observer;
         rc
     };
+    let runs = fs.len();
     let t0 = Instant::now();
-    let mpc_cfgs: Vec<RunConfig> = (0..cfg.runs).map(|i| base(ControllerSpec::Mpc(cfg.solver.clone()), i)).collect();
-    let mpc: Vec<RunLog> = run_many(&mpc_cfgs, cfg.quiet, &format!("{label} mpc")).into_iter().collect::<Result<_>>()?;
-    let mut others = Vec::with_capacity(2 * cfg.runs);
+    let mpc_cfgs: Vec<RunConfig> = (0..runs).map(|i| base(ControllerSpec::Mpc(p.solver.to_string()), i)).collect();
+    let mpc: Vec<RunLog> = run_many(&mpc_cfgs, p.quiet, &format!("{label} mpc")).into_iter().collect::<Result<_>>()?;
+    let mut others = Vec::with_capacity(2 * runs);
     for (i, log) in mpc.iter().enumerate() {
-        others.push(base(ControllerSpec::Constant(model.r_from_speed(log.average_speed_m_s())), i));
+        others.push(base(ControllerSpec::Constant(fs[i].model().r_from_speed(log.average_speed_m_s())), i));
         others.push(base(ControllerSpec::BestConstant, i));
     }
-    let mut rest = run_many(&others, cfg.quiet, &format!("{label} twins")).into_iter();
+    let mut rest = run_many(&others, p.quiet, &format!("{label} twins")).into_iter();
     let protocol_s = t0.elapsed().as_secs_f64();
     let t1 = Instant::now();
-    let mut oracle: Vec<Option<RunLog>> = vec![None; cfg.runs];
-    if cfg.oracle {
-        let oracle_cfgs: Vec<RunConfig> = (0..cfg.runs).map(|i| base(ControllerSpec::OracleMpc(cfg.solver.clone()), i)).collect();
-        for (slot, log) in oracle.iter_mut().zip(run_many(&oracle_cfgs, cfg.quiet, &format!("{label} oracle"))) {
+    let mut oracle: Vec<Option<RunLog>> = vec![None; runs];
+    if p.oracle {
+        let oracle_cfgs: Vec<RunConfig> = (0..runs).map(|i| base(ControllerSpec::OracleMpc(p.solver.to_string()), i)).collect();
+        for (slot, log) in oracle.iter_mut().zip(run_many(&oracle_cfgs, p.quiet, &format!("{label} oracle"))) {
             *slot = Some(log?);
         }
     }

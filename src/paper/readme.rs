@@ -133,6 +133,13 @@ has seen it, and the rate limits (0.02 m/s^2, 20 s from the slowest to the top s
 how fast it can slow down for it. The sweep below (if run) shows how the gain depends on \
 surge intensity, price spread and station capacity."
     );
+    let _ = writeln!(
+        md,
+        "The paper's other result, the physical experiment (a bench-top belt, a hopper of bottles \
+and cans, one human sorter; the MPC earned about two times its constant twin), is reproduced on the \
+digital twin in [`lab/`](lab/README.md) (`{}`).\n",
+        super::lab_report::LAB_COMMAND
+    );
     let _ = writeln!(md, "## Figures\n");
     for r in &s.rows {
         let n = r.materials;

@@ -7,7 +7,7 @@
 //! [`paired_closed_loop`] give the aggregates as values.
 
 pub mod aggregate;
-mod latex;
+pub(crate) mod latex;
 mod markdown;
 mod plots;
 
