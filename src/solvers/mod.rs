@@ -8,6 +8,7 @@
 mod baselines;
 pub mod budget;
 mod constant;
+pub mod external;
 mod lbfgsb;
 mod multistart;
 mod panoc;
@@ -48,6 +49,7 @@ pub const SOLVERS: &[(&str, &str)] = &[
     ("scp-qp", "sequential convex programming, condensed QP subproblems in a box trust region (Clarabel)"),
     ("scp-socp", "sequential convex programming, SOCP subproblems in a ball trust region (Clarabel)"),
     ("scp-risk", "scp-socp maximising the value minus kappa standard deviations from the start variance"),
+    ("external", "a command in any language speaking the lcv-external/1 protocol on stdin/stdout (settings: command, timeout_s, time)"),
     ("relaxation", "McCormick relaxation of the whole problem: a certified upper bound and a feasible plan"),
 ];
 
@@ -98,6 +100,7 @@ fn build_one(name: &str, settings: &Settings) -> Result<Box<dyn Solver>> {
         "scp-socp" => Ok(Box::new(scp::Scp::from_settings(name, scp::Variant::Socp, settings)?)),
         "scp-risk" => Ok(Box::new(scp::Scp::from_settings(name, scp::Variant::Risk, settings)?)),
         "relaxation" => Ok(Box::new(relaxation::Relaxation::from_settings(settings)?)),
+        "external" => Ok(Box::new(external::External::from_settings(settings)?)),
         _ => Err(Error::invalid(
             "solver",
             format!("`{name}` is not a solver; known: {}", SOLVERS.iter().map(|(n, _)| *n).collect::<Vec<_>>().join(", ")),
