@@ -32,6 +32,7 @@
 
 #![warn(missing_docs)]
 
+#[cfg(feature = "cli")]
 pub mod cli;
 pub mod control;
 pub mod csvio;
@@ -39,15 +40,18 @@ pub mod error;
 pub mod estimation;
 pub mod forecast;
 pub mod formulation;
+#[cfg(feature = "cli")]
 pub mod harness;
 pub mod infeed;
 pub mod instance;
 pub mod io;
 pub mod model;
 pub mod mpc;
+#[cfg(feature = "cli")]
 pub mod paper;
 pub mod perception;
 pub mod plant;
+#[cfg(feature = "cli")]
 pub mod report;
 pub mod rng;
 pub mod sim;

@@ -1,20 +1,20 @@
-//! One closed-loop run: each step the controller sees the observer's estimate, decides the
-//! speed change, the plant steps at the current speed with the true infeed, the observer
-//! updates. Runs of many configurations go in parallel (rayon) with a progress bar.
+//! One simulated closed-loop run: a [`Controller`] (built from a [`ControllerSpec`])
+//! driven by a [`SimulatedLine`]; each step the line reports what its camera saw, the
+//! controller commands the next speed, the plant steps at the current speed with the true
+//! infeed. Runs of many configurations go in parallel (rayon) with a progress bar.
 
-use std::time::Instant;
-
-use indicatif::{ProgressBar, ProgressStyle};
-use rayon::prelude::*;
-
-use super::observer::{build_observer, ObserverKind};
+use super::controller::Controller;
+use super::line::SimulatedLine;
+use super::mpc_controller::MpcController;
+use super::observer::ObserverKind;
+use super::rules::{ConstantController, LocalController};
+use super::settings::ControllerSettings;
 use super::{RunLog, StepLog};
 use crate::error::{Error, Result};
 use crate::formulation::{Forecast, Formulation, PlantKind};
 use crate::infeed::InfeedSeries;
-use crate::mpc::build::MpcSetup;
 use crate::mpc::Problem;
-use crate::solvers::{self, local_target, maximise_1d, Settings};
+use crate::solvers::{self, maximise_1d, Settings};
 
 /// Which controller drives the belt.
 #[derive(Clone, Debug, PartialEq)]
@@ -159,36 +159,44 @@ pub struct CapturedSolve {
     pub start: Vec<f64>,
 }
 
+/// The controller of `cfg`, behind the estimator of `cfg.observer` (`oracle-mpc`: the
+/// truth); `infeed` is the run's true infeed, which MPC controllers get for the `oracle`
+/// forecast.
+pub fn build_controller(cfg: &RunConfig, infeed: &InfeedSeries) -> Result<Box<dyn Controller>> {
+    let f = &cfg.formulation;
+    let mut settings = ControllerSettings { observer: cfg.observer, mean_steps: Some(cfg.steps), ..Default::default() };
+    Ok(match &cfg.controller {
+        ControllerSpec::Mpc(s) => {
+            Box::new(MpcController::from_name(f, s, &cfg.solver_settings, &settings)?.with_true_infeed(infeed.clone()))
+        }
+        ControllerSpec::OracleMpc(s) => {
+            settings.observer = ObserverKind::Truth;
+            let c = MpcController::from_name(f, s, &cfg.solver_settings, &settings)?;
+            Box::new(c.with_forecast(Forecast::Oracle).with_true_infeed(infeed.clone()))
+        }
+        ControllerSpec::Constant(r) => Box::new(ConstantController::new(f, *r)),
+        ControllerSpec::BestConstant => Box::new(ConstantController::new(f, best_constant_speed(cfg)?)),
+        ControllerSpec::Local => Box::new(LocalController::new(f, &settings)?),
+    })
+}
+
 /// [`run`], also returning the MPC solves posed at the steps in `capture` (ascending or
 /// not; steps without a solve, or past the run, are skipped): the instances of a
 /// warm-started timing protocol.
+///
+/// The run drives the [`Controller`] of [`build_controller`] from a [`SimulatedLine`]:
+/// each step the line reports (the camera's frame of the step before, the speed), the
+/// controller commands the next speed, the plant steps at the current one with the true
+/// infeed.
 pub fn run_capturing(cfg: &RunConfig, capture: &[usize]) -> Result<(RunLog, Vec<CapturedSolve>)> {
     let mut captured = Vec::new();
     let f = &cfg.formulation;
     let model = f.model();
-    let belt = model.belt.clone();
-    let (n, m) = (model.n_materials(), model.n_volumes());
-    let setup = MpcSetup::from_formulation(f, cfg.steps)?;
-    let t = setup.horizon;
-    let infeed = f.infeed_series(cfg.steps + t, cfg.seed)?;
-    let mut plant = crate::plant::build(f, cfg.plant, cfg.seed)?;
-    let observer_kind = if matches!(cfg.controller, ControllerSpec::OracleMpc(_)) { ObserverKind::Truth } else { cfg.observer };
-    let mut observer = build_observer(observer_kind, f, cfg.seed)?;
-    let (mut solver, forecast_kind) = match &cfg.controller {
-        ControllerSpec::Mpc(s) => (Some(solvers::build(s, &cfg.solver_settings)?), setup.forecast),
-        ControllerSpec::OracleMpc(s) => (Some(solvers::build(s, &cfg.solver_settings)?), Forecast::Oracle),
-        _ => (None, setup.forecast),
-    };
-    let mut r = match cfg.controller {
-        ControllerSpec::Constant(r) => r.clamp(belt.r_min, belt.r_max),
-        ControllerSpec::BestConstant => best_constant_speed(cfg)?,
-        _ => f.initial_state().r,
-    };
-    let fixed = matches!(cfg.controller, ControllerSpec::Constant(_) | ControllerSpec::BestConstant);
-    let mut problem: Problem = setup.problem(&format!("{}@run", f.name), r);
-    let mut x_hat = f.initial_state().x;
-    let mut plan = vec![0.0; t];
-    let mut fc = vec![0.0; t * n];
+    let infeed = f.infeed_series(cfg.steps + f.horizon(), cfg.seed)?;
+    let mut controller = build_controller(cfg, &infeed)?;
+    let observer = if matches!(cfg.controller, ControllerSpec::OracleMpc(_)) { ObserverKind::Truth } else { cfg.observer };
+    let r0 = controller.initial_speed().unwrap_or(f.initial_state().r);
+    let mut line = SimulatedLine::with(f, cfg.plant, observer, cfg.seed, infeed, r0)?;
     let mut log = RunLog {
         controller: cfg.controller.label(),
         formulation: f.name.clone(),
@@ -196,55 +204,39 @@ pub fn run_capturing(cfg: &RunConfig, capture: &[usize]) -> Result<(RunLog, Vec<
         dt_s: model.dt_s,
         steps: Vec::with_capacity(cfg.steps),
     };
-    debug_assert_eq!(x_hat.len(), n * m);
     for k in 0..cfg.steps {
-        let (mut u0, mut solve_time, mut status, mut iterations) = (0.0, 0.0, "none".to_string(), 0);
-        if let Some(s) = solver.as_mut() {
-            let last = observer.last_infeed().unwrap_or(&setup.mean);
-            setup.forecast_into(forecast_kind, last, Some((&infeed, k)), &mut fc);
-            problem.set_start(&x_hat, r);
-            // The estimate's uncertainty, for risk-aware solvers (`scp-risk`).
-            problem.instance.start_variance = observer.variance();
-            problem.set_forecast_flat(&fc);
-            let start = Problem::shift_plan(&plan);
-            if capture.contains(&k) {
-                captured.push(CapturedSolve { step: k, problem: problem.clone(), start: start.clone() });
+        let cmd = controller.step(&line.report());
+        let (next, solve_time_s, iterations) = (cmd.speed, cmd.timings.solve_s, cmd.iterations);
+        let status = cmd.status.as_ref().map_or_else(|| "none".to_string(), |s| s.to_string());
+        let fallback = cmd.fallback.map(|u| u.to_string());
+        if capture.contains(&k) {
+            if let Some((problem, start)) = controller.posed() {
+                captured.push(CapturedSolve { step: k, problem: problem.clone(), start: start.to_vec() });
             }
-            let rep = s.solve(&problem, &start, &setup.budget);
-            u0 = rep.plan[0];
-            plan = rep.plan;
-            solve_time = rep.wall_time.as_secs_f64();
-            status = rep.status.to_string();
-            iterations = rep.iterations;
-        } else if cfg.controller == ControllerSpec::Local {
-            let t0 = Instant::now();
-            u0 = (local_target(&model, &x_hat) - r).clamp(belt.u_min, belt.u_max);
-            solve_time = t0.elapsed().as_secs_f64();
         }
-        let acc = plant.step(r, infeed.at(k));
+        let speed_m_s = model.speed_from_r(line.speed());
+        let acc = line.advance(next);
         log.steps.push(StepLog {
             step: k,
-            speed_m_s: model.speed_from_r(r),
+            speed_m_s,
             loads: acc.load.clone(),
             picked: acc.picked.clone(),
             value: acc.value,
-            solve_time_s: solve_time,
+            solve_time_s,
             status,
             iterations,
+            fallback,
         });
-        observer.tell_true_infeed(infeed.at(k));
-        let est = observer.observe(plant.as_ref(), r, &setup.mean);
-        x_hat.copy_from_slice(est);
-        if !fixed {
-            r = belt.next_speed(r, u0);
-        }
     }
     Ok((log, captured))
 }
 
 /// Runs every configuration in parallel (rayon), with a progress bar on stderr unless
-/// `quiet`; results in the order of `cfgs`.
+/// `quiet`; results in the order of `cfgs`. Feature `parallel`.
+#[cfg(feature = "parallel")]
 pub fn run_many(cfgs: &[RunConfig], quiet: bool, label: &str) -> Vec<Result<RunLog>> {
+    use indicatif::{ProgressBar, ProgressStyle};
+    use rayon::prelude::*;
     let bar = if quiet { ProgressBar::hidden() } else { ProgressBar::new(cfgs.len() as u64) };
     if let Ok(style) = ProgressStyle::with_template("{msg} [{elapsed_precise}] {bar:40} {pos}/{len} runs (eta {eta})") {
         bar.set_style(style);

@@ -23,6 +23,11 @@ pub struct StepLog {
     pub status: String,
     /// Solver iterations at this step.
     pub iterations: usize,
+    /// The fallback the controller used at this step, `reason->action`
+    /// ([`crate::control::FallbackUse`]); `None` (absent from the JSON) when it used its
+    /// own decision.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fallback: Option<String>,
 }
 
 /// A closed-loop run of one controller on one formulation and seed.
@@ -120,6 +125,7 @@ mod tests {
             solve_time_s: t,
             status: "none".into(),
             iterations: 0,
+            fallback: None,
         };
         let log = RunLog {
             controller: "x".into(),

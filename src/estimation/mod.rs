@@ -169,6 +169,21 @@ impl CameraEstimator {
         self.ekf.x()
     }
 
+    /// Predicts one step at speed `r` (control volumes per step) with the forecast
+    /// `infeed_forecast`, then updates with a measurement vector `z` of the window's
+    /// quantities (`n * lambda`, units, material-major), as the `quantities` camera model
+    /// measures them. `z` of another length: prediction only.
+    pub fn step_vector(&mut self, r: f64, infeed_forecast: &[f64], z: &[f64]) -> &[f64] {
+        self.ekf.predict(r, infeed_forecast, &self.infeed_var);
+        self.steps += 1;
+        if z.len() != self.z.len() {
+            return self.ekf.x();
+        }
+        self.z.copy_from_slice(z);
+        self.apply(None);
+        self.ekf.x()
+    }
+
     /// With a confusion matrix `C`, the reported shares per volume are `C^T` times the true
     /// ones: they are unmixed by `(C^T)^-1`.
     fn correct_detections(&mut self) {
