@@ -33,6 +33,10 @@ pub struct Args {
     /// Terminal value (`none` or `expected`); default the formulation's.
     #[arg(long, value_parser = parse_terminal)]
     pub terminal: Option<crate::formulation::Terminal>,
+    /// Wall-time deadline of each MPC step (ms): a step that ends later falls back to the
+    /// previous plan (the run then depends on the machine's speed); default none.
+    #[arg(long)]
+    pub deadline_ms: Option<f64>,
     /// Solver settings as a JSON object, e.g. '{"restarts": 2}' or '{"starts": 3}'.
     #[arg(long)]
     pub settings: Option<String>,
@@ -61,7 +65,8 @@ pub fn parse_settings_arg(s: &Option<String>) -> Result<crate::solvers::Settings
     }
 }
 
-/// The step log as CSV: `step,speed_m_s,value,solve_time_s,status,iterations,load_<st>...,picked_<st>...`.
+/// The step log as CSV: `step,speed_m_s,value,solve_time_s,status,iterations,load_<st>...,picked_<st>...,fallback`
+/// (`fallback` empty where the controller used its own decision).
 pub fn log_csv(log: &RunLog, stations: &[String]) -> String {
     use std::fmt::Write;
     let mut s = String::from("step,speed_m_s,value,solve_time_s,status,iterations");
@@ -71,13 +76,13 @@ pub fn log_csv(log: &RunLog, stations: &[String]) -> String {
     for st in stations {
         let _ = write!(s, ",picked_{st}");
     }
-    s.push('\n');
+    s.push_str(",fallback\n");
     for r in &log.steps {
         let _ = write!(s, "{},{},{},{},{},{}", r.step, r.speed_m_s, r.value, r.solve_time_s, r.status.replace(',', ";"), r.iterations);
         for v in r.loads.iter().chain(&r.picked) {
             let _ = write!(s, ",{v}");
         }
-        s.push('\n');
+        let _ = writeln!(s, ",{}", r.fallback.as_deref().unwrap_or(""));
     }
     s
 }
@@ -107,6 +112,12 @@ pub fn run(a: Args) -> Result<()> {
     cfg.plant = a.plant.unwrap_or(f.plant);
     cfg.observer = a.observer;
     cfg.solver_settings = parse_settings_arg(&a.settings)?;
+    if let Some(ms) = a.deadline_ms {
+        if !(ms.is_finite() && ms > 0.0 && ms <= 3.6e6) {
+            return Err(crate::Error::invalid("--deadline-ms", format!("{ms}: expected a time in (0, 3600000] ms")));
+        }
+        cfg.deadline = Some(std::time::Duration::from_secs_f64(ms / 1000.0));
+    }
     crate::solvers::build(&controller_solver(&cfg.controller), &cfg.solver_settings)?;
     let log = run_loop(&cfg)?;
     println!(
@@ -119,11 +130,12 @@ pub fn run(a: Args) -> Result<()> {
         log.average_speed_m_s()
     );
     println!(
-        "solve time: median {:.3} ms, p95 {:.3} ms, max {:.3} ms; deadline misses {}",
+        "solve time: median {:.3} ms, p95 {:.3} ms, max {:.3} ms; deadline misses {}; fallbacks {}",
         log.solve_time_quantile(0.5) * 1e3,
         log.solve_time_quantile(0.95) * 1e3,
         log.solve_time_quantile(1.0) * 1e3,
-        log.deadline_misses()
+        log.deadline_misses(),
+        log.fallbacks()
     );
     if let Some(dir) = &a.out {
         let names: Vec<String> = f.model().belt.stations.iter().map(|s| s.name.clone()).collect();

@@ -96,6 +96,9 @@ pub struct RunConfig {
     pub observer: ObserverKind,
     /// Solver settings (JSON object), passed to [`solvers::build`].
     pub solver_settings: Settings,
+    /// The MPC's per-step wall-time deadline ([`ControllerSettings::deadline`]); `None`
+    /// (the default): none, so that the run does not depend on the machine's speed.
+    pub deadline: Option<std::time::Duration>,
 }
 
 impl RunConfig {
@@ -110,6 +113,7 @@ impl RunConfig {
             seed,
             observer: ObserverKind::Truth,
             solver_settings: Settings::new(),
+            deadline: None,
         }
     }
 }
@@ -164,7 +168,8 @@ pub struct CapturedSolve {
 /// forecast.
 pub fn build_controller(cfg: &RunConfig, infeed: &InfeedSeries) -> Result<Box<dyn Controller>> {
     let f = &cfg.formulation;
-    let mut settings = ControllerSettings { observer: cfg.observer, mean_steps: Some(cfg.steps), ..Default::default() };
+    let mut settings =
+        ControllerSettings { observer: cfg.observer, mean_steps: Some(cfg.steps), deadline: cfg.deadline, ..Default::default() };
     Ok(match &cfg.controller {
         ControllerSpec::Mpc(s) => {
             Box::new(MpcController::from_name(f, s, &cfg.solver_settings, &settings)?.with_true_infeed(infeed.clone()))

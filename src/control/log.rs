@@ -103,6 +103,11 @@ impl RunLog {
         crate::stats::median(&t)
     }
 
+    /// Steps at which the controller used its fallback chain.
+    pub fn fallbacks(&self) -> usize {
+        self.steps.iter().filter(|s| s.fallback.is_some()).count()
+    }
+
     /// Steps whose solve took longer than the step itself (a real controller would have
     /// missed its deadline).
     pub fn deadline_misses(&self) -> usize {
@@ -127,13 +132,16 @@ mod tests {
             iterations: 0,
             fallback: None,
         };
-        let log = RunLog {
+        let mut log = RunLog {
             controller: "x".into(),
             formulation: "f".into(),
             seed: 1,
             dt_s: 900.0,
             steps: vec![row(0.1, 0.5), row(0.3, 2000.0), row(0.2, 1.0), row(0.2, 0.1)],
         };
+        assert_eq!(log.fallbacks(), 0);
+        log.steps[2].fallback = Some("missing-frame->shifted-plan".into());
+        assert_eq!(log.fallbacks(), 1);
         assert_eq!(log.hours(), 1.0);
         assert_eq!(log.profit_rate(), 8.0);
         assert!((log.average_speed_m_s() - 0.2).abs() < 1e-15);

@@ -21,6 +21,10 @@ use crate::mpc::{Problem, Solver};
 use crate::solvers::budget::{Clock, WallClock};
 use crate::solvers::{self, local_target, Settings};
 
+/// The solve's time budget leaves `1 / DEADLINE_RESERVE_DIV` of the step's deadline for
+/// the work after it.
+const DEADLINE_RESERVE_DIV: u32 = 10;
+
 /// Model-predictive control behind the camera and filter, with a deadline and a fallback
 /// chain.
 ///
@@ -146,7 +150,8 @@ impl MpcController {
             if left.is_zero() {
                 return Err(FallbackReason::SolveLate);
             }
-            budget.max_time = budget.max_time.min(left);
+            // A tenth of the deadline stays for checking the plan and commanding.
+            budget.max_time = budget.max_time.min(left.saturating_sub(d / DEADLINE_RESERVE_DIV));
         }
         self.posed = true;
         let rep = self.solver.solve(&self.problem, &self.start, &budget);

@@ -11,9 +11,11 @@ use crate::formulation::Formulation;
 pub struct ControllerSettings {
     /// The estimator: camera + Kalman filter (the default), or the truth (simulation).
     pub observer: ObserverKind,
-    /// Wall-time deadline of one control step. The solve gets what is left of it as its
-    /// time budget (at most the formulation's `mpc.max_time_ms`); a step that ends past
-    /// it falls back (`solve-late`). `None` (the default): no deadline, so that a
+    /// Wall-time deadline of one control step. The solve gets what is left of it, less a
+    /// tenth of the deadline kept for the work after it, as its time budget (at most the
+    /// formulation's `mpc.max_time_ms`); a step that ends past the deadline falls back
+    /// (`solve-late`): a solver that ignores its budget cannot be cut off inside the step,
+    /// but its plan is not used. `None` (the default): no deadline, so that a
     /// simulated run does not depend on the machine's speed.
     pub deadline: Option<Duration>,
     /// Largest distance between a frame's time stamp and the report's (s); an older (or
