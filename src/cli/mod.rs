@@ -8,6 +8,7 @@ mod paper;
 mod report;
 mod rollout;
 mod run;
+mod serve;
 mod simulate;
 mod snapshot;
 mod solve;
@@ -49,6 +50,8 @@ pub enum Command {
     Solve(solve::Args),
     /// One closed-loop run of a controller.
     Run(run::Args),
+    /// Hold one MPC controller and serve it JSON Lines on stdin/stdout (protocol in `control::protocol`).
+    Serve(serve::Args),
     /// The paper's experiment: MPC vs constant twin vs best constant, tables and figures.
     Paper(paper::Args),
 }
@@ -78,6 +81,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Estimate(a) => estimate::run(a),
         Command::Solve(a) => solve::run(a),
         Command::Run(a) => run::run(a),
+        Command::Serve(a) => serve::run(a),
         Command::Paper(a) => paper::run(a),
     }
 }

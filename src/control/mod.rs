@@ -20,6 +20,7 @@ mod line;
 mod log;
 mod mpc_controller;
 mod observer;
+pub mod protocol;
 mod rules;
 mod sensing;
 mod settings;
