@@ -6,7 +6,9 @@
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 
-use lcv::control::{build_observer, ControllerSpec, Observer, ObserverKind, RunConfig};
+use lcv::control::{Controller as _, ControllerSettings, ControllerSpec, LineReport, Measurement, MpcController, ObserverKind, RunConfig};
+use lcv::estimation::CameraEstimator;
+use lcv::perception::Frame;
 use lcv::formulation::{Formulation, PlantKind};
 use lcv::infeed::InfeedSeries;
 use lcv::instance::Instance;
@@ -165,7 +167,7 @@ struct Line {
     observer_kind: ObserverKind,
     steps: usize,
     plant: Box<dyn Plant>,
-    observer: Box<dyn Observer>,
+    estimator: Option<Box<CameraEstimator>>,
     infeed: InfeedSeries,
     mean: Vec<f64>,
     k: usize,
@@ -176,13 +178,16 @@ struct Line {
 impl Line {
     fn build(f: &Formulation, kind: PlantKind, observer_kind: ObserverKind, steps: usize, seed: u64) -> lcv::Result<Self> {
         let plant = lcv::plant::build(f, kind, seed)?;
-        let observer = build_observer(observer_kind, f, seed)?;
+        let estimator = match observer_kind {
+            ObserverKind::Camera => Some(Box::new(CameraEstimator::new(f, seed)?)),
+            ObserverKind::Truth => None,
+        };
         let infeed = f.infeed_series(steps, seed)?;
         let mean = f.mean_infeed(1)?;
         let init = f.initial_state();
         let mut obs = init.x.clone();
         obs.push(init.r);
-        Ok(Line { f: f.clone(), kind, observer_kind, steps, plant, observer, infeed, mean, k: 0, r: init.r, obs })
+        Ok(Line { f: f.clone(), kind, observer_kind, steps, plant, estimator, infeed, mean, k: 0, r: init.r, obs })
     }
 }
 
@@ -220,10 +225,11 @@ impl Line {
         let u = u.clamp(belt.u_min, belt.u_max);
         let r_next = belt.next_speed(self.r, u);
         let reward = self.plant.step(self.r, self.infeed.at(self.k)).value;
-        self.observer.tell_true_infeed(self.infeed.at(self.k));
-        let est = self.observer.observe(self.plant.as_ref(), self.r, &self.mean);
-        let n = est.len();
-        self.obs[..n].copy_from_slice(est);
+        let n = self.obs.len() - 1;
+        match self.estimator.as_mut() {
+            Some(e) => self.obs[..n].copy_from_slice(e.step(self.plant.as_ref(), self.r, &self.mean)),
+            None => self.plant.binned_state(&mut self.obs[..n]),
+        }
         self.r = r_next;
         self.obs[n] = r_next;
         self.k += 1;
@@ -256,6 +262,83 @@ impl Line {
     }
 }
 
+/// The MPC controller for a real line: the camera model and Kalman filter, the forecast,
+/// the solver and its warm plan, and the fallback chain (`lcv::control::MpcController`).
+/// Each `step` takes what the line reports and returns the command.
+#[pyclass(unsendable)]
+struct Controller {
+    inner: MpcController,
+    r_scale: f64,
+}
+
+#[pymethods]
+impl Controller {
+    /// The MPC of `formulation_spec` with `solver` (settings as JSON text) and a per-step
+    /// wall-time `deadline_s` (s; none by default), behind the camera and filter
+    /// (`observer = "camera"`) or reading the truth.
+    #[new]
+    #[pyo3(signature = (formulation_spec, solver = "lbfgs-adjoint", settings_json = None, deadline_s = None, observer = "camera"))]
+    fn new(formulation_spec: &str, solver: &str, settings_json: Option<&str>, deadline_s: Option<f64>, observer: &str) -> PyResult<Self> {
+        let f = formulation(formulation_spec)?;
+        let deadline = match deadline_s {
+            None => None,
+            Some(d) if d.is_finite() && d > 0.0 && d <= 1e6 => Some(std::time::Duration::from_secs_f64(d)),
+            Some(d) => return Err(PyValueError::new_err(format!("deadline_s: {d} must be in (0, 1e6] s"))),
+        };
+        let cs = ControllerSettings { deadline, observer: parse_observer(observer)?, ..Default::default() };
+        let inner = MpcController::from_name(&f, solver, &settings(settings_json)?, &cs).map_err(py_err)?;
+        Ok(Controller { inner, r_scale: f.model().r_from_speed(1.0) })
+    }
+
+    /// One control step: the time (s), the measured belt speed (m/s), and what the camera
+    /// saw after the last step: `frame_json` (one frame as a JSON Lines log writes it) or
+    /// `vector` (the camera window's quantities), or neither (a missing frame). Returns
+    /// the command as JSON text: speed (m/s and volumes per step), speed change, status,
+    /// fallback, plan, timings.
+    #[pyo3(signature = (time_s, speed_m_s, frame_json = None, vector = None))]
+    fn step(&mut self, py: Python<'_>, time_s: f64, speed_m_s: f64, frame_json: Option<&str>, vector: Option<Vec<f64>>) -> PyResult<String> {
+        // Read as the JSON Lines reader reads a log line (NaN may be written `NaN`,
+        // `Infinity` or `null`); a frame with a NaN is then the controller's to refuse.
+        let frame: Option<Frame> = match frame_json {
+            None => None,
+            Some(t) => {
+                let mut rej = lcv::perception::Rejections::default();
+                let mut frames = lcv::perception::formats::read_jsonl(t, "frame", &mut rej);
+                if frames.len() != 1 {
+                    let why = rej.messages.first().cloned().unwrap_or_else(|| "not one frame".into());
+                    return Err(PyValueError::new_err(format!("frame: {why}")));
+                }
+                frames.pop()
+            }
+        };
+        let measurement = match (&frame, &vector) {
+            (Some(_), Some(_)) => return Err(PyValueError::new_err("give a frame or a vector, not both")),
+            (Some(fr), None) => Measurement::Frame(fr),
+            (None, Some(v)) => Measurement::Vector(v),
+            (None, None) => Measurement::Missing,
+        };
+        let report = LineReport { time_s, speed: speed_m_s * self.r_scale, measurement };
+        let inner = &mut self.inner;
+        let cmd = py.detach(|| inner.step(&report));
+        Ok(serde_json::json!({
+            "speed_m_s": cmd.speed_m_s,
+            "speed": cmd.speed,
+            "speed_change": cmd.speed_change,
+            "status": cmd.status.as_ref().map(|s| s.to_string()),
+            "iterations": cmd.iterations,
+            "fallback": cmd.fallback.map(|f| f.to_string()),
+            "plan": cmd.plan,
+            "timings": {"estimate_s": cmd.timings.estimate_s, "solve_s": cmd.timings.solve_s, "step_s": cmd.timings.step_s},
+        })
+        .to_string())
+    }
+
+    /// The current estimate (material-major `n*m`, units).
+    fn estimate(&self) -> Vec<f64> {
+        self.inner.estimate().to_vec()
+    }
+}
+
 /// The module.
 #[pymodule]
 fn _lcv(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -266,5 +349,6 @@ fn _lcv(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(formulations, m)?)?;
     m.add_function(wrap_pyfunction!(solvers, m)?)?;
     m.add_class::<Line>()?;
+    m.add_class::<Controller>()?;
     Ok(())
 }

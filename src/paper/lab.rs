@@ -40,6 +40,8 @@ pub const DEFAULT_LAB_RUNS: usize = 30;
 pub const DEFAULT_LAB_MINUTES: f64 = 5.0;
 /// Runs per variant of the conditions study.
 pub const DEFAULT_VARIANT_RUNS: usize = 10;
+/// Runs of the item-plant protocol run again alone to time their steps.
+pub const TIMED_RUNS: usize = 5;
 /// Most runs per plant or per variant.
 pub const MAX_LAB_RUNS: usize = 10_000;
 /// Shortest and longest time one hopper mix is held (s).
@@ -99,8 +101,8 @@ pub struct LabRow {
     pub row: Row,
 }
 
-/// Per-step time of the controller (camera + filter + solve) over every MPC step of the
-/// item-plant protocol (ms).
+/// Per-step times (ms) over the MPC steps of the first [`TIMED_RUNS`] item-plant runs,
+/// run again one at a time (the protocol's runs share the cores).
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct StepTimes {
     /// Steps timed.
@@ -130,8 +132,12 @@ pub struct LabSummary {
     pub solver: String,
     /// The cases, protocol first.
     pub rows: Vec<LabRow>,
-    /// Controller step times on the item plant.
+    /// Controller step times on the item plant (filter and solve).
     pub step_times: StepTimes,
+    /// Whole simulated step times on the item plant (plant, camera, filter, solve).
+    pub whole_step_times: StepTimes,
+    /// Runs of the item-plant protocol timed one at a time for the step times.
+    pub timed_runs: usize,
     /// Wall time (s).
     pub wall_time_s: f64,
 }
@@ -211,16 +217,18 @@ pub fn run_lab(cfg: &LabConfig) -> Result<LabSummary> {
             protocol.push((plant, triples));
         }
     }
-    let items = &protocol[0].1;
-    let times: Vec<f64> = items.iter().flat_map(|t| t.mpc.steps.iter().map(|s| s.solve_time_s * 1e3)).collect();
-    let step_times = StepTimes {
+    let (controller_ms, whole_ms) = time_steps(&base, cfg, steps)?;
+    let quantiles = |times: &[f64], what: &str| StepTimes {
         steps: times.len(),
-        p50_ms: quantile(&times, 0.5),
-        p99_ms: quantile(&times, 0.99),
-        max_ms: quantile(&times, 1.0),
+        p50_ms: quantile(times, 0.5),
+        p99_ms: quantile(times, 0.99),
+        max_ms: quantile(times, 1.0),
         step_ms: base.belt.step_s * 1e3,
-        what: "the solve of each step (the closed loop times the solver only)".into(),
+        what: what.into(),
     };
+    let step_times = quantiles(&controller_ms, "the controller's step (Kalman filter update and solve, its own clock)");
+    let whole_step_times =
+        quantiles(&whole_ms, "the whole simulated step (the item plant, the camera's frame, the filter and the solve)");
     let summary = LabSummary {
         runs: cfg.runs,
         minutes: cfg.minutes,
@@ -228,6 +236,8 @@ pub fn run_lab(cfg: &LabConfig) -> Result<LabSummary> {
         solver: cfg.solver.clone(),
         rows,
         step_times,
+        whole_step_times,
+        timed_runs: TIMED_RUNS.min(cfg.runs),
         wall_time_s: t0.elapsed().as_secs_f64(),
     };
     check_finite(&summary)?;
@@ -277,4 +287,28 @@ fn write_outputs(cfg: &LabConfig, base: &Formulation, s: &LabSummary, protocol: 
     write(out, "schedules.csv", &sched)?;
     super::lab_report::figures(base, s, &protocol[0].1[0], out)?;
     write(out, "README.md", &super::lab_report::readme(s, base))
+}
+
+/// Runs the first [`TIMED_RUNS`] item-plant runs again one at a time, a controller on a
+/// simulated line, and times each step: the controller's own step (filter and solve, from
+/// its clock) and the whole step (the line's report and step, with the camera's frame, and
+/// the controller's step). Returns both in ms.
+fn time_steps(base: &Formulation, cfg: &LabConfig, steps: usize) -> Result<(Vec<f64>, Vec<f64>)> {
+    use crate::control::{Controller, ControllerSettings, MpcController, SimulatedLine};
+    let (mut controller_ms, mut whole_ms) = (Vec::new(), Vec::new());
+    for i in 0..TIMED_RUNS.min(cfg.runs) {
+        let f = rig(base, i, cfg.minutes, "rig");
+        let seed = f.seed.wrapping_add(i as u64);
+        let infeed = f.infeed_series(steps + f.horizon(), seed)?;
+        let mut line = SimulatedLine::with(&f, PlantKind::Items, ObserverKind::Camera, seed, infeed, f.initial_state().r)?;
+        let mut mpc = MpcController::from_name(&f, &cfg.solver, &Default::default(), &ControllerSettings::default())?;
+        for _ in 0..steps {
+            let t0 = Instant::now();
+            let cmd = mpc.step(&line.report());
+            line.advance(cmd.speed);
+            whole_ms.push(t0.elapsed().as_secs_f64() * 1e3);
+            controller_ms.push(cmd.timings.step_s * 1e3);
+        }
+    }
+    Ok((controller_ms, whole_ms))
 }

@@ -46,12 +46,13 @@ pub fn table_markdown(s: &LabSummary) -> String {
             w.best_speed_m_s
         );
     }
-    let t = &s.step_times;
-    let _ = writeln!(
-        md,
-        "\nController step on the item plant ({}), {} steps: median {:.3} ms, p99 {:.3} ms, worst {:.3} ms, against a step of {:.0} ms.",
-        t.what, t.steps, t.p50_ms, t.p99_ms, t.max_ms, t.step_ms
-    );
+    for t in [&s.step_times, &s.whole_step_times] {
+        let _ = writeln!(
+            md,
+            "\nStep time on the item plant, {} ({} steps of {} runs, one at a time): median {:.3} ms, p99 {:.3} ms, worst {:.3} ms, against a step of {:.0} ms.",
+            t.what, t.steps, s.timed_runs, t.p50_ms, t.p99_ms, t.max_ms, t.step_ms
+        );
+    }
     md
 }
 
@@ -223,11 +224,11 @@ The MPC can slow the belt when cans are dense (the sorter cannot keep up and can
         }
         _ => md.push_str("(the conditions study was not run: `--lab-variant-runs 0`).\n"),
     }
-    let t = &s.step_times;
+    let (c, w) = (&s.step_times, &s.whole_step_times);
     let _ = writeln!(
         md,
-        "\n## Real time\n\nThe rig's loop ran at the camera's frame rate on one computer. Here, {}: median {:.3} ms, p99 {:.3} ms, worst {:.3} ms over {} steps, against the formulation's step of {:.0} ms.",
-        t.what, t.p50_ms, t.p99_ms, t.max_ms, t.steps, t.step_ms
+        "\n## Real time\n\nThe rig's loop ran at the camera's frame rate on one computer. Here {} item-plant runs were run again one at a time, {} steps: the controller's step (filter and solve) took a median {:.3} ms, p99 {:.3} ms, worst {:.3} ms; the whole simulated step (plant, camera frame, filter, solve) a median {:.3} ms, p99 {:.3} ms, worst {:.3} ms; the formulation's step is {:.0} ms.",
+        s.timed_runs, c.steps, c.p50_ms, c.p99_ms, c.max_ms, w.p50_ms, w.p99_ms, w.max_ms, c.step_ms
     );
     md
 }

@@ -19,7 +19,7 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 from . import _lcv
 from ._lcv import Line
 
-__all__ = ["solve", "rollout", "snapshot", "simulate", "formulations", "solvers", "Line"]
+__all__ = ["solve", "rollout", "snapshot", "simulate", "formulations", "solvers", "Line", "Controller"]
 
 Instance = Union[str, Dict[str, Any]]
 
@@ -91,3 +91,43 @@ def formulations() -> List[str]:
 def solvers() -> List[Tuple[str, str]]:
     """Solver names with a one-line description each."""
     return list(_lcv.solvers())
+
+
+class Controller:
+    """The MPC controller for a real line: camera model, Kalman filter, forecast, solver
+    and warm plan, with the fallback chain (shifted plan, local rule, hold) on a failed,
+    late or NaN solve or a missing, stale or NaN frame.
+
+    ``step(time_s, speed_m_s, frame=...)`` takes what the line reports after each step,
+    ``frame`` a dict or JSON text as one line of a JSON Lines detection log
+    (``{"frame", "time_s", "coords", "detections": [{"class", "score", "bbox"}]}``), or
+    ``vector`` the camera window's quantities, or neither (a missing frame), and returns
+    ``{"speed_m_s", "speed", "speed_change", "status", "iterations", "fallback", "plan",
+    "timings"}``: the speed to run the next step at (always within the bounds and rate
+    limits), the solve's status, the fallback used (``reason->action``) or ``None``.
+    """
+
+    def __init__(
+        self,
+        formulation: str,
+        solver: str = "lbfgs-adjoint",
+        settings: Optional[Union[str, Dict[str, Any]]] = None,
+        deadline_s: Optional[float] = None,
+        observer: str = "camera",
+    ) -> None:
+        self._inner = _lcv.Controller(formulation, solver, _settings(settings), deadline_s, observer)
+
+    def step(
+        self,
+        time_s: float,
+        speed_m_s: float,
+        frame: Optional[Union[str, Dict[str, Any]]] = None,
+        vector: Optional[Sequence[float]] = None,
+    ) -> Dict[str, Any]:
+        """One control step (see the class documentation)."""
+        fj = None if frame is None else (frame if isinstance(frame, str) else _json.dumps(frame))
+        return _json.loads(self._inner.step(time_s, speed_m_s, fj, None if vector is None else list(vector)))
+
+    def estimate(self) -> List[float]:
+        """The current estimate of material per control volume (material-major, units)."""
+        return list(self._inner.estimate())

@@ -38,3 +38,17 @@ class Line:
     def speed(self) -> float: ...
     @property
     def step_index(self) -> int: ...
+
+class Controller:
+    """The MPC controller (see lcv.Controller)."""
+
+    def __init__(
+        self,
+        formulation_spec: str,
+        solver: str = ...,
+        settings_json: Optional[str] = ...,
+        deadline_s: Optional[float] = ...,
+        observer: str = ...,
+    ) -> None: ...
+    def step(self, time_s: float, speed_m_s: float, frame_json: Optional[str] = ..., vector: Optional[List[float]] = ...) -> str: ...
+    def estimate(self) -> List[float]: ...
