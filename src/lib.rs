@@ -55,6 +55,8 @@ pub mod plant;
 pub mod report;
 pub mod rng;
 pub mod sim;
+#[cfg(feature = "cli")]
+pub mod soak;
 pub mod solvers;
 pub mod stats;
 

@@ -11,6 +11,7 @@ mod run;
 mod serve;
 mod simulate;
 mod snapshot;
+mod soak;
 mod solve;
 mod validate;
 
@@ -54,6 +55,9 @@ pub enum Command {
     Serve(serve::Args),
     /// The paper's experiment: MPC vs constant twin vs best constant, tables and figures.
     Paper(paper::Args),
+    /// A long closed loop with injected faults (camera drop-outs, frozen and NaN frames,
+    /// failing, NaN and hanging solves), checked every step.
+    Soak(soak::Args),
 }
 
 /// Runs the command line; returns the process exit status.
@@ -83,5 +87,6 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Run(a) => run::run(a),
         Command::Serve(a) => serve::run(a),
         Command::Paper(a) => paper::run(a),
+        Command::Soak(a) => soak::run(a),
     }
 }

@@ -94,6 +94,12 @@ impl SimulatedLine {
         self.r
     }
 
+    /// The true quantity per material and volume now (material-major `n*m`, units), for
+    /// checks such as mass balance; a real line has no such thing.
+    pub fn true_state(&self, out: &mut [f64]) {
+        self.plant.binned_state(out);
+    }
+
     /// Steps run so far.
     pub fn steps_run(&self) -> usize {
         self.k
