@@ -24,6 +24,10 @@
 //!   final planned speeds, m/s) and the timings (ms).
 //! - `{"type":"shutdown"}`: reply `bye` with the steps taken; the server exits.
 //!
+//! Over TCP with a shared token (`lcv serve --token-file`), a connection must open with
+//! `{"type":"auth","token":"..."}` (reply `ok`; otherwise `error` and the connection
+//! closes).
+//!
 //! Replies carry `"type"`: `ready`, `ok`, `command`, `error` (with `error`, the reason
 //! naming the field) or `bye`.
 
