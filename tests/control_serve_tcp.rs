@@ -145,3 +145,29 @@ fn other_addresses_need_a_flag_and_a_token_and_the_token_is_checked() {
     assert!(child.wait().unwrap().success());
     let _ = std::fs::remove_file(&token);
 }
+
+#[test]
+fn replay_sends_every_frame_of_a_log_and_gets_every_command() {
+    let dir = std::env::temp_dir().join(format!("lcv-replay-test-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let log = dir.join("log.jsonl");
+    let sim = Command::new(exe())
+        .args(["simulate", "--formulation", "paper-2mat", "--plant", "items", "--hours", "0.02", "--estimate", "--detections-out"])
+        .arg(&log)
+        .output()
+        .unwrap();
+    assert!(sim.status.success(), "{}", String::from_utf8_lossy(&sim.stderr));
+    let frames = std::fs::read_to_string(&log).unwrap().lines().filter(|l| !l.trim().is_empty()).count();
+    assert!(frames > 10);
+    let (mut child, addr) = server(&["--listen", "127.0.0.1:0"]);
+    let out = Command::new(exe())
+        .args(["replay", "--connect", &addr, "--formulation", "paper-2mat", "--shutdown", "--detections"])
+        .arg(&log)
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{text} {}", String::from_utf8_lossy(&out.stderr));
+    assert!(text.starts_with(&format!("{frames} frames sent, {frames} commands received, 0 lost")), "{text}");
+    assert!(child.wait().unwrap().success());
+    let _ = std::fs::remove_dir_all(&dir);
+}

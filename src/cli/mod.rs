@@ -5,6 +5,7 @@ mod common;
 mod estimate;
 mod infeed;
 mod paper;
+mod replay;
 mod report;
 mod rollout;
 mod run;
@@ -52,6 +53,8 @@ pub enum Command {
     Run(run::Args),
     /// Hold one MPC controller and serve it JSON Lines on stdin/stdout (protocol in `control::protocol`).
     Serve(serve::Args),
+    /// Replay a recorded detection log against `lcv serve --listen`; latency percentiles.
+    Replay(replay::Args),
     /// The paper's experiment: MPC vs constant twin vs best constant, tables and figures.
     Paper(paper::Args),
 }
@@ -82,6 +85,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Solve(a) => solve::run(a),
         Command::Run(a) => run::run(a),
         Command::Serve(a) => serve::run(a),
+        Command::Replay(a) => replay::run(a),
         Command::Paper(a) => paper::run(a),
     }
 }

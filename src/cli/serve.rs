@@ -55,9 +55,12 @@ fn io_err(e: io::Error) -> Error {
     Error::Failed(format!("lcv serve: {e}"))
 }
 
+/// Writes one reply line in a single write (no small trailing segment for Nagle's
+/// algorithm to hold back).
 fn write_reply(output: &mut impl Write, reply: &Reply) -> io::Result<()> {
-    let line = serde_json::to_string(reply).map_err(io::Error::other)?;
-    writeln!(output, "{line}")?;
+    let mut line = serde_json::to_string(reply).map_err(io::Error::other)?;
+    line.push('\n');
+    output.write_all(line.as_bytes())?;
     output.flush()
 }
 
@@ -168,6 +171,7 @@ fn refuse(stream: &mut TcpStream) {
 fn client(stream: TcpStream, session: &mut Session, token: Option<&str>, limit: usize, idle: Duration) -> io::Result<()> {
     stream.set_read_timeout(Some(idle))?;
     stream.set_write_timeout(Some(idle))?;
+    stream.set_nodelay(true)?;
     let mut writer = stream.try_clone()?;
     let mut reader = BufReader::new(stream);
     if let Some(t) = token {
