@@ -102,7 +102,10 @@ impl Command {
 }
 
 /// One controller of a sorting line: each step, a [`LineReport`] in, a [`Command`] out.
-/// Everything a step needs is allocated when the controller is made.
+/// Everything a step needs is allocated when the controller is made; what a step still
+/// allocates is not the controllers' own: the plan a [`crate::mpc::Solver`] returns, and
+/// the Kalman filter's matrix products (nalgebra's packing buffers, about four per step
+/// on paper-3mat), as `tests/control_alloc.rs` counts.
 ///
 /// ```
 /// use lcv::control::{Controller, ControllerSettings, LineReport, Measurement, MpcController};
