@@ -398,3 +398,17 @@ fn the_local_controller_uses_its_rule_on_the_prediction_and_holds_on_bad_estimat
         line.advance(c.speed);
     }
 }
+
+#[test]
+fn a_simulated_line_runs_past_its_infeed_on_the_last_step() {
+    let f = Formulation::load("paper-2mat").unwrap();
+    let infeed = f.infeed_series(2, 1).unwrap();
+    let last = infeed.at(1).to_vec();
+    let mut line = SimulatedLine::with(&f, PlantKind::Lcv, ObserverKind::Truth, 1, infeed, f.initial_state().r).unwrap();
+    for _ in 0..4 {
+        let r = line.speed();
+        assert!(line.advance(r).value.is_finite());
+    }
+    let Measurement::Truth { infeed, .. } = line.report().measurement else { panic!("a truth line reports the truth") };
+    assert_eq!(infeed, &last[..]);
+}

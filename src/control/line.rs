@@ -50,9 +50,11 @@ impl SimulatedLine {
 
     /// The line of formulation `f`: plant `kind` and camera (or, for
     /// [`ObserverKind::Truth`], a report of the true state) seeded by `seed`, the true
-    /// `infeed` (at least one row per step to run), starting at speed `r0` (control volumes
-    /// per step).
+    /// `infeed` (per step, at least one), starting at speed `r0` (control volumes per step).
     pub fn with(f: &Formulation, kind: PlantKind, observer: ObserverKind, seed: u64, infeed: InfeedSeries, r0: f64) -> Result<Self> {
+        if infeed.steps() == 0 || infeed.at(0).len() != f.materials.len() {
+            return Err(crate::Error::invalid("infeed", "needs at least one step, one value per material"));
+        }
         let plant = crate::plant::build(f, kind, seed)?;
         let camera = match observer {
             ObserverKind::Camera => {
@@ -84,9 +86,14 @@ impl SimulatedLine {
             Seen::Nothing => Measurement::Missing,
             Seen::Frame => Measurement::Frame(&self.frame),
             Seen::Vector => Measurement::Vector(&self.z),
-            Seen::Truth => Measurement::Truth { state: &self.truth, infeed: self.infeed.at(self.k - 1) },
+            Seen::Truth => Measurement::Truth { state: &self.truth, infeed: self.infeed_at(self.k - 1) },
         };
         LineReport { time_s: self.k as f64 * self.dt_s, speed: self.r, measurement }
+    }
+
+    /// The true infeed of step `k` (its last step past the series' end).
+    fn infeed_at(&self, k: usize) -> &[f64] {
+        self.infeed.at(k.min(self.infeed.steps().saturating_sub(1)))
     }
 
     /// The speed of the current step (control volumes per step).
@@ -99,11 +106,12 @@ impl SimulatedLine {
         self.k
     }
 
-    /// Runs the current step at the current speed with the true infeed, lets the camera
-    /// look at the belt, and sets `next_speed` (control volumes per step) for the next
-    /// step. Returns what happened in the step.
+    /// Runs the current step at the current speed with the true infeed (past the series'
+    /// end, its last step again), lets the camera look at the belt, and sets `next_speed`
+    /// (control volumes per step) for the next step. Returns what happened in the step.
     pub fn advance(&mut self, next_speed: f64) -> &StepAccount {
-        let acc = self.plant.step(self.r, self.infeed.at(self.k));
+        let k = self.k.min(self.infeed.steps().saturating_sub(1));
+        let acc = self.plant.step(self.r, self.infeed.at(k));
         copy_account(&mut self.acc, acc);
         self.k += 1;
         self.r = next_speed;
