@@ -8,6 +8,7 @@
 mod baselines;
 pub mod budget;
 mod constant;
+pub mod global;
 mod lbfgsb;
 mod multistart;
 mod panoc;
@@ -18,6 +19,7 @@ mod spg;
 
 pub use baselines::{local_target, maximise_1d, maximise_1d_within, BestConstant, LocalRule, Maximum};
 pub use constant::ConstantSpeed;
+pub use global::{Global, GlobalSettings};
 pub use lbfgsb::Lbfgsb;
 pub use multistart::MultiStart;
 pub use panoc::Panoc;
@@ -49,6 +51,7 @@ pub const SOLVERS: &[(&str, &str)] = &[
     ("scp-socp", "sequential convex programming, SOCP subproblems in a ball trust region (Clarabel)"),
     ("scp-risk", "scp-socp maximising the value minus kappa standard deviations from the start variance"),
     ("relaxation", "McCormick relaxation of the whole problem: a certified upper bound and a feasible plan"),
+    ("global", "multistart (constant, ramp, optionally relaxation starts) and iterated local search around an inner solver, anytime"),
 ];
 
 /// Parses a solver's settings struct from `settings`, naming the solver in errors.
@@ -98,6 +101,7 @@ fn build_one(name: &str, settings: &Settings) -> Result<Box<dyn Solver>> {
         "scp-socp" => Ok(Box::new(scp::Scp::from_settings(name, scp::Variant::Socp, settings)?)),
         "scp-risk" => Ok(Box::new(scp::Scp::from_settings(name, scp::Variant::Risk, settings)?)),
         "relaxation" => Ok(Box::new(relaxation::Relaxation::from_settings(settings)?)),
+        "global" => Ok(Box::new(Global::from_settings(settings)?)),
         _ => Err(Error::invalid(
             "solver",
             format!("`{name}` is not a solver; known: {}", SOLVERS.iter().map(|(n, _)| *n).collect::<Vec<_>>().join(", ")),
