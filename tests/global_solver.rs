@@ -68,13 +68,15 @@ fn global_reaches_the_grid_optimum_and_beats_each_of_its_starts() {
         let t = p.n_vars();
         let grid = grid_optimum(&p);
         let hold = vec![0.0; t];
-        let mut g = build("global", &settings(r#"{"rounds": 40, "constant_starts": 5, "ramp_starts": 3, "seed": 7}"#)).unwrap();
+        let mut g =
+            build("global", &settings(r#"{"inner": "lbfgs-adjoint", "rounds": 40, "constant_starts": 5, "ramp_starts": 3, "seed": 7}"#))
+                .unwrap();
         let rep = g.solve(&p, &hold, &budget);
         assert_eq!(rep.status, Status::IterationLimit, "all rounds ran");
         p.instance.check_plan(&rep.plan).unwrap();
         assert_eq!(rep.value, p.value(&rep.plan, &mut p.workspace()));
         assert!(rep.value >= grid - 1e-6 * grid.abs(), "r0={r0} surge={surge}: global {} below the grid optimum {grid}", rep.value);
-        // Each start solved alone by the inner solver (the default, lbfgs-adjoint).
+        // Each start solved alone by the inner solver.
         let b = &p.instance.model.belt;
         let mut starts = vec![hold.clone()];
         for j in 0..5 {

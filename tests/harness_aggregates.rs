@@ -114,8 +114,8 @@ fn ranking_of_a_hand_made_table() {
         .to_vec();
         t.insert(cells).unwrap();
     }
-    let prof = Profile { name: "p".into(), gap_tol: 0.1, bound_gap_tol: None };
-    let cert = Profile { name: "c".into(), gap_tol: 0.1, bound_gap_tol: Some(0.1) };
+    let prof = Profile { name: "p".into(), gap_tol: 0.1, bound_gap_tol: None, time_limit_s: None };
+    let cert = Profile { name: "c".into(), gap_tol: 0.1, bound_gap_tol: Some(0.1), time_limit_s: None };
     let ol = summarise_open_loop(&t, &["x".into(), "y".into()], 1.0, 1e-6, vec![prof, cert]).unwrap();
     // Medians over repetitions.
     let ay = ol.cells[0][1].as_ref().unwrap();

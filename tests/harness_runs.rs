@@ -445,7 +445,7 @@ fn timing_sets_give_each_solver_the_entry_start() {
     let b = &inst.model.belt;
     let mut start: Vec<f64> = (0..t).map(|k| if k < t / 2 { b.u_max } else { 0.0 }).collect();
     start[t - 1] = 0.0;
-    let set = TimingSet::new("tiny", "a test", vec![TimingEntry { instance: inst.clone(), start: start.clone() }]);
+    let set = TimingSet::new("tiny", "a test", vec![TimingEntry::new(inst.clone(), start.clone())]);
     std::fs::write(dir.join("set.json"), set.to_json()).unwrap();
     let (suite_path, tab) = run_single_set(&dir, "w", "timing_set = \"set.json\"", "echo");
     let row = tab.rows().next().unwrap();

@@ -62,6 +62,13 @@ pub struct Args {
     /// `src/paper/timing_set.rs`), then stop.
     #[arg(long, value_name = "DIR")]
     pub freeze_timing_sets: Option<String>,
+    /// Only draw the hard instance sets, search each entry for its best-known plan and write
+    /// them to this directory (`benchmarks/instances`; see `src/paper/hard_sets.rs`), then stop.
+    #[arg(long, value_name = "DIR")]
+    pub freeze_hard_sets: Option<String>,
+    /// Seconds of `global` search per hard instance (with `--freeze-hard-sets`).
+    #[arg(long, default_value_t = 25.0, requires = "freeze_hard_sets")]
+    pub hard_search_seconds: f64,
 }
 
 /// Runs the experiment and prints the table.
@@ -71,6 +78,17 @@ pub fn run(a: Args) -> Result<()> {
             println!("written {}", path.display());
         }
         println!("rebuild (cargo build --release) to embed them");
+        return Ok(());
+    }
+    if let Some(dir) = &a.freeze_hard_sets {
+        let s = a.hard_search_seconds;
+        if !(s.is_finite() && s > 0.0 && s <= 86_400.0) {
+            return Err(Error::invalid("--hard-search-seconds", format!("{s} must be in (0, 86400]")));
+        }
+        let seed = crate::paper::hard_sets::HARD_SET_SEED;
+        for path in crate::paper::hard_sets::freeze_hard_sets(std::path::Path::new(dir), seed, s)? {
+            println!("written {}", path.display());
+        }
         return Ok(());
     }
     crate::solvers::by_name(&a.solver)?;

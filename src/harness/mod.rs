@@ -61,6 +61,8 @@ pub const OPEN_LOOP_COLUMNS: table::Columns = &[
     ("gradient_evaluations", Kind::Int),
     ("time_s", Kind::Float),
     ("solver_time_s", Kind::Float),
+    ("best_known", Kind::Float),
+    ("known_bound", Kind::Float),
 ];
 
 /// Columns that hold measured times (the only ones that differ between two runs of a
@@ -396,7 +398,6 @@ pub fn status_cells(s: &Status) -> (String, String) {
 
 fn run_open_loop(suite: &Suite, jobs: &[suite::InstanceJob], table: &mut Table, opts: &RunOptions, stats: &mut RunStats) -> Result<bool> {
     let (ns, reps) = (suite.solvers.len(), suite.repetitions);
-    let budget = suite.budget();
     let mut complete = true;
     for (i, ij) in jobs.iter().enumerate() {
         let mut problem: Option<Problem> = None;
@@ -425,7 +426,7 @@ fn run_open_loop(suite: &Suite, jobs: &[suite::InstanceJob], table: &mut Table, 
                 let mut solver = (opts.solvers)(&entry.name, &entry.settings)?;
                 let start = ij.start_plan(p.n_vars());
                 let t = Instant::now();
-                let rep_out = solver.solve(p, &start, &budget);
+                let rep_out = solver.solve(p, &start, &suite.budget_of(entry));
                 let elapsed = t.elapsed().as_secs_f64();
                 stats.solve_s += elapsed;
                 let (status, value) = verify_report(p, &rep_out);
@@ -453,6 +454,8 @@ fn run_open_loop(suite: &Suite, jobs: &[suite::InstanceJob], table: &mut Table, 
                     rep_out.gradient_evaluations.to_string(),
                     float_cell(Some(elapsed)),
                     float_cell(Some(rep_out.wall_time.as_secs_f64())),
+                    float_cell(ij.known().0),
+                    float_cell(ij.known().1),
                 ];
                 table.push(cells)?;
                 stats.rows_written += 1;

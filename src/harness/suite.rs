@@ -146,6 +146,10 @@ pub struct SolverEntry {
     /// Settings passed to `crate::solvers::build`.
     #[serde(default)]
     pub settings: Settings,
+    /// This solver's wall-time budget per solve (s), instead of the suite's `time_limit_s`
+    /// (at most it): e.g. an anytime solver measured at 20 ms and at 1 s in one suite.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub time_limit_s: Option<f64>,
 }
 
 impl SolverEntry {
@@ -166,6 +170,10 @@ pub struct Profile {
     /// Largest relative gap to the certified bound, if required.
     #[serde(default)]
     pub bound_gap_tol: Option<f64>,
+    /// Largest wall time of a successful solve (s), if tighter than the suite's
+    /// `time_limit_s`: "within 20 ms".
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub time_limit_s: Option<f64>,
 }
 
 /// The closed-loop protocol of a `closed-loop` suite.
@@ -420,12 +428,26 @@ impl Suite {
         unique(labels.into_iter(), &|k| format!("solvers[{k}].label"))?;
         for (k, s) in self.solvers.iter().enumerate() {
             check(!s.name.is_empty(), format!("solvers[{k}].name"), "must not be empty")?;
+            if let Some(t) = s.time_limit_s {
+                check(
+                    t.is_finite() && t > 0.0 && t <= self.time_limit_s,
+                    format!("solvers[{k}].time_limit_s"),
+                    format!("{t} must be a positive number of seconds, at most the suite's time_limit_s {}", self.time_limit_s),
+                )?;
+            }
         }
         unique(self.profiles.iter().map(|p| p.name.as_str()), &|k| format!("profiles[{k}].name"))?;
         for (k, p) in self.profiles.iter().enumerate() {
             check(p.gap_tol.is_finite() && p.gap_tol >= 0.0, format!("profiles[{k}].gap_tol"), format!("{} must be >= 0", p.gap_tol))?;
             if let Some(b) = p.bound_gap_tol {
                 check(b.is_finite() && b >= 0.0, format!("profiles[{k}].bound_gap_tol"), format!("{b} must be >= 0"))?;
+            }
+            if let Some(t) = p.time_limit_s {
+                check(
+                    t.is_finite() && t > 0.0,
+                    format!("profiles[{k}].time_limit_s"),
+                    format!("{t} must be a positive number of seconds"),
+                )?;
             }
         }
         Ok(())
@@ -492,7 +514,7 @@ impl Suite {
     /// The profiles, or the default one.
     pub fn profiles(&self) -> Vec<Profile> {
         if self.profiles.is_empty() {
-            vec![Profile { name: "default".into(), gap_tol: 1e-3, bound_gap_tol: None }]
+            vec![Profile { name: "default".into(), gap_tol: 1e-3, bound_gap_tol: None, time_limit_s: None }]
         } else {
             self.profiles.clone()
         }
@@ -501,6 +523,15 @@ impl Suite {
     /// The budget of one solve.
     pub fn budget(&self) -> Budget {
         Budget { max_iterations: self.max_iterations, max_time: std::time::Duration::from_secs_f64(self.time_limit_s) }
+    }
+
+    /// The budget of one solve of `entry`: the suite's, with the entry's own time limit.
+    pub fn budget_of(&self, entry: &SolverEntry) -> Budget {
+        let mut b = self.budget();
+        if let Some(t) = entry.time_limit_s {
+            b.max_time = std::time::Duration::from_secs_f64(t);
+        }
+        b
     }
 
     /// A path of the suite file resolved against its directory.
@@ -622,6 +653,14 @@ impl InstanceJob {
             }
             InstanceSource::File(p) => Instance::from_json_str(&crate::io::read_text(p)?, &p.display().to_string()),
             InstanceSource::Entry(e) => Ok(e.instance.clone()),
+        }
+    }
+
+    /// The best-known value and the certified bound of a timing-set entry ($), if it has them.
+    pub fn known(&self) -> (Option<f64>, Option<f64>) {
+        match &self.source {
+            InstanceSource::Entry(e) => (e.best_known.as_ref().map(|b| b.value), e.bound),
+            _ => (None, None),
         }
     }
 

@@ -160,8 +160,12 @@ impl Table {
         self.rows.is_empty()
     }
 
-    /// Inserts a row (cells in column order, `job` first) without writing.
-    pub fn insert(&mut self, cells: Vec<String>) -> Result<()> {
+    /// Inserts a row (cells in column order, `job` first) without writing. A row that
+    /// lacks only trailing float columns (written before they were added) gets them empty.
+    pub fn insert(&mut self, mut cells: Vec<String>) -> Result<()> {
+        if cells.len() < self.columns.len() && self.columns[cells.len()..].iter().all(|c| c.1 == Kind::Float) {
+            cells.resize(self.columns.len(), String::new());
+        }
         if cells.len() != self.columns.len() {
             return Err(Error::Failed(format!("row of {} cells for {} columns", cells.len(), self.columns.len())));
         }

@@ -4,6 +4,7 @@
 //! CSV, JSON, LaTeX), SVG figures, and an optional sensitivity sweep.
 
 mod figures;
+pub mod hard_sets;
 mod readme;
 mod tables;
 mod timing;

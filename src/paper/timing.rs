@@ -80,7 +80,7 @@ pub fn capture_cold() -> Result<TimingSet> {
         .map(|k| {
             let instance = snapshot(&f, 60 + 120 * k, [0.15, 0.3, 0.45][k % 3], 1, Forecast::Mean)?;
             let start = vec![0.0; instance.horizon];
-            Ok(TimingEntry { instance, start })
+            Ok(TimingEntry::new(instance, start))
         })
         .collect::<Result<Vec<_>>>()?;
     Ok(TimingSet::new("paper-3mat-cold", COLD_DESCRIPTION, entries))
@@ -133,7 +133,7 @@ pub fn capture_warm() -> Result<TimingSet> {
         .map(|c| {
             let mut instance = c.problem.instance;
             instance.name = format!("{}@closed-loop-step{}", f.name, c.step);
-            TimingEntry { instance, start: c.start }
+            TimingEntry::new(instance, c.start)
         })
         .collect();
     Ok(TimingSet::new("paper-3mat-warm", WARM_DESCRIPTION, entries))

@@ -14,6 +14,12 @@
 //! u_{T-1}] }`, the start plan in volumes per step per step. Numbers are written in the
 //! shortest form that reads back to the same `f64` (serde_json with `float_roundtrip`), so
 //! a loaded set is the captured one to the bit.
+//!
+//! Format `lcv-timing-set/2` is `/1` plus, per entry, an optional `best_known`: the best
+//! plan a long search found, its value, and how it was found (method, seconds, seed; see
+//! [`BestKnown`]), and an optional certified upper bound `bound`. Sets without them are
+//! written as `/1`, so the shipped paper sets stay byte for byte what they were; both
+//! versions are read. The hard instance sets of [`super::hard_sets`] are `/2`.
 
 use serde::{Deserialize, Serialize};
 
@@ -21,8 +27,11 @@ use crate::error::{Error, Result};
 use crate::instance::Instance;
 use crate::mpc::Problem;
 
-/// Version tag of the timing-set format.
+/// Version tag of the timing-set format without best-known plans.
 pub const TIMING_SET_SCHEMA: &str = "lcv-timing-set/1";
+
+/// Version tag of the timing-set format whose entries may carry `best_known` and `bound`.
+pub const TIMING_SET_SCHEMA_V2: &str = "lcv-timing-set/2";
 
 /// The cold set as shipped (`benchmarks/instances/paper-3mat-cold.json`).
 pub const COLD_SET_JSON: &str = include_str!("../../benchmarks/instances/paper-3mat-cold.json");
@@ -41,6 +50,36 @@ pub struct TimingEntry {
     pub instance: Instance,
     /// The start plan (speed changes, volumes per step per step; length `horizon`).
     pub start: Vec<f64>,
+    /// The best plan known for the instance and how it was found (`lcv-timing-set/2`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub best_known: Option<BestKnown>,
+    /// A certified upper bound on the instance's optimum ($), if one is known
+    /// (`lcv-timing-set/2`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bound: Option<f64>,
+}
+
+impl TimingEntry {
+    /// An entry without a best-known plan or bound.
+    pub fn new(instance: Instance, start: Vec<f64>) -> Self {
+        TimingEntry { instance, start, best_known: None, bound: None }
+    }
+}
+
+/// The best plan a search found for an entry, with the record of how it was found.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BestKnown {
+    /// `J` of `plan` on the true model ($); checked on load against a fresh score.
+    pub value: f64,
+    /// The plan (speed changes, volumes per step per step; length `horizon`).
+    pub plan: Vec<f64>,
+    /// Which method found it (a solver label with its settings).
+    pub method: String,
+    /// Wall time of the whole search on this entry (s).
+    pub seconds: f64,
+    /// Seed of the search.
+    pub seed: u64,
 }
 
 /// A set of timed solves.
@@ -59,8 +98,11 @@ pub struct TimingSet {
 
 impl TimingSet {
     /// A set of `entries` with its name and description.
+    /// The schema is `/2` when some entry carries a best-known plan or a bound, else `/1`.
     pub fn new(name: &str, description: &str, entries: Vec<TimingEntry>) -> Self {
-        TimingSet { schema: TIMING_SET_SCHEMA.into(), name: name.into(), description: description.into(), entries }
+        let v2 = entries.iter().any(|e| e.best_known.is_some() || e.bound.is_some());
+        let schema = if v2 { TIMING_SET_SCHEMA_V2 } else { TIMING_SET_SCHEMA };
+        TimingSet { schema: schema.into(), name: name.into(), description: description.into(), entries }
     }
 
     /// Parses and validates a set; `origin` names it in errors, which also name the entry
@@ -71,11 +113,14 @@ impl TimingSet {
         Ok(set)
     }
 
-    /// Checks the schema tag, every instance, and every start plan (length, finite, inside
-    /// the box of speed changes).
+    /// Checks the schema tag, every instance, every start plan (length, finite, inside
+    /// the box of speed changes), and every best-known plan (the same, and its value is its
+    /// score on the true model within `1e-9` relative) and bound (finite, not below the
+    /// best-known value).
     pub fn validate(&self) -> Result<()> {
-        if self.schema != TIMING_SET_SCHEMA {
-            return Err(Error::invalid("schema", format!("`{}`, expected `{TIMING_SET_SCHEMA}`", self.schema)));
+        let v2 = self.schema == TIMING_SET_SCHEMA_V2;
+        if !(v2 || self.schema == TIMING_SET_SCHEMA) {
+            return Err(Error::invalid("schema", format!("`{}`, expected `{TIMING_SET_SCHEMA}` or `{TIMING_SET_SCHEMA_V2}`", self.schema)));
         }
         if self.entries.is_empty() {
             return Err(Error::invalid("entries", "no entries"));
@@ -85,6 +130,31 @@ impl TimingSet {
             e.instance
                 .check_plan(&e.start)
                 .map_err(|err| err.in_field(|field| format!("entries[{j}].start{}", field.strip_prefix("controls").unwrap_or(""))))?;
+            if !v2 && (e.best_known.is_some() || e.bound.is_some()) {
+                return Err(Error::invalid(format!("entries[{j}].best_known"), format!("needs schema `{TIMING_SET_SCHEMA_V2}`")));
+            }
+            if let Some(b) = &e.best_known {
+                let at = |f: &str| format!("entries[{j}].best_known.{f}");
+                e.instance
+                    .check_plan(&b.plan)
+                    .map_err(|err| err.in_field(|field| format!("{}{}", at("plan"), field.strip_prefix("controls").unwrap_or(""))))?;
+                let score = e.instance.score(&b.plan, &mut crate::model::Workspace::new(&e.instance.model));
+                if !(b.value.is_finite() && (b.value - score).abs() <= 1e-9 * score.abs().max(1.0)) {
+                    return Err(Error::invalid(at("value"), format!("{} but the plan scores {score} on the true model", b.value)));
+                }
+                if !(b.seconds.is_finite() && b.seconds >= 0.0) {
+                    return Err(Error::invalid(at("seconds"), format!("{} must be a finite number >= 0", b.seconds)));
+                }
+            }
+            if let Some(bound) = e.bound {
+                let known = e.best_known.as_ref().map_or(f64::NEG_INFINITY, |b| b.value);
+                if !(bound.is_finite() && bound >= known - 1e-9 * known.abs().max(1.0)) {
+                    return Err(Error::invalid(
+                        format!("entries[{j}].bound"),
+                        format!("{bound} is not finite or below the best-known value {known}"),
+                    ));
+                }
+            }
         }
         Ok(())
     }
@@ -122,7 +192,7 @@ mod tests {
         let t = inst.horizon;
         let mut start: Vec<f64> = (0..t).map(|k| 1e-3 * (k as f64 * 0.7).sin() / 3.0).collect();
         start[t - 1] = 0.0;
-        TimingSet::new("tiny", "a test", vec![TimingEntry { instance: inst, start }])
+        TimingSet::new("tiny", "a test", vec![TimingEntry::new(inst, start)])
     }
 
     #[test]
@@ -154,6 +224,35 @@ mod tests {
     fn the_shipped_cold_set_is_what_a_fresh_draw_gives() {
         let shipped = TimingSet::from_json_str(COLD_SET_JSON, SET_FILES[0]).unwrap();
         assert!(shipped == crate::paper::capture_cold().unwrap(), "the cold set differs from a fresh draw");
+    }
+
+    /// A `/2` set with a best-known plan reads back to the bit; a wrong value, a plan
+    /// outside the rate limits, a bound below the value, or a best-known plan in a `/1` set
+    /// are named.
+    #[test]
+    fn best_known_plans_are_checked_against_a_fresh_score() {
+        let mut set = tiny();
+        let e = &set.entries[0];
+        let plan: Vec<f64> = (0..e.instance.horizon).map(|k| if k + 1 < e.instance.horizon { 0.01 } else { 0.0 }).collect();
+        let value = e.instance.score(&plan, &mut crate::model::Workspace::new(&e.instance.model));
+        set.entries[0].best_known = Some(BestKnown { value, plan, method: "test".into(), seconds: 0.5, seed: 3 });
+        set.entries[0].bound = Some(value + 1.0);
+        let set = TimingSet::new(&set.name, &set.description, set.entries);
+        assert_eq!(set.schema, TIMING_SET_SCHEMA_V2);
+        let back = TimingSet::from_json_str(&set.to_json(), "tiny").unwrap();
+        assert_eq!(back, set);
+        let mut bad = set.clone();
+        bad.entries[0].best_known.as_mut().unwrap().value += 1e-3;
+        assert!(bad.validate().unwrap_err().to_string().contains("entries[0].best_known.value"));
+        let mut bad = set.clone();
+        bad.entries[0].best_known.as_mut().unwrap().plan[2] = 1.0;
+        assert!(bad.validate().unwrap_err().to_string().contains("entries[0].best_known.plan[2]"));
+        let mut bad = set.clone();
+        bad.entries[0].bound = Some(value - 1.0);
+        assert!(bad.validate().unwrap_err().to_string().contains("entries[0].bound"));
+        let mut bad = set.clone();
+        bad.schema = TIMING_SET_SCHEMA.into();
+        assert!(bad.validate().unwrap_err().to_string().contains("entries[0].best_known"));
     }
 
     #[test]

@@ -110,10 +110,11 @@ pub(super) fn open_loop(meta: &Meta, ol: &OpenLoop, rows: usize, scaling: bool) 
     let p0 = &ol.profiles[0];
     let _ = writeln!(
         out,
-        "Profile `{}` (gap to best <= {}{}).\n",
+        "Profile `{}` (gap to best <= {}{}{}).\n",
         p0.name,
         p0.gap_tol,
-        p0.bound_gap_tol.map(|b| format!(", certified gap <= {b}")).unwrap_or_default()
+        p0.bound_gap_tol.map(|b| format!(", certified gap <= {b}")).unwrap_or_default(),
+        p0.time_limit_s.map(|t| format!(", time <= {}", secs(t))).unwrap_or_default()
     );
     let _ = writeln!(out, "| rank | solver | success | SGM time | SGM / best | median gap | max gap | median certified gap | failed | median iterations | median evaluations |");
     let _ = writeln!(out, "| ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |");
@@ -135,6 +136,17 @@ pub(super) fn open_loop(meta: &Meta, ol: &OpenLoop, rows: usize, scaling: bool) 
         );
     }
     let _ = writeln!(out, "\n## Success rate by profile\n");
+    for p in &ol.profiles {
+        let _ = writeln!(
+            out,
+            "- `{}`: gap to best <= {}{}{}",
+            p.name,
+            p.gap_tol,
+            p.bound_gap_tol.map(|b| format!(", certified gap <= {b}")).unwrap_or_default(),
+            p.time_limit_s.map(|t| format!(", time <= {}", secs(t))).unwrap_or_default()
+        );
+    }
+    let _ = writeln!(out);
     let _ = writeln!(out, "| solver | {} |", ol.profiles.iter().map(|p| p.name.as_str()).collect::<Vec<_>>().join(" | "));
     let _ = writeln!(out, "| --- |{}", " ---: |".repeat(ol.profiles.len()));
     let per: Vec<Vec<super::RankRow>> = (0..ol.profiles.len()).map(|k| ol.ranking(k)).collect();
@@ -179,6 +191,7 @@ pub(super) fn open_loop(meta: &Meta, ol: &OpenLoop, rows: usize, scaling: bool) 
             pct(quantile(&g, 1.0))
         );
     }
+    best_known(&mut out, ol);
     let _ = writeln!(out, "\n## Certified gaps\n");
     let certified = ol.instances.iter().filter(|i| i.bound.is_some()).count();
     if certified == 0 {
@@ -257,6 +270,43 @@ pub(super) fn open_loop(meta: &Meta, ol: &OpenLoop, rows: usize, scaling: bool) 
         }
     }
     out
+}
+
+/// The section on the instances' best-known values (frozen sets with `best_known`), only
+/// when some instance has one: per solver, the gap to it and the share of instances whose
+/// value reaches 99.9 % and 99.5 % of it (`gap_known <= 1e-3`, `<= 5e-3`), with the solve
+/// time beside.
+fn best_known(out: &mut String, ol: &OpenLoop) {
+    let known = ol.instances.iter().filter(|i| i.best_known.is_some()).count();
+    if known == 0 {
+        return;
+    }
+    let _ = writeln!(out, "\n## Gaps to the best known\n");
+    let _ = writeln!(
+        out,
+        "On the {known} of {} instances whose set carries a best-known value (a long search's, recorded in the set): the gap `(best_known - value) / max(|best_known|, gap floor)`, negative where a solver beat it; a share counts the instances with a best-known value on which the solver reached 99.9 % (gap <= 0.1 %) or 99.5 % (gap <= 0.5 %) of it, whatever its time (the profiles above add time limits).\n",
+        ol.instances.len()
+    );
+    let _ = writeln!(out, "| solver | median time | max time | min gap | median gap | max gap | >= 99.9 % | >= 99.5 % | beat it |");
+    let _ = writeln!(out, "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |");
+    for (s, label) in ol.solvers.iter().enumerate() {
+        let cells: Vec<&super::Cell> = ol.cells.iter().filter_map(|r| r[s].as_ref()).filter(|c| c.gap_known.is_some()).collect();
+        let g: Vec<f64> = cells.iter().filter_map(|c| c.gap_known).collect();
+        let t: Vec<f64> = cells.iter().map(|c| c.time_s).collect();
+        let share = |tol: f64| format!("{}/{}", g.iter().filter(|x| **x <= tol).count(), known);
+        let _ = writeln!(
+            out,
+            "| {label} | {} | {} | {} | {} | {} | {} | {} | {} |",
+            secs(median(&t)),
+            secs(quantile(&t, 1.0)),
+            pct(quantile(&g, 0.0)),
+            pct(median(&g)),
+            pct(quantile(&g, 1.0)),
+            share(1e-3),
+            share(5e-3),
+            g.iter().filter(|x| **x < 0.0).count()
+        );
+    }
 }
 
 /// One Markdown table row: `| a | b | ... |`.

@@ -42,6 +42,8 @@ pub struct Cell {
     pub gap_best: f64,
     /// Relative gap to the tightest certified bound on the instance, if any.
     pub gap_bound: Option<f64>,
+    /// Relative gap to the instance's best-known value (a frozen set's `best_known`), if any.
+    pub gap_known: Option<f64>,
 }
 
 /// One instance of an open-loop suite.
@@ -51,10 +53,13 @@ pub struct InstanceRow {
     pub id: String,
     /// Size of one rollout: materials x volumes x horizon (material-volume-steps).
     pub size: f64,
-    /// Best value any solver found ($).
+    /// Reference value ($): the best any solver found, or the instance's best-known value
+    /// when that is higher.
     pub best: f64,
-    /// Tightest certified upper bound any solver reported ($), if any.
+    /// Tightest certified upper bound any solver reported or the instance carries ($), if any.
     pub bound: Option<f64>,
+    /// The best-known value the instance carries ($), if any (column `best_known`).
+    pub best_known: Option<f64>,
 }
 
 /// The open-loop results summarised per (instance, solver).
@@ -81,7 +86,9 @@ fn parse_f(s: &str) -> Option<f64> {
 }
 
 /// Summarises open-loop rows: medians over repetitions, best values and bounds per
-/// instance, gaps (`gap_floor` as in [`aggregate::relative_gap`]).
+/// instance, gaps (`gap_floor` as in [`aggregate::relative_gap`]). An instance's reference
+/// is the best value any solver found, or its best-known value (column `best_known`) when
+/// higher; its bound the tightest of the solvers' and its own (`known_bound`).
 pub fn summarise_open_loop(
     table: &Table,
     solvers: &[String],
@@ -102,6 +109,7 @@ pub fn summarise_open_loop(
         c("time_s")?,
     );
     let (cm, cvol, ch) = (c("materials")?, c("volumes")?, c("horizon")?);
+    let (ck, ckb) = (c("best_known")?, c("known_bound")?);
     let mut ids: Vec<String> = Vec::new();
     let mut sizes: Vec<f64> = Vec::new();
     // reps[p][s] = rows
@@ -154,11 +162,16 @@ pub fn summarise_open_loop(
                     bound: rs.iter().filter_map(|r| parse_f(&r[cb])).reduce(f64::min),
                     gap_best: f64::NAN,
                     gap_bound: None,
+                    gap_known: None,
                 })
             })
             .collect();
-        let best = out.iter().flatten().map(|c| c.value).filter(|v| v.is_finite()).fold(f64::NEG_INFINITY, f64::max);
-        let bound = out.iter().flatten().filter_map(|c| c.bound).reduce(f64::min);
+        let rows_of = || row.iter().flatten();
+        let best_known = rows_of().filter_map(|r| parse_f(&r[ck])).reduce(f64::max);
+        let known_bound = rows_of().filter_map(|r| parse_f(&r[ckb])).reduce(f64::min);
+        let found = out.iter().flatten().map(|c| c.value).filter(|v| v.is_finite()).fold(f64::NEG_INFINITY, f64::max);
+        let best = best_known.map_or(found, |k| found.max(k));
+        let bound = out.iter().flatten().filter_map(|c| c.bound).chain(known_bound).reduce(f64::min);
         if let Some(b) = bound {
             if best > b + 1e-9 * b.abs().max(1.0) {
                 bound_violations.push(ids[p].clone());
@@ -167,9 +180,10 @@ pub fn summarise_open_loop(
         for c in out.iter_mut().flatten() {
             c.gap_best = relative_gap(best, c.value, gap_floor);
             c.gap_bound = bound.map(|b| relative_gap(b, c.value, gap_floor));
+            c.gap_known = best_known.map(|k| relative_gap(k, c.value, gap_floor));
             all_times.push(c.time_s);
         }
-        instances.push(InstanceRow { id: ids[p].clone(), size: sizes[p], best, bound });
+        instances.push(InstanceRow { id: ids[p].clone(), size: sizes[p], best, bound, best_known });
         cells.push(out);
     }
     Ok(OpenLoop {
@@ -184,9 +198,11 @@ pub fn summarise_open_loop(
 }
 
 /// Whether a cell is a success under a profile: status not a failure, time within the
-/// limit, gap to the best within `gap_tol`, and (if the profile asks) gap to the
-/// certified bound within `bound_gap_tol` (an instance without a bound fails that test).
+/// limit (the profile's own `time_limit_s` when it is tighter), gap to the best within
+/// `gap_tol`, and (if the profile asks) gap to the certified bound within `bound_gap_tol`
+/// (an instance without a bound fails that test).
 pub fn is_success(c: &Cell, profile: &Profile, time_limit_s: f64) -> bool {
+    let time_limit_s = profile.time_limit_s.map_or(time_limit_s, |t| t.min(time_limit_s));
     let bound_ok = match profile.bound_gap_tol {
         None => true,
         Some(tol) => c.gap_bound.is_some_and(|g| g <= tol),

@@ -40,7 +40,9 @@ pub const MAX_ROUNDS: usize = 1_000_000;
 #[derive(Clone, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct GlobalSettings {
-    /// The inner solver (a registered name other than `global`).
+    /// The inner solver (a registered name other than `global`); default `spg-speed`, which
+    /// reached 99.9 % of the best-known value on far more hard instances than
+    /// `lbfgs-adjoint` inside the same search (`benchmarks/hard-sets.toml`).
     pub inner: String,
     /// Its settings.
     pub inner_settings: Settings,
@@ -63,7 +65,7 @@ pub struct GlobalSettings {
 impl Default for GlobalSettings {
     fn default() -> Self {
         GlobalSettings {
-            inner: super::DEFAULT_SOLVER.into(),
+            inner: "spg-speed".into(),
             inner_settings: Settings::new(),
             constant_starts: 5,
             ramp_starts: 2,
