@@ -41,8 +41,8 @@ fn the_shipped_instances_are_what_a_fresh_draw_gives() {
 
 /// The documented ranges: 2-4 materials, 40-80 volumes, `r_max` in [2.0, 2.8], `r_min` in
 /// [0.3, 0.5] or 0 for every fourth entry, `|u| <= 0.25`, `T = min(ceil(m / r_min), 220)`,
-/// one station per material, and a surge: some material's forecast peaks at least 1.6
-/// times its median (a x2-x4 surge times a lognormal factor of CV 0.2).
+/// one station per material, and a surge: some material's forecast peaks at least 1.8
+/// times its median (a x2-x4 surge times a lognormal factor of CV 0.2; noise alone peaks near 1.6).
 #[test]
 fn the_shipped_instances_have_the_documented_ranges() {
     let mut zero_r_min = 0;
@@ -75,7 +75,7 @@ fn the_shipped_instances_have_the_documented_ranges() {
                     peak / col[col.len() / 2]
                 })
                 .fold(0.0, f64::max);
-            assert!(surge >= 1.6, "{at}: the strongest forecast peak is only {surge:.2} x its median");
+            assert!(surge >= 1.8, "{at}: the strongest forecast peak is only {surge:.2} x its median");
             assert!(i.start.r >= b.r_min && i.start.r <= b.r_max);
             assert!(e.start.iter().all(|u| *u == 0.0), "{at}: the start is the hold plan");
         }

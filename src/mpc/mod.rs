@@ -15,6 +15,7 @@
 
 pub mod build;
 pub mod gradient;
+pub mod hessian;
 pub mod speed_space;
 pub mod status;
 

@@ -3,10 +3,12 @@
 //!
 //! 1. **Starts.** The inner solver runs from the given start, from `constant_starts`
 //!    constant-speed plans (each ramps as fast as the rate limits allow to a speed evenly
-//!    spaced over `[r_min, r_max]`, both ends included), from `ramp_starts` ramps (the speed
-//!    moves linearly from the current one to a speed evenly spaced over `[r_min, r_max]`,
-//!    reached at the horizon's end) and, with `relaxation_start`, from the plan of the convex
-//!    relaxation (`relaxation`, slow: off by default). The best plan is the incumbent.
+//!    spaced over `[r_min, r_max]`, both ends included) and from `ramp_starts` ramps (the
+//!    speed moves linearly from the current one to a speed evenly spaced over
+//!    `[r_min, r_max]`, reached at the horizon's end), best start first by the start's own
+//!    value (one rollout each), so a short budget is spent on the most promising; then, with
+//!    `relaxation_start`, from the plan of the convex relaxation (`relaxation`, slow: off by
+//!    default). The best plan is the incumbent.
 //! 2. **Iterated local search.** Each of `rounds` rounds perturbs the incumbent's speeds
 //!    `r_1..r_{T-1}` by a raised-cosine bump over a random window (start uniform over the
 //!    horizon, length uniform in `[T/10, T/2]`), of random sign and amplitude
@@ -231,34 +233,43 @@ impl Solver for Global {
         let first = SolveReport::scored(problem, start.to_vec(), Status::TimeLimit, meter.elapsed(), &mut ws);
         let mut search = Search { best: first, iterations: 0, evaluations: 1, gradients: 0 };
         let mut timed_out = false;
-        // The starts, in order: the given one, constant speeds, ramps, the relaxation's plan.
+        // The start plans: the given one, constant speeds, ramps; solved best first (by
+        // their own value, one rollout each), so a short budget goes to the most promising.
         let b = &problem.instance.model.belt;
         let spaced = |j: usize, k: usize| b.r_min + (b.r_max - b.r_min) * if k > 1 { j as f64 / (k - 1) as f64 } else { 0.5 };
-        let mut plan = vec![0.0; t];
-        let n_starts = 1 + st.constant_starts + st.ramp_starts + usize::from(self.relaxation.is_some());
-        for j in 0..n_starts {
+        let mut starts: Vec<(f64, Vec<f64>)> = Vec::with_capacity(1 + st.constant_starts + st.ramp_starts);
+        starts.push((search.best.value, search.best.plan.clone()));
+        for j in 0..st.constant_starts {
+            starts.push((0.0, ConstantSpeed::at(spaced(j, st.constant_starts)).plan(problem)));
+        }
+        for j in 0..st.ramp_starts {
+            let mut plan = vec![0.0; t];
+            ramp_plan(problem, spaced(j, st.ramp_starts), &mut plan);
+            starts.push((0.0, plan));
+        }
+        for (v, plan) in starts.iter_mut().skip(1) {
+            *v = problem.value(plan, &mut ws);
+            search.evaluations += 1;
+        }
+        // Stable: among equal values the earlier (the given start first) stays first.
+        starts.sort_by(|a, b| b.0.total_cmp(&a.0));
+        for (j, (_, plan)) in starts.iter().enumerate() {
             if j > 0 && meter.out_of_time() {
                 timed_out = true;
                 break;
             }
-            let c = st.constant_starts;
-            if j == 0 {
-                plan.copy_from_slice(start);
-            } else if j <= c {
-                ConstantSpeed::at(spaced(j - 1, c)).fill(problem, &mut plan);
-            } else if j <= c + st.ramp_starts {
-                ramp_plan(problem, spaced(j - 1 - c, st.ramp_starts), &mut plan);
-            } else if let Some(relax) = self.relaxation.as_mut() {
-                let rep = relax.solve(problem, start, &meter.remaining(iters));
-                plan.copy_from_slice(&rep.plan);
-                search.absorb(rep);
-                if meter.out_of_time() {
-                    timed_out = true;
-                    break;
-                }
-            }
-            let rep = self.inner.solve(problem, &plan, &meter.remaining(iters));
+            let rep = self.inner.solve(problem, plan, &meter.remaining(iters));
             search.absorb(rep);
+        }
+        // The relaxation's plan, last (slow).
+        if let Some(relax) = self.relaxation.as_mut().filter(|_| !timed_out && !meter.out_of_time()) {
+            let rep = relax.solve(problem, start, &meter.remaining(iters));
+            let plan = rep.plan.clone();
+            search.absorb(rep);
+            if !meter.out_of_time() {
+                let rep = self.inner.solve(problem, &plan, &meter.remaining(iters));
+                search.absorb(rep);
+            }
         }
         // Iterated local search around the incumbent.
         let mut rng = Stream::new(st.seed, "global-ils");
