@@ -11,6 +11,7 @@ mod constant;
 pub mod global;
 mod lbfgsb;
 mod multistart;
+pub mod newton_cg;
 mod panoc;
 pub mod quasi_newton;
 pub mod relaxation;
@@ -22,6 +23,7 @@ pub use constant::ConstantSpeed;
 pub use global::{Global, GlobalSettings};
 pub use lbfgsb::Lbfgsb;
 pub use multistart::MultiStart;
+pub use newton_cg::{NewtonCg, NewtonCgSettings};
 pub use panoc::Panoc;
 pub use quasi_newton::QuasiNewton;
 pub use spg::{Spg, SpgSettings};
@@ -51,6 +53,7 @@ pub const SOLVERS: &[(&str, &str)] = &[
     ("scp-socp", "sequential convex programming, SOCP subproblems in a ball trust region (Clarabel)"),
     ("scp-risk", "scp-socp maximising the value minus kappa standard deviations from the start variance"),
     ("relaxation", "McCormick relaxation of the whole problem: a certified upper bound and a feasible plan"),
+    ("newton-cg", "trust-region Newton-CG over the speeds on exact Hessian-vector products (forward-over-adjoint), polytope projection"),
     ("global", "multistart (constant, ramp, optionally relaxation starts) and iterated local search around an inner solver, anytime"),
 ];
 
@@ -102,6 +105,7 @@ fn build_one(name: &str, settings: &Settings) -> Result<Box<dyn Solver>> {
         "scp-risk" => Ok(Box::new(scp::Scp::from_settings(name, scp::Variant::Risk, settings)?)),
         "relaxation" => Ok(Box::new(relaxation::Relaxation::from_settings(settings)?)),
         "global" => Ok(Box::new(Global::from_settings(settings)?)),
+        "newton-cg" => Ok(Box::new(NewtonCg::from_settings(settings)?)),
         _ => Err(Error::invalid(
             "solver",
             format!("`{name}` is not a solver; known: {}", SOLVERS.iter().map(|(n, _)| *n).collect::<Vec<_>>().join(", ")),
