@@ -65,7 +65,7 @@ pub struct Args {
     /// Run the paper's physical experiment on the digital twin instead (`lab-2mat` on the
     /// item plant through the camera and filter; `src/paper/lab.rs`), writing into --out
     /// (the published one: `--out paper/lab/`); --runs is its runs per plant.
-    #[arg(long, conflicts_with_all = ["sweep", "oracle", "readme_only", "freeze_timing_sets", "materials", "hours", "plant", "no_timings"])]
+    #[arg(long, conflicts_with_all = ["sweep", "oracle", "readme_only", "freeze_timing_sets", "materials", "hours", "plant", "no_timings", "freeze_hard_sets"])]
     pub lab: bool,
     /// Minutes per lab run (with --lab).
     #[arg(long, requires = "lab", default_value_t = crate::paper::lab::DEFAULT_LAB_MINUTES)]
@@ -74,6 +74,13 @@ pub struct Args {
     /// its rate; with --lab; 0 skips it).
     #[arg(long, requires = "lab", default_value_t = crate::paper::lab::DEFAULT_VARIANT_RUNS)]
     pub lab_variant_runs: usize,
+    /// Only draw the hard instance sets, search each entry for its best-known plan and write
+    /// them to this directory (`benchmarks/instances`; see `src/paper/hard_sets.rs`), then stop.
+    #[arg(long, value_name = "DIR")]
+    pub freeze_hard_sets: Option<String>,
+    /// Seconds of `global` search per hard instance (with `--freeze-hard-sets`).
+    #[arg(long, default_value_t = 25.0, requires = "freeze_hard_sets")]
+    pub hard_search_seconds: f64,
 }
 
 /// Runs the experiment and prints the table.
@@ -83,6 +90,17 @@ pub fn run(a: Args) -> Result<()> {
             println!("written {}", path.display());
         }
         println!("rebuild (cargo build --release) to embed them");
+        return Ok(());
+    }
+    if let Some(dir) = &a.freeze_hard_sets {
+        let s = a.hard_search_seconds;
+        if !(s.is_finite() && s > 0.0 && s <= 86_400.0) {
+            return Err(Error::invalid("--hard-search-seconds", format!("{s} must be in (0, 86400]")));
+        }
+        let seed = crate::paper::hard_sets::HARD_SET_SEED;
+        for path in crate::paper::hard_sets::freeze_hard_sets(std::path::Path::new(dir), seed, s)? {
+            println!("written {}", path.display());
+        }
         return Ok(());
     }
     crate::solvers::by_name(&a.solver)?;

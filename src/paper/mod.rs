@@ -6,6 +6,7 @@
 mod figures;
 pub mod lab;
 mod lab_report;
+pub mod hard_sets;
 mod readme;
 mod tables;
 mod timing;
