@@ -95,7 +95,8 @@ fn solves(c: &mut Criterion) {
     let start = vec![0.0; p.n_vars()];
     let mut g = c.benchmark_group("solve");
     g.sample_size(10);
-    for (name, _) in lcv::solvers::SOLVERS {
+    // `external` needs a command to run.
+    for (name, _) in lcv::solvers::SOLVERS.iter().filter(|(n, _)| *n != "external") {
         let mut s = lcv::solvers::by_name(name).expect("registered");
         g.bench_function(BenchmarkId::from_parameter(name), |b| b.iter(|| black_box(s.solve(&p, &start, &budget).value)));
     }

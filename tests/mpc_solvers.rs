@@ -74,7 +74,7 @@ fn every_solver_stays_inside_the_bounds() {
         let b = &p.instance.model.belt;
         // A wild start outside the bounds must be projected, never returned as is.
         let start: Vec<f64> = (0..p.n_vars()).map(|k| if k % 3 == 0 { 5.0 } else { -5.0 }).collect();
-        for (solver, _) in SOLVERS {
+        for (solver, _) in SOLVERS.iter().filter(|(n, _)| *n != "external") {
             let mut s = build(solver, &Settings::new()).unwrap();
             let rep = s.solve(&p, &start, &budget);
             assert_eq!(rep.plan.len(), p.n_vars(), "{solver}");
@@ -195,7 +195,8 @@ fn a_solver_reused_on_a_problem_with_other_stations_scores_it_on_its_own() {
     m.economics.price[2] *= 2.0;
     let budget = Budget { max_iterations: 30, max_time: Duration::from_secs(10) };
     // Every registered solver but the relaxation (seconds per solve at this size).
-    for name in SOLVERS.iter().map(|(n, _)| *n).filter(|n| *n != "relaxation") {
+    // `external` needs a command (tests/external_solver.rs).
+    for name in SOLVERS.iter().map(|(n, _)| *n).filter(|n| !matches!(*n, "relaxation" | "external")) {
         let mut s = build(name, &Settings::new()).unwrap();
         let start = vec![0.0; p.n_vars()];
         let r1 = s.solve(&p, &start, &budget);

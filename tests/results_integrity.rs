@@ -360,9 +360,13 @@ fn solve_list_prints_every_registered_solver() {
         assert_eq!(words.next(), Some(*name));
         assert_eq!(words.next().map(str::trim), Some(*what));
     }
-    // Every listed name is one `--solver` accepts.
+    // Every listed name is one `--solver` accepts; `external` needs its command.
     for name in lines.iter().filter_map(|l| l.split_whitespace().next()) {
-        assert!(lcv::solvers::by_name(name).is_ok(), "{name}");
+        match lcv::solvers::by_name(name) {
+            Ok(_) => assert_ne!(name, "external"),
+            Err(lcv::Error::Invalid { field, .. }) => assert_eq!((name, field.as_str()), ("external", "solver.external.command")),
+            Err(e) => panic!("{name}: {e}"),
+        }
     }
     // Without --list, --instance is still required (a usage error, exit 2).
     let (code, _, err) = lcv(&["solve"]);

@@ -45,7 +45,9 @@ fn every_fault_gets_a_fallback_of_its_kind() {
 
 #[test]
 fn bad_arguments_exit_2_naming_the_option() {
-    for (args, field) in [(vec!["--hours", "0"], "--hours"), (vec!["--deadline-ms=-1"], "--deadline-ms"), (vec!["--solver", "magic"], "solver")] {
+    for (args, field) in
+        [(vec!["--hours", "0"], "--hours"), (vec!["--deadline-ms=-1"], "--deadline-ms"), (vec!["--solver", "magic"], "solver")]
+    {
         let o = std::process::Command::new(env!("CARGO_BIN_EXE_lcv")).arg("soak").args(&args).output().unwrap();
         let err = String::from_utf8_lossy(&o.stderr);
         assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");

@@ -148,7 +148,8 @@ fn a_zero_time_budget_gives_time_limit_and_a_valid_plan() {
     let hold = vec![0.0; p.n_vars()];
     let v_hold = p.value(&hold, &mut p.workspace());
     let budget = Budget { max_iterations: 200, max_time: Duration::ZERO };
-    for (name, _) in SOLVERS {
+    // `external` needs a command; its timeout is tested in tests/external_solver.rs.
+    for (name, _) in SOLVERS.iter().filter(|(n, _)| *n != "external") {
         let mut s = build(name, &Settings::new()).unwrap();
         let rep = s.solve(&p, &hold, &budget);
         assert_valid(&inst, &p, &rep, name);
@@ -346,7 +347,7 @@ fn out_of_range_settings_are_rejected_naming_the_field() {
         assert_eq!(e.exit_code(), 2, "{text}");
     }
     // The defaults and the values just inside the ranges pass.
-    for (name, _) in SOLVERS {
+    for (name, _) in SOLVERS.iter().filter(|(n, _)| *n != "external") {
         assert!(build(name, &Settings::new()).is_ok(), "{name}: defaults rejected");
     }
     for (solver, json) in [

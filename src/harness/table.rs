@@ -178,7 +178,7 @@ impl Table {
     /// rewrites the JSON every [`JSON_EVERY`] rows.
     pub fn push(&mut self, cells: Vec<String>) -> Result<()> {
         use std::io::Write;
-        let line = cells.iter().map(|c| csv_cell(c)).collect::<Vec<_>>().join(",") + "\n";
+        let line = crate::csvio::record(&cells);
         self.insert(cells)?;
         if let Some(p) = &self.csv {
             let shown = p.display().to_string();
@@ -229,11 +229,9 @@ impl Table {
 
     /// The CSV text (header, then rows in job order).
     pub fn to_csv(&self) -> String {
-        let mut s = self.columns.iter().map(|c| c.0).collect::<Vec<_>>().join(",");
-        s.push('\n');
+        let mut s = crate::csvio::record(self.columns.iter().map(|c| c.0));
         for r in self.rows.values() {
-            s.push_str(&r.iter().map(|c| csv_cell(c)).collect::<Vec<_>>().join(","));
-            s.push('\n');
+            s.push_str(&crate::csvio::record(r));
         }
         s
     }

@@ -227,8 +227,7 @@ pub fn run_lab(cfg: &LabConfig) -> Result<LabSummary> {
         what: what.into(),
     };
     let step_times = quantiles(&controller_ms, "the controller's step (Kalman filter update and solve, its own clock)");
-    let whole_step_times =
-        quantiles(&whole_ms, "the whole simulated step (the item plant, the camera's frame, the filter and the solve)");
+    let whole_step_times = quantiles(&whole_ms, "the whole simulated step (the item plant, the camera's frame, the filter and the solve)");
     let summary = LabSummary {
         runs: cfg.runs,
         minutes: cfg.minutes,

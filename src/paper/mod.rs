@@ -4,9 +4,9 @@
 //! CSV, JSON, LaTeX), SVG figures, and an optional sensitivity sweep.
 
 mod figures;
+pub mod hard_sets;
 pub mod lab;
 mod lab_report;
-pub mod hard_sets;
 mod readme;
 mod tables;
 mod timing;
