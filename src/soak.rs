@@ -189,7 +189,9 @@ pub fn run(cfg: &SoakConfig) -> Result<SoakSummary> {
     let (mut burst, mut burst_kind) = (0usize, "");
     let mut last_frame: Option<Frame> = None;
     let mut scratch = Frame::default();
-    let mut times = Vec::with_capacity(steps);
+    // Written in full now, so that its pages count in the first hour's resident memory
+    // and do not read as growth.
+    let mut times = vec![f64::NAN; steps];
     let mut value = 0.0;
     let per_hour = (3600.0 / f.belt.step_s).round() as usize;
     let t0 = Instant::now();
@@ -262,7 +264,7 @@ pub fn run(cfg: &SoakConfig) -> Result<SoakSummary> {
         if let Ok(mut a) = armed.lock() {
             a.take();
         }
-        times.push(cmd.timings.step_s * 1e3);
+        times[k] = cmd.timings.step_s * 1e3;
         let ok = cmd.speed.is_finite()
             && cmd.speed >= belt.r_min - 1e-12
             && cmd.speed <= belt.r_max + 1e-12
