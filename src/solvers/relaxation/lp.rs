@@ -1,0 +1,521 @@
+//! The relaxation's linear program with a pattern fixed per problem: every row is
+//! emitted whatever the bounds, so a branch-and-bound node only rewrites values
+//! ([`Assembly`]) and Clarabel reuses its symbolic factorisation ([`Conic`]).
+//!
+//! Columns, for steps `l = 1..T-1` (step 0 is exact): `r_l`; weights `w_{l,s}` of the
+//! integer shifts `s = floor(r_min)..ceil(r_max)`; `x_l[k][j]` (`l = 1..T`, tracked
+//! materials `k`); `xt_l[k][j]` (`l = 0..T-1`); `z_{l,s,k,j} ~ w_{l,s} x_l[k][j]`; picks
+//! `pi_{l,st,j}`; metered shares `a_{l,j}`. The rows are written out in
+//! `formulations/CONVEX.md`.
+
+#![allow(clippy::needless_range_loop)] // index-heavy assembly reads clearer with indices
+
+use clarabel::solver::{SolverStatus, SupportedConeT};
+
+use super::intervals::{share_bounds, weight_bounds, StateBounds};
+use crate::model::InfeedMode;
+use crate::mpc::Problem;
+use crate::solvers::scp::lin::Layout;
+use crate::solvers::scp::sparse::{clarabel_settings, Assembly, Conic};
+
+/// Where a row's entries go: counted on the first pass, written afterwards.
+struct Sink<'a> {
+    asm: Option<&'a mut Assembly>,
+    row: usize,
+}
+
+impl Sink<'_> {
+    #[inline]
+    fn e(&mut self, col: usize, v: f64) {
+        if let Some(a) = self.asm.as_deref_mut() {
+            a.a(self.row, col, v);
+        }
+    }
+
+    #[inline]
+    fn end(&mut self, b: f64) {
+        if let Some(a) = self.asm.as_deref_mut() {
+            a.b[self.row] = b;
+        }
+        self.row += 1;
+    }
+}
+
+/// Column offsets of the LP.
+#[derive(Clone, Debug)]
+struct Cols {
+    nd: usize,
+    s_lo: usize,
+    s_hi: usize,
+    ntr: usize,
+    m: usize,
+    w0: usize,
+    x0: usize,
+    xt0: usize,
+    z0: usize,
+    p0: usize,
+    per_pick: usize,
+    pick_off: Vec<usize>,
+    a0: usize,
+    na: usize,
+    ncols: usize,
+}
+
+impl Cols {
+    #[inline]
+    fn r(&self, l: usize) -> usize {
+        l - 1
+    }
+    #[inline]
+    fn w(&self, l: usize, s: usize) -> usize {
+        self.w0 + (l - 1) * self.ns() + (s - self.s_lo)
+    }
+    #[inline]
+    fn ns(&self) -> usize {
+        self.s_hi - self.s_lo + 1
+    }
+    #[inline]
+    fn x(&self, l: usize, k: usize, j: usize) -> usize {
+        self.x0 + ((l - 1) * self.ntr + k) * self.m + j
+    }
+    #[inline]
+    fn xt(&self, l: usize, k: usize, j: usize) -> usize {
+        self.xt0 + (l * self.ntr + k) * self.m + j
+    }
+    #[inline]
+    fn z(&self, l: usize, s: usize, k: usize, j: usize) -> usize {
+        self.z0 + (((l - 1) * self.ns() + (s - self.s_lo)) * self.ntr + k) * self.m + j
+    }
+    #[inline]
+    fn p(&self, l: usize, st: usize, first: usize, j: usize) -> usize {
+        self.p0 + l * self.per_pick + self.pick_off[st] + (j - first)
+    }
+    #[inline]
+    fn a(&self, l: usize, j: usize) -> usize {
+        self.a0 + (l - 1) * self.na + j
+    }
+}
+
+/// The optimum of one relaxation LP.
+#[derive(Clone, Debug)]
+pub struct LpSolution {
+    /// Upper bound on `J` over the plans of the bounds' box ($), with the margin.
+    pub bound: f64,
+    /// The LP's speeds `r_0..r_{T-1}` (volumes per step).
+    pub r: Vec<f64>,
+    /// Clarabel's status.
+    pub status: SolverStatus,
+    /// Interior-point iterations.
+    pub iterations: u32,
+    /// Time inside Clarabel (s).
+    pub seconds: f64,
+}
+
+/// The relaxation LP of one problem, kept across the nodes of a branch-and-bound.
+pub struct RelaxationLp {
+    lay: Layout,
+    cols: Cols,
+    asm: Assembly,
+    conic: Option<Conic>,
+    tol: f64,
+    margin: f64,
+    /// Rows of the zero cone (equalities).
+    n_eq: usize,
+    /// Rows in all.
+    n_rows: usize,
+}
+
+impl RelaxationLp {
+    /// The LP's layout for `p`, with Clarabel's tolerance `tol` and the bound's relative
+    /// safety `margin`.
+    pub fn new(p: &Problem, tol: f64, margin: f64) -> Self {
+        let lay = Layout::new(p);
+        let belt = &p.instance.model.belt;
+        let (m, t) = (lay.m, lay.t);
+        let nd = t.saturating_sub(1);
+        let s_lo = belt.r_min.floor() as usize;
+        let s_hi = (belt.r_max.ceil() as usize).min(m);
+        let ns = s_hi - s_lo + 1;
+        let ntr = lay.tracked.len();
+        let w0 = nd;
+        let x0 = w0 + nd * ns;
+        let xt0 = x0 + t * ntr * m;
+        let z0 = xt0 + t * ntr * m;
+        let per_pick: usize = lay.stations.iter().map(|s| s.2 - s.1).sum();
+        let pick_off = lay
+            .stations
+            .iter()
+            .scan(0, |acc, s| {
+                let o = *acc;
+                *acc += s.2 - s.1;
+                Some(o)
+            })
+            .collect();
+        let p0 = z0 + nd * ns * ntr * m;
+        let na = if belt.infeed_mode == InfeedMode::Metered { (belt.r_max.ceil() as usize).clamp(1, m) } else { 0 };
+        let a0 = p0 + t * per_pick;
+        let ncols = a0 + nd * na;
+        let cols = Cols { nd, s_lo, s_hi, ntr, m, w0, x0, xt0, z0, p0, per_pick, pick_off, a0, na, ncols };
+        RelaxationLp { lay, cols, asm: Assembly::new(), conic: None, tol, margin, n_eq: 0, n_rows: 0 }
+    }
+
+    /// Size of the LP: variables, rows, nonzeros (after the first solve).
+    pub fn size(&self) -> (usize, usize, usize) {
+        (self.cols.ncols, self.n_rows, self.asm.nnz())
+    }
+
+    /// Solves the LP over the plans whose speeds and states lie in `sb`; `None` when
+    /// Clarabel does not solve it (numerical failure, time limit, or an empty box).
+    pub fn solve(&mut self, p: &Problem, sb: &StateBounds, time_limit_s: f64) -> Option<LpSolution> {
+        if self.conic.is_none() {
+            let mut count = Sink { asm: None, row: 0 };
+            self.n_eq = emit_rows(p, &self.lay, &self.cols, sb, &mut count);
+            self.n_rows = count.row;
+        }
+        self.asm.begin(self.n_rows, self.cols.ncols);
+        let mut sink = Sink { asm: Some(&mut self.asm), row: 0 };
+        let n_eq = emit_rows(p, &self.lay, &self.cols, sb, &mut sink);
+        debug_assert_eq!(n_eq, self.n_eq);
+        self.objective(p);
+        self.asm.finish();
+        let conic = self.conic.get_or_insert_with(|| {
+            let cones = vec![SupportedConeT::ZeroConeT(n_eq), SupportedConeT::NonnegativeConeT(self.n_rows - n_eq)];
+            Conic::new(cones, clarabel_settings(self.tol, 200, time_limit_s, true))
+        });
+        let res = conic.solve(&self.asm, time_limit_s);
+        if !res.usable() {
+            return None;
+        }
+        let primal = self.asm.constant - res.obj;
+        let dual = self.asm.constant - res.obj_dual;
+        let raw = primal.max(dual);
+        // AlmostSolved means Clarabel's reduced tolerances (about 1e-4 relative) were met.
+        let margin = if res.status == SolverStatus::AlmostSolved { self.margin.max(1e-4) } else { self.margin };
+        let bound = raw + margin * (1.0 + raw.abs());
+        let t = self.lay.t;
+        let mut r = vec![p.instance.start.r; t];
+        for l in 1..t {
+            r[l] = conic.x[self.cols.r(l)].clamp(sb.r[l].0, sb.r[l].1);
+        }
+        Some(LpSolution { bound, r, status: res.status, iterations: res.iterations, seconds: res.seconds })
+    }
+
+    /// How far the last solution's products are from their true values at step `l`
+    /// (`sum_{s,k,j} |z - w x|`) plus how far its weights are from the two-point
+    /// weights of its speed (`sum_s |w_s - hat_s(r)|`, times the largest state bound):
+    /// the branching score of the step (units).
+    pub fn violation(&self, l: usize, sb: &StateBounds) -> f64 {
+        let Some(conic) = &self.conic else { return 0.0 };
+        let x = &conic.x;
+        let c = &self.cols;
+        if l == 0 || l >= self.lay.t || x.len() != c.ncols {
+            return 0.0;
+        }
+        let r = x[c.r(l)];
+        let mut weight_gap = 0.0;
+        for s in c.s_lo..=c.s_hi {
+            let hat = (1.0 - (r - s as f64).abs()).max(0.0);
+            weight_gap += (x[c.w(l, s)] - hat).abs();
+        }
+        let nm = self.lay.n * self.lay.m;
+        let scale = sb.hi[l * nm..(l + 1) * nm].iter().fold(0.0f64, |a, v| a.max(*v));
+        let mut prod_gap = 0.0;
+        for s in c.s_lo..=c.s_hi {
+            let w = x[c.w(l, s)];
+            for k in 0..c.ntr {
+                for j in 0..c.m {
+                    prod_gap += (x[c.z(l, s, k, j)] - w * x[c.x(l, k, j)]).abs();
+                }
+            }
+        }
+        prod_gap + weight_gap * scale
+    }
+
+    /// The objective (`q = -value coefficients`, the constant of the exact first step).
+    fn objective(&mut self, p: &Problem) {
+        let model = &p.instance.model;
+        let econ = &model.economics;
+        let metered = model.belt.infeed_mode == InfeedMode::Metered;
+        let (lay, c) = (&self.lay, &self.cols);
+        let (n, m, t) = (lay.n, lay.m, lay.t);
+        let r0 = p.instance.start.r;
+        let (s0, f0) = (r0.floor() as usize, r0 - r0.floor());
+        let asm = &mut self.asm;
+        for l in 0..t {
+            for (st, s) in lay.stations.iter().enumerate() {
+                for j in s.1..s.2 {
+                    asm.q[c.p(l, st, s.1, j)] -= econ.price[s.0];
+                }
+            }
+            let phi: f64 = p.inflow()[l * n..(l + 1) * n].iter().sum();
+            if metered {
+                // A metered feeder delivers `q` whatever the speed.
+                asm.constant += econ.tipping_fee * phi;
+            } else if l == 0 {
+                asm.constant += econ.tipping_fee * phi * r0;
+            } else {
+                asm.q[c.r(l)] -= econ.tipping_fee * phi;
+            }
+        }
+        for (k, &i) in lay.tracked.iter().enumerate() {
+            if lay.targeted[i] {
+                let o = econ.opportunity_cost[i];
+                // Step 0's discharge is exact.
+                let x0 = &p.instance.start.x[i * m..(i + 1) * m];
+                let out: f64 = (0..m)
+                    .map(|j| x0[j] * ((1.0 - f0) * f64::from(u8::from(j + s0 >= m)) + f0 * f64::from(u8::from(j + s0 + 1 >= m))))
+                    .sum();
+                asm.constant -= o * out;
+                for l in 1..t {
+                    for s in c.s_lo..=c.s_hi {
+                        for j in m.saturating_sub(s)..m {
+                            asm.q[c.z(l, s, k, j)] += o;
+                        }
+                    }
+                }
+            }
+            if let Some(w) = &p.instance.terminal {
+                for j in 0..m {
+                    asm.q[c.x(t, k, j)] -= w[i * m + j];
+                }
+            }
+        }
+    }
+}
+
+/// Relative widening of every interval bound before it enters the LP, so that a box
+/// shrunk to a point (where the bounds pin the true trajectory) keeps a strict interior
+/// despite rounding (dimensionless).
+const WIDEN: f64 = 1e-9;
+
+/// [`weight_bounds`] widened inside `[0, 1]`.
+#[inline]
+fn widen_weights((lo, hi): (f64, f64)) -> (f64, f64) {
+    ((lo - WIDEN).max(0.0), (hi + WIDEN).min(1.0))
+}
+
+/// `[lo, hi]` widened by [`WIDEN`].
+#[inline]
+fn widen(lo: f64, hi: f64) -> (f64, f64) {
+    (lo - WIDEN * (1.0 + lo.abs()), hi + WIDEN * (1.0 + hi.abs()))
+}
+
+/// Every row of the LP into `sink`, equalities first; returns the number of equalities.
+fn emit_rows(p: &Problem, lay: &Layout, c: &Cols, sb: &StateBounds, sink: &mut Sink) -> usize {
+    let model = &p.instance.model;
+    let belt = &model.belt;
+    let metered = belt.infeed_mode == InfeedMode::Metered;
+    let (n, m, t) = (lay.n, lay.m, lay.t);
+    let nm = n * m;
+    let (s_lo, s_hi, na) = (c.s_lo, c.s_hi, c.na);
+    let r0 = p.instance.start.r;
+    let (s0, f0) = (r0.floor() as usize, r0 - r0.floor());
+    // --- equalities ---
+    for l in 1..t {
+        if na > 0 {
+            for j in 0..na {
+                sink.e(c.a(l, j), 1.0);
+            }
+            sink.end(1.0);
+        }
+        for s in s_lo..=s_hi {
+            sink.e(c.w(l, s), 1.0);
+        }
+        sink.end(1.0);
+        for s in s_lo..=s_hi {
+            sink.e(c.w(l, s), s as f64);
+        }
+        sink.e(c.r(l), -1.0);
+        sink.end(0.0);
+    }
+    for (k, &i) in lay.tracked.iter().enumerate() {
+        let q0 = p.inflow()[i];
+        // Upstream density of the known first step (DESIGN.md section 2).
+        let up0 = belt.infeed_mode.feed(r0, q0).0;
+        for j in 0..m {
+            let src = |d: usize| if j >= d { p.instance.start.x[i * m + j - d] } else { up0 };
+            let mut v = (1.0 - f0) * src(s0) + if f0 > 0.0 { f0 * src(s0 + 1) } else { 0.0 };
+            if metered && r0 == 0.0 && j == 0 {
+                v += q0;
+            }
+            sink.e(c.xt(0, k, j), 1.0);
+            sink.end(v);
+        }
+        for l in 1..t {
+            let q = p.inflow()[l * n + i];
+            for j in 0..m {
+                for s in s_lo..=s_hi {
+                    sink.e(c.z(l, s, k, j), 1.0);
+                }
+                sink.e(c.x(l, k, j), -1.0);
+                sink.end(0.0);
+                sink.e(c.xt(l, k, j), 1.0);
+                for s in s_lo..=s_hi {
+                    if j >= s {
+                        sink.e(c.z(l, s, k, j - s), -1.0);
+                    } else if !metered {
+                        sink.e(c.w(l, s), -q);
+                    }
+                }
+                if j < na {
+                    sink.e(c.a(l, j), -q);
+                }
+                sink.end(0.0);
+            }
+        }
+        for l in 0..t {
+            for j in 0..m {
+                sink.e(c.x(l + 1, k, j), 1.0);
+                sink.e(c.xt(l, k, j), -1.0);
+                for st in lay.covering(i, j) {
+                    sink.e(c.p(l, st, lay.stations[st].1, j), 1.0);
+                }
+                sink.end(0.0);
+            }
+        }
+    }
+    let n_eq = sink.row;
+    // --- inequalities (`A x <= b`) ---
+    for l in 1..t {
+        let (rl, rh) = sb.r[l];
+        for s in s_lo..=s_hi {
+            let (wl, wh) = widen_weights(weight_bounds(s, rl, rh));
+            sink.e(c.w(l, s), -1.0);
+            sink.end(-wl);
+            sink.e(c.w(l, s), 1.0);
+            sink.end(wh);
+        }
+        sink.e(c.r(l), 1.0);
+        sink.end(rh);
+        sink.e(c.r(l), -1.0);
+        sink.end(-rl);
+        for j in 0..na {
+            // v = a r = sum_{s > j} w_s, a in [a_lo, a_hi], r in [rl, rh].
+            let (alo, ahi) = share_bounds(j, rl, rh);
+            let (a, r) = (c.a(l, j), c.r(l));
+            sink.e(a, 1.0);
+            sink.end(ahi);
+            sink.e(a, -1.0);
+            sink.end(-alo);
+            let v = |sink: &mut Sink, sign: f64| {
+                for s in s_lo.max(j + 1)..=s_hi {
+                    sink.e(c.w(l, s), sign);
+                }
+            };
+            // v >= alo r + rl a - alo rl,  v >= ahi r + rh a - ahi rh
+            sink.e(r, alo);
+            sink.e(a, rl);
+            v(sink, -1.0);
+            sink.end(alo * rl);
+            sink.e(r, ahi);
+            sink.e(a, rh);
+            v(sink, -1.0);
+            sink.end(ahi * rh);
+            // v <= ahi r + rl a - ahi rl,  v <= alo r + rh a - alo rh
+            sink.e(r, -ahi);
+            sink.e(a, -rl);
+            v(sink, 1.0);
+            sink.end(-ahi * rl);
+            sink.e(r, -alo);
+            sink.e(a, -rh);
+            v(sink, 1.0);
+            sink.end(-alo * rh);
+        }
+    }
+    for l in 0..c.nd {
+        // u_min <= r_{l+1} - r_l <= u_max
+        let (mut b1, mut b2) = (belt.u_max, -belt.u_min);
+        sink.e(c.r(l + 1), 1.0);
+        if l == 0 {
+            b1 += r0;
+        } else {
+            sink.e(c.r(l), -1.0);
+        }
+        sink.end(b1);
+        sink.e(c.r(l + 1), -1.0);
+        if l == 0 {
+            b2 -= r0;
+        } else {
+            sink.e(c.r(l), 1.0);
+        }
+        sink.end(b2);
+    }
+    for (k, &i) in lay.tracked.iter().enumerate() {
+        for l in 1..=t {
+            let (rl, rh) = if l < t { sb.r[l] } else { (0.0, 0.0) };
+            for j in 0..m {
+                let (xl, xh) = widen(sb.lo[l * nm + i * m + j], sb.hi[l * nm + i * m + j]);
+                let x = c.x(l, k, j);
+                sink.e(x, 1.0);
+                sink.end(xh);
+                sink.e(x, -1.0);
+                sink.end(-xl);
+                if l < t {
+                    for s in s_lo..=s_hi {
+                        let (wl, wh) = widen_weights(weight_bounds(s, rl, rh));
+                        let (z, w) = (c.z(l, s, k, j), c.w(l, s));
+                        // McCormick on z = w x, w in [wl, wh], x in [xl, xh].
+                        sink.e(x, wl);
+                        sink.e(w, xl);
+                        sink.e(z, -1.0);
+                        sink.end(wl * xl);
+                        sink.e(x, wh);
+                        sink.e(w, xh);
+                        sink.e(z, -1.0);
+                        sink.end(wh * xh);
+                        sink.e(z, 1.0);
+                        sink.e(x, -wh);
+                        sink.e(w, -xl);
+                        sink.end(-wh * xl);
+                        sink.e(z, 1.0);
+                        sink.e(x, -wl);
+                        sink.e(w, -xh);
+                        sink.end(-wl * xh);
+                    }
+                }
+            }
+        }
+    }
+    let n_st = lay.stations.len();
+    for l in 0..t {
+        let mut off = l * c.per_pick;
+        for (st, s) in lay.stations.iter().enumerate() {
+            for j in s.1..s.2 {
+                let (plo, phi) = widen(sb.pick[off].0, sb.pick[off].1);
+                off += 1;
+                let col = c.p(l, st, s.1, j);
+                sink.e(col, -1.0);
+                sink.end(-plo);
+                sink.e(col, 1.0);
+                sink.end(phi);
+            }
+            let (tlo, thi) = widen(sb.pick_total[l * n_st + st].0, sb.pick_total[l * n_st + st].1);
+            for j in s.1..s.2 {
+                sink.e(c.p(l, st, s.1, j), 1.0);
+            }
+            sink.end(thi.min(s.3));
+            for j in s.1..s.2 {
+                sink.e(c.p(l, st, s.1, j), -1.0);
+            }
+            sink.end(-tlo);
+        }
+        for (k, &i) in lay.tracked.iter().enumerate() {
+            if !lay.targeted[i] {
+                continue;
+            }
+            let (a, b) = lay.window[i];
+            for j in a..b {
+                let mut any = false;
+                for st in lay.covering(i, j) {
+                    sink.e(c.p(l, st, lay.stations[st].1, j), 1.0);
+                    any = true;
+                }
+                if any {
+                    sink.e(c.xt(l, k, j), -1.0);
+                    sink.end(0.0);
+                }
+            }
+        }
+    }
+    n_eq
+}
