@@ -1,6 +1,7 @@
 //! The `lcv` command line: one subcommand per job, each in its own file.
 
 mod bench;
+mod certify;
 mod common;
 mod estimate;
 mod infeed;
@@ -47,6 +48,8 @@ pub enum Command {
     Estimate(estimate::Args),
     /// Solve one MPC instance with a named solver.
     Solve(solve::Args),
+    /// Certify one instance by branch-and-bound: incumbent, certified bound, gap.
+    Certify(certify::Args),
     /// One closed-loop run of a controller.
     Run(run::Args),
     /// The paper's experiment: MPC vs constant twin vs best constant, tables and figures.
@@ -77,6 +80,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Report(a) => report::run(a),
         Command::Estimate(a) => estimate::run(a),
         Command::Solve(a) => solve::run(a),
+        Command::Certify(a) => certify::run(a),
         Command::Run(a) => run::run(a),
         Command::Paper(a) => paper::run(a),
     }

@@ -6,6 +6,7 @@
 //! `starts`, see [`MultiStart`]), then call its `solve`.
 
 mod baselines;
+pub mod bnb;
 pub mod budget;
 mod constant;
 mod lbfgsb;
@@ -49,6 +50,7 @@ pub const SOLVERS: &[(&str, &str)] = &[
     ("scp-socp", "sequential convex programming, SOCP subproblems in a ball trust region (Clarabel)"),
     ("scp-risk", "scp-socp maximising the value minus kappa standard deviations from the start variance"),
     ("relaxation", "McCormick relaxation of the whole problem: a certified upper bound and a feasible plan"),
+    ("bnb", "spatial branch-and-bound over the speed intervals on the relaxation: incumbent, certified bound, gap"),
 ];
 
 /// Parses a solver's settings struct from `settings`, naming the solver in errors.
@@ -98,6 +100,7 @@ fn build_one(name: &str, settings: &Settings) -> Result<Box<dyn Solver>> {
         "scp-socp" => Ok(Box::new(scp::Scp::from_settings(name, scp::Variant::Socp, settings)?)),
         "scp-risk" => Ok(Box::new(scp::Scp::from_settings(name, scp::Variant::Risk, settings)?)),
         "relaxation" => Ok(Box::new(relaxation::Relaxation::from_settings(settings)?)),
+        "bnb" => Ok(Box::new(bnb::Bnb::from_settings(settings)?)),
         _ => Err(Error::invalid(
             "solver",
             format!("`{name}` is not a solver; known: {}", SOLVERS.iter().map(|(n, _)| *n).collect::<Vec<_>>().join(", ")),

@@ -118,6 +118,9 @@ pub struct StateBounds {
     pub pick: Vec<(f64, f64)>,
     /// Total pick `(lo, hi)` of each station and step (`T * stations`, units).
     pub pick_total: Vec<(f64, f64)>,
+    /// Load `(lo, hi)` each station sees at each step (`T * stations`, units): what is in
+    /// its volumes after the stations listed before it picked.
+    pub load: Vec<(f64, f64)>,
 }
 
 /// Interval propagation of DESIGN.md section 2 over all reachable plans.
@@ -160,6 +163,8 @@ pub fn state_bounds_in(p: &Problem, sb: &SpeedBox, out: &mut StateBounds) {
     out.pick.resize(t * per_pick, (0.0, 0.0));
     out.pick_total.clear();
     out.pick_total.resize(t * b.stations.len(), (0.0, 0.0));
+    out.load.clear();
+    out.load.resize(t * b.stations.len(), (0.0, 0.0));
     out.r.clear();
     out.r.extend_from_slice(&sb.r);
     out.lo[..nm].copy_from_slice(&p.instance.start.x);
@@ -223,6 +228,7 @@ pub fn state_bounds_in(p: &Problem, sb: &SpeedBox, out: &mut StateBounds) {
                 thi[base + j] *= keep_hi;
             }
             out.pick_total[l * b.stations.len() + k] = (load_lo.min(st.capacity), load_hi.min(st.capacity));
+            out.load[l * b.stations.len() + k] = (load_lo, load_hi);
         }
         out.lo[(l + 1) * nm..(l + 2) * nm].copy_from_slice(&tlo);
         out.hi[(l + 1) * nm..(l + 2) * nm].copy_from_slice(&thi);

@@ -58,6 +58,8 @@ struct Cols {
     pick_off: Vec<usize>,
     a0: usize,
     na: usize,
+    mm0: usize,
+    n_st: usize,
     ncols: usize,
 }
 
@@ -93,6 +95,10 @@ impl Cols {
     #[inline]
     fn a(&self, l: usize, j: usize) -> usize {
         self.a0 + (l - 1) * self.na + j
+    }
+    #[inline]
+    fn mm(&self, l: usize, st: usize) -> usize {
+        self.mm0 + l * self.n_st + st
     }
 }
 
@@ -154,8 +160,10 @@ impl RelaxationLp {
         let p0 = z0 + nd * ns * ntr * m;
         let na = if belt.infeed_mode == InfeedMode::Metered { (belt.r_max.ceil() as usize).clamp(1, m) } else { 0 };
         let a0 = p0 + t * per_pick;
-        let ncols = a0 + nd * na;
-        let cols = Cols { nd, s_lo, s_hi, ntr, m, w0, x0, xt0, z0, p0, per_pick, pick_off, a0, na, ncols };
+        let mm0 = a0 + nd * na;
+        let n_st = lay.stations.len();
+        let ncols = mm0 + t * n_st;
+        let cols = Cols { nd, s_lo, s_hi, ntr, m, w0, x0, xt0, z0, p0, per_pick, pick_off, a0, na, mm0, n_st, ncols };
         RelaxationLp { lay, cols, asm: Assembly::new(), conic: None, tol, margin, n_eq: 0, n_rows: 0 }
     }
 
@@ -499,6 +507,9 @@ fn emit_rows(p: &Problem, lay: &Layout, c: &Cols, sb: &StateBounds, sink: &mut S
             }
             sink.end(-tlo);
         }
+        for (st, s) in lay.stations.iter().enumerate() {
+            proportional_pick_rows(lay, c, sb, l, st, s, sink);
+        }
         for (k, &i) in lay.tracked.iter().enumerate() {
             if !lay.targeted[i] {
                 continue;
@@ -518,4 +529,64 @@ fn emit_rows(p: &Problem, lay: &Layout, c: &Cols, sb: &StateBounds, sink: &mut S
         }
     }
     n_eq
+}
+
+/// The proportional rule of station `st` at step `l` as McCormick envelopes. With `c_j`
+/// what the station sees in volume `j` (the step's content minus the picks of the
+/// stations listed before it), its load `L = sum_j c_j` and `M = max(L, gamma)`, the rule
+/// picks `pi_j = c_j min(1, gamma / L)`, that is `pi_j M = gamma c_j` exactly. `M` is
+/// relaxed to its convex hull over `L in [L_lo, L_hi]` (`M >= L`, `M >= gamma`, below the
+/// secant), and the product `pi_j M` by its envelopes over `pi_j in [p_lo, p_hi]`,
+/// `M in [M_lo, M_hi]`; the error of both shrinks with the square of the box.
+fn proportional_pick_rows(lay: &Layout, c: &Cols, sb: &StateBounds, l: usize, st: usize, s: &(usize, usize, usize, f64), sink: &mut Sink) {
+    let (mat, first, end, cap) = *s;
+    let k = lay.tracked.iter().position(|&i| i == mat).expect("a targeted material is tracked");
+    let mm = c.mm(l, st);
+    let before: Vec<usize> = (0..st).filter(|&o| lay.stations[o].0 == mat).collect();
+    // c_j as entries: xt_j minus the earlier stations' picks covering j (coefficient `f`).
+    let seen = |sink: &mut Sink, j: usize, f: f64| {
+        sink.e(c.xt(l, k, j), f);
+        for &o in &before {
+            let so = &lay.stations[o];
+            if so.1 <= j && j < so.2 {
+                sink.e(c.p(l, o, so.1, j), -f);
+            }
+        }
+    };
+    let (llo, lhi) = widen(sb.load[l * c.n_st + st].0, sb.load[l * c.n_st + st].1);
+    let (llo, lhi) = (llo.max(0.0), lhi.max(0.0));
+    let (mlo, mhi) = (llo.max(cap), lhi.max(cap));
+    // M >= L
+    for j in first..end {
+        seen(sink, j, 1.0);
+    }
+    sink.e(mm, -1.0);
+    sink.end(0.0);
+    // M >= gamma
+    sink.e(mm, -1.0);
+    sink.end(-cap);
+    // M <= M_lo + slope (L - L_lo)
+    let slope = if lhi - llo > 1e-12 { (mhi - mlo) / (lhi - llo) } else { 0.0 };
+    sink.e(mm, 1.0);
+    for j in first..end {
+        seen(sink, j, -slope);
+    }
+    sink.end(if slope > 0.0 { mlo - slope * llo } else { mhi });
+    let off = l * c.per_pick + c.pick_off[st];
+    for j in first..end {
+        let (plo, phi) = widen(sb.pick[off + j - first].0, sb.pick[off + j - first].1);
+        let p = c.p(l, st, first, j);
+        // gamma c_j = pi_j M, pi in [plo, phi], M in [mlo, mhi]:
+        // >= plo M + mlo pi - plo mlo,  >= phi M + mhi pi - phi mhi
+        // <= phi M + mlo pi - phi mlo,  <= plo M + mhi pi - plo mhi
+        for (a_m, a_p, rhs, sign) in
+            [(plo, mlo, plo * mlo, 1.0), (phi, mhi, phi * mhi, 1.0), (phi, mlo, phi * mlo, -1.0), (plo, mhi, plo * mhi, -1.0)]
+        {
+            // sign = 1: a_m M + a_p pi - gamma c_j <= rhs;  sign = -1: gamma c_j - a_m M - a_p pi <= -rhs
+            sink.e(mm, sign * a_m);
+            sink.e(p, sign * a_p);
+            seen(sink, j, -sign * cap);
+            sink.end(sign * rhs);
+        }
+    }
 }

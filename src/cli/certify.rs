@@ -1,0 +1,98 @@
+//! `lcv certify`: spatial branch-and-bound on one instance; the incumbent plan, its
+//! certified bound and gap (`crate::solvers::bnb`).
+
+use std::time::Duration;
+
+use indicatif::{ProgressBar, ProgressStyle};
+
+use super::common::to_json;
+use crate::error::{Error, Result};
+use crate::instance::Instance;
+use crate::mpc::{Budget, Problem};
+use crate::solvers::bnb::{certify, BnbSettings, Progress};
+
+/// Arguments of `lcv certify`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Instance JSON (from `lcv snapshot`).
+    #[arg(long)]
+    pub instance: String,
+    /// Relative gap at which to stop (`(bound - value) / max(|bound|, 1e-3)`).
+    #[arg(long, default_value_t = 1e-3)]
+    pub gap: f64,
+    /// Wall-time budget (s).
+    #[arg(long, default_value_t = 60.0)]
+    pub time_s: f64,
+    /// Most nodes branched.
+    #[arg(long, default_value_t = 100_000)]
+    pub max_nodes: usize,
+    /// Print the certificate (with the plan) as JSON.
+    #[arg(long)]
+    pub json: bool,
+    /// No progress bar on stderr.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// Checks the flags; errors name the flag.
+fn check(a: &Args) -> Result<()> {
+    if !(a.gap.is_finite() && (0.0..1.0).contains(&a.gap)) {
+        return Err(Error::invalid("--gap", format!("{} must be in [0, 1)", a.gap)));
+    }
+    if !(a.time_s.is_finite() && a.time_s > 0.0 && a.time_s <= 86_400.0) {
+        return Err(Error::invalid("--time-s", format!("{} must be in (0, 86400]", a.time_s)));
+    }
+    Ok(())
+}
+
+/// Certifies the instance and prints value, bound, gap, nodes, time and the plan.
+pub fn run(a: Args) -> Result<()> {
+    check(&a)?;
+    let text = crate::io::read_text(&a.instance)?;
+    let inst = Instance::from_json_str(&text, &a.instance)?;
+    let problem = Problem::new(inst);
+    let settings = BnbSettings { gap: a.gap, max_nodes: a.max_nodes, ..BnbSettings::default() };
+    settings.validate()?;
+    let budget = Budget { max_iterations: a.max_nodes, max_time: Duration::from_secs_f64(a.time_s) };
+    let bar = if a.quiet { ProgressBar::hidden() } else { ProgressBar::new_spinner() };
+    if let Ok(style) = ProgressStyle::with_template("certify [{elapsed_precise}] {msg}") {
+        bar.set_style(style);
+    }
+    let mut report = |pr: &Progress| {
+        let gap = crate::solvers::bnb::relative_gap(pr.bound, pr.value);
+        bar.set_message(format!(
+            "{} nodes, {} open, value {:.6}, bound {:.6}, gap {:.4} %",
+            pr.nodes,
+            pr.open,
+            pr.value,
+            pr.bound,
+            100.0 * gap
+        ));
+        bar.tick();
+    };
+    let start = vec![0.0; problem.n_vars()];
+    let cert = certify(&problem, &start, &budget, &settings, Some(&mut report));
+    bar.finish_and_clear();
+    if a.json {
+        print!("{}", to_json(&cert));
+        return Ok(());
+    }
+    println!("value       {:.6} $", cert.value);
+    match (cert.bound, cert.gap) {
+        (Some(b), Some(g)) => println!("bound       {b:.6} $ (gap {:.4} %)", 100.0 * g),
+        _ => println!("bound       none (the root relaxation was not solved)"),
+    }
+    if let Some(rb) = cert.root_bound {
+        println!("root bound  {rb:.6} $ ({:.3} s)", cert.root_seconds);
+    }
+    println!("status      {}", cert.status);
+    println!("nodes       {} branched, {} open", cert.nodes, cert.open);
+    println!(
+        "lp          {} variables, {} rows, {} nonzeros; {} interior-point iterations",
+        cert.lp_size.0, cert.lp_size.1, cert.lp_size.2, cert.lp_iterations
+    );
+    println!("time        {:.3} s", cert.seconds);
+    let plan: Vec<String> = cert.plan.iter().map(|u| format!("{u:.6}")).collect();
+    println!("plan        {}", plan.join(" "));
+    Ok(())
+}

@@ -1,0 +1,196 @@
+//! The best-bound search of the spatial branch-and-bound (see the module doc of
+//! [`super`]).
+
+use std::collections::BinaryHeap;
+use std::time::Duration;
+
+use super::node::{choose_step, split_point, Node};
+use super::{BnbSettings, Branching, Certificate, Progress};
+use crate::mpc::{Budget, Problem, Status};
+use crate::solvers::budget::Meter;
+use crate::solvers::relaxation::{state_bounds_in, RelaxationLp, SpeedBox, StateBounds};
+use crate::solvers::scp::lin::plan_of;
+
+/// Denominator floor of the relative gap (\$): `gap = (bound - value) / max(|bound|, floor)`.
+pub const GAP_FLOOR: f64 = 1e-3;
+
+/// The relative gap of `value` below `bound` (dimensionless; 0 when it attains it).
+pub fn relative_gap(bound: f64, value: f64) -> f64 {
+    ((bound - value) / bound.abs().max(GAP_FLOOR)).max(0.0)
+}
+
+/// The best plan found so far and its true value.
+struct Incumbent {
+    plan: Vec<f64>,
+    value: f64,
+}
+
+impl Incumbent {
+    /// Scores `plan` on the true model and keeps it if it is better.
+    fn offer(&mut self, p: &Problem, mut plan: Vec<f64>, ws: &mut crate::model::Workspace) -> bool {
+        p.sanitize(&mut plan);
+        let v = p.value(&plan, ws);
+        if v > self.value {
+            self.value = v;
+            self.plan = plan;
+            true
+        } else {
+            false
+        }
+    }
+}
+
+/// Runs the local solvers of `settings` from `start`, offering each plan.
+fn local_solves(p: &Problem, start: &[f64], s: &BnbSettings, meter: &Meter, inc: &mut Incumbent, ws: &mut crate::model::Workspace) {
+    for name in &s.local {
+        let time = meter.time_left().min(Duration::from_secs_f64(s.local_time_s));
+        if time.is_zero() {
+            return;
+        }
+        let Ok(mut solver) = crate::solvers::build(name, &crate::solvers::Settings::new()) else { continue };
+        let rep = solver.solve(p, start, &Budget { max_iterations: s.local_iterations, max_time: time });
+        inc.offer(p, rep.plan, ws);
+    }
+}
+
+/// Certifies `p` from the plan `start` within `budget`'s time and `settings.max_nodes`
+/// nodes; `progress` is called after every node.
+pub fn certify(
+    p: &Problem,
+    start: &[f64],
+    budget: &Budget,
+    settings: &BnbSettings,
+    mut progress: Option<&mut dyn FnMut(&Progress)>,
+) -> Certificate {
+    let mut meter = Meter::start(&Budget { max_iterations: settings.max_nodes, max_time: budget.max_time });
+    let mut ws = p.workspace();
+    let mut first = start.to_vec();
+    if first.len() != p.n_vars() {
+        first = vec![0.0; p.n_vars()];
+    }
+    p.sanitize(&mut first);
+    let mut inc = Incumbent { value: p.value(&first, &mut ws), plan: first.clone() };
+    local_solves(p, &first, settings, &meter, &mut inc, &mut ws);
+    let mut cert = Certificate {
+        plan: Vec::new(),
+        value: f64::NEG_INFINITY,
+        bound: None,
+        gap: None,
+        nodes: 0,
+        open: 0,
+        seconds: 0.0,
+        root_bound: None,
+        root_seconds: 0.0,
+        lp_iterations: 0,
+        lp_size: (0, 0, 0),
+        status: Status::Converged,
+    };
+    let mut lp = RelaxationLp::new(p, settings.tol, settings.margin);
+    let mut bounds = StateBounds::default();
+    let mut root_box = SpeedBox::reachable(p);
+    root_box.propagate(p);
+    state_bounds_in(p, &root_box, &mut bounds);
+    let t_root = meter.elapsed();
+    let root = lp.solve(p, &bounds, meter.time_left().as_secs_f64());
+    cert.root_seconds = (meter.elapsed() - t_root).as_secs_f64();
+    cert.lp_size = lp.size();
+    let Some(root) = root else {
+        cert.status = if meter.out_of_time() {
+            Status::TimeLimit
+        } else {
+            Status::NumericalFailure("clarabel did not solve the root relaxation".into())
+        };
+        return finish(cert, inc, &meter, None);
+    };
+    cert.lp_iterations += u64::from(root.iterations);
+    cert.root_bound = Some(root.bound.max(inc.value));
+    let lp_plan = plan_of(p, &root.r);
+    inc.offer(p, lp_plan.clone(), &mut ws);
+    local_solves(p, &lp_plan, settings, &meter, &mut inc, &mut ws);
+    let mut next_id = 0u64;
+    let mut heap = BinaryHeap::new();
+    let branch = |lp: &RelaxationLp, sb: &SpeedBox, bounds: &StateBounds| {
+        let violation = settings.branching == Branching::Violation;
+        choose_step(sb, settings.min_width, |l| if violation { lp.violation(l, bounds) } else { 0.0 })
+            .map(|l| (l, split_point(sb.r[l].0, sb.r[l].1)))
+    };
+    heap.push(Node { branch: branch(&lp, &root_box, &bounds), speeds: root_box, bound: root.bound, depth: 0, id: next_id });
+    next_id += 1;
+    // The largest bound of a node closed without branching (pruned, or too narrow to
+    // branch): the certified bound never falls below it.
+    let mut closed_max = f64::NEG_INFINITY;
+    while let Some(top) = heap.peek() {
+        let global = top.bound.max(closed_max);
+        if let Some(cb) = progress.as_deref_mut() {
+            cb(&Progress { nodes: cert.nodes, open: heap.len(), bound: global, value: inc.value, seconds: meter.elapsed().as_secs_f64() });
+        }
+        if relative_gap(global, inc.value) <= settings.gap {
+            break;
+        }
+        if let Err(limit) = meter.next_iteration_allowed() {
+            cert.status = limit.into();
+            break;
+        }
+        let node = heap.pop().expect("peeked");
+        if node.bound <= inc.value {
+            closed_max = closed_max.max(node.bound);
+            continue;
+        }
+        let Some((l, split)) = node.branch else {
+            // Every interval is narrower than `min_width`: the node stays as it is.
+            closed_max = closed_max.max(node.bound);
+            continue;
+        };
+        // Counted: `next_iteration_allowed` passed above.
+        let _ = meter.next_iteration();
+        cert.nodes += 1;
+        let (a, b) = node.speeds.r[l];
+        for (lo, hi) in [(a, split), (split, b)] {
+            let mut sb = node.speeds.clone();
+            sb.restrict(l, lo, hi);
+            if !sb.propagate(p) {
+                continue;
+            }
+            state_bounds_in(p, &sb, &mut bounds);
+            let time = meter.time_left().as_secs_f64();
+            let child = lp.solve(p, &bounds, time);
+            let (bound, br) = match child {
+                Some(sol) => {
+                    cert.lp_iterations += u64::from(sol.iterations);
+                    let plan = plan_of(p, &sol.r);
+                    if inc.offer(p, plan.clone(), &mut ws) && settings.local_on_improvement {
+                        local_solves(p, &plan, settings, &meter, &mut inc, &mut ws);
+                    }
+                    (sol.bound.min(node.bound), branch(&lp, &sb, &bounds))
+                }
+                None if meter.out_of_time() => {
+                    // Unsolved for lack of time: the child keeps its parent's bound.
+                    (node.bound, None)
+                }
+                None => {
+                    // A numerical failure: keep the parent's bound, branch on the widest.
+                    (node.bound, choose_step(&sb, settings.min_width, |_| 0.0).map(|k| (k, split_point(sb.r[k].0, sb.r[k].1))))
+                }
+            };
+            if bound <= inc.value {
+                closed_max = closed_max.max(bound);
+                continue;
+            }
+            heap.push(Node { speeds: sb, bound, depth: node.depth + 1, branch: br, id: next_id });
+            next_id += 1;
+        }
+    }
+    let open_max = heap.iter().map(|n| n.bound).fold(f64::NEG_INFINITY, f64::max);
+    cert.open = heap.len();
+    let bound = open_max.max(closed_max).max(inc.value);
+    finish(cert, inc, &meter, Some(bound))
+}
+
+fn finish(mut cert: Certificate, inc: Incumbent, meter: &Meter, bound: Option<f64>) -> Certificate {
+    cert.seconds = meter.elapsed().as_secs_f64();
+    cert.value = inc.value;
+    cert.plan = inc.plan;
+    cert.bound = bound;
+    cert.gap = bound.map(|b| relative_gap(b, cert.value));
+    cert
+}
