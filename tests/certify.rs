@@ -1,0 +1,222 @@
+//! `bnb` and `lcv certify`: soundness of every node's bound (property tests on random
+//! small instances: hopper, metered, a belt that may stop), monotonicity down the tree,
+//! and exactness on tiny instances against an independent brute force over a grid of
+//! plans.
+
+mod convex_util;
+
+use std::time::Duration;
+
+use convex_util::{grid_search, random_instance, random_metered_instance};
+use lcv::instance::Instance;
+use lcv::mpc::{Budget, Problem, Status};
+use lcv::rng::Stream;
+use lcv::solvers::bnb::{certify, split_point, BnbSettings};
+use lcv::solvers::relaxation::{state_bounds_in, RelaxationLp, SpeedBox, StateBounds};
+use proptest::prelude::*;
+
+/// The bound of the relaxation LP over the plans whose speeds lie in `sb`.
+fn node_bound(p: &Problem, sb: &SpeedBox) -> f64 {
+    let mut bounds = StateBounds::default();
+    state_bounds_in(p, sb, &mut bounds);
+    let mut lp = RelaxationLp::new(p, 1e-8, 1e-6);
+    lp.solve(p, &bounds, 60.0).expect("the node LP solves").bound
+}
+
+/// Random plans of `p` (each change uniform in the rate limits).
+fn random_plans(p: &Problem, g: &mut Stream, count: usize) -> Vec<Vec<f64>> {
+    let b = &p.instance.model.belt;
+    (0..count)
+        .map(|_| {
+            let mut u: Vec<f64> = (0..p.n_vars()).map(|_| b.u_min + (b.u_max - b.u_min) * g.uniform()).collect();
+            p.sanitize(&mut u);
+            u
+        })
+        .collect()
+}
+
+/// A random instance: `n` materials, `m` volumes, horizon `t`; `mode` 0 hopper, 1
+/// metered, 2 metered on a belt that may stop (`r_min = 0`).
+fn instance(seed: u64, n: usize, m: usize, t: usize, mode: u8) -> Instance {
+    let mut inst = if mode == 0 { random_instance(seed, n, m, t) } else { random_metered_instance(seed, n, m, t) };
+    if mode == 2 {
+        let b = &mut inst.model.belt;
+        b.r_min = 0.0;
+        inst.start.r = inst.start.r.min(b.r_max);
+    }
+    inst.validate().expect("valid");
+    inst
+}
+
+/// A random node around the speeds `r` of a plan: each step's reachable interval cut to
+/// a random sub-interval that still holds `r_l`, made consistent with the rate limits.
+fn node_around(p: &Problem, r: &[f64], g: &mut Stream) -> SpeedBox {
+    let mut sb = SpeedBox::reachable(p);
+    sb.propagate(p);
+    for (l, &rl) in r.iter().enumerate().skip(1) {
+        let (a, b) = sb.r[l];
+        let lo = rl - (rl - a) * g.uniform();
+        let hi = rl + (b - rl) * g.uniform();
+        sb.restrict(l, lo, hi);
+    }
+    assert!(sb.propagate(p), "a box around a feasible plan is not empty");
+    sb
+}
+
+fn check_nodes(inst: Instance, seed: u64) -> Result<(), TestCaseError> {
+    let p = Problem::new(inst);
+    let mut g = Stream::new(seed, "certify-test");
+    let mut ws = p.workspace();
+    let mut root = SpeedBox::reachable(&p);
+    root.propagate(&p);
+    let root_bound = node_bound(&p, &root);
+    // The root dominates grid, random and solver plans.
+    let (_, _, grid) = grid_search(&p, 5);
+    for v in grid {
+        prop_assert!(v <= root_bound, "grid plan {v} above the root bound {root_bound}");
+    }
+    let mut plans = random_plans(&p, &mut g, 12);
+    for name in ["lbfgs-adjoint", "spg-speed", "best-constant"] {
+        let mut s = lcv::solvers::by_name(name).unwrap();
+        let rep = s.solve(&p, &vec![0.0; p.n_vars()], &Budget { max_iterations: 100, max_time: Duration::from_secs(60) });
+        plans.push(rep.plan);
+    }
+    let tol = |b: f64| 1e-6 * (1.0 + b.abs());
+    for u in &plans {
+        let v = p.value(u, &mut ws);
+        prop_assert!(v <= root_bound, "plan value {v} above the root bound {root_bound}");
+        // A node around the plan bounds it, and so does the child holding it; children
+        // never bound above their parent.
+        let r = p.speeds(u);
+        let node = node_around(&p, &r, &mut g);
+        let nb = node_bound(&p, &node);
+        prop_assert!(v <= nb, "plan value {v} above its node's bound {nb}");
+        prop_assert!(nb <= root_bound + tol(root_bound), "node bound {nb} above the root's {root_bound}");
+        let l = 1 + g.below(p.n_vars().saturating_sub(1).max(1));
+        if l < p.n_vars() {
+            let (a, b) = node.r[l];
+            let split = split_point(a, b);
+            for (lo, hi) in [(a, split), (split, b)] {
+                let mut child = node.clone();
+                child.restrict(l, lo, hi);
+                if !child.propagate(&p) {
+                    continue;
+                }
+                let cb = node_bound(&p, &child);
+                prop_assert!(cb <= nb + tol(nb), "child bound {cb} above its parent's {nb}");
+                if child.contains(&r, 0.0) {
+                    prop_assert!(v <= cb, "plan value {v} above the bound {cb} of the child holding it");
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 16, failure_persistence: None, ..ProptestConfig::default() })]
+
+    /// Every node's bound (root, a random box around a plan, both children of a split)
+    /// is at least the value of every plan inside it, and a child's bound never exceeds
+    /// its parent's: hopper, metered, and metered on a belt that may stop.
+    #[test]
+    fn node_bounds_dominate_the_plans_inside(seed in 0u64..1_000_000, n in 1usize..=2, m in 3usize..=6, t in 2usize..=7, mode in 0u8..3) {
+        check_nodes(instance(seed, n, m, t, mode), seed)?;
+    }
+}
+
+/// The best value over a grid of plans: every free change `u_0..u_{T-2}` on `k` evenly
+/// spaced levels of `[u_min, u_max]` (an independent route to the optimum: rollouts
+/// only).
+fn brute_force(p: &Problem, k: usize) -> f64 {
+    let b = &p.instance.model.belt;
+    let free = p.n_vars().saturating_sub(1);
+    let mut ws = p.workspace();
+    let mut u = vec![0.0; p.n_vars()];
+    let mut best = f64::NEG_INFINITY;
+    let total = k.pow(free as u32);
+    for code in 0..total {
+        let mut c = code;
+        for v in u.iter_mut().take(free) {
+            *v = b.u_min + (b.u_max - b.u_min) * (c % k) as f64 / (k - 1) as f64;
+            c /= k;
+        }
+        best = best.max(p.value(&u, &mut ws));
+    }
+    best
+}
+
+/// On tiny instances (n <= 2, m <= 6, T <= 5) the certificate closes the gap to 1e-4,
+/// its bound is at least the brute force's best, and its plan is at least as good as the
+/// brute force's (up to the gap): the two routes agree on the optimum.
+#[test]
+fn certify_is_exact_on_tiny_instances() {
+    let cases: [(u64, usize, usize, usize, u8); 6] =
+        [(11, 1, 4, 4, 0), (12, 1, 5, 5, 0), (13, 2, 5, 4, 0), (14, 1, 5, 4, 1), (15, 2, 4, 4, 2), (16, 1, 6, 5, 1)];
+    for (seed, n, m, t, mode) in cases {
+        let p = Problem::new(instance(seed, n, m, t, mode));
+        let settings = BnbSettings { gap: 1e-4, ..BnbSettings::default() };
+        let budget = Budget { max_iterations: 1, max_time: Duration::from_secs(120) };
+        let cert = certify(&p, &vec![0.0; p.n_vars()], &budget, &settings, None);
+        let bound = cert.bound.expect("a bound");
+        let brute = brute_force(&p, 21);
+        let mut ws = p.workspace();
+        assert_eq!(p.value(&cert.plan, &mut ws), cert.value, "case {seed}: the value is the plan's true score");
+        assert_eq!(cert.status, Status::Converged, "case {seed}: {} nodes, gap {:?}", cert.nodes, cert.gap);
+        assert!(cert.gap.unwrap() <= 1e-4, "case {seed}: gap {:?}", cert.gap);
+        assert!(brute <= bound, "case {seed}: brute force {brute} above the bound {bound}");
+        let scale = bound.abs().max(1e-3);
+        assert!(cert.value >= brute - 1e-4 * scale, "case {seed}: certified plan {} below the brute force {brute}", cert.value);
+        eprintln!("case {seed}: value {} bound {bound} brute {brute} nodes {}", cert.value, cert.nodes);
+    }
+}
+
+/// The anytime contract: with no time at all there is still an incumbent, and any bound
+/// reported is at least its value.
+#[test]
+fn certify_is_anytime() {
+    let p = Problem::new(instance(21, 2, 6, 8, 0));
+    let settings = BnbSettings::default();
+    for ms in [0, 50] {
+        let budget = Budget { max_iterations: 1, max_time: Duration::from_millis(ms) };
+        let cert = certify(&p, &vec![0.0; p.n_vars()], &budget, &settings, None);
+        p.instance.check_plan(&cert.plan).unwrap();
+        assert!(cert.value.is_finite());
+        if let Some(b) = cert.bound {
+            assert!(b >= cert.value, "bound {b} below the incumbent {}", cert.value);
+        }
+    }
+}
+
+/// `lcv certify` rejects bad flags with exit 2 naming the flag.
+#[test]
+fn certify_cli_names_the_bad_flag() {
+    let dir = std::env::temp_dir().join(format!("lcv-certify-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("tiny.json");
+    std::fs::write(&path, serde_json::to_string(&instance(31, 1, 4, 4, 0)).unwrap()).unwrap();
+    let inst = path.to_str().unwrap();
+    let run = |args: &[&str]| {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_lcv")).args(args).output().unwrap();
+        (
+            out.status.code().unwrap_or(-1),
+            String::from_utf8_lossy(&out.stdout).into_owned(),
+            String::from_utf8_lossy(&out.stderr).into_owned(),
+        )
+    };
+    for (args, field) in [
+        (vec!["certify", "--instance", inst, "--gap=-1"], "--gap"),
+        (vec!["certify", "--instance", inst, "--gap", "1.5"], "--gap"),
+        (vec!["certify", "--instance", inst, "--gap", "NaN"], "--gap"),
+        (vec!["certify", "--instance", inst, "--time-s", "0"], "--time-s"),
+    ] {
+        let (code, _, err) = run(&args);
+        assert_eq!(code, 2, "{args:?}: {err}");
+        assert!(err.contains(field), "{args:?}: {err}");
+    }
+    let (code, out, err) = run(&["certify", "--instance", inst, "--time-s", "30", "--json", "--quiet"]);
+    assert_eq!(code, 0, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert!(v["bound"].as_f64().unwrap() >= v["value"].as_f64().unwrap());
+    std::fs::remove_dir_all(&dir).ok();
+}
