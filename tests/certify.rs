@@ -146,20 +146,30 @@ fn brute_force(p: &Problem, k: usize) -> f64 {
     best
 }
 
-/// On tiny instances (n <= 2, m <= 6, T <= 5) the certificate closes the gap to 1e-4,
+/// On tiny instances (n <= 2, m <= 6, T <= 8) the certificate closes the gap to 1e-4,
 /// its bound is at least the brute force's best, and its plan is at least as good as the
 /// brute force's (up to the gap): the two routes agree on the optimum.
 #[test]
 fn certify_is_exact_on_tiny_instances() {
-    let cases: [(u64, usize, usize, usize, u8); 6] =
-        [(11, 1, 4, 4, 0), (12, 1, 5, 5, 0), (13, 2, 5, 4, 0), (14, 1, 5, 4, 1), (15, 2, 4, 4, 2), (16, 1, 6, 5, 1)];
-    for (seed, n, m, t, mode) in cases {
+    // (seed, n, m, T, mode, grid levels): the grid has levels^(T-1) plans.
+    let cases: [(u64, usize, usize, usize, u8, usize); 9] = [
+        (11, 1, 4, 4, 0, 21),
+        (13, 2, 5, 4, 0, 21),
+        (14, 1, 5, 4, 1, 21),
+        (15, 2, 4, 4, 2, 21),
+        (16, 1, 6, 5, 1, 21),
+        (17, 2, 6, 6, 0, 11),
+        (18, 1, 6, 6, 2, 11),
+        (19, 2, 6, 7, 0, 7),
+        (20, 1, 6, 8, 1, 5),
+    ];
+    for (seed, n, m, t, mode, levels) in cases {
         let p = Problem::new(instance(seed, n, m, t, mode));
         let settings = BnbSettings { gap: 1e-4, ..BnbSettings::default() };
         let budget = Budget { max_iterations: 1, max_time: Duration::from_secs(120) };
         let cert = certify(&p, &vec![0.0; p.n_vars()], &budget, &settings, None);
         let bound = cert.bound.expect("a bound");
-        let brute = brute_force(&p, 21);
+        let brute = brute_force(&p, levels);
         let mut ws = p.workspace();
         assert_eq!(p.value(&cert.plan, &mut ws), cert.value, "case {seed}: the value is the plan's true score");
         assert_eq!(cert.status, Status::Converged, "case {seed}: {} nodes, gap {:?}", cert.nodes, cert.gap);
