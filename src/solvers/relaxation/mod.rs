@@ -2,12 +2,16 @@
 //! bound on the value of every feasible plan (DESIGN.md section 6, `formulations/CONVEX.md`).
 //!
 //! The speed of each step is written as a convex combination `w_{l,s}` of the integer
-//! shifts (`sum_s w = 1`, `sum_s s w = r_l`); the products `z = w_{l,s} x_l[j]` are bounded
-//! by McCormick envelopes with state bounds from interval propagation over every
-//! reachable speed; picking is relaxed to `0 <= pick <= content`, `sum <= capacity`. Every
-//! true trajectory is feasible for this linear program, so its optimum bounds `J` from
-//! above. The returned plan is the relaxation's speeds made feasible and scored on the
-//! true model (or the start plan, whichever is better).
+//! shifts (`sum_s w = 1`, `sum_s s w = r_l`, each weight within the range of its hat
+//! weight over the step's speed interval); the products `z = w_{l,s} x_l[j]` are bounded
+//! by McCormick envelopes with state bounds from interval propagation over the speed
+//! intervals ([`intervals`]); picking is relaxed to per-volume picks within their
+//! propagated bounds and McCormick envelopes of the proportional rule. Every true
+//! trajectory is feasible for this linear program ([`lp`]), so its optimum bounds `J`
+//! from above. The same LP over a box of speed intervals is the node bound of the
+//! branch-and-bound [`crate::solvers::bnb`]. The returned plan is the relaxation's
+//! speeds made feasible and scored on the true model (or the start plan, whichever is
+//! better).
 
 pub mod intervals;
 pub mod lp;
