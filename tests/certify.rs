@@ -166,7 +166,7 @@ fn certify_is_exact_on_tiny_instances() {
     for (seed, n, m, t, mode, levels) in cases {
         let p = Problem::new(instance(seed, n, m, t, mode));
         let settings = BnbSettings { gap: 1e-4, ..BnbSettings::default() };
-        let budget = Budget { max_iterations: 1, max_time: Duration::from_secs(120) };
+        let budget = Budget { max_iterations: usize::MAX, max_time: Duration::from_secs(120) };
         let cert = certify(&p, &vec![0.0; p.n_vars()], &budget, &settings, None);
         let bound = cert.bound.expect("a bound");
         let brute = brute_force(&p, levels);
@@ -188,7 +188,7 @@ fn certify_is_anytime() {
     let p = Problem::new(instance(21, 2, 6, 8, 0));
     let settings = BnbSettings::default();
     for ms in [0, 50] {
-        let budget = Budget { max_iterations: 1, max_time: Duration::from_millis(ms) };
+        let budget = Budget { max_iterations: usize::MAX, max_time: Duration::from_millis(ms) };
         let cert = certify(&p, &vec![0.0; p.n_vars()], &budget, &settings, None);
         p.instance.check_plan(&cert.plan).unwrap();
         assert!(cert.value.is_finite());

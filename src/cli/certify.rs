@@ -53,11 +53,12 @@ pub fn run(a: Args) -> Result<()> {
     let problem = Problem::new(inst);
     let settings = BnbSettings { gap: a.gap, max_nodes: a.max_nodes, ..BnbSettings::default() };
     settings.validate()?;
-    let budget = Budget { max_iterations: a.max_nodes, max_time: Duration::from_secs_f64(a.time_s) };
+    let budget = Budget { max_iterations: usize::MAX, max_time: Duration::from_secs_f64(a.time_s) };
     let bar = if a.quiet { ProgressBar::hidden() } else { ProgressBar::new_spinner() };
     if let Ok(style) = ProgressStyle::with_template("certify [{elapsed_precise}] {msg}") {
         bar.set_style(style);
     }
+    bar.enable_steady_tick(Duration::from_millis(250));
     let mut report = |pr: &Progress| {
         let gap = crate::solvers::bnb::relative_gap(pr.bound, pr.value);
         bar.set_message(format!(

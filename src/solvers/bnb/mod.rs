@@ -79,7 +79,7 @@ impl Default for BnbSettings {
             margin: 1e-6,
             local: vec!["lbfgs-adjoint".into(), "spg-speed".into()],
             local_iterations: 200,
-            local_time_s: 1.0,
+            local_time_s: 5.0,
             local_on_improvement: true,
         }
     }
@@ -175,8 +175,9 @@ impl Solver for Bnb {
         "bnb"
     }
 
-    /// Runs [`certify`] within the budget's time (nodes from the settings); the report's
-    /// bound is the certified bound.
+    /// Runs [`certify`] within the budget (its iterations count LP solves; nodes from
+    /// the settings); the report's bound is the certified bound, its iterations the
+    /// nodes branched.
     fn solve(&mut self, problem: &Problem, start: &[f64], budget: &Budget) -> SolveReport {
         let t0 = Instant::now();
         let cert = certify(problem, start, budget, &self.settings, None);

@@ -53,8 +53,10 @@ fn local_solves(p: &Problem, start: &[f64], s: &BnbSettings, meter: &Meter, inc:
     }
 }
 
-/// Certifies `p` from the plan `start` within `budget`'s time and `settings.max_nodes`
-/// nodes; `progress` is called after every node.
+/// Certifies `p` from the plan `start` within `budget` (its time; its iterations count
+/// the LPs solved, the root's included) and `settings.max_nodes` nodes branched;
+/// `progress` is called after every node. With no time at all it returns the start
+/// plan with [`Status::TimeLimit`] and no bound.
 pub fn certify(
     p: &Problem,
     start: &[f64],
@@ -62,7 +64,7 @@ pub fn certify(
     settings: &BnbSettings,
     mut progress: Option<&mut dyn FnMut(&Progress)>,
 ) -> Certificate {
-    let mut meter = Meter::start(&Budget { max_iterations: settings.max_nodes, max_time: budget.max_time });
+    let mut meter = Meter::start(budget);
     let mut ws = p.workspace();
     let mut first = start.to_vec();
     if first.len() != p.n_vars() {
@@ -70,7 +72,6 @@ pub fn certify(
     }
     p.sanitize(&mut first);
     let mut inc = Incumbent { value: p.value(&first, &mut ws), plan: first.clone() };
-    local_solves(p, &first, settings, &meter, &mut inc, &mut ws);
     let mut cert = Certificate {
         plan: Vec::new(),
         value: f64::NEG_INFINITY,
@@ -85,6 +86,11 @@ pub fn certify(
         lp_size: (0, 0, 0),
         status: Status::Converged,
     };
+    if let Err(limit) = meter.next_iteration() {
+        cert.status = limit.into();
+        return finish(cert, inc, &meter, None);
+    }
+    local_solves(p, &first, settings, &meter, &mut inc, &mut ws);
     let mut lp = RelaxationLp::new(p, settings.tol, settings.margin);
     let mut bounds = StateBounds::default();
     let mut root_box = SpeedBox::reachable(p);
@@ -127,7 +133,11 @@ pub fn certify(
         if relative_gap(global, inc.value) <= settings.gap {
             break;
         }
-        if let Err(limit) = meter.next_iteration_allowed() {
+        if cert.nodes >= settings.max_nodes || meter.iterations_left() < 2 {
+            cert.status = Status::IterationLimit;
+            break;
+        }
+        if let Err(limit) = meter.check_time() {
             cert.status = limit.into();
             break;
         }
@@ -141,8 +151,6 @@ pub fn certify(
             closed_max = closed_max.max(node.bound);
             continue;
         };
-        // Counted: `next_iteration_allowed` passed above.
-        let _ = meter.next_iteration();
         cert.nodes += 1;
         let (a, b) = node.speeds.r[l];
         for (lo, hi) in [(a, split), (split, b)] {
@@ -152,6 +160,8 @@ pub fn certify(
                 continue;
             }
             state_bounds_in(p, &sb, &mut bounds);
+            // Counted: two LPs were left when the node was taken.
+            let _ = meter.next_iteration();
             let time = meter.time_left().as_secs_f64();
             let child = lp.solve(p, &bounds, time);
             let (bound, br) = match child {

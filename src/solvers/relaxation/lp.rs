@@ -542,13 +542,12 @@ fn proportional_pick_rows(lay: &Layout, c: &Cols, sb: &StateBounds, l: usize, st
     let (mat, first, end, cap) = *s;
     let k = lay.tracked.iter().position(|&i| i == mat).expect("a targeted material is tracked");
     let mm = c.mm(l, st);
-    let before: Vec<usize> = (0..st).filter(|&o| lay.stations[o].0 == mat).collect();
-    // c_j as entries: xt_j minus the earlier stations' picks covering j (coefficient `f`).
+    // c_j as entries: xt_j minus the picks of the earlier stations of the same material
+    // covering j (coefficient `f`).
     let seen = |sink: &mut Sink, j: usize, f: f64| {
         sink.e(c.xt(l, k, j), f);
-        for &o in &before {
-            let so = &lay.stations[o];
-            if so.1 <= j && j < so.2 {
+        for (o, so) in lay.stations[..st].iter().enumerate() {
+            if so.0 == mat && so.1 <= j && j < so.2 {
                 sink.e(c.p(l, o, so.1, j), -f);
             }
         }
