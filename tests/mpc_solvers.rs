@@ -74,7 +74,8 @@ fn every_solver_stays_inside_the_bounds() {
         let b = &p.instance.model.belt;
         // A wild start outside the bounds must be projected, never returned as is.
         let start: Vec<f64> = (0..p.n_vars()).map(|k| if k % 3 == 0 { 5.0 } else { -5.0 }).collect();
-        for (solver, _) in SOLVERS.iter().filter(|(n, _)| *n != "external") {
+        // `external` needs a command; `bnb` solves several paper-scale LPs (tests/certify.rs).
+        for (solver, _) in SOLVERS.iter().filter(|(n, _)| !matches!(*n, "external" | "bnb")) {
             let mut s = build(solver, &Settings::new()).unwrap();
             let rep = s.solve(&p, &start, &budget);
             assert_eq!(rep.plan.len(), p.n_vars(), "{solver}");
@@ -196,7 +197,7 @@ fn a_solver_reused_on_a_problem_with_other_stations_scores_it_on_its_own() {
     let budget = Budget { max_iterations: 30, max_time: Duration::from_secs(10) };
     // Every registered solver but the relaxation (seconds per solve at this size).
     // `external` needs a command (tests/external_solver.rs).
-    for name in SOLVERS.iter().map(|(n, _)| *n).filter(|n| !matches!(*n, "relaxation" | "external")) {
+    for name in SOLVERS.iter().map(|(n, _)| *n).filter(|n| !matches!(*n, "relaxation" | "external" | "bnb")) {
         let mut s = build(name, &Settings::new()).unwrap();
         let start = vec![0.0; p.n_vars()];
         let r1 = s.solve(&p, &start, &budget);

@@ -6,6 +6,7 @@
 //! `starts`, see [`MultiStart`]), then call its `solve`.
 
 mod baselines;
+pub mod bnb;
 pub mod budget;
 mod constant;
 pub mod external;
@@ -57,6 +58,7 @@ pub const SOLVERS: &[(&str, &str)] = &[
     ("relaxation", "McCormick relaxation of the whole problem: a certified upper bound and a feasible plan"),
     ("newton-cg", "trust-region Newton-CG over the speeds on exact Hessian-vector products (forward-over-adjoint), polytope projection"),
     ("global", "multistart (constant, ramp, optionally relaxation starts) and iterated local search around an inner solver, anytime"),
+    ("bnb", "spatial branch-and-bound over the speed intervals on the relaxation: incumbent, certified bound, gap"),
 ];
 
 /// Parses a solver's settings struct from `settings`, naming the solver in errors.
@@ -109,6 +111,7 @@ fn build_one(name: &str, settings: &Settings) -> Result<Box<dyn Solver>> {
         "external" => Ok(Box::new(external::External::from_settings(settings)?)),
         "global" => Ok(Box::new(Global::from_settings(settings)?)),
         "newton-cg" => Ok(Box::new(NewtonCg::from_settings(settings)?)),
+        "bnb" => Ok(Box::new(bnb::Bnb::from_settings(settings)?)),
         _ => Err(Error::invalid(
             "solver",
             format!("`{name}` is not a solver; known: {}", SOLVERS.iter().map(|(n, _)| *n).collect::<Vec<_>>().join(", ")),
