@@ -1,6 +1,7 @@
 //! Fuzz tests of every parser: mutants of valid documents (formulation TOML, instance
 //! JSON, suite TOML, detection logs as JSON Lines, COCO results, COCO dataset documents
-//! and YOLO labels, COCO frame-time maps, controls CSV, recorded-infeed CSV) must be either
+//! and YOLO labels, COCO frame-time maps, controls CSV, recorded-infeed CSV, `lcv serve`
+//! message sessions) must be either
 //! rejected with a clear error (exit status 2; for the detection readers, which skip a bad
 //! record rather than fail, a counted rejection with a message) or accepted as something
 //! usable: a
@@ -55,10 +56,20 @@ fn record(label: &str, out: Outcome) {
     all.push((label.to_string(), out));
     if let Ok(path) = std::env::var("LCV_FUZZ_OUT") {
         all.sort_by(|a, b| a.0.cmp(&b.0));
-        let rows: Vec<serde_json::Value> = all
+        let mut rows: Vec<serde_json::Value> = all
             .iter()
             .map(|(l, o)| serde_json::json!({"parser": l, "cases": o.cases, "accepted": o.accepted, "rejected": o.rejected}))
             .collect();
+        // Parsers of an earlier run at the same case count (a run of one test) are kept.
+        let earlier: Option<serde_json::Value> = std::fs::read_to_string(&path).ok().and_then(|t| serde_json::from_str(&t).ok());
+        if let Some(e) = earlier.filter(|e| e["cases_per_parser"].as_u64() == Some(cases() as u64)) {
+            for r in e["parsers"].as_array().into_iter().flatten() {
+                if !rows.iter().any(|x| x["parser"] == r["parser"]) {
+                    rows.push(r.clone());
+                }
+            }
+            rows.sort_by(|a, b| a["parser"].as_str().cmp(&b["parser"].as_str()));
+        }
         let doc = serde_json::json!({"seed": 20261218, "cases_per_parser": cases(), "peak_rss_kb": rss, "parsers": rows});
         let tmp = format!("{path}.tmp");
         std::fs::write(&tmp, serde_json::to_string_pretty(&doc).unwrap() + "\n").unwrap();
@@ -292,4 +303,52 @@ fn infeed_csv() {
         }
     });
     record("recorded-infeed CSV", out);
+}
+
+/// A session of `lcv serve` messages (one mutant: a whole session, line by line, into a
+/// fresh server session): every line gets a reply; an error names what was wrong, and a
+/// command is a finite speed inside the formulation's bounds.
+#[test]
+fn serve_messages() {
+    use lcv::control::protocol::{Reply, Session};
+    let frames: Vec<String> = read("tests/fixtures/paper3-items.jsonl").lines().take(3).map(String::from).collect();
+    let mut doc = String::from(
+        "{\"type\":\"init\",\"protocol\":1,\"formulation\":\"paper-3mat\",\"solver\":\"constant\",\"deadline_ms\":200}\n{\"type\":\"speed\",\"speed_m_s\":0.3}\n",
+    );
+    for (k, fr) in frames.iter().enumerate() {
+        doc.push_str(&format!("{{\"type\":\"frame\",\"time_s\":{}.0,\"frame\":{fr}}}\n", k + 1));
+    }
+    doc.push_str("{\"type\":\"frame\",\"time_s\":4.0,\"measurement\":[0.0,1.0]}\n{\"type\":\"shutdown\"}\n");
+    let seeds = vec![doc];
+    let out = run("serve messages", &seeds, cases(), |text| {
+        let mut session = Session::new();
+        let mut bounds: Option<(f64, f64)> = None;
+        let mut all_ok = true;
+        for line in text.lines() {
+            match session.handle(line) {
+                Reply::Error { error } => {
+                    all_ok = false;
+                    if error.trim().len() < 8 {
+                        return Err(format!("an error reply that says nothing: `{error}`"));
+                    }
+                }
+                Reply::Ready { formulation, .. } => {
+                    let f = Formulation::load(&formulation).map_err(|e| e.to_string())?;
+                    bounds = Some((f.belt.speed_min_m_s, f.belt.speed_max_m_s));
+                }
+                Reply::Command { speed_m_s, .. } => {
+                    let (lo, hi) = bounds.ok_or("a command before any ready reply")?;
+                    if !(speed_m_s.is_finite() && speed_m_s >= lo - 1e-9 && speed_m_s <= hi + 1e-9) {
+                        return Err(format!("a command of {speed_m_s} m/s outside [{lo}, {hi}]"));
+                    }
+                }
+                _ => {}
+            }
+            if session.is_done() {
+                break;
+            }
+        }
+        Ok(all_ok)
+    });
+    record("serve messages", out);
 }
