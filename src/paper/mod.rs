@@ -205,6 +205,12 @@ pub fn run(cfg: &PaperConfig) -> Result<PaperSummary> {
     std::fs::create_dir_all(out).map_err(|e| Error::io(out.display().to_string(), e))?;
     let timings = if cfg.timings {
         let rows = solver_timings(TIMED_SOLVERS)?;
+        if let Some(r) = rows.iter().find(|r| !(r.median_ms.is_finite() && r.p95_ms.is_finite() && r.mean_gap_pct.is_finite())) {
+            return Err(Error::Failed(format!(
+                "solver timings: {} {}: a time or gap that is not finite; nothing written",
+                r.protocol, r.solver
+            )));
+        }
         write(out, "solvers.md", &timing_markdown(&rows))?;
         write(out, "solvers.json", &(serde_json::to_string_pretty(&rows).expect("serialisable") + "\n"))?;
         Some(rows)
@@ -244,6 +250,7 @@ pub fn run(cfg: &PaperConfig) -> Result<PaperSummary> {
         oracle_time_s: cfg.oracle.then_some(oracle_s),
         threads: rayon::current_num_threads(),
     };
+    tables::check_finite(&summary.rows)?;
     write(out, "runs.csv", &runs_csv)?;
     tables::write_tables(&summary, out)?;
     let sweep_md = if cfg.sweep {

@@ -190,3 +190,77 @@ pub fn write_tables(s: &PaperSummary, dir: &Path) -> Result<()> {
     tex.push_str("\\hline\n\\end{tabular}\n");
     w("table.tex", tex)
 }
+
+/// Checks that every number of the table is finite before anything is written; the error
+/// names the row and the field. A gain is only checked where its baseline is non-zero.
+pub fn check_finite(rows: &[Row]) -> Result<()> {
+    for r in rows {
+        let mut fields = vec![
+            ("mpc_mean", r.mpc_mean),
+            ("mpc_sd", r.mpc_sd),
+            ("twin_mean", r.twin_mean),
+            ("twin_sd", r.twin_sd),
+            ("best_mean", r.best_mean),
+            ("best_sd", r.best_sd),
+            ("mpc_speed_m_s", r.mpc_speed_m_s),
+            ("best_speed_m_s", r.best_speed_m_s),
+            ("solve_median_ms", r.solve_median_ms),
+            ("solve_p95_ms", r.solve_p95_ms),
+            ("solve_max_ms", r.solve_max_ms),
+        ];
+        if r.twin_mean != 0.0 {
+            fields.push(("gain_vs_twin_pct", r.gain_vs_twin_pct));
+        }
+        if r.best_mean != 0.0 {
+            fields.push(("gain_vs_best_pct", r.gain_vs_best_pct));
+        }
+        fields.extend(r.oracle_mean.map(|v| ("oracle_mean", v)));
+        if let Some((name, v)) = fields.into_iter().find(|(_, v)| !v.is_finite()) {
+            return Err(crate::Error::Failed(format!("{} materials: {name} = {v}, not finite; nothing written", r.materials)));
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row() -> Row {
+        Row {
+            materials: 3,
+            runs: 2,
+            mpc_mean: 10.0,
+            mpc_sd: 1.0,
+            twin_mean: 8.0,
+            twin_sd: 1.0,
+            best_mean: 9.0,
+            best_sd: 1.0,
+            oracle_mean: None,
+            oracle_sd: None,
+            gain_vs_twin_pct: 25.0,
+            gain_vs_best_pct: 100.0 / 9.0,
+            mpc_speed_m_s: 0.3,
+            best_speed_m_s: 0.3,
+            solve_median_ms: 1.0,
+            solve_p95_ms: 2.0,
+            solve_max_ms: 3.0,
+            deadline_misses: 0,
+        }
+    }
+
+    #[test]
+    fn a_non_finite_number_stops_the_tables_naming_it() {
+        check_finite(&[row()]).unwrap();
+        let mut r = row();
+        r.mpc_mean = f64::NAN;
+        assert!(check_finite(&[r]).unwrap_err().to_string().contains("mpc_mean"));
+        let mut r = row();
+        r.oracle_mean = Some(f64::INFINITY);
+        assert!(check_finite(&[r]).unwrap_err().to_string().contains("oracle_mean"));
+        // A gain over a baseline of zero is undefined, not an error.
+        let mut r = row();
+        (r.twin_mean, r.gain_vs_twin_pct) = (0.0, f64::NAN);
+        check_finite(&[r]).unwrap();
+    }
+}

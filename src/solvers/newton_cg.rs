@@ -23,6 +23,20 @@ use crate::mpc::hessian::{gradient_and_hvp, HessWorkspace};
 use crate::mpc::speed_space::{ProjectionWorkspace, SpeedPolytope};
 use crate::mpc::{Budget, Problem, SolveReport, Solver, Status};
 
+/// Trust-region updates (the textbook rule, Nocedal and Wright, Algorithm 4.1): below
+/// this ratio of actual to predicted gain the radius shrinks.
+const POOR_RATIO: f64 = 0.25;
+/// Above this ratio, with the step at the edge, the radius grows.
+const GOOD_RATIO: f64 = 0.75;
+/// A step this close to the radius counts as at its edge.
+const AT_EDGE: f64 = 0.99;
+/// Factor of a shrink (of the radius, and of the fallback gradient step).
+const SHRINK: f64 = 0.25;
+/// Factor of a growth.
+const GROW: f64 = 2.0;
+/// Radius (relative to the speed range) below which a projected gradient step is tried.
+const MIN_RADIUS: f64 = 1e-10;
+
 /// Settings of [`NewtonCg`].
 #[derive(Clone, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
@@ -283,16 +297,16 @@ impl Solver for NewtonCg {
                 let gain = v - value;
                 let ratio = if predicted > 0.0 { gain / predicted } else { f64::NEG_INFINITY };
                 let accepted = v.is_finite() && gain > 0.0 && ratio >= st.eta;
-                if ratio < 0.25 || !accepted {
-                    radius = 0.25 * step.min(radius);
-                } else if ratio > 0.75 && step >= 0.99 * radius {
-                    radius = (2.0 * radius).min(scale);
+                if ratio < POOR_RATIO || !accepted {
+                    radius = SHRINK * step.min(radius);
+                } else if ratio > GOOD_RATIO && step >= AT_EDGE * radius {
+                    radius = (GROW * radius).min(scale);
                 }
                 if accepted {
                     std::mem::swap(&mut b.r, &mut b.trial);
                     std::mem::swap(&mut b.g, &mut b.g_trial);
                     value = v;
-                } else if radius < 1e-10 * scale {
+                } else if radius < MIN_RADIUS * scale {
                     // A projected gradient step, backtracking from one volume per step.
                     let gmax = b.g.iter().fold(0.0f64, |m, x| m.max(x.abs()));
                     let mut lambda = if gmax > 0.0 { 1.0 / gmax } else { 0.0 };
@@ -315,7 +329,7 @@ impl Solver for NewtonCg {
                             stop = Some(limit);
                             break;
                         }
-                        lambda *= 0.25;
+                        lambda *= SHRINK;
                     }
                     if !moved {
                         break;
