@@ -196,7 +196,7 @@ pub fn run(cfg: &SoakConfig) -> Result<SoakSummary> {
     let per_hour = (3600.0 / f.belt.step_s).round() as usize;
     let t0 = Instant::now();
     let r = &cfg.rates;
-    for k in 0..steps {
+    for (k, time_slot) in times.iter_mut().enumerate() {
         // Draw this step's fault (one at most), unless a burst is still on.
         let mut fault: Option<&str> = None;
         if burst > 0 {
@@ -264,7 +264,7 @@ pub fn run(cfg: &SoakConfig) -> Result<SoakSummary> {
         if let Ok(mut a) = armed.lock() {
             a.take();
         }
-        times[k] = cmd.timings.step_s * 1e3;
+        *time_slot = cmd.timings.step_s * 1e3;
         let ok = cmd.speed.is_finite()
             && cmd.speed >= belt.r_min - 1e-12
             && cmd.speed <= belt.r_max + 1e-12
