@@ -66,23 +66,28 @@ pub fn parse_settings_arg(s: &Option<String>) -> Result<crate::solvers::Settings
 }
 
 /// The step log as CSV: `step,speed_m_s,value,solve_time_s,status,iterations,load_<st>...,picked_<st>...,fallback`
-/// (`fallback` empty where the controller used its own decision).
+/// (`fallback` empty where the controller used its own decision), written with the csv
+/// crate ([`crate::csvio::record`]): a station name or a status with a comma is quoted.
 pub fn log_csv(log: &RunLog, stations: &[String]) -> String {
-    use std::fmt::Write;
-    let mut s = String::from("step,speed_m_s,value,solve_time_s,status,iterations");
-    for st in stations {
-        let _ = write!(s, ",load_{st}");
-    }
-    for st in stations {
-        let _ = write!(s, ",picked_{st}");
-    }
-    s.push_str(",fallback\n");
+    let mut header: Vec<String> = ["step", "speed_m_s", "value", "solve_time_s", "status", "iterations"].map(String::from).to_vec();
+    header.extend(stations.iter().map(|st| format!("load_{st}")));
+    header.extend(stations.iter().map(|st| format!("picked_{st}")));
+    header.push("fallback".into());
+    let mut s = crate::csvio::record(&header);
+    let mut row: Vec<String> = Vec::with_capacity(header.len());
     for r in &log.steps {
-        let _ = write!(s, "{},{},{},{},{},{}", r.step, r.speed_m_s, r.value, r.solve_time_s, r.status.replace(',', ";"), r.iterations);
-        for v in r.loads.iter().chain(&r.picked) {
-            let _ = write!(s, ",{v}");
-        }
-        let _ = writeln!(s, ",{}", r.fallback.as_deref().unwrap_or(""));
+        row.clear();
+        row.extend([
+            r.step.to_string(),
+            r.speed_m_s.to_string(),
+            r.value.to_string(),
+            r.solve_time_s.to_string(),
+            r.status.clone(),
+            r.iterations.to_string(),
+        ]);
+        row.extend(r.loads.iter().chain(&r.picked).map(|v| v.to_string()));
+        row.push(r.fallback.clone().unwrap_or_default());
+        s.push_str(&crate::csvio::record(&row));
     }
     s
 }
@@ -146,4 +151,33 @@ pub fn run(a: Args) -> Result<()> {
         crate::io::write_dir_atomic(dir, &[(RUN_FILES[0], json.as_bytes()), (RUN_FILES[1], csv.as_bytes())])?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::control::StepLog;
+
+    #[test]
+    fn station_names_and_statuses_with_commas_round_trip() {
+        let step = StepLog {
+            step: 0,
+            speed_m_s: 0.3,
+            loads: vec![1.5],
+            picked: vec![0.5],
+            value: 2.0,
+            solve_time_s: 0.001,
+            status: "numerical-failure: a, b".into(),
+            iterations: 3,
+            fallback: None,
+        };
+        let log = RunLog { controller: "mpc".into(), formulation: "f".into(), seed: 1, dt_s: 1.0, steps: vec![step] };
+        let text = log_csv(&log, &["PET, clear".to_string()]);
+        let t = crate::csvio::Table::parse(&text, "steps.csv", "").unwrap();
+        assert_eq!(t.header[6], "load_PET, clear");
+        assert_eq!(t.header[7], "picked_PET, clear");
+        assert_eq!(t.cell(0, 4), "numerical-failure: a, b");
+        assert_eq!((t.cell(0, 6), t.cell(0, 8)), ("1.5", ""));
+        assert_eq!(text.lines().nth(1), Some("0,0.3,2,0.001,\"numerical-failure: a, b\",3,1.5,0.5,"));
+    }
 }
