@@ -135,7 +135,7 @@ surge intensity, price spread and station capacity."
     );
     let _ = writeln!(
         md,
-        "The paper's other result, the physical experiment (a bench-top belt, a hopper of bottles \
+        "\nThe paper's other result, the physical experiment (a bench-top belt, a hopper of bottles \
 and cans, one human sorter; the MPC earned about two times its constant twin), is reproduced on the \
 digital twin in [`lab/`](lab/README.md) (`{}`).\n",
         super::lab_report::LAB_COMMAND
