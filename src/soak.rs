@@ -186,6 +186,8 @@ pub fn run(cfg: &SoakConfig) -> Result<SoakSummary> {
         ..Default::default()
     };
     let (mut before, mut after) = (vec![0.0; n * model.n_volumes()], vec![0.0; n * model.n_volumes()]);
+    // The step's account, copied out of the line so its state can be read after the step.
+    let (mut entered, mut picked, mut out) = (vec![0.0; n], vec![0.0; belt.stations.len()], vec![0.0; n]);
     let (mut burst, mut burst_kind) = (0usize, "");
     let mut last_frame: Option<Frame> = None;
     let mut scratch = Frame::default();
@@ -289,7 +291,9 @@ pub fn run(cfg: &SoakConfig) -> Result<SoakSummary> {
         line.true_state(&mut before);
         let acc = line.advance(cmd.speed);
         value += acc.value;
-        let (entered, picked, out) = (acc.infeed.clone(), acc.picked.clone(), acc.discharged.clone());
+        entered.copy_from_slice(&acc.infeed);
+        picked.copy_from_slice(&acc.picked);
+        out.copy_from_slice(&acc.discharged);
         line.true_state(&mut after);
         let m = model.n_volumes();
         for i in 0..n {

@@ -135,6 +135,22 @@ pub fn write_run_figures(f: &Formulation, t: &Triple, out: &Path, n: usize) -> R
     )
 }
 
+/// A chart of the error-bar figures: SVG, `f64` on both axes.
+type BarChart<'a, 'b> =
+    ChartContext<'a, SVGBackend<'b>, Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>>;
+
+/// One series of error bars: a bar from `m - s` to `m + s` and a dot at `m` for each
+/// `(x, m, s)`, with a legend entry `label`.
+fn error_bars(chart: &mut BarChart<'_, '_>, pts: &[(f64, f64, f64)], c: RGBColor, label: &str) -> Result<()> {
+    chart.draw_series(pts.iter().map(|&(x, m, s)| PathElement::new(vec![(x, m - s), (x, m + s)], c.stroke_width(2)))).map_err(fig_err)?;
+    chart
+        .draw_series(pts.iter().map(|&(x, m, _)| Circle::new((x, m), 5, c.filled())))
+        .map_err(fig_err)?
+        .label(label)
+        .legend(move |(x, y)| Circle::new((x + 10, y), 5, c.filled()));
+    Ok(())
+}
+
 /// Error-bar chart of the profit rates (mean ± standard deviation) per material count.
 pub fn profit_rate_chart(rows: &[Row], path: &Path) -> Result<()> {
     let mut svg = String::new();
@@ -174,14 +190,7 @@ pub fn profit_rate_chart(rows: &[Row], path: &Path) -> Result<()> {
                     (r.materials as f64 + off, m, s)
                 })
                 .collect();
-            chart
-                .draw_series(pts.iter().map(|&(x, m, s)| PathElement::new(vec![(x, m - s), (x, m + s)], c.stroke_width(2))))
-                .map_err(fig_err)?;
-            chart
-                .draw_series(pts.iter().map(|&(x, m, _)| Circle::new((x, m), 5, c.filled())))
-                .map_err(fig_err)?
-                .label(*label)
-                .legend(move |(x, y)| Circle::new((x + 10, y), 5, c.filled()));
+            error_bars(&mut chart, &pts, c, label)?;
         }
         chart.configure_series_labels().background_style(WHITE.mix(0.85)).border_style(BLACK).draw().map_err(fig_err)?;
         root.present().map_err(fig_err)?;
@@ -234,14 +243,7 @@ pub(super) fn category_error_bars(
             let c = COLOURS[j % COLOURS.len()];
             let off = (j as f64 - (labels.len() as f64 - 1.0) / 2.0) * width;
             let pts: Vec<(f64, f64, f64)> = cases.iter().enumerate().map(|(i, (_, v))| (i as f64 + 1.0 + off, v[j].0, v[j].1)).collect();
-            chart
-                .draw_series(pts.iter().map(|&(x, m, s)| PathElement::new(vec![(x, m - s), (x, m + s)], c.stroke_width(2))))
-                .map_err(fig_err)?;
-            chart
-                .draw_series(pts.iter().map(|&(x, m, _)| Circle::new((x, m), 5, c.filled())))
-                .map_err(fig_err)?
-                .label(*label)
-                .legend(move |(x, y)| Circle::new((x + 10, y), 5, c.filled()));
+            error_bars(&mut chart, &pts, c, label)?;
         }
         chart.configure_series_labels().background_style(WHITE.mix(0.85)).border_style(BLACK).draw().map_err(fig_err)?;
         root.present().map_err(fig_err)?;

@@ -18,7 +18,8 @@
 use serde::Deserialize;
 
 use super::budget::{Limit, Meter, StallTest};
-use crate::mpc::gradient::{value_and_gradient, GradWorkspace};
+use super::spg::evaluate;
+use crate::mpc::gradient::GradWorkspace;
 use crate::mpc::hessian::{gradient_and_hvp, HessWorkspace};
 use crate::mpc::speed_space::{ProjectionWorkspace, SpeedPolytope};
 use crate::mpc::{Budget, Problem, SolveReport, Solver, Status};
@@ -151,24 +152,6 @@ impl NewtonCg {
 
 fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
-}
-
-/// `J` at the speeds `r` and `dJ/dr` into `g` (the adjoint of `crate::mpc::gradient`).
-fn evaluate(
-    problem: &Problem,
-    poly: &SpeedPolytope,
-    r: &[f64],
-    u: &mut [f64],
-    u_grad: &mut [f64],
-    gw: &mut GradWorkspace,
-    g: &mut [f64],
-) -> f64 {
-    let t = u.len();
-    poly.changes_of(r, &mut u[..t - 1]);
-    u[t - 1] = 0.0;
-    let v = value_and_gradient(problem, u, gw, u_grad);
-    g.copy_from_slice(&gw.speed_derivatives()[1..]);
-    v
 }
 
 /// The `tau >= 0` with `|z + tau p|_2 = radius` (`|z| <= radius`).

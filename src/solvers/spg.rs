@@ -149,9 +149,10 @@ fn polytope(problem: &Problem) -> SpeedPolytope {
     SpeedPolytope { r0: problem.instance.start.r, r_min: b.r_min, r_max: b.r_max, u_min: b.u_min, u_max: b.u_max }
 }
 
-/// `J` at the speeds `r` (`r_1..r_{T-1}`, the last change held at 0) and `dJ/dr` into `g`.
+/// `J` at the speeds `r` (`r_1..r_{T-1}`, the last change held at 0) and `dJ/dr` into `g`;
+/// `u` and `u_grad` are scratch of length `T`. Shared by the speed-space solvers.
 #[allow(clippy::too_many_arguments)]
-fn evaluate(
+pub(super) fn evaluate(
     problem: &Problem,
     poly: &SpeedPolytope,
     r: &[f64],
