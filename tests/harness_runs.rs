@@ -341,6 +341,8 @@ controllers = [ { name = "constant", label = "slow", settings = { speed_m_s = 0.
     // Iterations k % 4 over 180 steps: 0, 1, 2, 3 forty-five times each, mean 1.5.
     assert_eq!(slow.iterations_per_step, 1.5);
     assert!(slow.solve_max_s == 2.0 && slow.solve_median_s == 0.0);
+    // 18 of 180 steps (10 %) take 2 s and the rest 0: the 95th and 99th percentiles are 2 s.
+    assert!(slow.solve_p95_s == 2.0 && slow.solve_p99_s == 2.0, "{slow:?}");
     // The improvement vs best-constant is computed per seed: check seed 5 by hand.
     let t = harness::Table::open(&dir, "closed_loop", harness::closed_loop::CLOSED_LOOP_COLUMNS).unwrap();
     let (cc, cs, cp) = (t.col("controller").unwrap(), t.col("seed").unwrap(), t.col("profit_rate").unwrap());
@@ -370,14 +372,15 @@ controllers = [ { name = "constant", label = "slow", settings = { speed_m_s = 0.
     let _ = std::fs::remove_dir_all(dir);
 }
 
-/// A closed-loop table written before the trailing float column `iterations_per_step`
-/// existed loads with that column empty (and is written back with it), and reports it as
-/// missing; a header that differs otherwise is still refused, naming the file and line.
+/// A closed-loop table written before the trailing float columns `iterations_per_step` and
+/// `solve_p99_s` existed loads with them empty (and is written back with them), and reports
+/// them as missing; a header that differs otherwise is still refused, naming the file and
+/// line.
 #[test]
 fn older_closed_loop_tables_load_with_the_new_column_empty() {
     let cols = harness::closed_loop::CLOSED_LOOP_COLUMNS;
     let old: Vec<&str> = cols.iter().map(|c| c.0).take_while(|c| *c != "iterations_per_step").collect();
-    assert_eq!(old.len() + 1, cols.len(), "the new column is the last one");
+    assert_eq!(old.len() + 2, cols.len(), "the new columns are the last ones");
     let row = "0,paper-2mat,5,slow,180,1.5,0.15,1.5,0,2,2,18,converged=180,0.1";
     let dir = tmp("old-table");
     std::fs::create_dir_all(&dir).unwrap();
@@ -387,10 +390,10 @@ fn older_closed_loop_tables_load_with_the_new_column_empty() {
     let r = t.rows().next().unwrap();
     assert_eq!((r.len(), r[t.col("iterations_per_step").unwrap()].as_str()), (cols.len(), ""));
     let g = lcv::report::summarise_closed_loop(&t).unwrap();
-    assert!(g[0].iterations_per_step.is_nan() && g[0].profit.0 == 1.5, "{:?}", g[0]);
+    assert!(g[0].iterations_per_step.is_nan() && g[0].solve_p99_s.is_nan() && g[0].profit.0 == 1.5, "{:?}", g[0]);
     let written = std::fs::read_to_string(dir.join("closed_loop.csv")).unwrap();
     assert!(
-        written.lines().next().unwrap().ends_with(",time_s,iterations_per_step") && written.contains(&format!("{row},\n")),
+        written.lines().next().unwrap().ends_with(",time_s,iterations_per_step,solve_p99_s") && written.contains(&format!("{row},,\n")),
         "{written}"
     );
     // Another header is refused.

@@ -100,8 +100,9 @@ pub const CLOSED_LOOP_COLUMNS: Columns = &[
     ("deadline_misses", Kind::Int),
     ("statuses", Kind::Text),
     ("time_s", Kind::Float),
-    // Added after the first published runs: tables written before it load with it empty.
+    // Added after the first published runs: tables written before them load with them empty.
     ("iterations_per_step", Kind::Float),
+    ("solve_p99_s", Kind::Float),
 ];
 
 /// Counts of the step statuses of a run, `status=count` joined by `;` in name order;
@@ -194,6 +195,7 @@ pub(super) fn run_closed_loop(
                     status_counts(&log),
                     float_cell(Some(elapsed)),
                     float_cell(Some(log.iterations_per_step())),
+                    float_cell(Some(log.solve_time_quantile(0.99))),
                 ];
                 table.push(cells)?;
                 stats.rows_written += 1;

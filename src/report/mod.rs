@@ -340,6 +340,9 @@ pub struct ClosedLoopGroup {
     pub solve_median_s: f64,
     /// Largest per-run p95 solve time (s).
     pub solve_p95_s: f64,
+    /// Largest per-run p99 solve time (s; `NaN` for results written before the column
+    /// existed).
+    pub solve_p99_s: f64,
     /// Largest solve time (s).
     pub solve_max_s: f64,
     /// Deadline misses summed over runs.
@@ -367,6 +370,7 @@ pub fn summarise_closed_loop(table: &Table) -> Result<Vec<ClosedLoopGroup>> {
         c("statuses")?,
     );
     let cit = c("iterations_per_step")?;
+    let cp99 = c("solve_p99_s")?;
     let rows: Vec<&Vec<String>> = table.rows().collect();
     let best_of =
         |f: &str, seed: &str| rows.iter().find(|r| r[cf] == f && r[cs] == seed && r[cc] == BEST_CONSTANT).and_then(|r| parse_f(&r[cp]));
@@ -401,6 +405,14 @@ pub fn summarise_closed_loop(table: &Table) -> Result<Vec<ClosedLoopGroup>> {
                 vs_best: aggregate::mean_sd(&vb),
                 solve_median_s: median(&col(cmed)),
                 solve_p95_s: col(cp95).into_iter().fold(f64::NAN, f64::max),
+                solve_p99_s: {
+                    let q = col(cp99);
+                    if q.len() == rs.len() {
+                        q.into_iter().fold(f64::NAN, f64::max)
+                    } else {
+                        f64::NAN
+                    }
+                },
                 solve_max_s: col(cmax).into_iter().fold(f64::NAN, f64::max),
                 deadline_misses: rs.iter().filter_map(|r| r[cdm].parse::<u64>().ok()).sum(),
                 iterations_per_step: {
