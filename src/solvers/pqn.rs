@@ -91,13 +91,19 @@ struct Model {
     order: Vec<usize>,
     len: usize,
     theta: f64,
+    /// Inner products between the stored pairs by slot (`cap` square, row-major):
+    /// `sy[a * cap + b] = s_a . y_b`, `ss[a * cap + b] = s_a . s_b`; updated by one row and
+    /// column per new pair, so a refactorisation costs `O(len^2)` instead of `O(len^2 n)`.
+    sy: Vec<f64>,
+    ss: Vec<f64>,
     /// LU of `K` (`2 len` square, row-major, capacity `(2 cap)^2`) and its row pivots.
     lu: Vec<f64>,
     piv: Vec<usize>,
     /// `K` itself (`2 len` square, row-major), for the reduced solves.
     kmat: Vec<f64>,
-    /// Scratch of the reduced solves: `U = Z'W` (blocks by `2 len`), the small matrix
-    /// `K - U' A^{-1} U` and its right-hand side.
+    /// Scratch of the reduced solves: `U' A^{-1/2}` with `U = Z'W` (`2 len` rows of one
+    /// entry per block, row stride `n`) and below them `A^{-1/2} Z' (-grad)`, the small
+    /// matrix `K - U' A^{-1} U` and its right-hand side.
     umat: Vec<f64>,
     small: Vec<f64>,
     rhs: Vec<f64>,
@@ -116,10 +122,12 @@ impl Model {
             order: Vec::with_capacity(cap),
             len: 0,
             theta: 1.0,
+            sy: vec![0.0; cap * cap],
+            ss: vec![0.0; cap * cap],
             lu: vec![0.0; 4 * cap * cap],
             piv: vec![0; 2 * cap],
             kmat: vec![0.0; 4 * cap * cap],
-            umat: vec![0.0; 2 * cap * n],
+            umat: vec![0.0; (2 * cap + 1) * n],
             small: vec![0.0; 4 * cap * cap],
             rhs: vec![0.0; 2 * cap],
             wv: vec![0.0; 2 * cap],
@@ -161,6 +169,16 @@ impl Model {
         self.s[slot * self.n..(slot + 1) * self.n].copy_from_slice(s);
         self.y[slot * self.n..(slot + 1) * self.n].copy_from_slice(y);
         self.len = self.order.len();
+        let (n, cap) = (self.n, self.cap);
+        for &other in &self.order {
+            let (so, yo) = (&self.s[other * n..(other + 1) * n], &self.y[other * n..(other + 1) * n]);
+            let (sn, yn) = (&self.s[slot * n..(slot + 1) * n], &self.y[slot * n..(slot + 1) * n]);
+            self.sy[slot * cap + other] = dot(sn, yo);
+            self.sy[other * cap + slot] = dot(so, yn);
+            let ss = dot(sn, so);
+            self.ss[slot * cap + other] = ss;
+            self.ss[other * cap + slot] = ss;
+        }
         self.theta = yy / sy;
         if !self.factor() {
             // A singular middle matrix (nearly dependent pairs): start the memory over.
@@ -173,10 +191,11 @@ impl Model {
     fn factor(&mut self) -> bool {
         let (k, th) = (self.len, self.theta);
         let m = 2 * k;
+        let cap = self.cap;
         for i in 0..k {
             for j in 0..k {
-                let (si, sj, yi, yj) = (self.s_of(i), self.s_of(j), self.y_of(i), self.y_of(j));
-                let (sy, syt, ss) = (dot(si, yj), dot(sj, yi), dot(si, sj));
+                let (a, b) = (self.order[i], self.order[j]);
+                let (sy, syt, ss) = (self.sy[a * cap + b], self.sy[b * cap + a], self.ss[a * cap + b]);
                 // Top left: -D; top right: L' (entry (i, k + j) = L_ji = s_j . y_i for j > i);
                 // bottom left: L (entry (k + i, j) = s_i . y_j for i > j); bottom right: theta S'S.
                 self.lu[i * m + j] = if i == j { -sy } else { 0.0 };
@@ -265,28 +284,29 @@ impl Model {
         let m = 2 * k;
         // rhs_b = -sum of the gradient over block b; A = theta diag(block sizes).
         let size = |b: &(usize, usize)| (b.1 - b.0) as f64;
+        let (n, nb) = (self.n, blocks.len());
         if k > 0 {
+            // Row c of `umat` holds column c of `U A^{-1/2}` (one entry per block): then
+            // `U' A^{-1} U` is a matrix of inner products of rows, and `g_b` (the block sums
+            // of `-grad`, scaled the same way) gives `rhs = U' A^{-1} g`.
             for (bi, blk) in blocks.iter().enumerate() {
+                let w = 1.0 / (th * size(blk)).sqrt();
+                self.umat[m * n + bi] = -w * grad[blk.0..blk.1].iter().sum::<f64>();
                 for i in 0..k {
                     let slot = self.order[i];
-                    let (s, y) = (&self.s[slot * self.n..(slot + 1) * self.n], &self.y[slot * self.n..(slot + 1) * self.n]);
-                    self.umat[bi * m + i] = y[blk.0..blk.1].iter().sum();
-                    self.umat[bi * m + k + i] = th * s[blk.0..blk.1].iter().sum::<f64>();
+                    let (s, y) = (&self.s[slot * n + blk.0..slot * n + blk.1], &self.y[slot * n + blk.0..slot * n + blk.1]);
+                    self.umat[i * n + bi] = w * y.iter().sum::<f64>();
+                    self.umat[(k + i) * n + bi] = w * th * s.iter().sum::<f64>();
                 }
             }
-            // small = K - U' A^{-1} U, rhs = U' A^{-1} (rhs_b).
-            self.small[..m * m].copy_from_slice(&self.kmat[..m * m]);
-            self.rhs[..m].iter_mut().for_each(|x| *x = 0.0);
-            for (bi, blk) in blocks.iter().enumerate() {
-                let a = th * size(blk);
-                let rb = -grad[blk.0..blk.1].iter().sum::<f64>() / a;
-                let row = &self.umat[bi * m..(bi + 1) * m];
-                for i in 0..m {
-                    self.rhs[i] += row[i] * rb;
-                    let ui = row[i] / a;
-                    for (x, rj) in self.small[i * m..(i + 1) * m].iter_mut().zip(row) {
-                        *x -= ui * rj;
-                    }
+            let g = &self.umat[m * n..m * n + nb];
+            for i in 0..m {
+                let ri = &self.umat[i * n..i * n + nb];
+                self.rhs[i] = dot(ri, g);
+                for j in i..m {
+                    let x = self.kmat[i * m + j] - dot(ri, &self.umat[j * n..j * n + nb]);
+                    self.small[i * m + j] = x;
+                    self.small[j * m + i] = x;
                 }
             }
             if !solve_dense(&mut self.small[..m * m], m, &mut self.rhs[..m]) {
@@ -297,7 +317,8 @@ impl Model {
             let a = th * size(blk);
             let mut p = -grad[blk.0..blk.1].iter().sum::<f64>();
             if k > 0 {
-                p += self.umat[bi * m..(bi + 1) * m].iter().zip(&self.rhs[..m]).map(|(u, w)| u * w).sum::<f64>();
+                let w = a.sqrt();
+                p += w * (0..m).map(|c| self.umat[c * n + bi] * self.rhs[c]).sum::<f64>();
             }
             dir[blk.0..blk.1].iter_mut().for_each(|x| *x = p / a);
         }
@@ -337,8 +358,21 @@ fn solve_dense(a: &mut [f64], m: usize, rhs: &mut [f64]) -> bool {
     true
 }
 
+/// `a . b` with four partial sums, which the compiler can keep in vector registers (a
+/// single running sum fixes the order of the additions and stays scalar).
 fn dot(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| x * y).sum()
+    let n = a.len().min(b.len());
+    let (a, b) = (&a[..n], &b[..n]);
+    let mut acc = [0.0f64; 4];
+    let (ca, cb) = (a.chunks_exact(4), b.chunks_exact(4));
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
+        for l in 0..4 {
+            acc[l] += x[l] * y[l];
+        }
+    }
+    let tail: f64 = ra.iter().zip(rb).map(|(x, y)| x * y).sum();
+    (acc[0] + acc[2]) + (acc[1] + acc[3]) + tail
 }
 
 /// Working memory for one problem size.
@@ -759,6 +793,40 @@ mod tests {
                 let want = dot(row, &v);
                 assert!((out[i] - want).abs() <= 1e-10 * (1.0 + want.abs()), "k {k}, row {i}: {} vs {want}", out[i]);
             }
+        }
+    }
+
+    #[test]
+    fn a_full_ring_keeps_the_last_pairs() {
+        // Seven pairs into a memory of three: the slots are reused and the inner products
+        // kept per slot must follow, so `B` is the BFGS update of the last three pairs.
+        let mut rng = Stream::new(5, "pqn-ring");
+        let n = 6;
+        let pairs = random_pairs(&mut rng, n, 7);
+        let mut m = Model::new(n, 3);
+        m.clear(1.0);
+        for (s, y) in &pairs {
+            assert!(m.push(s, y));
+        }
+        let dense = dense_bfgs(&pairs[4..], m.theta);
+        let v: Vec<f64> = (0..n).map(|_| rng.uniform() - 0.5).collect();
+        let mut out = vec![0.0; n];
+        m.times(&v, &mut out);
+        for (i, row) in dense.iter().enumerate() {
+            let want = dot(row, &v);
+            assert!((out[i] - want).abs() <= 1e-10 * (1.0 + want.abs()), "row {i}: {} vs {want}", out[i]);
+        }
+    }
+
+    #[test]
+    fn dot_equals_the_plain_sum() {
+        // Lengths around the four-lane chunks, against the sum of products in order.
+        let mut rng = Stream::new(6, "pqn-dot");
+        for n in 0..11 {
+            let a: Vec<f64> = (0..n).map(|_| rng.uniform() - 0.5).collect();
+            let b: Vec<f64> = (0..n).map(|_| rng.uniform() - 0.5).collect();
+            let plain: f64 = a.iter().zip(&b).map(|(x, y)| x * y).sum();
+            assert!((dot(&a, &b) - plain).abs() <= 1e-15, "n {n}");
         }
     }
 
