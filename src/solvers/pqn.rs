@@ -27,7 +27,7 @@
 use serde::Deserialize;
 
 use super::budget::{Limit, Meter, StallTest};
-use super::spg::{evaluate, polytope};
+use super::spg::{evaluate, finish, polytope};
 use crate::mpc::gradient::{gradient_of_recorded, value_recorded, GradWorkspace};
 use crate::mpc::speed_space::{ProjectionWorkspace, SpeedPolytope};
 use crate::mpc::{Budget, Problem, SolveReport, Solver, Status};
@@ -721,21 +721,7 @@ impl Solver for Pqn {
                 }
             }
         }
-        let mut ws = problem.workspace();
-        let mut plan = vec![0.0; t];
-        if t >= 2 {
-            poly.changes_of(&b.best, &mut plan[..t - 1]);
-        }
-        let status = match (converged, stop) {
-            (true, _) => Status::Converged,
-            (false, Some(limit)) => limit.into(),
-            (false, None) => Status::Stalled,
-        };
-        let mut rep = SolveReport::scored(problem, plan, status, meter.elapsed(), &mut ws);
-        rep.iterations = meter.iterations();
-        rep.evaluations = evaluations + 1;
-        rep.gradient_evaluations = gradients;
-        rep
+        finish(problem, &poly, &b.best, (converged, stop), &meter, evaluations, gradients)
     }
 }
 

@@ -292,24 +292,41 @@ impl Solver for Spg {
                 converged = projected_gradient_norm(&poly, &b.r, &b.g, &mut b.y, &mut b.p, &mut b.proj) <= st.tol;
             }
         }
-        let mut ws = problem.workspace();
-        let mut plan = vec![0.0; t];
-        if t >= 2 {
-            poly.changes_of(&b.best, &mut plan[..t - 1]);
-        }
         // Stopped by neither test nor budget: the stall test, or a line search that found no
         // gain down to a step of 1e-12.
-        let status = match (converged, stop) {
-            (true, _) => Status::Converged,
-            (false, Some(limit)) => limit.into(),
-            (false, None) => Status::Stalled,
-        };
-        let mut rep = SolveReport::scored(problem, plan, status, meter.elapsed(), &mut ws);
-        rep.iterations = meter.iterations();
-        rep.evaluations = evaluations + 1;
-        rep.gradient_evaluations = evaluations;
-        rep
+        finish(problem, &poly, &b.best, (converged, stop), &meter, evaluations, evaluations)
     }
+}
+
+/// The report of a speed-space solve: the best speeds `best` (`r_1..r_{T-1}`) as a plan
+/// scored on the true model, the status from the convergence flag and the budget limit
+/// that stopped it (neither: stalled), the meter's iterations and time, and the counts
+/// (`evaluations` plus the final scoring).
+pub(super) fn finish(
+    problem: &Problem,
+    poly: &SpeedPolytope,
+    best: &[f64],
+    (converged, stop): (bool, Option<Limit>),
+    meter: &Meter,
+    evaluations: usize,
+    gradients: usize,
+) -> SolveReport {
+    let t = problem.n_vars();
+    let mut ws = problem.workspace();
+    let mut plan = vec![0.0; t];
+    if t >= 2 {
+        poly.changes_of(best, &mut plan[..t - 1]);
+    }
+    let status = match (converged, stop) {
+        (true, _) => Status::Converged,
+        (false, Some(limit)) => limit.into(),
+        (false, None) => Status::Stalled,
+    };
+    let mut rep = SolveReport::scored(problem, plan, status, meter.elapsed(), &mut ws);
+    rep.iterations = meter.iterations();
+    rep.evaluations = evaluations + 1;
+    rep.gradient_evaluations = gradients;
+    rep
 }
 
 #[cfg(test)]
