@@ -67,7 +67,8 @@ pub const OPEN_LOOP_COLUMNS: table::Columns = &[
 
 /// Columns that hold measured times (the only ones that differ between two runs of a
 /// deterministic suite).
-pub const TIMING_COLUMNS: &[&str] = &["time_s", "solver_time_s", "solve_median_s", "solve_p95_s", "solve_max_s", "deadline_misses", "solve_p99_s"];
+pub const TIMING_COLUMNS: &[&str] =
+    &["time_s", "solver_time_s", "solve_median_s", "solve_p95_s", "solve_max_s", "deadline_misses", "solve_p99_s"];
 
 /// A deterministic slice of a suite: shard `k` of `n` (1-based).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]

@@ -352,7 +352,10 @@ pub(super) fn closed_loop(meta: &Meta, groups: &[ClosedLoopGroup], paired: &[Pai
     }
     let _ = writeln!(out, "\n## Solve times\n");
     let _ = writeln!(out, "Iterations per step (the mean over the runs) measure the solve effort independently of the machine; the times depend on it, and on what else ran beside.\n");
-    let _ = writeln!(out, "| controller | formulation | median | p95 (worst run) | p99 (worst run) | max | deadline misses | iterations per step |");
+    let _ = writeln!(
+        out,
+        "| controller | formulation | median | p95 (worst run) | p99 (worst run) | max | deadline misses | iterations per step |"
+    );
     let _ = writeln!(out, "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |");
     for g in groups {
         let cells = [
