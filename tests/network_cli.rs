@@ -17,6 +17,9 @@ fn bad_input_exits_2_naming_the_field() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("--runs"));
     let out = lcv(&["network", "--hours", "-1", "--out", "/tmp/lcv-network-bad"]);
     assert_eq!(out.status.code(), Some(2));
+    let out = lcv(&["network", "--state", "perfect", "--out", "/tmp/lcv-network-bad"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--state"));
 }
 
 #[test]
@@ -34,6 +37,8 @@ fn a_tiny_run_writes_the_tables_and_figures_and_repeats() {
         "table.tex",
         "fig_profit_network-2belt.svg",
         "fig_speeds_network-2belt_centralized.svg",
+        "fig_loads_network-2belt_centralized.svg",
+        "fig_loads_network-2belt_distributed.svg",
     ] {
         assert!(dir.join(f).exists(), "{f}");
     }
@@ -43,6 +48,21 @@ fn a_tiny_run_writes_the_tables_and_figures_and_repeats() {
     let again = lcv(&args);
     assert!(again.status.success());
     assert_eq!(std::fs::read_to_string(dir.join("runs.csv")).unwrap(), runs);
+    // The loads figure names every station of the line.
+    let svg = std::fs::read_to_string(dir.join("fig_loads_network-2belt_centralized.svg")).unwrap();
+    for st in ["presort / human-cardboard", "containers / robot-pet", "containers / human-aluminium"] {
+        assert!(svg.contains(st), "{st}");
+    }
+    // The default sees through cameras; `--state true` is the true-state loop: another
+    // centralized profit, the same constant twin (it sees no camera).
+    let mut t = args.to_vec();
+    t.extend(["--state", "true"]);
+    assert!(lcv(&t).status.success());
+    let truth = std::fs::read_to_string(dir.join("runs.csv")).unwrap();
+    let row = |text: &str, c: &str| text.lines().find(|l| l.contains(&format!(",3,{c},"))).unwrap().to_string();
+    assert_ne!(row(&truth, "centralized"), row(&runs, "centralized"));
+    assert_eq!(row(&truth, "constant"), row(&runs, "constant"));
+    assert!(std::fs::read_to_string(dir.join("table.md")).unwrap().contains("--state true"));
     std::fs::remove_dir_all(&dir).ok();
 }
 

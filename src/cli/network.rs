@@ -1,8 +1,10 @@
 //! `lcv network`: the sorting-network experiment (issue 17). On each network formulation,
 //! for each seed, the centralized MPC, the distributed MPC, the per-station local rules,
 //! the constant twin and the best constant speed per belt in hindsight run on the same
-//! seeded infeed of the network's simulated plant; tables (Markdown, CSV, JSON, LaTeX) and
-//! SVG figures (belt speeds, profit rates) are written to `--out`.
+//! seeded infeed of the network's simulated plant, the controllers seeing it through a
+//! camera and Kalman filter per belt (`--state estimated`, the default) or its true state
+//! (`--state true`); tables (Markdown, CSV, JSON, LaTeX) and SVG figures (belt speeds,
+//! station loads, profit rates) are written to `--out`.
 
 use std::fmt::Write as _;
 use std::path::Path;
@@ -12,7 +14,10 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::error::{Error, Result};
-use crate::network::control::{best_constant, run, CentralMpc, ConstantSpeeds, DistributedMpc, LocalRules, NetController, RunResult};
+use crate::network::control::{
+    best_constant, run, run_with, CentralMpc, ConstantSpeeds, DistributedMpc, LocalRules, NetController, RunResult,
+};
+use crate::network::observe::Sensing;
 use crate::network::NetworkSpec;
 use crate::stats::{mean_sd, steps_for_hours};
 
@@ -35,6 +40,10 @@ pub struct Args {
     /// Output directory.
     #[arg(long, default_value = "results/network")]
     pub out: String,
+    /// What the controllers see: `estimated` (a camera and a Kalman filter per belt, the
+    /// formulation's `[camera]` and `[estimation]`) or `true` (the plant's true state).
+    #[arg(long, default_value = "estimated", value_parser = ["estimated", "true"])]
+    pub state: String,
 }
 
 /// The controllers, in table order.
@@ -93,7 +102,8 @@ pub fn run_cmd(a: Args) -> Result<()> {
         let steps = steps_for_hours(spec.step_s, a.hours, "--hours")?;
         let model = spec.model();
         let seeds: Vec<u64> = (0..a.runs as u64).map(|r| a.seed + r).collect();
-        let results: Vec<Vec<RunResult>> = seeds.par_iter().map(|&seed| run_seed(spec, steps, seed)).collect();
+        let sensing = if a.state == "true" { Sensing::Truth } else { Sensing::cameras(spec, 0)? };
+        let results: Vec<Vec<RunResult>> = seeds.par_iter().map(|&seed| run_seed(spec, steps, seed, &sensing)).collect::<Result<_>>()?;
         eprintln!("{}: {} runs of {} steps done at {:.0} s", spec.name, a.runs, steps, t0.elapsed().as_secs_f64());
         let hours = steps as f64 * spec.step_s / 3600.0;
         let targeted: Vec<usize> = (0..model.n_materials()).filter(|&i| model.targeted[i]).collect();
@@ -153,6 +163,23 @@ pub fn run_cmd(a: Args) -> Result<()> {
             )?;
             figures.push((file, svg));
         }
+        let mut labels = Vec::new();
+        let mut capacity = Vec::new();
+        for b in &model.belts {
+            for st in &b.belt.stations {
+                labels.push(format!("{} / {}", b.name, st.name));
+                capacity.push(st.capacity * 60.0 / spec.step_s);
+            }
+        }
+        let window = ((60.0 / spec.step_s).round() as usize).max(1);
+        let per_min: Vec<Vec<Vec<(f64, f64)>>> =
+            [0usize, 1].iter().map(|&c| per_minute(&first[c].picked, steps, window, spec.step_s)).collect();
+        let y_max = per_min.iter().flatten().flatten().map(|p| p.1).chain(capacity.iter().copied()).fold(0.0, f64::max) * 1.1 + 1e-9;
+        for (c, label) in [(0usize, "centralized"), (1, "distributed")] {
+            let file = format!("fig_loads_{}_{label}.svg", spec.name);
+            let title = format!("{}: picked per station, 1-minute windows, {label} (seed {})", spec.name, a.seed);
+            figures.push((file, loads_svg(&title, &per_min[c], &labels, &capacity, y_max)?));
+        }
         let file = format!("fig_profit_{}.svg", spec.name);
         figures.push((file, profit_svg(&format!("{}: profit rate, 5-minute windows (seed {})", spec.name, a.seed), first, spec.step_s)?));
     }
@@ -177,14 +204,18 @@ pub fn run_cmd(a: Args) -> Result<()> {
         );
     }
     let command = format!(
-        "lcv network {}--runs {} --hours {} --seed {} --out {}",
+        "lcv network {}--runs {} --hours {} --seed {} --state {} --out {}",
         names.iter().map(|n| format!("--formulation {n} ")).collect::<String>(),
         a.runs,
         a.hours,
         a.seed,
+        a.state,
         a.out
     );
-    let mut md = format!("# Sorting networks: centralized against distributed control\n\n`{command}` ({elapsed:.0} s on this machine)\n\n");
+    let seen = if a.state == "true" { "the plant's true state" } else { "a camera and a Kalman filter per belt" };
+    let mut md = format!(
+        "# Sorting networks: centralized against distributed control\n\n`{command}` ({elapsed:.0} s on this machine); the controllers see {seen}.\n\n"
+    );
     md += "Profit per hour of plant time (mean +- sd over seeds); the centralized MPC's paired gain over each controller, seed by seed, in $/h and in % of that controller's profit.\n\n";
     md += "| network | controller | profit ($/h) | centralized - this ($/h) | gain (%) | energy ($/h) | targeted left unsorted (/h) |\n| --- | --- | --- | --- | --- | --- | --- |\n";
     let mut tex = String::from("\\begin{tabular}{llrrrr}\n\\hline\nnetwork & controller & profit (\\$/h) & centralized $-$ this (\\$/h) & gain (\\%) & energy (\\$/h) \\\\\n\\hline\n");
@@ -254,8 +285,9 @@ pub fn run_cmd(a: Args) -> Result<()> {
     Ok(())
 }
 
-/// Every controller on one seed, in [`CONTROLLERS`] order.
-fn run_seed(spec: &NetworkSpec, steps: usize, seed: u64) -> Vec<RunResult> {
+/// Every controller on one seed, in [`CONTROLLERS`] order, seeing the plant as `sensing`
+/// says (the cameras draw from `seed`).
+fn run_seed(spec: &NetworkSpec, steps: usize, seed: u64, sensing: &Sensing) -> Result<Vec<RunResult>> {
     let model = spec.model();
     let ext = spec.infeed(steps, seed);
     let mean = spec.mean_infeed();
@@ -266,10 +298,68 @@ fn run_seed(spec: &NetworkSpec, steps: usize, seed: u64) -> Vec<RunResult> {
         Box::new(LocalRules::new(&model)),
         Box::new(ConstantSpeeds::twin(&model)),
     ];
-    let mut out: Vec<RunResult> = ctls.iter_mut().map(|c| run(&model, &ext, steps, c.as_mut())).collect();
+    let sensing = match sensing {
+        Sensing::Truth => Sensing::Truth,
+        Sensing::Cameras { belts, mean_ext, .. } => Sensing::Cameras { belts: belts.clone(), mean_ext: mean_ext.clone(), seed },
+    };
+    let mut out: Vec<RunResult> = ctls.iter_mut().map(|c| run_with(&model, &ext, steps, c.as_mut(), &sensing)).collect::<Result<_>>()?;
+    // A constant speed sees no camera: the search and its run are on the plant alone.
     let (best, _) = best_constant(&model, &ext, steps, 9, 2);
     out.push(run(&model, &ext, steps, &mut ConstantSpeeds::new(&model, &best, "best-constant")));
-    out
+    Ok(out)
+}
+
+/// Per station, the quantity picked per minute in windows of `window` steps: points (end of
+/// the window in min, units per min) from `picked` (station-major `S * steps`).
+fn per_minute(picked: &[f64], steps: usize, window: usize, dt: f64) -> Vec<Vec<(f64, f64)>> {
+    picked
+        .chunks_exact(steps.max(1))
+        .map(|series| {
+            series
+                .chunks(window)
+                .enumerate()
+                .map(|(w, c)| ((w * window + c.len()) as f64 * dt / 60.0, c.iter().sum::<f64>() / (c.len() as f64 * dt) * 60.0))
+                .collect()
+        })
+        .collect()
+}
+
+/// Picked quantity per minute of each station over time (min), one line per station and
+/// its capacity dashed in the same colour.
+fn loads_svg(title: &str, series: &[Vec<(f64, f64)>], labels: &[String], capacity: &[f64], y_max: f64) -> Result<String> {
+    let t_end = series.iter().flatten().map(|p| p.0).fold(1e-9, f64::max);
+    let mut s = String::new();
+    {
+        let root = SVGBackend::with_string(&mut s, (900, 420)).into_drawing_area();
+        root.fill(&WHITE).map_err(err)?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 18))
+            .margin(10)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0.0..t_end, 0.0..y_max)
+            .map_err(err)?;
+        chart.configure_mesh().x_desc("time (min)").y_desc("picked (units/min); capacity dashed").draw().map_err(err)?;
+        for (k, (pts, name)) in series.iter().zip(labels).enumerate() {
+            let color = PALETTE[k % PALETTE.len()];
+            chart
+                .draw_series(LineSeries::new(pts.iter().copied(), color.stroke_width(2)))
+                .map_err(err)?
+                .label(name.as_str())
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+            let c = capacity[k];
+            chart.draw_series(DashedLineSeries::new([(0.0, c), (t_end, c)], 6, 4, color.stroke_width(1))).map_err(err)?;
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::LowerRight)
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(err)?;
+        root.present().map_err(err)?;
+    }
+    Ok(s)
 }
 
 const PALETTE: [RGBColor; 6] = [

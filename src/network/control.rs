@@ -1,36 +1,62 @@
 //! Controllers of a network and its closed loop on the simulated plant ([`NetPlant`]).
 //!
-//! Every controller sees the plant (its true state: no camera or filter on networks) and
-//! the external infeed of the step just taken, and writes one speed change per belt:
+//! Every controller sees the plant through a [`Seen`]: the state (the estimate of the
+//! cameras and Kalman filters of [`super::observe`], or the true state), what entered each
+//! belt in the last step and the external feed known of it, and writes one speed change
+//! per belt:
 //!
-//! - [`CentralMpc`]: one MPC over all belts jointly ([`NetSolver`]) on the true global
-//!   state, including what is in transit, with the mean external infeed as forecast;
-//! - [`DistributedMpc`]: one MPC per belt on its own belt's true state alone; its infeed
+//! - [`CentralMpc`]: one MPC over all belts jointly ([`NetSolver`]) on the global state
+//!   (one global estimate), including what is in transit, with the mean external infeed as
+//!   forecast;
+//! - [`DistributedMpc`]: one MPC per belt on its own belt's state alone; its infeed
 //!   forecast is its mean external feed plus the running mean of what has arrived from
 //!   upstream so far; what it passes on is not lost to it; no coordination;
 //! - [`LocalRules`]: the per-station rule of the single belt ([`local_target`]) on each belt;
 //! - [`ConstantSpeeds`]: a constant speed per belt (the constant twin holds the initial
 //!   speeds; [`best_constant`] searches the best constant per belt in hindsight).
 //!
-//! [`run`] drives one of them over a seeded infeed and returns the run's totals and traces.
+//! [`run_with`] drives one of them over a seeded infeed, with cameras and filters or on the
+//! true state ([`Sensing`]), and returns the run's totals and traces; [`run`] is the
+//! true-state run.
 
 #![allow(clippy::needless_range_loop)] // index loops over several parallel arrays read clearer
 
 use std::time::Duration;
 
 use super::model::{NetModel, NetPlant, NetState};
+use super::observe::{NetObserver, Sensing, View};
 use super::solver::{NetProblem, NetSolver};
+use crate::error::Result;
 use crate::model::Model;
 use crate::mpc::Budget;
 use crate::solvers::local_target;
+
+/// What a controller sees of the plant before it decides.
+#[derive(Clone, Copy, Debug)]
+pub struct Seen<'a> {
+    /// The network.
+    pub model: &'a NetModel,
+    /// Its state after the last step: estimated, or true.
+    pub state: &'a NetState,
+    /// What entered each belt in the last step (per material, per-step units): estimated
+    /// by the belt's filter, or true.
+    pub inflow: &'a [Vec<f64>],
+    /// The external feed of the last step as known (`B*n`, belt-major): its mean when
+    /// estimated, the true feed otherwise.
+    pub ext: &'a [f64],
+}
 
 /// A controller of every belt of a network.
 pub trait NetController {
     /// Name for tables.
     fn name(&self) -> &str;
-    /// The speed changes of all belts for the next step (into `u`, one per belt), given the
-    /// plant after the last step and that step's external infeed `ext` (`B*n`).
-    fn decide(&mut self, plant: &NetPlant, ext: &[f64], u: &mut [f64]);
+    /// What it needs to see (the estimator it is given in a run with cameras).
+    fn view(&self) -> View {
+        View::Belt
+    }
+    /// The speed changes of all belts for the next step (into `u`, one per belt), given what
+    /// is seen of the plant after the last step.
+    fn decide(&mut self, seen: &Seen<'_>, u: &mut [f64]);
 }
 
 /// Copies `from` into `to` without allocating (same sizes).
@@ -89,8 +115,12 @@ impl NetController for CentralMpc {
         "centralized"
     }
 
-    fn decide(&mut self, plant: &NetPlant, _ext: &[f64], u: &mut [f64]) {
-        copy_state(&plant.state, &mut self.problem.start);
+    fn view(&self) -> View {
+        View::Network
+    }
+
+    fn decide(&mut self, seen: &Seen<'_>, u: &mut [f64]) {
+        copy_state(seen.state, &mut self.problem.start);
         let report = self.solver.solve(&self.problem, &self.plan, &budget(self.iterations));
         self.last_iterations = report.iterations;
         self.plan.copy_from_slice(&report.plan);
@@ -139,12 +169,12 @@ impl NetController for DistributedMpc {
         "distributed"
     }
 
-    fn decide(&mut self, plant: &NetPlant, ext: &[f64], u: &mut [f64]) {
-        let n = plant.model.n_materials();
+    fn decide(&mut self, seen: &Seen<'_>, u: &mut [f64]) {
+        let (n, ext) = (seen.model.n_materials(), seen.ext);
         self.steps += 1;
         for (b, mpc) in self.belts.iter_mut().enumerate() {
             // What arrived from upstream in the last step: the belt's infeed less its feed.
-            let entered = &plant.account.belts[b].infeed;
+            let entered = &seen.inflow[b];
             for i in 0..n {
                 mpc.arrived[i] += entered[i] - ext[b * n + i];
             }
@@ -154,7 +184,7 @@ impl NetController for DistributedMpc {
                     chunk[i] = mpc.mean_ext[i] + (mpc.arrived[i] / count).max(0.0);
                 }
             }
-            let s = &plant.state.belts[b];
+            let s = &seen.state.belts[b];
             mpc.problem.start.belts[0].x.copy_from_slice(&s.x);
             mpc.problem.start.belts[0].r = s.r;
             let report = mpc.solver.solve(&mpc.problem, &mpc.plan, &budget(self.iterations));
@@ -195,9 +225,9 @@ impl NetController for LocalRules {
         "local"
     }
 
-    fn decide(&mut self, plant: &NetPlant, _ext: &[f64], u: &mut [f64]) {
+    fn decide(&mut self, seen: &Seen<'_>, u: &mut [f64]) {
         for (b, m) in self.models.iter().enumerate() {
-            let s = &plant.state.belts[b];
+            let s = &seen.state.belts[b];
             u[b] = (local_target(m, &s.x) - s.r).clamp(m.belt.u_min, m.belt.u_max);
         }
     }
@@ -229,9 +259,13 @@ impl NetController for ConstantSpeeds {
         &self.name
     }
 
-    fn decide(&mut self, plant: &NetPlant, _ext: &[f64], u: &mut [f64]) {
-        for (b, nb) in plant.model.belts.iter().enumerate() {
-            let r = plant.state.belts[b].r;
+    fn view(&self) -> View {
+        View::Speeds
+    }
+
+    fn decide(&mut self, seen: &Seen<'_>, u: &mut [f64]) {
+        for (b, nb) in seen.model.belts.iter().enumerate() {
+            let r = seen.state.belts[b].r;
             u[b] = (self.target[b] - r).clamp(nb.belt.u_min, nb.belt.u_max);
         }
     }
@@ -265,16 +299,37 @@ pub struct RunResult {
     pub station_use: Vec<Vec<f64>>,
     /// Mean MPC iterations per step (0 for the rules).
     pub iterations: f64,
+    /// Quantity picked by each station at each step (units), station-major `S * steps`,
+    /// the stations of every belt in belt order.
+    pub picked: Vec<f64>,
 }
 
 /// Runs `ctl` on the plant of `model` from its initial state over the external infeed
-/// `ext` (one `steps * n` series per belt, as [`super::NetworkSpec::infeed`] gives).
+/// `ext` (one `steps * n` series per belt, as [`super::NetworkSpec::infeed`] gives), the
+/// controller seeing the true state.
 pub fn run(model: &NetModel, ext: &[Vec<f64>], steps: usize, ctl: &mut dyn NetController) -> RunResult {
+    run_with(model, ext, steps, ctl, &Sensing::Truth).expect("a true-state run builds no filter")
+}
+
+/// [`run`] with the controller seeing the plant as `sensing` says: the true state, or the
+/// estimate of one camera and Kalman filter per belt ([`NetObserver`], with the view the
+/// controller asks for; a constant speed needs no camera). Errors if a filter cannot be
+/// built (too large).
+pub fn run_with(model: &NetModel, ext: &[Vec<f64>], steps: usize, ctl: &mut dyn NetController, sensing: &Sensing) -> Result<RunResult> {
     let n = model.n_materials();
     let nb = model.n_belts();
     let mut plant = NetPlant::new(model, model.initial_state());
+    let mut observer = match sensing {
+        Sensing::Cameras { belts, mean_ext, seed } if ctl.view() != View::Speeds => {
+            Some(NetObserver::new(model, belts, mean_ext, ctl.view(), *seed)?)
+        }
+        _ => None,
+    };
     let mut ext_k = vec![0.0; nb * n];
     let mut u = vec![0.0; nb];
+    let mut r_prev = vec![0.0; nb];
+    let mut inflow = vec![vec![0.0; n]; nb];
+    let n_stations: usize = model.belts.iter().map(|b| b.belt.stations.len()).sum();
     let mut res = RunResult {
         controller: ctl.name().to_string(),
         sold: vec![0.0; n],
@@ -283,6 +338,7 @@ pub fn run(model: &NetModel, ext: &[Vec<f64>], steps: usize, ctl: &mut dyn NetCo
         speeds: vec![0.0; nb * steps],
         values: vec![0.0; steps],
         station_use: model.belts.iter().map(|b| vec![0.0; b.belt.stations.len()]).collect(),
+        picked: vec![0.0; n_stations * steps],
         ..Default::default()
     };
     let total = |p: &NetPlant, i: usize| p.state.on_belts(i, n) + p.state.in_transit(i, n);
@@ -290,12 +346,25 @@ pub fn run(model: &NetModel, ext: &[Vec<f64>], steps: usize, ctl: &mut dyn NetCo
     // The controller decides before each step, from the plant as it is (and, at step 0, no
     // infeed yet).
     for k in 0..steps {
-        ctl.decide(&plant, &ext_k, &mut u);
+        let seen = match &observer {
+            Some(o) => Seen { model, state: o.state(), inflow: o.inflow(), ext: o.mean_ext() },
+            None => {
+                for (q, a) in inflow.iter_mut().zip(&plant.account.belts) {
+                    q.copy_from_slice(&a.infeed);
+                }
+                Seen { model, state: &plant.state, inflow: &inflow, ext: &ext_k }
+            }
+        };
+        ctl.decide(&seen, &mut u);
         for b in 0..nb {
             ext_k[b * n..(b + 1) * n].copy_from_slice(&ext[b][k * n..(k + 1) * n]);
-            res.speeds[b * steps + k] = model.speed_m_s(b, plant.state.belts[b].r);
+            r_prev[b] = plant.state.belts[b].r;
+            res.speeds[b * steps + k] = model.speed_m_s(b, r_prev[b]);
         }
         let v = plant.advance(&ext_k, &u);
+        if let Some(o) = &mut observer {
+            o.observe(&plant, &r_prev, &u);
+        }
         res.values[k] = v;
         res.profit += v;
         let a = &plant.account;
@@ -306,11 +375,14 @@ pub fn run(model: &NetModel, ext: &[Vec<f64>], steps: usize, ctl: &mut dyn NetCo
         }
         res.energy += a.energy;
         res.wear += a.wear;
+        let mut g = 0;
         for (b, nbelt) in model.belts.iter().enumerate() {
             for (j, st) in nbelt.belt.stations.iter().enumerate() {
                 if st.capacity > 0.0 {
                     res.station_use[b][j] += a.belts[b].load[j] / st.capacity / steps as f64;
                 }
+                res.picked[g * steps + k] = a.belts[b].picked[j];
+                g += 1;
             }
         }
         for i in 0..n {
@@ -319,7 +391,7 @@ pub fn run(model: &NetModel, ext: &[Vec<f64>], steps: usize, ctl: &mut dyn NetCo
             res.balance_error = res.balance_error.max((lhs - rhs).abs() / lhs.abs().max(1.0));
         }
     }
-    res
+    Ok(res)
 }
 
 /// The best constant speed per belt in hindsight on `ext`: a coordinate search over a grid

@@ -7,11 +7,13 @@
 //! `formulations/README.md`), resolve it with [`NetworkSpec::model`], then score a plan of
 //! all belts' speed changes with [`net_rollout`] (one flat belt-major vector, see
 //! [`model`]), get its exact gradient with [`net_value_and_gradient`], solve the joint
-//! problem with [`solve`], or run the closed loop with the controllers of [`control`].
+//! problem with [`solve`], or run the closed loop with the controllers of [`control`], on
+//! the true state or through a camera and Kalman filter per belt ([`observe`]).
 
 pub mod control;
 pub mod gradient;
 pub mod model;
+pub mod observe;
 pub mod solver;
 pub mod spec;
 

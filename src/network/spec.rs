@@ -6,7 +6,10 @@ use serde::{Deserialize, Serialize};
 
 use super::model::{Edge, Energy, Feed, NetBelt, NetModel, Source};
 use crate::error::{Error, Result};
-use crate::formulation::{StationSpec, SurgeSpec, MAX_LENGTH_M, MAX_MATERIALS, MAX_PRICE, MAX_RATE, MAX_SPEED_M_S, MAX_STATIONS};
+use crate::formulation::{
+    BeltSpec, CameraSpec, EstimationSpec, Formulation, InfeedSource, InfeedSpec, MaterialSpec, MpcSpec, PlantKind, StationSpec, SurgeSpec,
+    MAX_LENGTH_M, MAX_MATERIALS, MAX_PRICE, MAX_RATE, MAX_SPEED_M_S, MAX_STATIONS,
+};
 use crate::infeed::{GeneratorParams, SurgeParams};
 use crate::model::{Belt, Economics, InfeedMode, Station};
 
@@ -60,6 +63,13 @@ pub struct NetworkSpec {
     /// MPC settings.
     #[serde(default)]
     pub mpc: NetMpcSpec,
+    /// The camera over every belt (the single-belt `[camera]` schema, applied to each belt;
+    /// its default window is the volumes upstream of the belt's first station).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub camera: Option<CameraSpec>,
+    /// The Kalman filter of every belt (the single-belt `[estimation]` schema).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub estimation: Option<EstimationSpec>,
 }
 
 fn default_unit() -> String {
@@ -401,6 +411,15 @@ impl NetworkSpec {
                 format!("belts x materials x volumes x horizon = {size} exceeds the limit {MAX_NET_STATE_HORIZON}"),
             );
         }
+        for b in 0..self.belts.len() {
+            // The camera and filter of each belt, checked as the single-belt sections are
+            // (errors name `camera.*` / `estimation.*`, or `belts[b].volumes` for a filter too large).
+            let f = self.belt_formulation(b, &vec![0.0; n]);
+            f.validate_perception()?;
+            f.check_filter_size().map_err(|_| {
+                Error::invalid(format!("belts[{b}].volumes"), format!("the Kalman filter of belt `{}` is too large", self.belts[b].name))
+            })?;
+        }
         Ok(())
     }
 
@@ -614,6 +633,65 @@ impl NetworkSpec {
             out[b].iter_mut().zip(self.generator_params(k).expected_mean()).for_each(|(a, v)| *a += v);
         }
         out
+    }
+}
+
+impl NetworkSpec {
+    /// Belt `b` as a single-belt formulation, for its camera and Kalman filter: its
+    /// geometry, speeds and stations, a metered generated infeed of mean `inflow_per_step`
+    /// (per material, per-step units: what enters the belt, external feed and transfers),
+    /// the network's fluctuation figures and its `[camera]` and `[estimation]` sections.
+    pub fn belt_formulation(&self, b: usize, inflow_per_step: &[f64]) -> Formulation {
+        let belt = &self.belts[b];
+        let inf = &self.infeed;
+        Formulation {
+            name: format!("{}/{}", self.name, belt.name),
+            description: String::new(),
+            plant: PlantKind::Lcv,
+            quantity_unit: self.quantity_unit.clone(),
+            seed: self.seed,
+            belt: BeltSpec {
+                length_m: belt.length_m,
+                volumes: belt.volumes,
+                step_s: self.step_s,
+                speed_min_m_s: belt.speed_min_m_s,
+                speed_max_m_s: belt.speed_max_m_s,
+                speed_initial_m_s: belt.speed_initial_m_s,
+                accel_max_m_s2: belt.accel_max_m_s2,
+                decel_max_m_s2: belt.decel_max_m_s2,
+            },
+            materials: self
+                .materials
+                .iter()
+                .zip(inflow_per_step)
+                .map(|(m, q)| MaterialSpec {
+                    name: m.name.clone(),
+                    price: m.price,
+                    opportunity_cost: m.opportunity_cost,
+                    infeed_per_m: None,
+                    infeed_per_min: Some(q * 60.0 / self.step_s),
+                })
+                .collect(),
+            stations: belt.stations.clone(),
+            infeed: InfeedSpec {
+                mode: InfeedMode::Metered,
+                source: InfeedSource::Generated,
+                tipping_fee: inf.tipping_fee,
+                cv: inf.cv,
+                correlation_s: inf.correlation_s,
+                drift_cv: inf.drift_cv,
+                drift_correlation_s: inf.drift_correlation_s,
+                surges: None,
+                schedule: Vec::new(),
+                csv: None,
+            },
+            mpc: MpcSpec::default(),
+            items: None,
+            camera: self.camera.clone(),
+            estimation: self.estimation.clone(),
+            origin: self.name.clone(),
+            base_dir: None,
+        }
     }
 }
 
