@@ -25,6 +25,8 @@ pub const MAX_STATIONS: usize = 1_024;
 /// Largest `materials * volumes * horizon`: a stored predicted trajectory of this many
 /// f64 values takes 400 MB, so a typo cannot allocate gigabytes.
 pub const MAX_STATE_HORIZON: usize = 50_000_000;
+/// Largest drive power figure (kW, kW per m/s, kW per (m/s)^2).
+pub const MAX_KW: f64 = 1e4;
 /// Largest number of simulated steps in one run (about 116 days at 1 s).
 pub const MAX_STEPS: usize = 10_000_000;
 

@@ -6,8 +6,8 @@
 use serde::{Deserialize, Serialize};
 
 use super::{
-    MAX_ACCEL_M_S2, MAX_CONCURRENT_SURGES, MAX_CV, MAX_DURATION_S, MAX_ITERATIONS, MAX_LENGTH_M, MAX_MATERIALS, MAX_PRICE, MAX_RATE,
-    MAX_SPEED_M_S, MAX_STATE_HORIZON, MAX_STATIONS, MAX_STEP_S, MAX_SURGES_PER_HOUR, MAX_SURGE_DURATION_S, MAX_SURGE_INTENSITY,
+    MAX_ACCEL_M_S2, MAX_CONCURRENT_SURGES, MAX_CV, MAX_DURATION_S, MAX_ITERATIONS, MAX_KW, MAX_LENGTH_M, MAX_MATERIALS, MAX_PRICE,
+    MAX_RATE, MAX_SPEED_M_S, MAX_STATE_HORIZON, MAX_STATIONS, MAX_STEP_S, MAX_SURGES_PER_HOUR, MAX_SURGE_DURATION_S, MAX_SURGE_INTENSITY,
     MAX_TIME_MS, MAX_VOLUMES, MIN_TIME_MS,
 };
 use crate::error::{Error, Result};
@@ -54,6 +54,9 @@ pub struct Formulation {
     /// MPC settings.
     #[serde(default)]
     pub mpc: MpcSpec,
+    /// Operating costs in the MPC objective (`[costs]`; off by default).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub costs: Option<CostSpec>,
     /// The item-level plant (`[items]`, see `formulations/PERCEPTION.md`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub items: Option<super::perception::ItemsSpec>,
@@ -97,6 +100,38 @@ pub struct BeltSpec {
     /// Largest slow-down per second (m/s^2, positive); default `accel_max_m_s2`.
     #[serde(default)]
     pub decel_max_m_s2: Option<f64>,
+    /// Drive power as a function of speed (default: none); charged at
+    /// `[costs] electricity_per_kwh` in the MPC objective.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub energy: Option<EnergySpec>,
+}
+
+/// Electrical drive power of a belt, `P(v) = kw_idle + kw_per_m_s v + kw_per_m_s2 v^2` (kW).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EnergySpec {
+    /// Power at standstill with the drive on (kW).
+    #[serde(default)]
+    pub kw_idle: f64,
+    /// Power per m/s of belt speed (kW per m/s).
+    #[serde(default)]
+    pub kw_per_m_s: f64,
+    /// Power per (m/s)^2 (kW per (m/s)^2).
+    #[serde(default)]
+    pub kw_per_m_s2: f64,
+}
+
+/// Operating costs; both are off (zero) by default.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CostSpec {
+    /// Price of electricity ($/kWh); the drive power of each belt's `energy` is charged at it.
+    #[serde(default)]
+    pub electricity_per_kwh: f64,
+    /// Wear penalty on speed changes: `wear_per_m_s2 * (dv)^2` per step, `dv` the change (m/s)
+    /// of the belt's speed in that step ($ per (m/s)^2).
+    #[serde(default)]
+    pub wear_per_m_s2: f64,
 }
 
 /// One material.
@@ -423,6 +458,15 @@ impl Formulation {
                 return Err(Error::invalid(f("end_m"), format!("{} is not after start_m {}", s.end_m, s.start_m)));
             }
             at_most(&f("capacity_per_min"), non_negative(&f("capacity_per_min"), s.capacity_per_min)?, MAX_RATE)?;
+        }
+        if let Some(e) = &b.energy {
+            at_most("belt.energy.kw_idle", non_negative("belt.energy.kw_idle", e.kw_idle)?, MAX_KW)?;
+            at_most("belt.energy.kw_per_m_s", non_negative("belt.energy.kw_per_m_s", e.kw_per_m_s)?, MAX_KW)?;
+            at_most("belt.energy.kw_per_m_s2", non_negative("belt.energy.kw_per_m_s2", e.kw_per_m_s2)?, MAX_KW)?;
+        }
+        if let Some(c) = &self.costs {
+            at_most("costs.electricity_per_kwh", non_negative("costs.electricity_per_kwh", c.electricity_per_kwh)?, 1e3)?;
+            at_most("costs.wear_per_m_s2", non_negative("costs.wear_per_m_s2", c.wear_per_m_s2)?, MAX_PRICE)?;
         }
         self.validate_infeed(n)?;
         self.validate_perception()?;

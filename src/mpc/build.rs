@@ -9,7 +9,7 @@ use crate::infeed::InfeedSeries;
 use crate::instance::{Instance, INSTANCE_SCHEMA};
 use crate::model::{Model, State};
 
-use super::{Budget, Problem};
+use super::{Budget, OperatingCosts, Problem};
 
 /// What every MPC solve of one closed-loop run shares.
 #[derive(Clone, Debug)]
@@ -28,6 +28,8 @@ pub struct MpcSetup {
     pub terminal: Option<Vec<f64>>,
     /// Budget of one solve.
     pub budget: Budget,
+    /// Operating costs in the objective (`[costs]`, `[belt] energy`), `None` when off.
+    pub costs: Option<OperatingCosts>,
 }
 
 impl MpcSetup {
@@ -50,6 +52,7 @@ impl MpcSetup {
             forecast: f.mpc.forecast,
             horizon,
             budget,
+            costs: OperatingCosts::from_formulation(f),
             model,
         })
     }
@@ -59,7 +62,7 @@ impl MpcSetup {
     /// [`Self::forecast_into`].
     pub fn problem(&self, name: &str, r: f64) -> Problem {
         let (n, m) = (self.model.n_materials(), self.model.n_volumes());
-        Problem::new(Instance {
+        let mut p = Problem::new(Instance {
             schema: INSTANCE_SCHEMA.into(),
             name: name.into(),
             model: self.model.clone(),
@@ -68,7 +71,9 @@ impl MpcSetup {
             forecast: vec![self.mean.clone(); self.horizon],
             terminal: self.terminal.clone(),
             start_variance: None,
-        })
+        });
+        p.set_costs(self.costs.clone());
+        p
     }
 
     /// Writes the forecast of `kind` (step-major `T*n`) into `out`: `last` is the last

@@ -37,7 +37,7 @@
 
 use crate::model::{discharged, remaining_fraction, InfeedMode, Model};
 
-use super::Problem;
+use super::{OperatingCosts, Problem};
 
 /// How the speed clamp acted at one step.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -202,8 +202,17 @@ pub fn value_and_gradient(problem: &Problem, u: &[f64], gw: &mut GradWorkspace, 
     debug_assert_eq!(u.len(), t);
     debug_assert_eq!(grad.len(), t);
     let value = forward(model, &inst.start.x, inst.start.r, u, problem.inflow(), inst.terminal.as_deref(), gw);
-    backward(model, problem.inflow(), inst.terminal.as_deref(), gw, grad);
-    value
+    backward(model, problem.inflow(), inst.terminal.as_deref(), problem.costs(), gw, grad);
+    with_costs(value, problem, gw)
+}
+
+/// `value` less the operating costs of the recorded speeds, when the problem has costs.
+#[inline]
+fn with_costs(value: f64, problem: &Problem, gw: &GradWorkspace) -> f64 {
+    match problem.costs() {
+        None => value,
+        Some(c) => value - c.of_speeds(&gw.r),
+    }
 }
 
 /// `J(u)` by the recording forward pass alone (the same value as [`Problem::value`]); a
@@ -215,7 +224,8 @@ pub fn value_recorded(problem: &Problem, u: &[f64], gw: &mut GradWorkspace) -> f
     }
     let inst = &problem.instance;
     debug_assert_eq!(u.len(), problem.n_vars());
-    forward(&inst.model, &inst.start.x, inst.start.r, u, problem.inflow(), inst.terminal.as_deref(), gw)
+    let value = forward(&inst.model, &inst.start.x, inst.start.r, u, problem.inflow(), inst.terminal.as_deref(), gw);
+    with_costs(value, problem, gw)
 }
 
 /// `dJ/du` (into `grad`) at the plan of the last [`value_recorded`] call on `gw` for this
@@ -224,7 +234,7 @@ pub fn gradient_of_recorded(problem: &Problem, gw: &mut GradWorkspace, grad: &mu
     debug_assert!(gw.fits(problem));
     debug_assert_eq!(grad.len(), problem.n_vars());
     let inst = &problem.instance;
-    backward(&inst.model, problem.inflow(), inst.terminal.as_deref(), gw, grad);
+    backward(&inst.model, problem.inflow(), inst.terminal.as_deref(), problem.costs(), gw, grad);
 }
 
 /// The recording forward pass; returns `J`.
@@ -397,8 +407,16 @@ pub(crate) fn diff_dot(g: &[f64], a: &[f64], b: &[f64]) -> f64 {
     (acc[0] + acc[1]) + (acc[2] + acc[3]) + rest
 }
 
-/// The reverse sweep over the recorded pass.
-fn backward(model: &Model, inflow: &[f64], terminal: Option<&[f64]>, gw: &mut GradWorkspace, grad: &mut [f64]) {
+/// The reverse sweep over the recorded pass; the operating costs `costs`, smooth in the
+/// speeds, add their derivative to both one-sided derivatives of each speed.
+fn backward(
+    model: &Model,
+    inflow: &[f64],
+    terminal: Option<&[f64]>,
+    costs: Option<&OperatingCosts>,
+    gw: &mut GradWorkspace,
+    grad: &mut [f64],
+) {
     let (n, m, nm) = (model.n_materials(), model.n_volumes(), gw.nm);
     let belt = &model.belt;
     let econ = &model.economics;
@@ -460,6 +478,11 @@ fn backward(model: &Model, inflow: &[f64], terminal: Option<&[f64]>, gw: &mut Gr
         }
         if !kink {
             g_r_fall = g_r;
+        }
+        if let Some(c) = costs {
+            let d = c.derivative(&gw.r, k);
+            g_r -= d;
+            g_r_fall -= d;
         }
         std::mem::swap(&mut gw.lam, &mut gw.gx);
         // Through the clamp of r_{k+1} = clamp(r_k + u_k): on the top speed only a fall

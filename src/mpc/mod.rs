@@ -15,6 +15,7 @@
 
 pub mod blocking;
 pub mod build;
+pub mod costs;
 pub mod gradient;
 pub mod hessian;
 pub mod speed_space;
@@ -26,6 +27,7 @@ use serde::Serialize;
 
 use crate::instance::Instance;
 use crate::model::{rollout, Workspace};
+pub use costs::OperatingCosts;
 pub use status::{Status, StatusKind};
 
 /// One MPC solve: the instance, with the forecast flattened once.
@@ -34,13 +36,24 @@ pub struct Problem {
     /// The instance (model, start state, horizon, forecast, terminal prices).
     pub instance: Instance,
     inflow: Vec<f64>,
+    costs: Option<OperatingCosts>,
 }
 
 impl Problem {
     /// The problem of a validated instance.
     pub fn new(instance: Instance) -> Self {
         let inflow = instance.forecast_flat();
-        Problem { instance, inflow }
+        Problem { instance, inflow, costs: None }
+    }
+
+    /// Sets the operating costs of the objective (energy, wear; `None`: off, the default).
+    pub fn set_costs(&mut self, costs: Option<OperatingCosts>) {
+        self.costs = costs;
+    }
+
+    /// The operating costs in the objective, if any.
+    pub fn costs(&self) -> Option<&OperatingCosts> {
+        self.costs.as_ref()
     }
 
     /// Number of decision variables (`T` speed changes).
@@ -83,10 +96,32 @@ impl Problem {
         Workspace::new(&self.instance.model)
     }
 
-    /// `J(u)` on the true model ($). `u` must have [`Self::n_vars`] entries.
+    /// `J(u)` on the true model ($), less the operating costs when set. `u` must have
+    /// [`Self::n_vars`] entries.
     pub fn value(&self, u: &[f64], ws: &mut Workspace) -> f64 {
         let i = &self.instance;
-        rollout(&i.model, &i.start, u, &self.inflow, i.terminal.as_deref(), ws)
+        let v = rollout(&i.model, &i.start, u, &self.inflow, i.terminal.as_deref(), ws);
+        match &self.costs {
+            None => v,
+            Some(c) => v - self.cost_of_plan(c, u),
+        }
+    }
+
+    /// The operating costs of plan `u` ($), as [`OperatingCosts::of_speeds`] of its
+    /// speeds, without allocating.
+    fn cost_of_plan(&self, c: &OperatingCosts, u: &[f64]) -> f64 {
+        let b = &self.instance.model.belt;
+        let mut r = self.instance.start.r;
+        let mut total = 0.0;
+        for (k, du) in u.iter().enumerate() {
+            total += c.energy(r).0;
+            if k + 1 < u.len() {
+                let next = b.next_speed(r, *du);
+                total += c.wear * (next - r) * (next - r);
+                r = next;
+            }
+        }
+        total
     }
 
     /// The speeds `r_0..r_{T-1}` a plan produces (volumes per step).

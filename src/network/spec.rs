@@ -10,6 +10,7 @@ use crate::formulation::{
     BeltSpec, CameraSpec, EstimationSpec, Formulation, InfeedSource, InfeedSpec, MaterialSpec, MpcSpec, PlantKind, StationSpec, SurgeSpec,
     MAX_LENGTH_M, MAX_MATERIALS, MAX_PRICE, MAX_RATE, MAX_SPEED_M_S, MAX_STATIONS,
 };
+pub use crate::formulation::{CostSpec, EnergySpec};
 use crate::infeed::{GeneratorParams, SurgeParams};
 use crate::model::{Belt, Economics, InfeedMode, Station};
 
@@ -25,8 +26,7 @@ pub const MAX_DELAY_STEPS: usize = 10_000;
 /// trajectory of the gradient holds this many f64 values (400 MB), so a typo cannot
 /// allocate gigabytes.
 pub const MAX_NET_STATE_HORIZON: usize = 50_000_000;
-/// Largest drive power figure (kW, kW per m/s, kW per (m/s)^2).
-pub const MAX_KW: f64 = 1e4;
+pub use crate::formulation::MAX_KW;
 
 /// A whole network formulation file.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -119,21 +119,6 @@ pub struct NetBeltSpec {
     pub stations: Vec<StationSpec>,
 }
 
-/// Electrical drive power of a belt, `P(v) = kw_idle + kw_per_m_s v + kw_per_m_s2 v^2` (kW).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct EnergySpec {
-    /// Power at standstill with the drive on (kW).
-    #[serde(default)]
-    pub kw_idle: f64,
-    /// Power per m/s of belt speed (kW per m/s).
-    #[serde(default)]
-    pub kw_per_m_s: f64,
-    /// Power per (m/s)^2 (kW per (m/s)^2).
-    #[serde(default)]
-    pub kw_per_m_s2: f64,
-}
-
 /// A transfer: a belt's discharge, or one station's picked stream, onto another belt.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -203,19 +188,6 @@ fn default_corr() -> f64 {
 }
 fn default_drift_corr() -> f64 {
     600.0
-}
-
-/// Operating costs; both are off (zero) by default.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct CostSpec {
-    /// Price of electricity ($/kWh); the drive power of each belt's `energy` is charged at it.
-    #[serde(default)]
-    pub electricity_per_kwh: f64,
-    /// Wear penalty on speed changes: `wear_per_m_s2 * (dv)^2` per step, `dv` the change (m/s)
-    /// of the belt's speed in that step ($ per (m/s)^2).
-    #[serde(default)]
-    pub wear_per_m_s2: f64,
 }
 
 /// MPC settings of a network.
@@ -659,6 +631,7 @@ impl NetworkSpec {
                 speed_initial_m_s: belt.speed_initial_m_s,
                 accel_max_m_s2: belt.accel_max_m_s2,
                 decel_max_m_s2: belt.decel_max_m_s2,
+                energy: None,
             },
             materials: self
                 .materials
@@ -686,6 +659,7 @@ impl NetworkSpec {
                 csv: None,
             },
             mpc: MpcSpec::default(),
+            costs: None,
             items: None,
             camera: self.camera.clone(),
             estimation: self.estimation.clone(),
