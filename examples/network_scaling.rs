@@ -5,7 +5,9 @@
 //! the last belt's discharge returns 30 % to the first (10 steps), so the recirculation and
 //! the delays are exercised. The start state is the plant after 300 steps at the initial
 //! speeds; the solve is the closed loop's (20 iterations of projected L-BFGS) from holding
-//! the speeds (cold) and from the previous plan shifted one step (warm).
+//! the speeds (cold) and from the previous plan shifted one step (warm). The speed-space
+//! solver (spectral projected gradient over the speeds, [`NetSpeedSolver`]) is measured the
+//! same way, on value and time, at 20 iterations and at 200.
 //!
 //! `cargo run --release --example network_scaling [-- OUT_DIR]` writes `results.csv` and
 //! `report.md` to `OUT_DIR` (default `benchmarks/results/network-scaling`).
@@ -17,6 +19,7 @@ use lcv::model::{Belt, Economics, InfeedMode, Station};
 use lcv::mpc::Budget;
 use lcv::network::gradient::NetGradWorkspace;
 use lcv::network::solver::NetSolver;
+use lcv::network::speed::NetSpeedSolver;
 use lcv::network::{net_rollout, net_value_and_gradient, Edge, Energy, NetBelt, NetModel, NetPlant, NetProblem, NetWorkspace, Source};
 
 fn chain(belts: usize) -> NetModel {
@@ -59,6 +62,10 @@ fn chain(belts: usize) -> NetModel {
     )
 }
 
+/// One solver's row of the speed-space comparison: belts, variables, solver, iteration
+/// budget, then value, time (ms) and iterations cold and warm.
+type CmpRow = (usize, usize, &'static str, usize, f64, f64, usize, f64, f64, usize);
+
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
     let k = v.len();
@@ -94,6 +101,9 @@ fn main() {
     let mut csv = String::from(
         "belts,volumes,materials,horizon,vars,rollout_ms,gradient_ms,solve_cold_ms,solve_warm_ms,cold_iterations,warm_iterations\n",
     );
+    let mut cmp_csv =
+        String::from("belts,vars,solver,iterations_budget,cold_value,cold_ms,cold_iterations,warm_value,warm_ms,warm_iterations\n");
+    let mut cmp_rows: Vec<CmpRow> = Vec::new();
     let mut rows = Vec::new();
     for belts in [1usize, 2, 5, 10] {
         let model = chain(belts);
@@ -145,6 +155,52 @@ fn main() {
             let r = solver.solve(&p2, &warm_start, &budget);
             warm_it.push(r.iterations as f64);
         });
+        // Both solvers, each from the same cold start and from its own previous plan shifted.
+        for iters in [20usize, 200] {
+            let budget = Budget { max_iterations: iters, max_time: Duration::from_secs(60) };
+            for name in ["pqn-lbfgs (u)", "spg-speed (r)"] {
+                let speed = name.starts_with("spg");
+                let mut lb = NetSolver::new(&p);
+                let mut sp = NetSpeedSolver::new(&p);
+                let mut go = |q: &NetProblem, start: &[f64]| if speed { sp.solve(q, start, &budget) } else { lb.solve(q, start, &budget) };
+                let mut cold_rep = None;
+                let cold_ms = time_it(5, || cold_rep = Some(go(&p, &hold))) * 1e3;
+                let cold_rep = cold_rep.expect("timed at least once");
+                let mut ws0 = cold_rep.plan.clone();
+                for block in ws0.chunks_exact_mut(t) {
+                    block.copy_within(1.., 0);
+                    block[t - 1] = 0.0;
+                }
+                let u0: Vec<f64> = (0..belts).map(|b| cold_rep.plan[b * t]).collect();
+                let mut nx = plant.clone();
+                nx.advance(&e, &u0);
+                let q2 = NetProblem { start: nx.state.clone(), ..p.clone() };
+                let mut warm_rep = None;
+                let warm_ms = time_it(5, || warm_rep = Some(go(&q2, &ws0))) * 1e3;
+                let warm_rep = warm_rep.expect("timed at least once");
+                let _ = writeln!(
+                    cmp_csv,
+                    "{belts},{nv},{name},{iters},{},{cold_ms:.3},{},{},{warm_ms:.3},{}",
+                    cold_rep.value, cold_rep.iterations, warm_rep.value, warm_rep.iterations
+                );
+                println!(
+                    "{belts:>2} belts, {name}, {iters} it: cold {:.6} in {cold_ms:.2} ms ({} it), warm {:.6} in {warm_ms:.2} ms ({} it)",
+                    cold_rep.value, cold_rep.iterations, warm_rep.value, warm_rep.iterations
+                );
+                cmp_rows.push((
+                    belts,
+                    nv,
+                    name,
+                    iters,
+                    cold_rep.value,
+                    cold_ms,
+                    cold_rep.iterations,
+                    warm_rep.value,
+                    warm_ms,
+                    warm_rep.iterations,
+                ));
+            }
+        }
         let row = (belts, nv, roll * 1e3, grad * 1e3, cold * 1e3, warm * 1e3, median(cold_it), median(warm_it));
         let _ = writeln!(csv, "{belts},100,4,{t},{nv},{:.4},{:.4},{:.3},{:.3},{},{}", row.2, row.3, row.4, row.5, row.6, row.7);
         println!(
@@ -162,7 +218,18 @@ fn main() {
     for r in &rows {
         let _ = writeln!(md, "| {} | {} | {:.3} | {:.3} | {:.2} | {:.2} | {} / {} |", r.0, r.1, r.2, r.3, r.4, r.5, r.6, r.7);
     }
+    md +=
+        "\n## Speed space against speed changes\n\nThe same problems solved by projected L-BFGS over the speed changes (`NetSolver`, the \
+           closed loop's) and by the spectral projected gradient over the speeds (`NetSpeedSolver`, each belt's speeds \
+           projected onto its rate-limit polytope), with budgets of 20 and 200 iterations, cold (from holding the \
+           speeds) and warm (the next step's problem, from the solver's own plan shifted); value J ($) and median \
+           time of 5 solves.\n\n";
+    md += "| belts | solver | iterations | cold J | cold (ms) | cold it | warm J | warm (ms) | warm it |\n| --- | --- | --- | --- | --- | --- | --- | --- | --- |\n";
+    for r in &cmp_rows {
+        let _ = writeln!(md, "| {} | {} | {} | {:.5} | {:.2} | {} | {:.5} | {:.2} | {} |", r.0, r.2, r.3, r.4, r.5, r.6, r.7, r.8, r.9);
+    }
     std::fs::create_dir_all(&out).unwrap();
+    std::fs::write(format!("{out}/speed_space.csv"), cmp_csv).unwrap();
     std::fs::write(format!("{out}/results.csv"), csv).unwrap();
     std::fs::write(format!("{out}/report.md"), md).unwrap();
 }

@@ -65,6 +65,9 @@ pub struct NetGradWorkspace {
     up: Vec<f64>,
     plus: Vec<f64>,
     minus: Vec<f64>,
+    /// `dJ/dr_{b,k}` of the last sweep with the speeds as independent variables (`B*T`,
+    /// belt-major).
+    dr: Vec<f64>,
 }
 
 impl NetGradWorkspace {
@@ -110,7 +113,18 @@ impl NetGradWorkspace {
             up: vec![0.0; n],
             plus: vec![0.0; model.n_belts()],
             minus: vec![0.0; model.n_belts()],
+            dr: vec![0.0; model.n_belts() * t],
         }
+    }
+
+    /// `dJ/dr_{b,k}`, belt-major `B*T`, of the last gradient sweep, with every belt's speeds
+    /// as independent variables (the speed-space view, where no clamp acts): the
+    /// derivative through step `k` of belt `b` (its transport, infeed, energy), the wear of
+    /// the changes into and out of `r_{b,k}`, and everything downstream of its state; $ per
+    /// (volume per step). At an integer speed the side is picked as for the plan's
+    /// gradient. Entry `k = 0` belongs to the current speed, which no plan changes.
+    pub fn speed_derivatives(&self) -> &[f64] {
+        &self.dr
     }
 
     /// The horizon (steps).
@@ -420,6 +434,7 @@ fn backward(model: &NetModel, ext: &[f64], gw: &mut NetGradWorkspace, grad: &mut
                 Clamp::Strict => (0.0, 0.0),
             };
             grad[b * t + k] = steepest_ascent(rise, fall);
+            gw.dr[b * t + k] = steepest_ascent(g_r + direct, g_r_fall + direct);
             gw.plus[b] = g_r + direct + rise;
             gw.minus[b] = g_r_fall + direct + fall;
         }

@@ -7,7 +7,8 @@
 //! `formulations/README.md`), resolve it with [`NetworkSpec::model`], then score a plan of
 //! all belts' speed changes with [`net_rollout`] (one flat belt-major vector, see
 //! [`model`]), get its exact gradient with [`net_value_and_gradient`], solve the joint
-//! problem with [`solve`], or run the closed loop with the controllers of [`control`], on
+//! problem with [`solve`] (projected L-BFGS over the speed changes) or
+//! [`speed::NetSpeedSolver`] (spectral projected gradient over the speeds), or run the closed loop with the controllers of [`control`], on
 //! the true state or through a camera and Kalman filter per belt ([`observe`]).
 
 pub mod control;
@@ -16,6 +17,7 @@ pub mod model;
 pub mod observe;
 pub mod solver;
 pub mod spec;
+pub mod speed;
 
 pub use gradient::{net_value_and_gradient, NetGradWorkspace};
 pub use model::{net_rollout, Edge, Energy, Feed, NetAccount, NetBelt, NetModel, NetPlant, NetState, NetWorkspace, Source};
