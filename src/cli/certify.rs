@@ -14,9 +14,18 @@ use crate::solvers::bnb::{certify, BnbSettings, Progress};
 /// Arguments of `lcv certify`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Instance JSON (from `lcv snapshot`).
+    /// Instance JSON (from `lcv snapshot`); or, with `--entry`, a timing set (JSON, as in
+    /// `benchmarks/instances/`) whose entry is certified.
     #[arg(long)]
     pub instance: String,
+    /// Entry of the timing set `--instance` to certify, from its `best_known` plan (or
+    /// its start plan when it has none) as the first incumbent.
+    #[arg(long)]
+    pub entry: Option<usize>,
+    /// Local solvers that propose incumbents, comma-separated (`none`: only the start plan
+    /// and the node LPs' plans).
+    #[arg(long, default_value = "lbfgs-adjoint,spg-speed")]
+    pub local: String,
     /// Relative gap at which to stop (`(bound - value) / max(|bound|, 1e-3)`).
     #[arg(long, default_value_t = 1e-3)]
     pub gap: f64,
@@ -52,9 +61,20 @@ fn check(a: &Args) -> Result<()> {
 pub fn run(a: Args) -> Result<()> {
     check(&a)?;
     let text = crate::io::read_text(&a.instance)?;
-    let inst = Instance::from_json_str(&text, &a.instance)?;
+    let (inst, start) = match a.entry {
+        None => (Instance::from_json_str(&text, &a.instance)?, None),
+        Some(k) => {
+            let set = crate::paper::timing_set::TimingSet::from_json_str(&text, &a.instance)?;
+            let n = set.entries.len();
+            let e =
+                set.entries.into_iter().nth(k).ok_or_else(|| Error::invalid("--entry", format!("{k} is past the set's {n} entries")))?;
+            let plan = e.best_known.map_or(e.start, |b| b.plan);
+            (e.instance, Some(plan))
+        }
+    };
     let problem = Problem::new(inst);
-    let settings = BnbSettings { gap: a.gap, max_nodes: a.max_nodes, tighten_rounds: a.tighten_rounds, ..BnbSettings::default() };
+    let local = if a.local == "none" { Vec::new() } else { a.local.split(',').map(|s| s.trim().to_string()).collect() };
+    let settings = BnbSettings { gap: a.gap, max_nodes: a.max_nodes, tighten_rounds: a.tighten_rounds, local, ..BnbSettings::default() };
     settings.validate()?;
     let budget = Budget { max_iterations: usize::MAX, max_time: Duration::from_secs_f64(a.time_s) };
     let bar = if a.quiet { ProgressBar::hidden() } else { ProgressBar::new_spinner() };
@@ -74,7 +94,7 @@ pub fn run(a: Args) -> Result<()> {
         ));
         bar.tick();
     };
-    let start = vec![0.0; problem.n_vars()];
+    let start = start.unwrap_or_else(|| vec![0.0; problem.n_vars()]);
     let cert = certify(&problem, &start, &budget, &settings, Some(&mut report));
     bar.finish_and_clear();
     if a.json {

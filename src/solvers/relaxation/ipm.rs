@@ -31,6 +31,9 @@ pub struct IpmResult {
     pub iterations: u32,
     /// Time inside Clarabel (s).
     pub seconds: f64,
+    /// Of which Clarabel's setup when the pattern was new (equilibration, KKT assembly,
+    /// ordering, symbolic factorisation; 0 on an in-place update) (s).
+    pub setup_seconds: f64,
 }
 
 /// A Clarabel solver kept across solves of one LP pattern.
@@ -109,10 +112,12 @@ impl Ipm {
                         obj_dual: f64::NAN,
                         iterations: 0,
                         seconds: t0.elapsed().as_secs_f64(),
+                        setup_seconds: t0.elapsed().as_secs_f64(),
                     };
                 }
             }
         }
+        let setup_seconds = t0.elapsed().as_secs_f64();
         let s = self.solver.as_mut().expect("set above");
         s.solve();
         self.x.clear();
@@ -152,6 +157,7 @@ impl Ipm {
             obj_dual: s.solution.obj_val_dual,
             iterations: s.solution.iterations,
             seconds: t0.elapsed().as_secs_f64(),
+            setup_seconds,
         }
     }
 }
@@ -195,4 +201,81 @@ pub fn safe_bound(
         }
     }
     total.is_finite().then_some(total)
+}
+
+/// Size of the KKT system Clarabel factors for an LP `Ax + s = b` with `A` of `m` rows
+/// and `n` columns (the quasidefinite `[P + e I, A'; A, -W]`, `P = 0`), and of its `LDL'`
+/// factor under QDLDL's AMD ordering (Clarabel's default direct solver): what one
+/// interior-point iteration costs, independent of the machine's load.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct KktFill {
+    /// Dimension `n + m`.
+    pub dim: usize,
+    /// Structural nonzeros of the upper triangle of the KKT matrix.
+    pub kkt_nnz: usize,
+    /// Structural nonzeros of the factor `L` (strictly lower part).
+    pub l_nnz: usize,
+    /// Multiply-adds of one numeric factorisation, `sum_j nnz(L_j)^2` (a proxy of its time).
+    pub flops: f64,
+    /// Wall time of one numeric refactorisation with unit diagonal values (s; load-dependent).
+    pub factor_seconds: f64,
+}
+
+/// Clarabel's AMD dense-row scale for QDLDL (`clarabel::qdldl` setting `amd_dense_scale`,
+/// as Clarabel's direct solver sets it).
+pub const CLARABEL_AMD_DENSE_SCALE: f64 = 1.5;
+
+/// [`KktFill`] of the LP with constraint matrix `a` under QDLDL's AMD ordering with dense
+/// scale `dense_scale` ([`CLARABEL_AMD_DENSE_SCALE`] for Clarabel's), or under `perm` (the
+/// KKT indices in elimination order: columns `0..n`, then rows `n..n + m`) when given;
+/// `None` if QDLDL rejects the pattern or the permutation.
+pub fn kkt_fill(a: &clarabel::algebra::CscMatrix<f64>, dense_scale: f64, perm: Option<Vec<usize>>) -> Option<KktFill> {
+    use clarabel::algebra::CscMatrix;
+    use clarabel::qdldl::{QDLDLFactorisation, QDLDLSettingsBuilder};
+    let (m, n) = (a.m, a.n);
+    let dim = n + m;
+    // Row counts of `A` (the columns `n + r` of the upper triangle hold row `r` of `A`).
+    let mut count = vec![0usize; m];
+    for &r in &a.rowval {
+        count[r] += 1;
+    }
+    let mut colptr = Vec::with_capacity(dim + 1);
+    colptr.push(0);
+    for c in 0..n {
+        colptr.push(c + 1);
+    }
+    for r in 0..m {
+        colptr.push(colptr[n + r] + count[r] + 1);
+    }
+    let nnz = colptr[dim];
+    let mut rowval = vec![0usize; nnz];
+    let mut nzval = vec![0.0; nnz];
+    for c in 0..n {
+        rowval[c] = c;
+        nzval[c] = 1.0;
+    }
+    let mut next: Vec<usize> = (0..m).map(|r| colptr[n + r]).collect();
+    for c in 0..n {
+        for k in a.colptr[c]..a.colptr[c + 1] {
+            let r = a.rowval[k];
+            rowval[next[r]] = c;
+            nzval[next[r]] = a.nzval[k];
+            next[r] += 1;
+        }
+    }
+    for r in 0..m {
+        rowval[next[r]] = n + r;
+        nzval[next[r]] = -1.0;
+    }
+    let kkt = CscMatrix::new(dim, dim, colptr, rowval, nzval);
+    let signs: Vec<i8> = (0..dim).map(|i| if i < n { 1 } else { -1 }).collect();
+    let mut opts = QDLDLSettingsBuilder::default().Dsigns(signs).amd_dense_scale(dense_scale).build().ok()?;
+    opts.perm = perm;
+    let mut f = QDLDLFactorisation::new(&kkt, Some(opts)).ok()?;
+    let t0 = std::time::Instant::now();
+    f.refactor().ok()?;
+    let factor_seconds = t0.elapsed().as_secs_f64();
+    let l = &f.L;
+    let flops = (0..l.n).map(|j| ((l.colptr[j + 1] - l.colptr[j]) as f64).powi(2)).sum();
+    Some(KktFill { dim, kkt_nnz: nnz, l_nnz: f.nnzL(), flops, factor_seconds })
 }

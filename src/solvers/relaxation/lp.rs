@@ -20,10 +20,14 @@ use crate::mpc::Problem;
 use crate::solvers::scp::lin::Layout;
 use crate::solvers::scp::sparse::{clarabel_settings, Assembly};
 
-/// Where a row's entries go: counted on the first pass, written afterwards.
+/// Where a row's entries go: counted on the first pass (with the rows and entries of each
+/// family of constraints), written afterwards.
 struct Sink<'a> {
     asm: Option<&'a mut Assembly>,
     row: usize,
+    /// Rows and entries per family (counting pass only), and the current family.
+    families: Vec<RowFamily>,
+    cur: usize,
 }
 
 impl Sink<'_> {
@@ -31,6 +35,8 @@ impl Sink<'_> {
     fn e(&mut self, col: usize, v: f64) {
         if let Some(a) = self.asm.as_deref_mut() {
             a.a(self.row, col, v);
+        } else if let Some(f) = self.families.get_mut(self.cur) {
+            f.entries += 1;
         }
     }
 
@@ -38,9 +44,36 @@ impl Sink<'_> {
     fn end(&mut self, b: f64) {
         if let Some(a) = self.asm.as_deref_mut() {
             a.b[self.row] = b;
+        } else if let Some(f) = self.families.get_mut(self.cur) {
+            f.rows += 1;
         }
         self.row += 1;
     }
+
+    /// The rows that follow belong to family `name` (counting pass only).
+    fn family(&mut self, name: &'static str) {
+        if self.asm.is_none() {
+            self.cur = match self.families.iter().position(|f| f.name == name) {
+                Some(k) => k,
+                None => {
+                    self.families.push(RowFamily { name, rows: 0, entries: 0 });
+                    self.families.len() - 1
+                }
+            };
+        }
+    }
+}
+
+/// Rows and structural entries of one family of the LP's constraints (as written in
+/// `formulations/CONVEX.md`), from the counting pass of the first solve.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct RowFamily {
+    /// What the rows say.
+    pub name: &'static str,
+    /// Number of rows.
+    pub rows: usize,
+    /// Structural entries (before duplicates are merged).
+    pub entries: usize,
 }
 
 /// Column offsets of the LP.
@@ -117,6 +150,10 @@ pub struct LpSolution {
     pub iterations: u32,
     /// Time inside Clarabel (s).
     pub seconds: f64,
+    /// Of which Clarabel's setup of a new pattern (s; 0 on an in-place update).
+    pub setup_seconds: f64,
+    /// Time assembling the LP's rows and the columns' box before Clarabel (s).
+    pub assembly_seconds: f64,
 }
 
 /// The relaxation LP of one problem, kept across the nodes of a branch-and-bound.
@@ -135,6 +172,10 @@ pub struct RelaxationLp {
     n_eq: usize,
     /// Rows in all.
     n_rows: usize,
+    /// Rows and entries per family of constraints.
+    families: Vec<RowFamily>,
+    /// Clarabel's iteration limit.
+    max_iter: u32,
 }
 
 impl RelaxationLp {
@@ -182,7 +223,16 @@ impl RelaxationLp {
             margin,
             n_eq: 0,
             n_rows: 0,
+            families: Vec::new(),
+            max_iter: 200,
         }
+    }
+
+    /// Caps Clarabel's interior-point iterations per solve (default 200; set before the
+    /// first solve). The bound of a solve stopped early is valid, only looser.
+    pub fn with_max_iterations(mut self, max_iter: u32) -> Self {
+        self.max_iter = max_iter.max(1);
+        self
     }
 
     /// Size of the LP: variables, rows, nonzeros (after the first solve).
@@ -190,28 +240,68 @@ impl RelaxationLp {
         (self.cols.ncols, self.n_rows, self.asm.nnz())
     }
 
+    /// Rows and entries of each family of constraints (after the first solve; empty
+    /// before).
+    pub fn families(&self) -> &[RowFamily] {
+        &self.families
+    }
+
+    /// Columns of each family of variables: speeds, weights, states `x`, carried states
+    /// `xt`, products `z`, picks, metered shares, station loads `M`.
+    pub fn column_families(&self) -> [(&'static str, usize); 8] {
+        let c = &self.cols;
+        [
+            ("speeds r", c.nd),
+            ("weights w", c.x0 - c.w0),
+            ("states x", c.xt0 - c.x0),
+            ("carried states xt", c.z0 - c.xt0),
+            ("products z", c.p0 - c.z0),
+            ("picks pi", c.a0 - c.p0),
+            ("metered shares a", c.mm0 - c.a0),
+            ("station loads M", c.ncols - c.mm0),
+        ]
+    }
+
+    /// The constraint matrix `A` of `Ax + s = b` as last assembled (equalities first;
+    /// empty before a solve).
+    pub fn a_matrix(&self) -> clarabel::algebra::CscMatrix<f64> {
+        self.asm.a_matrix()
+    }
+
+    /// [`super::ipm::KktFill`] of the LP as last assembled under Clarabel's ordering
+    /// (`None` before a solve).
+    pub fn kkt_fill(&self) -> Option<super::ipm::KktFill> {
+        if self.n_rows == 0 {
+            return None;
+        }
+        super::ipm::kkt_fill(&self.asm.a_matrix(), super::ipm::CLARABEL_AMD_DENSE_SCALE, None)
+    }
+
     /// Solves the LP over the plans whose speeds and states lie in `sb`: the bound is
     /// the weak-duality bound of Clarabel's last dual point ([`super::ipm`]), so it is
     /// valid even when Clarabel stops early (time, iterations, an empty box); `None` only
     /// when Clarabel returns no finite point.
     pub fn solve(&mut self, p: &Problem, sb: &StateBounds, time_limit_s: f64) -> Option<LpSolution> {
+        let t0 = std::time::Instant::now();
         if self.conic.is_none() {
             self.pattern = Pattern::of(&self.cols, sb);
-            let mut count = Sink { asm: None, row: 0 };
+            let mut count = Sink { asm: None, row: 0, families: Vec::new(), cur: 0 };
             self.n_eq = emit_rows(p, &self.lay, &self.cols, &self.pattern, sb, &mut count);
             self.n_rows = count.row;
+            self.families = count.families;
         }
         self.asm.begin(self.n_rows, self.cols.ncols);
-        let mut sink = Sink { asm: Some(&mut self.asm), row: 0 };
+        let mut sink = Sink { asm: Some(&mut self.asm), row: 0, families: Vec::new(), cur: 0 };
         let n_eq = emit_rows(p, &self.lay, &self.cols, &self.pattern, sb, &mut sink);
         debug_assert_eq!(n_eq, self.n_eq);
         self.objective(p);
         self.asm.finish();
         column_box(p, &self.lay, &self.cols, sb, &mut self.col_lo, &mut self.col_hi);
-        let (tol, n_rows) = (self.tol, self.n_rows);
+        let (tol, n_rows, max_iter) = (self.tol, self.n_rows, self.max_iter);
+        let assembly_seconds = t0.elapsed().as_secs_f64();
         let conic = self.conic.get_or_insert_with(|| {
             // Iterative refinement off: the safe bound does not need accurate KKT solves.
-            let st = clarabel_settings(tol, 200, time_limit_s, false);
+            let st = clarabel_settings(tol, max_iter, time_limit_s, false);
             Ipm::new(n_eq, n_rows, st)
         });
         let res = conic.solve(&self.asm, &self.col_lo, &self.col_hi, time_limit_s);
@@ -231,7 +321,15 @@ impl RelaxationLp {
         for l in 1..t {
             r[l] = conic.x[self.cols.r(l)].clamp(sb.r[l].0, sb.r[l].1);
         }
-        Some(LpSolution { bound, r, status: res.status, iterations: res.iterations, seconds: res.seconds })
+        Some(LpSolution {
+            bound,
+            r,
+            status: res.status,
+            iterations: res.iterations,
+            seconds: res.seconds,
+            setup_seconds: res.setup_seconds,
+            assembly_seconds,
+        })
     }
 
     /// Reduced-cost bound tightening of the speeds after a solve over `sb`'s box, for
@@ -446,6 +544,7 @@ fn emit_rows(p: &Problem, lay: &Layout, c: &Cols, pat: &Pattern, sb: &StateBound
     let r0 = p.instance.start.r;
     let (s0, f0) = (r0.floor() as usize, r0 - r0.floor());
     // --- equalities ---
+    sink.family("speed as a convex combination (sum w = 1, sum s w = r, sum a = 1)");
     for l in 1..t {
         if na > 0 {
             for j in 0..na {
@@ -473,17 +572,20 @@ fn emit_rows(p: &Problem, lay: &Layout, c: &Cols, pat: &Pattern, sb: &StateBound
             if metered && r0 == 0.0 && j == 0 {
                 v += q0;
             }
+            sink.family("exact first step (xt_0)");
             sink.e(c.xt(0, k, j), 1.0);
             sink.end(v);
         }
         for l in 1..t {
             let q = p.inflow()[l * n + i];
             for j in 0..m {
+                sink.family("sum_s z = x");
                 for s in s_lo..=s_hi {
                     sink.e(c.z(l, s, k, j), 1.0);
                 }
                 sink.e(c.x(l, k, j), -1.0);
                 sink.end(0.0);
+                sink.family("transport (xt from z and the infeed)");
                 sink.e(c.xt(l, k, j), 1.0);
                 for s in s_lo..=s_hi {
                     if j >= s {
@@ -498,6 +600,7 @@ fn emit_rows(p: &Problem, lay: &Layout, c: &Cols, pat: &Pattern, sb: &StateBound
                 sink.end(0.0);
             }
         }
+        sink.family("mass balance (x_{l+1} = xt - picks)");
         for l in 0..t {
             for j in 0..m {
                 sink.e(c.x(l + 1, k, j), 1.0);
@@ -513,6 +616,7 @@ fn emit_rows(p: &Problem, lay: &Layout, c: &Cols, pat: &Pattern, sb: &StateBound
     // --- inequalities (`A x <= b`) ---
     for l in 1..t {
         let (rl, rh) = sb.r[l];
+        sink.family("weight and speed bounds");
         for s in s_lo..=s_hi {
             let (wl, wh) = widen_weights(weight_bounds(s, rl, rh));
             sink.e(c.w(l, s), -1.0);
@@ -524,6 +628,7 @@ fn emit_rows(p: &Problem, lay: &Layout, c: &Cols, pat: &Pattern, sb: &StateBound
         sink.end(rh);
         sink.e(c.r(l), -1.0);
         sink.end(-rl);
+        sink.family("metered shares (bounds, McCormick of a r)");
         for j in 0..na {
             // v = a r = sum_{s > j} w_s, a in [a_lo, a_hi], r in [rl, rh].
             let (alo, ahi) = share_bounds(j, rl, rh);
@@ -557,6 +662,7 @@ fn emit_rows(p: &Problem, lay: &Layout, c: &Cols, pat: &Pattern, sb: &StateBound
             sink.end(-alo * rh);
         }
     }
+    sink.family("rate limits");
     for l in 0..c.nd {
         // u_min <= r_{l+1} - r_l <= u_max
         let (mut b1, mut b2) = (belt.u_max, -belt.u_min);
@@ -581,6 +687,7 @@ fn emit_rows(p: &Problem, lay: &Layout, c: &Cols, pat: &Pattern, sb: &StateBound
             for j in 0..m {
                 let (xl, xh) = widen(sb.lo[l * nm + i * m + j], sb.hi[l * nm + i * m + j]);
                 let x = c.x(l, k, j);
+                sink.family("state bounds (x in [lo, hi])");
                 if l == t || pat.state_rows {
                     sink.e(x, 1.0);
                     sink.end(xh);
@@ -592,11 +699,13 @@ fn emit_rows(p: &Problem, lay: &Layout, c: &Cols, pat: &Pattern, sb: &StateBound
                         let (wl, wh) = widen_weights(weight_bounds(s, rl, rh));
                         let (z, w) = (c.z(l, s, k, j), c.w(l, s));
                         // McCormick on z = w x, w in [wl, wh], x in [xl, xh].
+                        sink.family("McCormick of z = w x with w's lower bound");
                         sink.e(x, wl);
                         sink.e(w, xl);
                         sink.e(z, -1.0);
                         sink.end(wl * xl);
                         if pat.upper[(l - 1) * c.ns() + s - s_lo] {
+                            sink.family("McCormick of z = w x with w's upper bound");
                             sink.e(x, wh);
                             sink.e(w, xh);
                             sink.e(z, -1.0);
@@ -606,6 +715,7 @@ fn emit_rows(p: &Problem, lay: &Layout, c: &Cols, pat: &Pattern, sb: &StateBound
                             sink.e(w, -xl);
                             sink.end(-wh * xl);
                         }
+                        sink.family("McCormick of z = w x with w's lower bound");
                         sink.e(z, 1.0);
                         sink.e(x, -wl);
                         sink.e(w, -xh);
@@ -619,6 +729,7 @@ fn emit_rows(p: &Problem, lay: &Layout, c: &Cols, pat: &Pattern, sb: &StateBound
     for l in 0..t {
         let mut off = l * c.per_pick;
         for (st, s) in lay.stations.iter().enumerate() {
+            sink.family("pick bounds and station totals");
             for j in s.1..s.2 {
                 let (plo, phi) = widen(sb.pick[off].0, sb.pick[off].1);
                 off += 1;
@@ -638,9 +749,11 @@ fn emit_rows(p: &Problem, lay: &Layout, c: &Cols, pat: &Pattern, sb: &StateBound
             }
             sink.end(-tlo);
         }
+        sink.family("proportional picking (M, McCormick of pi M)");
         for (st, s) in lay.stations.iter().enumerate() {
             proportional_pick_rows(lay, c, sb, l, st, s, sink);
         }
+        sink.family("picks within the carried content");
         for (k, &i) in lay.tracked.iter().enumerate() {
             if !lay.targeted[i] {
                 continue;
