@@ -1,7 +1,8 @@
 //! Where the root relaxation LP's size comes from: `cargo run --release --example
 //! lp_census -- INSTANCE.json [TOL]` prints its columns and rows by family, the size of the
 //! KKT system Clarabel factors and of its factor (QDLDL, AMD ordering), one numeric
-//! factorisation's time, and the root LP's interior-point iterations, time and bound.
+//! factorisation's time, and the root LP's interior-point iterations, time and bound
+//! (`TOL` = `fill`: one iteration only, for the sizes).
 use lcv::instance::Instance;
 use lcv::mpc::Problem;
 use lcv::solvers::relaxation::{state_bounds_in, RelaxationLp, SpeedBox, StateBounds};
@@ -9,6 +10,7 @@ use lcv::solvers::relaxation::{state_bounds_in, RelaxationLp, SpeedBox, StateBou
 fn main() -> lcv::Result<()> {
     let args: Vec<String> = std::env::args().collect();
     let path = args.get(1).map_or("benchmarks/certify-instances/tiny-1mat-hopper.json", |s| s.as_str());
+    let fill_only = args.get(2).is_some_and(|s| s == "fill");
     let tol = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(1e-5);
     let inst = Instance::from_json_str(&lcv::io::read_text(path)?, path)?;
     let p = Problem::new(inst);
@@ -16,7 +18,7 @@ fn main() -> lcv::Result<()> {
     sb.propagate(&p);
     let mut bounds = StateBounds::default();
     state_bounds_in(&p, &sb, &mut bounds);
-    let mut lp = RelaxationLp::new(&p, tol, 1e-6);
+    let mut lp = RelaxationLp::new(&p, tol, 1e-6).with_max_iterations(if fill_only { 1 } else { 200 });
     let sol = lp.solve(&p, &bounds, 600.0);
     let (nv, nr, nnz) = lp.size();
     println!("LP: {nv} variables, {nr} rows, {nnz} nonzeros");

@@ -281,3 +281,79 @@ fn tightening_keeps_every_better_plan() {
     }
     assert!(checked > 100, "only {checked} better plans checked");
 }
+
+/// Optimization-based bound tightening ([`RelaxationLp::obbt`]) keeps every plan worth
+/// more than the incumbent: on random small instances, with the median value of a set of
+/// grid and random plans as the incumbent, every such plan above it has its speeds in the
+/// tightened box of every step (or the box is declared empty only when none exists), and
+/// the pass does shrink some intervals (the test is not vacuous).
+#[test]
+fn obbt_keeps_every_better_plan() {
+    let (mut checked, mut shrunk) = (0, 0);
+    for seed in 0..16u64 {
+        let (n, m, t, mode) = (1 + (seed % 2) as usize, 3 + (seed % 4) as usize, 3 + (seed % 4) as usize, (seed % 3) as u8);
+        let p = Problem::new(instance(700 + seed, n, m, t, mode));
+        let mut g = Stream::new(seed, "obbt-test");
+        let mut ws = p.workspace();
+        let mut root = SpeedBox::reachable(&p);
+        root.propagate(&p);
+        let mut bounds = StateBounds::default();
+        state_bounds_in(&p, &root, &mut bounds);
+        let mut lp = RelaxationLp::new(&p, 1e-5, 1e-6);
+        lp.solve(&p, &bounds, 60.0).expect("the root LP solves");
+        let mut plans = random_plans(&p, &mut g, 40);
+        let b = &p.instance.model.belt;
+        let k = 5usize;
+        let free = p.n_vars().saturating_sub(1).min(4);
+        for c in 0..k.pow(free as u32) {
+            let mut u = vec![0.0; p.n_vars()];
+            let mut c = c;
+            for v in u.iter_mut().take(free) {
+                *v = b.u_min + (b.u_max - b.u_min) * (c % k) as f64 / (k - 1) as f64;
+                c /= k;
+            }
+            plans.push(u);
+        }
+        let values: Vec<f64> = plans.iter().map(|u| p.value(u, &mut ws)).collect();
+        let mut sorted = values.clone();
+        sorted.sort_by(f64::total_cmp);
+        // A high incumbent (the 80th percentile), so that the cutoff bites.
+        let incumbent = sorted[sorted.len() * 4 / 5];
+        let mut sb = root.clone();
+        let steps: Vec<usize> = (1..p.n_vars()).collect();
+        let out = lp.obbt(&p, &bounds, &mut sb, &steps, incumbent, 60.0);
+        if let Some(o) = out {
+            shrunk += o.shrunk;
+            assert_eq!(o.lps, 2 * steps.len(), "seed {seed}: two LPs per step");
+        }
+        for (u, v) in plans.iter().zip(&values) {
+            if *v <= incumbent {
+                continue;
+            }
+            let r = p.speeds(u);
+            assert!(out.is_some(), "seed {seed}: declared empty, but a plan is worth {v} > {incumbent}");
+            assert!(sb.contains(&r, 1e-9), "seed {seed}: plan worth {v} > {incumbent} outside the OBBT box {:?}: {r:?}", sb.r);
+            checked += 1;
+        }
+    }
+    assert!(checked > 50, "only {checked} better plans checked");
+    assert!(shrunk > 0, "OBBT shrank no interval on any instance");
+}
+
+/// With root OBBT on every step, `certify` still closes the gap on tiny instances and
+/// agrees with the brute force over a grid of plans (an independent route).
+#[test]
+fn certify_with_obbt_matches_brute_force() {
+    for (seed, n, m, t, mode, levels) in [(11u64, 1, 4, 4, 0u8, 21usize), (14, 1, 5, 4, 1, 21), (15, 2, 4, 4, 2, 21)] {
+        let p = Problem::new(instance(seed, n, m, t, mode));
+        let settings = BnbSettings { gap: 1e-4, obbt_steps: t, ..BnbSettings::default() };
+        let budget = Budget { max_iterations: usize::MAX, max_time: Duration::from_secs(120) };
+        let cert = certify(&p, &vec![0.0; p.n_vars()], &budget, &settings, None);
+        let bound = cert.bound.expect("a bound");
+        let brute = brute_force(&p, levels);
+        assert_eq!(cert.status, Status::Converged, "case {seed}: {} nodes, gap {:?}", cert.nodes, cert.gap);
+        assert!(brute <= bound, "case {seed}: brute force {brute} above the bound {bound}");
+        let scale = bound.abs().max(1e-3);
+        assert!(cert.value >= brute - 1e-4 * scale, "case {seed}: certified plan {} below the brute force {brute}", cert.value);
+    }
+}

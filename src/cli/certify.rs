@@ -38,6 +38,10 @@ pub struct Args {
     /// Rounds of reduced-cost tightening of each node's speeds (0: off).
     #[arg(long, default_value_t = 0)]
     pub tighten_rounds: usize,
+    /// Optimization-based bound tightening of the first this many steps' speeds at the
+    /// root (two LPs each; 0: off).
+    #[arg(long, default_value_t = 0)]
+    pub obbt_steps: usize,
     /// Print the certificate (with the plan) as JSON.
     #[arg(long)]
     pub json: bool,
@@ -74,7 +78,14 @@ pub fn run(a: Args) -> Result<()> {
     };
     let problem = Problem::new(inst);
     let local = if a.local == "none" { Vec::new() } else { a.local.split(',').map(|s| s.trim().to_string()).collect() };
-    let settings = BnbSettings { gap: a.gap, max_nodes: a.max_nodes, tighten_rounds: a.tighten_rounds, local, ..BnbSettings::default() };
+    let settings = BnbSettings {
+        gap: a.gap,
+        max_nodes: a.max_nodes,
+        tighten_rounds: a.tighten_rounds,
+        obbt_steps: a.obbt_steps,
+        local,
+        ..BnbSettings::default()
+    };
     settings.validate()?;
     let budget = Budget { max_iterations: usize::MAX, max_time: Duration::from_secs_f64(a.time_s) };
     let bar = if a.quiet { ProgressBar::hidden() } else { ProgressBar::new_spinner() };

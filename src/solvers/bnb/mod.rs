@@ -70,6 +70,11 @@ pub struct BnbSettings {
     /// Rounds of reduced-cost tightening of each node's speeds (each a re-solve when the
     /// box shrank; default 0, off: not yet measured at paper scale since a fix).
     pub tighten_rounds: usize,
+    /// Optimization-based bound tightening at the root: the speeds of the first this
+    /// many steps, two LPs each with the cutoff `J >= incumbent`
+    /// ([`crate::solvers::relaxation::RelaxationLp::obbt`]), then the root LP again over
+    /// the shrunk box (default 0, off).
+    pub obbt_steps: usize,
 }
 
 impl Default for BnbSettings {
@@ -86,6 +91,7 @@ impl Default for BnbSettings {
             local_time_s: 5.0,
             local_on_improvement: true,
             tighten_rounds: 0,
+            obbt_steps: 0,
         }
     }
 }
@@ -101,6 +107,7 @@ impl BnbSettings {
         check::finite_at_least("bnb", "margin", self.margin, 0.0)?;
         check::count("bnb", "local_iterations", self.local_iterations, 1, 1_000_000)?;
         check::count("bnb", "tighten_rounds", self.tighten_rounds, 0, 100)?;
+        check::count("bnb", "obbt_steps", self.obbt_steps, 0, 100_000)?;
         check::closed_open("bnb", "local_time_s", self.local_time_s, 0.0, 86_400.0)?;
         for name in &self.local {
             if name == "bnb" || name == "relaxation" {

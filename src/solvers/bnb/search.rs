@@ -108,6 +108,46 @@ fn tighten_node(
     Some((sb, bound, plan_r))
 }
 
+/// Optimization-based bound tightening of the root box (`settings.obbt_steps` first
+/// steps, [`RelaxationLp::obbt`]) for the plans worth more than `incumbent`, then the root
+/// LP over the shrunk box: the root's bound (at most `bound`) and the LP's speeds, or
+/// `None` when no plan of the box beats the incumbent. Leaves `bounds` at `sb`'s.
+#[allow(clippy::too_many_arguments)]
+fn obbt_root(
+    p: &Problem,
+    lp: &mut RelaxationLp,
+    sb: &mut SpeedBox,
+    bound: f64,
+    incumbent: f64,
+    settings: &BnbSettings,
+    meter: &mut Meter,
+    bounds: &mut StateBounds,
+    lp_iterations: &mut u64,
+) -> Option<(f64, Option<Vec<f64>>)> {
+    state_bounds_in(p, sb, bounds);
+    let steps: Vec<usize> = (1..p.n_vars()).take(settings.obbt_steps).collect();
+    let out = lp.obbt(p, bounds, sb, &steps, incumbent, meter.time_left().as_secs_f64())?;
+    *lp_iterations += out.iterations;
+    if out.shrunk == 0 {
+        return Some((bound, None));
+    }
+    if !sb.propagate(p) {
+        return None;
+    }
+    state_bounds_in(p, sb, bounds);
+    if meter.out_of_time() || meter.next_iteration().is_err() {
+        return Some((bound, None));
+    }
+    match lp.solve(p, bounds, meter.time_left().as_secs_f64()) {
+        Some(sol) => {
+            *lp_iterations += u64::from(sol.iterations);
+            let b = bound.min(sol.bound);
+            (b > incumbent).then_some((b, Some(sol.r)))
+        }
+        None => Some((bound, None)),
+    }
+}
+
 /// Certifies `p` from the plan `start` within `budget` (its time; its iterations count
 /// the LPs solved, the root's included) and `settings.max_nodes` nodes branched;
 /// `progress` is called after every node. With no time at all it returns the start
@@ -187,6 +227,19 @@ pub fn certify(
             b
         }
         None => inc.value,
+    };
+    let root_bound = if settings.obbt_steps > 0 && root_bound > inc.value {
+        obbt_root(p, &mut lp, &mut root_box, root_bound, inc.value, settings, &mut meter, &mut bounds, &mut cert.lp_iterations).map_or(
+            inc.value,
+            |(b, r)| {
+                if let Some(r) = r {
+                    inc.offer(p, plan_of(p, &r), &mut ws);
+                }
+                b
+            },
+        )
+    } else {
+        root_bound
     };
     cert.root_seconds = (meter.elapsed() - t_root).as_secs_f64();
     cert.root_bound = Some(root_bound.max(inc.value));

@@ -176,6 +176,32 @@ pub struct RelaxationLp {
     families: Vec<RowFamily>,
     /// Clarabel's iteration limit.
     max_iter: u32,
+    /// The bound-tightening LP (the same rows plus an incumbent cutoff), built on first use.
+    obbt: Option<ObbtLp>,
+    /// HiGHS's model of the same LP (feature `highs`).
+    #[cfg(feature = "highs")]
+    highs: Option<super::highs_lp::HighsLp>,
+}
+
+/// The LP of [`RelaxationLp::obbt`]: the relaxation's rows and one more, `J >= incumbent`,
+/// with its own Clarabel solver (the objective changes, the pattern does not).
+struct ObbtLp {
+    asm: Assembly,
+    conic: Ipm,
+    /// Columns of the objective, the entries of the cutoff row (fixed at the first call).
+    cut_cols: Vec<usize>,
+    q: Vec<f64>,
+}
+
+/// What one [`RelaxationLp::obbt`] pass did.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ObbtOutcome {
+    /// Speed intervals shrunk.
+    pub shrunk: usize,
+    /// LPs solved (two per step).
+    pub lps: usize,
+    /// Clarabel's interior-point iterations over those LPs.
+    pub iterations: u64,
 }
 
 impl RelaxationLp {
@@ -225,6 +251,9 @@ impl RelaxationLp {
             n_rows: 0,
             families: Vec::new(),
             max_iter: 200,
+            obbt: None,
+            #[cfg(feature = "highs")]
+            highs: None,
         }
     }
 
@@ -283,21 +312,8 @@ impl RelaxationLp {
     /// when Clarabel returns no finite point.
     pub fn solve(&mut self, p: &Problem, sb: &StateBounds, time_limit_s: f64) -> Option<LpSolution> {
         let t0 = std::time::Instant::now();
-        if self.conic.is_none() {
-            self.pattern = Pattern::of(&self.cols, sb);
-            let mut count = Sink { asm: None, row: 0, families: Vec::new(), cur: 0 };
-            self.n_eq = emit_rows(p, &self.lay, &self.cols, &self.pattern, sb, &mut count);
-            self.n_rows = count.row;
-            self.families = count.families;
-        }
-        self.asm.begin(self.n_rows, self.cols.ncols);
-        let mut sink = Sink { asm: Some(&mut self.asm), row: 0, families: Vec::new(), cur: 0 };
-        let n_eq = emit_rows(p, &self.lay, &self.cols, &self.pattern, sb, &mut sink);
-        debug_assert_eq!(n_eq, self.n_eq);
-        self.objective(p);
-        self.asm.finish();
-        column_box(p, &self.lay, &self.cols, sb, &mut self.col_lo, &mut self.col_hi);
-        let (tol, n_rows, max_iter) = (self.tol, self.n_rows, self.max_iter);
+        self.assemble(p, sb);
+        let (tol, n_rows, max_iter, n_eq) = (self.tol, self.n_rows, self.max_iter, self.n_eq);
         let assembly_seconds = t0.elapsed().as_secs_f64();
         let conic = self.conic.get_or_insert_with(|| {
             // Iterative refinement off: the safe bound does not need accurate KKT solves.
@@ -325,6 +341,141 @@ impl RelaxationLp {
             bound,
             r,
             status: res.status,
+            iterations: res.iterations,
+            seconds: res.seconds,
+            setup_seconds: res.setup_seconds,
+            assembly_seconds,
+        })
+    }
+
+    /// Optimization-based bound tightening of the speeds of `steps` for the plans worth
+    /// at least `incumbent` ($) whose speeds lie in `sb`'s box: for each step two LPs over
+    /// the relaxation's rows plus the cutoff `J >= incumbent` (minimise, then maximise
+    /// `r_l`), each bounded by the weak-duality bound of its dual point ([`super::ipm`]),
+    /// so an early stop only tightens less. Every such plan's lifted trajectory satisfies
+    /// every row, so its `r_l` lies in the new interval. Shrinks `speeds` (to be
+    /// [`super::SpeedBox::propagate`]d); `None` when an interval becomes empty (no plan of
+    /// the box beats the incumbent). Uses the pattern of the first [`Self::solve`] (call
+    /// it first); `time_limit_s` is shared by all the LPs.
+    pub fn obbt(
+        &mut self,
+        p: &Problem,
+        sb: &StateBounds,
+        speeds: &mut super::SpeedBox,
+        steps: &[usize],
+        incumbent: f64,
+        time_limit_s: f64,
+    ) -> Option<ObbtOutcome> {
+        let t0 = std::time::Instant::now();
+        let mut out = ObbtOutcome::default();
+        if self.conic.is_none() || speeds.r.len() != self.lay.t || !incumbent.is_finite() {
+            return Some(out);
+        }
+        column_box(p, &self.lay, &self.cols, sb, &mut self.col_lo, &mut self.col_hi);
+        let (c, lay, n_rows) = (&self.cols, &self.lay, self.n_rows);
+        let ob = self.obbt.get_or_insert_with(|| {
+            let st = clarabel_settings(self.tol, self.max_iter, time_limit_s, false);
+            ObbtLp { asm: Assembly::new(), conic: Ipm::new(self.n_eq, n_rows + 1, st), cut_cols: Vec::new(), q: Vec::new() }
+        });
+        ob.asm.begin(n_rows + 1, c.ncols);
+        let mut sink = Sink { asm: Some(&mut ob.asm), row: 0, families: Vec::new(), cur: 0 };
+        emit_rows(p, lay, c, &self.pattern, sb, &mut sink);
+        objective(p, lay, c, &mut ob.asm);
+        if ob.cut_cols.is_empty() {
+            ob.cut_cols = (0..c.ncols).filter(|&k| ob.asm.q[k] != 0.0).collect();
+        }
+        // J = constant - q'x >= incumbent, with a rounding allowance in the plans' favour.
+        for &k in &ob.cut_cols {
+            let v = ob.asm.q[k];
+            ob.asm.a(n_rows, k, v);
+        }
+        ob.asm.b[n_rows] = ob.asm.constant - incumbent + self.margin * (1.0 + incumbent.abs());
+        ob.asm.finish();
+        ob.q.clone_from(&ob.asm.q);
+        let (lo, hi) = (&self.col_lo, &self.col_hi);
+        for &l in steps {
+            if l == 0 || l >= self.lay.t {
+                continue;
+            }
+            let k = c.r(l);
+            let (mut a, mut b) = speeds.r[l];
+            for sign in [1.0, -1.0] {
+                let left = time_limit_s - t0.elapsed().as_secs_f64();
+                if left <= 0.0 {
+                    return Some(out);
+                }
+                ob.asm.q.iter_mut().for_each(|v| *v = 0.0);
+                ob.asm.q[k] = sign;
+                let res = ob.conic.solve(&ob.asm, lo, hi, left);
+                out.lps += 1;
+                out.iterations += u64::from(res.iterations);
+                let Some(v) = res.safe_min else { continue };
+                // Rounding of the bound, on the safe side.
+                let v = v - 1e-9 * (1.0 + v.abs());
+                if sign > 0.0 {
+                    a = a.max(v);
+                } else {
+                    b = b.min(-v);
+                }
+            }
+            if a > b {
+                return None;
+            }
+            if a > speeds.r[l].0 || b < speeds.r[l].1 {
+                speeds.r[l] = (a, b);
+                out.shrunk += 1;
+            }
+        }
+        ob.asm.q.clone_from(&ob.q);
+        Some(out)
+    }
+
+    /// Writes the LP over `sb` into the assembly (the pattern from the first call) and the
+    /// columns' box.
+    fn assemble(&mut self, p: &Problem, sb: &StateBounds) {
+        if self.n_rows == 0 {
+            self.pattern = Pattern::of(&self.cols, sb);
+            let mut count = Sink { asm: None, row: 0, families: Vec::new(), cur: 0 };
+            self.n_eq = emit_rows(p, &self.lay, &self.cols, &self.pattern, sb, &mut count);
+            self.n_rows = count.row;
+            self.families = count.families;
+        }
+        self.asm.begin(self.n_rows, self.cols.ncols);
+        let mut sink = Sink { asm: Some(&mut self.asm), row: 0, families: Vec::new(), cur: 0 };
+        let n_eq = emit_rows(p, &self.lay, &self.cols, &self.pattern, sb, &mut sink);
+        debug_assert_eq!(n_eq, self.n_eq);
+        self.objective(p);
+        self.asm.finish();
+        column_box(p, &self.lay, &self.cols, sb, &mut self.col_lo, &mut self.col_hi);
+    }
+
+    /// [`Self::solve`] with HiGHS's dual simplex instead of Clarabel (feature `highs`):
+    /// the same rows and objective, the columns bounded by the box of the safe bound, and
+    /// the bound the weak-duality bound of HiGHS's dual point with the same box, so it is
+    /// as safe as Clarabel's. Later calls change the values in place and start from the
+    /// last basis (a warm start). The returned status is Clarabel's `Solved` when HiGHS
+    /// reports optimal, else `MaxTime`.
+    #[cfg(feature = "highs")]
+    pub fn solve_highs(&mut self, p: &Problem, sb: &StateBounds, time_limit_s: f64) -> Option<LpSolution> {
+        let t0 = std::time::Instant::now();
+        self.assemble(p, sb);
+        let assembly_seconds = t0.elapsed().as_secs_f64();
+        let n_eq = self.n_eq;
+        let hl = self.highs.get_or_insert_with(|| super::highs_lp::HighsLp::new(n_eq));
+        let res = hl.solve(&self.asm, &self.col_lo, &self.col_hi, time_limit_s);
+        let safe = res.safe_min?;
+        let raw = self.asm.constant - safe;
+        let bound = raw + self.margin * (1.0 + raw.abs());
+        let t = self.lay.t;
+        let mut r = vec![p.instance.start.r; t];
+        for l in 1..t {
+            r[l] = hl.x.get(self.cols.r(l)).copied().unwrap_or(r[l]).clamp(sb.r[l].0, sb.r[l].1);
+        }
+        let status = if res.optimal { SolverStatus::Solved } else { SolverStatus::MaxTime };
+        Some(LpSolution {
+            bound,
+            r,
+            status,
             iterations: res.iterations,
             seconds: res.seconds,
             setup_seconds: res.setup_seconds,
@@ -439,14 +590,20 @@ impl RelaxationLp {
 
     /// The objective (`q = -value coefficients`, the constant of the exact first step).
     fn objective(&mut self, p: &Problem) {
+        objective(p, &self.lay, &self.cols, &mut self.asm);
+    }
+}
+
+/// The objective into `asm` (`q = -value coefficients`, the constant of the exact first
+/// step).
+fn objective(p: &Problem, lay: &Layout, c: &Cols, asm: &mut Assembly) {
+    {
         let model = &p.instance.model;
         let econ = &model.economics;
         let metered = model.belt.infeed_mode == InfeedMode::Metered;
-        let (lay, c) = (&self.lay, &self.cols);
         let (n, m, t) = (lay.n, lay.m, lay.t);
         let r0 = p.instance.start.r;
         let (s0, f0) = (r0.floor() as usize, r0 - r0.floor());
-        let asm = &mut self.asm;
         for l in 0..t {
             for (st, s) in lay.stations.iter().enumerate() {
                 for j in s.1..s.2 {

@@ -14,6 +14,8 @@
 //! speeds made feasible and scored on the true model (or the start plan, whichever is
 //! better).
 
+#[cfg(feature = "highs")]
+pub mod highs_lp;
 pub mod intervals;
 pub mod ipm;
 pub mod lp;
