@@ -219,6 +219,16 @@ fn certify_cli_names_the_bad_flag() {
         (vec!["certify", "--instance", inst, "--gap", "1.5"], "--gap"),
         (vec!["certify", "--instance", inst, "--gap", "NaN"], "--gap"),
         (vec!["certify", "--instance", inst, "--time-s", "0"], "--time-s"),
+        (
+            vec![
+                "certify",
+                "--instance",
+                concat!(env!("CARGO_MANIFEST_DIR"), "/benchmarks/instances/paper-3mat-cold.json"),
+                "--entry",
+                "20",
+            ],
+            "--entry",
+        ),
     ] {
         let (code, _, err) = run(&args);
         assert_eq!(code, 2, "{args:?}: {err}");
