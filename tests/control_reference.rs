@@ -77,6 +77,7 @@ fn reference_run(cfg: &RunConfig) -> RunLog {
             loads: acc.load.clone(),
             picked: acc.picked.clone(),
             value: acc.value,
+            operating_cost: 0.0,
             solve_time_s: 0.0,
             status,
             iterations,

@@ -284,6 +284,7 @@ fn fake_runner(job: &ClosedLoopJob<'_>) -> lcv::Result<RunLog> {
                     loads: acc.load.clone(),
                     picked: acc.picked.clone(),
                     value: acc.value,
+                    operating_cost: 0.0,
                     solve_time_s: if k % 10 == 0 { 2.0 * f.belt.step_s } else { 0.0 },
                     status: if k % 4 == 0 { "budget-reached".into() } else { "converged".into() },
                     iterations: k % 4,

@@ -175,3 +175,31 @@ fn costly_energy_slows_the_planned_belt() {
     let (with, without) = (mean_speed(&p), mean_speed(&plain));
     assert!(with < without - 0.01, "with costs {with} vs without {without} (volumes per step)");
 }
+
+#[test]
+fn a_closed_loop_pays_its_operating_costs() {
+    // The MPC on the empty tiny belt (10 m in 10 volumes, steps of 1 s), which earns
+    // nothing: with costs on, the run's total is minus what it paid, step by step from the
+    // speeds it logged: price x (2 + 3 v + 4 v^2) kW x 1 s / 3600, plus 2 $ per (m/s)^2 of
+    // each change from the step before. Off, it pays nothing.
+    use lcv::control::{run, ControllerSpec, RunConfig};
+    let on = tiny(10, 1.0, ENERGY, COSTS);
+    let off = tiny(10, 1.0, "", "");
+    let mpc = || ControllerSpec::Mpc("lbfgs-adjoint".into());
+    let log_on = run(&RunConfig::new(&on, mpc(), 12, 3)).unwrap();
+    let log_off = run(&RunConfig::new(&off, mpc(), 12, 3)).unwrap();
+    let speeds: Vec<f64> = log_on.steps.iter().map(|s| s.speed_m_s).collect();
+    assert!(speeds.windows(2).any(|w| w[1] != w[0]), "the belt changes speed, so some step pays wear: {speeds:?}");
+    let mut paid = 0.0;
+    for (k, v) in speeds.iter().enumerate() {
+        paid += 0.1 * (2.0 + 3.0 * v + 4.0 * v * v) / 3600.0;
+        if k > 0 {
+            paid += 2.0 * (v - speeds[k - 1]).powi(2);
+        }
+    }
+    assert!(log_on.steps.iter().all(|s| s.value == 0.0), "the empty belt sorts nothing");
+    approx::assert_relative_eq!(log_on.total_value(), -paid, max_relative = 1e-9);
+    approx::assert_relative_eq!(log_on.profit_rate(), -paid / (12.0 / 3600.0), max_relative = 1e-9);
+    assert_eq!(log_off.total_value(), 0.0);
+    assert!(log_off.steps.iter().all(|s| s.operating_cost == 0.0));
+}

@@ -166,6 +166,7 @@ mod tests {
             loads: vec![1.5],
             picked: vec![0.5],
             value: 2.0,
+            operating_cost: 0.0,
             solve_time_s: 0.001,
             status: "numerical-failure: a, b".into(),
             iterations: 3,

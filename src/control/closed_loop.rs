@@ -118,10 +118,12 @@ impl RunConfig {
     }
 }
 
-/// Total true value of an open-loop run at constant speed `r` on `infeed` ($).
+/// Total true value of an open-loop run at constant speed `r` on `infeed` ($), net of the
+/// drive's energy when the formulation has operating costs (a constant speed wears nothing).
 fn constant_value(f: &Formulation, kind: PlantKind, seed: u64, r: f64, infeed: &InfeedSeries, steps: usize) -> Result<f64> {
     let mut plant = crate::plant::build(f, kind, seed)?;
-    Ok((0..steps).map(|k| plant.step(r, infeed.at(k)).value).sum())
+    let energy = crate::mpc::OperatingCosts::from_formulation(f).map_or(0.0, |c| c.energy(r).0);
+    Ok((0..steps).map(|k| plant.step(r, infeed.at(k)).value - energy).sum())
 }
 
 /// The best constant speed (volumes per step) for the run of `cfg` in hindsight: a grid of
@@ -209,6 +211,10 @@ pub fn run_capturing(cfg: &RunConfig, capture: &[usize]) -> Result<(RunLog, Vec<
         dt_s: model.dt_s,
         steps: Vec::with_capacity(cfg.steps),
     };
+    // The operating costs the plant charges (the terms of the MPC objective, on the speeds
+    // the belt ran at); none when the formulation has no costs.
+    let costs = crate::mpc::OperatingCosts::from_formulation(f);
+    let mut previous_r: Option<f64> = None;
     for k in 0..cfg.steps {
         let cmd = controller.step(&line.report());
         let (next, solve_time_s, iterations) = (cmd.speed, cmd.timings.solve_s, cmd.iterations);
@@ -219,7 +225,10 @@ pub fn run_capturing(cfg: &RunConfig, capture: &[usize]) -> Result<(RunLog, Vec<
                 captured.push(CapturedSolve { step: k, problem: problem.clone(), start: start.to_vec() });
             }
         }
-        let speed_m_s = model.speed_from_r(line.speed());
+        let r = line.speed();
+        let speed_m_s = model.speed_from_r(r);
+        let operating_cost = costs.as_ref().map_or(0.0, |c| c.energy(r).0 + previous_r.map_or(0.0, |p| c.wear * (r - p) * (r - p)));
+        previous_r = Some(r);
         let acc = line.advance(next);
         log.steps.push(StepLog {
             step: k,
@@ -227,6 +236,7 @@ pub fn run_capturing(cfg: &RunConfig, capture: &[usize]) -> Result<(RunLog, Vec<
             loads: acc.load.clone(),
             picked: acc.picked.clone(),
             value: acc.value,
+            operating_cost,
             solve_time_s,
             status,
             iterations,

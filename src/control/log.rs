@@ -2,6 +2,10 @@
 
 use serde::{Deserialize, Serialize};
 
+fn is_zero(x: &f64) -> bool {
+    *x == 0.0
+}
+
 /// One step of a closed-loop run.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct StepLog {
@@ -13,8 +17,13 @@ pub struct StepLog {
     pub loads: Vec<f64>,
     /// Picked per station (units).
     pub picked: Vec<f64>,
-    /// True step value ($).
+    /// True step value ($): the plant's sorting value, before operating costs.
     pub value: f64,
+    /// Operating cost of the step ($): the drive's energy at the step's speed and the wear
+    /// of the change from the step before ([`crate::mpc::OperatingCosts`]); 0, and absent
+    /// from the JSON, when the formulation has no costs.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub operating_cost: f64,
     /// Wall time of the controller's solve at this step (s); 0 for rules without a solve.
     pub solve_time_s: f64,
     /// The solver's status as [`crate::mpc::Status`] displays it (`converged`,
@@ -51,9 +60,9 @@ impl RunLog {
         self.steps.len() as f64 * self.dt_s / 3600.0
     }
 
-    /// Total true value ($).
+    /// Total true value ($), net of the operating costs.
     pub fn total_value(&self) -> f64 {
-        self.steps.iter().map(|s| s.value).sum()
+        self.steps.iter().map(|s| s.value - s.operating_cost).sum()
     }
 
     /// Profit rate ($/h).
@@ -127,6 +136,7 @@ mod tests {
             loads: vec![],
             picked: vec![],
             value: 2.0,
+            operating_cost: 0.0,
             solve_time_s: t,
             status: "none".into(),
             iterations: 0,
