@@ -19,6 +19,7 @@ use crate::network::control::{
 };
 use crate::network::observe::Sensing;
 use crate::network::NetworkSpec;
+use crate::paper::COLOURS;
 use crate::stats::{mean_sd, steps_for_hours};
 
 /// Arguments of `lcv network`.
@@ -312,15 +313,16 @@ fn run_seed(spec: &NetworkSpec, steps: usize, seed: u64, sensing: &Sensing) -> R
 /// Per station, the quantity picked per minute in windows of `window` steps: points (end of
 /// the window in min, units per min) from `picked` (station-major `S * steps`).
 fn per_minute(picked: &[f64], steps: usize, window: usize, dt: f64) -> Vec<Vec<(f64, f64)>> {
-    picked
-        .chunks_exact(steps.max(1))
-        .map(|series| {
-            series
-                .chunks(window)
-                .enumerate()
-                .map(|(w, c)| ((w * window + c.len()) as f64 * dt / 60.0, c.iter().sum::<f64>() / (c.len() as f64 * dt) * 60.0))
-                .collect()
-        })
+    picked.chunks_exact(steps.max(1)).map(|series| windowed_rate(series, window, dt, 60.0)).collect()
+}
+
+/// The per-step amounts `values` (steps of `dt` s) summed in windows of `window` steps, as
+/// points (end of the window in min, amount per `per_s` seconds).
+fn windowed_rate(values: &[f64], window: usize, dt: f64, per_s: f64) -> Vec<(f64, f64)> {
+    values
+        .chunks(window)
+        .enumerate()
+        .map(|(w, c)| ((w * window + c.len()) as f64 * dt / 60.0, c.iter().sum::<f64>() / (c.len() as f64 * dt) * per_s))
         .collect()
 }
 
@@ -341,7 +343,7 @@ fn loads_svg(title: &str, series: &[Vec<(f64, f64)>], labels: &[String], capacit
             .map_err(err)?;
         chart.configure_mesh().x_desc("time (min)").y_desc("picked (units/min); capacity dashed").draw().map_err(err)?;
         for (k, (pts, name)) in series.iter().zip(labels).enumerate() {
-            let color = PALETTE[k % PALETTE.len()];
+            let color = COLOURS[k % COLOURS.len()];
             chart
                 .draw_series(LineSeries::new(pts.iter().copied(), color.stroke_width(2)))
                 .map_err(err)?
@@ -361,15 +363,6 @@ fn loads_svg(title: &str, series: &[Vec<(f64, f64)>], labels: &[String], capacit
     }
     Ok(s)
 }
-
-const PALETTE: [RGBColor; 6] = [
-    RGBColor(31, 119, 180),
-    RGBColor(214, 39, 40),
-    RGBColor(44, 160, 44),
-    RGBColor(255, 127, 14),
-    RGBColor(148, 103, 189),
-    RGBColor(140, 86, 75),
-];
 
 fn err(e: impl std::fmt::Display) -> Error {
     Error::Failed(format!("figure: {e}"))
@@ -392,7 +385,7 @@ fn speeds_svg(title: &str, speeds: &[f64], steps: usize, dt: f64, belts: &[Strin
             .map_err(err)?;
         chart.configure_mesh().x_desc("time (min)").y_desc("belt speed (m/s)").draw().map_err(err)?;
         for (b, name) in belts.iter().enumerate() {
-            let color = PALETTE[b % PALETTE.len()];
+            let color = COLOURS[b % COLOURS.len()];
             let pts = (0..steps).step_by(5).map(|k| (k as f64 * dt / 60.0, speeds[b * steps + k]));
             chart
                 .draw_series(LineSeries::new(pts, color.stroke_width(2)))
@@ -409,16 +402,7 @@ fn speeds_svg(title: &str, speeds: &[f64], steps: usize, dt: f64, belts: &[Strin
 /// Profit rate ($/h) in 5-minute windows, one line per controller.
 fn profit_svg(title: &str, results: &[RunResult], dt: f64) -> Result<String> {
     let window = ((300.0 / dt).round() as usize).max(1);
-    let series: Vec<Vec<(f64, f64)>> = results
-        .iter()
-        .map(|r| {
-            r.values
-                .chunks(window)
-                .enumerate()
-                .map(|(w, c)| ((w * window + c.len()) as f64 * dt / 60.0, c.iter().sum::<f64>() / (c.len() as f64 * dt) * 3600.0))
-                .collect()
-        })
-        .collect();
+    let series: Vec<Vec<(f64, f64)>> = results.iter().map(|r| windowed_rate(&r.values, window, dt, 3600.0)).collect();
     let (lo, hi) = series.iter().flatten().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.1), b.max(p.1)));
     let (lo, hi) = if lo.is_finite() { (lo.min(0.0), hi * 1.1 + 1e-9) } else { (0.0, 1.0) };
     let t_end = series.iter().flatten().map(|p| p.0).fold(1e-9, f64::max);
@@ -435,7 +419,7 @@ fn profit_svg(title: &str, results: &[RunResult], dt: f64) -> Result<String> {
             .map_err(err)?;
         chart.configure_mesh().x_desc("time (min)").y_desc("profit rate ($/h)").draw().map_err(err)?;
         for (c, (r, pts)) in results.iter().zip(series).enumerate() {
-            let color = PALETTE[c % PALETTE.len()];
+            let color = COLOURS[c % COLOURS.len()];
             chart
                 .draw_series(LineSeries::new(pts, color.stroke_width(2)))
                 .map_err(err)?

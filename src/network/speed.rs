@@ -23,8 +23,9 @@ use std::collections::VecDeque;
 use super::gradient::{gradient_of_recorded, value_recorded, NetGradWorkspace};
 use super::solver::{NetProblem, NetSolveReport};
 use crate::mpc::speed_space::{ProjectionWorkspace, SpeedPolytope};
-use crate::mpc::{Budget, Status};
-use crate::solvers::budget::Meter;
+use crate::mpc::Budget;
+use crate::solvers::budget::{stop_status, Meter};
+use crate::solvers::spg::Ascent;
 
 /// Values remembered by the non-monotone Armijo test.
 const MEMORY: usize = 10;
@@ -120,7 +121,7 @@ impl NetSpeedSolver {
                 poly.speeds_of(&start[b * t..b * t + n1], &mut self.y[b * n1..(b + 1) * n1]);
             }
             project(&polys, n1, &self.y, &mut self.r, &mut self.proj);
-            value = self.evaluate(p, &polys, false);
+            value = evaluate(p, &polys, &self.r, &mut self.u, &mut self.u_grad, &mut self.gw, &mut self.g);
             self.recent.clear();
             self.recent.push_back(value);
             self.history.clear();
@@ -149,26 +150,9 @@ impl NetSpeedSolver {
                     break;
                 }
                 let worst = self.recent.iter().fold(f64::INFINITY, |m, v| m.min(*v));
-                let mut alpha = 1.0;
-                let accepted = loop {
-                    for ((x, r), d) in self.trial.iter_mut().zip(&self.r).zip(&self.d) {
-                        *x = r + alpha * d;
-                    }
-                    let v = self.evaluate(p, &polys, true);
-                    if v.is_finite() && v >= worst + ARMIJO * alpha * gd {
-                        break Some(v);
-                    }
-                    if alpha < 1e-12 {
-                        break None;
-                    }
-                    if let Err(limit) = meter.check_time() {
-                        stop = Some(limit);
-                        break None;
-                    }
-                    let drop = if v.is_finite() { value - v } else { f64::INFINITY };
-                    let a_q = 0.5 * gd * alpha * alpha / (drop + gd * alpha);
-                    alpha = if a_q.is_finite() && a_q >= 0.1 * alpha && a_q <= 0.5 * alpha { a_q } else { 0.5 * alpha };
-                };
+                let search = Ascent { value, worst, slope: gd, armijo: ARMIJO };
+                let (r, d, u, u_grad, gw, g_trial) = (&self.r, &self.d, &mut self.u, &mut self.u_grad, &mut self.gw, &mut self.g_trial);
+                let accepted = search.run(r, d, &mut self.trial, &meter, &mut stop, |x| evaluate(p, &polys, x, u, u_grad, gw, g_trial));
                 let Some(v) = accepted else {
                     break;
                 };
@@ -206,32 +190,8 @@ impl NetSpeedSolver {
             }
             value = value_recorded(&p.model, &p.start, &self.u, &p.ext, &mut self.gw);
         }
-        let status = match (converged, stop) {
-            (true, _) => Status::Converged,
-            (false, Some(limit)) => limit.into(),
-            (false, None) => Status::Stalled,
-        };
+        let status = stop_status(converged, stop);
         NetSolveReport { plan: self.u.clone(), value, status, iterations: meter.iterations(), time: meter.elapsed() }
-    }
-
-    /// `J` at the speeds `self.r` (or `self.trial` when `trial`) and `dJ/dr` into `self.g`
-    /// (or `self.g_trial`).
-    fn evaluate(&mut self, p: &NetProblem, polys: &[SpeedPolytope], trial: bool) -> f64 {
-        let t = p.horizon;
-        let n1 = t - 1;
-        let r = if trial { &self.trial } else { &self.r };
-        for (b, poly) in polys.iter().enumerate() {
-            poly.changes_of(&r[b * n1..(b + 1) * n1], &mut self.u[b * t..b * t + n1]);
-            self.u[b * t + n1] = 0.0;
-        }
-        let v = value_recorded(&p.model, &p.start, &self.u, &p.ext, &mut self.gw);
-        gradient_of_recorded(&p.model, &p.ext, &mut self.gw, &mut self.u_grad);
-        let dr = self.gw.speed_derivatives();
-        let g = if trial { &mut self.g_trial } else { &mut self.g };
-        for b in 0..polys.len() {
-            g[b * n1..(b + 1) * n1].copy_from_slice(&dr[b * t + 1..b * t + t]);
-        }
-        v
     }
 
     /// `|P(r + g) - r|_inf` (uses `y` and `p` as scratch).
@@ -250,4 +210,30 @@ fn project(polys: &[SpeedPolytope], n1: usize, y: &[f64], out: &mut [f64], ws: &
     for (b, poly) in polys.iter().enumerate() {
         poly.project(&y[b * n1..(b + 1) * n1], &mut out[b * n1..(b + 1) * n1], ws);
     }
+}
+
+/// `J` at the speeds `r` (belt-major, `r_1..r_{T-1}` of each belt) and `dJ/dr` into `g`;
+/// `u` (the speeds as changes) and `u_grad` are scratch.
+fn evaluate(
+    p: &NetProblem,
+    polys: &[SpeedPolytope],
+    r: &[f64],
+    u: &mut [f64],
+    u_grad: &mut [f64],
+    gw: &mut NetGradWorkspace,
+    g: &mut [f64],
+) -> f64 {
+    let t = p.horizon;
+    let n1 = t - 1;
+    for (b, poly) in polys.iter().enumerate() {
+        poly.changes_of(&r[b * n1..(b + 1) * n1], &mut u[b * t..b * t + n1]);
+        u[b * t + n1] = 0.0;
+    }
+    let v = value_recorded(&p.model, &p.start, u, &p.ext, gw);
+    gradient_of_recorded(&p.model, &p.ext, gw, u_grad);
+    let dr = gw.speed_derivatives();
+    for b in 0..polys.len() {
+        g[b * n1..(b + 1) * n1].copy_from_slice(&dr[b * t + 1..b * t + t]);
+    }
+    v
 }

@@ -10,7 +10,8 @@ use super::{Row, Triple};
 use crate::error::{Error, Result};
 use crate::formulation::Formulation;
 
-const COLOURS: [RGBColor; 6] = [
+/// The line colours of every figure (matplotlib's first six), in series order.
+pub(crate) const COLOURS: [RGBColor; 6] = [
     RGBColor(31, 119, 180),
     RGBColor(214, 39, 40),
     RGBColor(44, 160, 44),

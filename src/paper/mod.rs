@@ -4,6 +4,7 @@
 //! CSV, JSON, LaTeX), SVG figures, and an optional sensitivity sweep.
 
 mod figures;
+pub(crate) use figures::COLOURS;
 pub mod hard_sets;
 pub mod lab;
 mod lab_report;

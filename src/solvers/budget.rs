@@ -78,6 +78,16 @@ impl From<Limit> for Status {
     }
 }
 
+/// The status of a solve that ended `converged`, on the budget limit `stop`, or on neither
+/// (a stall test or a line search without gain: [`Status::Stalled`]).
+pub fn stop_status(converged: bool, stop: Option<Limit>) -> Status {
+    match (converged, stop) {
+        (true, _) => Status::Converged,
+        (false, Some(limit)) => limit.into(),
+        (false, None) => Status::Stalled,
+    }
+}
+
 /// The running account of one solve's [`Budget`]: iterations counted, time read from a
 /// [`Clock`].
 #[derive(Clone, Debug)]

@@ -19,7 +19,7 @@ pub mod pqn;
 pub mod quasi_newton;
 pub mod relaxation;
 pub mod scp;
-mod spg;
+pub(crate) mod spg;
 
 pub use baselines::{local_target, maximise_1d, maximise_1d_within, BestConstant, LocalRule, Maximum};
 pub use constant::ConstantSpeed;

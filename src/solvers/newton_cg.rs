@@ -18,7 +18,7 @@
 use serde::Deserialize;
 
 use super::budget::{Limit, Meter, StallTest};
-use super::spg::evaluate;
+use super::spg::{evaluate, finish};
 use crate::mpc::gradient::GradWorkspace;
 use crate::mpc::hessian::{gradient_and_hvp, HessWorkspace};
 use crate::mpc::speed_space::{ProjectionWorkspace, SpeedPolytope};
@@ -324,20 +324,7 @@ impl Solver for NewtonCg {
                 }
             }
         }
-        let mut ws = problem.workspace();
-        let mut plan = vec![0.0; t];
-        if t >= 2 {
-            poly.changes_of(&b.r, &mut plan[..t - 1]);
-        }
-        let status = match (converged, stop) {
-            (true, _) => Status::Converged,
-            (false, Some(limit)) => limit.into(),
-            (false, None) => Status::Stalled,
-        };
-        let mut rep = SolveReport::scored(problem, plan, status, meter.elapsed(), &mut ws);
-        rep.iterations = meter.iterations();
-        rep.evaluations = evaluations + 2 * products + 1;
-        rep.gradient_evaluations = evaluations + products;
-        rep
+        // Each product costs about two evaluations and one gradient.
+        finish(problem, &poly, &b.r, (converged, stop), &meter, evaluations + 2 * products, evaluations + products)
     }
 }

@@ -15,7 +15,7 @@
 
 use serde::Deserialize;
 
-use super::budget::{Limit, Meter, StallTest};
+use super::budget::{stop_status, Limit, Meter, StallTest};
 use crate::mpc::gradient::{value_and_gradient, GradWorkspace};
 use crate::mpc::speed_space::{ProjectionWorkspace, SpeedPolytope};
 use crate::mpc::{Budget, Problem, SolveReport, Solver, Status};
@@ -242,28 +242,11 @@ impl Solver for Spg {
                     break;
                 }
                 let worst = b.recent.iter().fold(f64::INFINITY, |m, v| m.min(*v));
-                let mut alpha = 1.0;
-                let accepted = loop {
-                    for ((x, r), d) in b.trial.iter_mut().zip(&b.r).zip(&b.d) {
-                        *x = r + alpha * d;
-                    }
-                    let v = evaluate(problem, &poly, &b.trial, &mut b.u, &mut b.u_grad, &mut b.gw, &mut b.g_trial);
+                let search = Ascent { value, worst, slope: gd, armijo: st.armijo };
+                let accepted = search.run(&b.r, &b.d, &mut b.trial, &meter, &mut stop, |x| {
                     evaluations += 1;
-                    if v.is_finite() && v >= worst + st.armijo * alpha * gd {
-                        break Some(v);
-                    }
-                    if alpha < 1e-12 {
-                        break None;
-                    }
-                    if let Err(limit) = meter.check_time() {
-                        stop = Some(limit);
-                        break None;
-                    }
-                    // Safeguarded quadratic interpolation of the gain along d.
-                    let drop = if v.is_finite() { value - v } else { f64::INFINITY };
-                    let a_q = 0.5 * gd * alpha * alpha / (drop + gd * alpha);
-                    alpha = if a_q.is_finite() && a_q >= 0.1 * alpha && a_q <= 0.5 * alpha { a_q } else { 0.5 * alpha };
-                };
+                    evaluate(problem, &poly, x, &mut b.u, &mut b.u_grad, &mut b.gw, &mut b.g_trial)
+                });
                 let Some(v) = accepted else {
                     break;
                 };
@@ -298,6 +281,58 @@ impl Solver for Spg {
     }
 }
 
+/// The non-monotone Armijo backtracking of a projected ascent along a feasible direction
+/// `d` from `r` (both speed-space solvers, on one belt and on a network): trial points
+/// `r + alpha d` from `alpha = 1`, accepted when their value is at least
+/// `worst + armijo * alpha * slope`; `alpha` shrinks by safeguarded quadratic interpolation
+/// of the gain (into `[alpha / 10, alpha / 2]`).
+pub(crate) struct Ascent {
+    /// The value at `r`.
+    pub value: f64,
+    /// The reference of the non-monotone test (the worst of the recent values).
+    pub worst: f64,
+    /// The slope `g . d` (positive).
+    pub slope: f64,
+    /// The Armijo constant.
+    pub armijo: f64,
+}
+
+impl Ascent {
+    /// Runs the search: each trial point is written to `trial` and scored by `eval`.
+    /// Returns the accepted value (its point left in `trial`), or `None` when `alpha` fell
+    /// below 1e-12 or the meter ran out of time (then `stop` is set).
+    pub(crate) fn run(
+        &self,
+        r: &[f64],
+        d: &[f64],
+        trial: &mut [f64],
+        meter: &Meter,
+        stop: &mut Option<Limit>,
+        mut eval: impl FnMut(&[f64]) -> f64,
+    ) -> Option<f64> {
+        let (gd, mut alpha) = (self.slope, 1.0);
+        loop {
+            for ((x, r), d) in trial.iter_mut().zip(r).zip(d) {
+                *x = r + alpha * d;
+            }
+            let v = eval(trial);
+            if v.is_finite() && v >= self.worst + self.armijo * alpha * gd {
+                return Some(v);
+            }
+            if alpha < 1e-12 {
+                return None;
+            }
+            if let Err(limit) = meter.check_time() {
+                *stop = Some(limit);
+                return None;
+            }
+            let drop = if v.is_finite() { self.value - v } else { f64::INFINITY };
+            let a_q = 0.5 * gd * alpha * alpha / (drop + gd * alpha);
+            alpha = if a_q.is_finite() && a_q >= 0.1 * alpha && a_q <= 0.5 * alpha { a_q } else { 0.5 * alpha };
+        }
+    }
+}
+
 /// The report of a speed-space solve: the best speeds `best` (`r_1..r_{T-1}`) as a plan
 /// scored on the true model, the status from the convergence flag and the budget limit
 /// that stopped it (neither: stalled), the meter's iterations and time, and the counts
@@ -317,12 +352,7 @@ pub(super) fn finish(
     if t >= 2 {
         poly.changes_of(best, &mut plan[..t - 1]);
     }
-    let status = match (converged, stop) {
-        (true, _) => Status::Converged,
-        (false, Some(limit)) => limit.into(),
-        (false, None) => Status::Stalled,
-    };
-    let mut rep = SolveReport::scored(problem, plan, status, meter.elapsed(), &mut ws);
+    let mut rep = SolveReport::scored(problem, plan, stop_status(converged, stop), meter.elapsed(), &mut ws);
     rep.iterations = meter.iterations();
     rep.evaluations = evaluations + 1;
     rep.gradient_evaluations = gradients;
