@@ -1,6 +1,7 @@
 //! Hessian-vector products over the speeds (`src/mpc/hessian.rs`) against the adjoint
 //! gradient of `src/mpc/gradient.rs`: the same value and gradient, `H v` equal to central
-//! differences of that gradient along `v`, and `a . H b = b . H a`.
+//! differences of that gradient along `v`, and `a . H b = b . H a`, with and without
+//! operating costs.
 
 mod tiny_problem;
 
@@ -9,7 +10,7 @@ use lcv::instance::snapshot;
 use lcv::mpc::gradient::{value_and_gradient, GradWorkspace};
 use lcv::mpc::hessian::{gradient_and_hvp, HessWorkspace};
 use lcv::mpc::speed_space::SpeedPolytope;
-use lcv::mpc::Problem;
+use lcv::mpc::{OperatingCosts, Problem};
 use lcv::paper::timing_set::TimingSet;
 use lcv::rng::Stream;
 
@@ -56,6 +57,13 @@ fn problems() -> Vec<(String, Problem)> {
         }
         out.push((format!("{name} terminal={terminal}"), Problem::new(snapshot(&f, 400, 0.3, 5, Forecast::Oracle).unwrap())));
     }
+    // With energy and wear costs large enough to matter (they enter J, g and H v).
+    let f = Formulation::load("paper-3mat").unwrap();
+    let mut p = Problem::new(snapshot(&f, 200, 0.3, 3, Forecast::Mean).unwrap());
+    let m = &p.instance.model;
+    p.set_costs(OperatingCosts::new(5.0, [1.0, 20.0, 30.0], 50.0, m.dx_m, m.dt_s));
+    assert!(p.costs().is_some());
+    out.push(("paper-3mat with costs".to_string(), p));
     // Two hard instances, hopper and metered (wide speed range, T near 140-170).
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("benchmarks/instances");
     for (file, j) in [("hard-hopper.json", 1), ("hard-metered.json", 1)] {

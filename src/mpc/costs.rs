@@ -12,8 +12,8 @@
 //!   step of the horizon (`u_{T-1}` reaches none and costs nothing, as it earns nothing).
 //!
 //! Usage: [`OperatingCosts::from_formulation`] (or [`OperatingCosts::new`]), then
-//! [`Problem::set_costs`]; [`Problem::value`] and the adjoint gradient
-//! ([`super::gradient`]) include them.
+//! [`Problem::set_costs`]; [`Problem::value`], the adjoint gradient and the Hessian-vector
+//! products ([`super::gradient`], [`super::hessian`]) include them.
 //!
 //! [`Problem`]: super::Problem
 //! [`Problem::set_costs`]: super::Problem::set_costs

@@ -18,7 +18,7 @@
 
 use std::ops::{Add, AddAssign, Div, Mul, Neg, Sub};
 
-use super::Problem;
+use super::{OperatingCosts, Problem};
 use crate::model::InfeedMode;
 
 /// A dual number `v + d eps` with `eps^2 = 0`: a value and its directional derivative.
@@ -166,9 +166,40 @@ pub fn gradient_and_hvp(problem: &Problem, r: &[f64], v: &[f64], hw: &mut HessWo
     let t = problem.n_vars();
     debug_assert!(r.len() + 1 == t && v.len() + 1 == t && grad.len() + 1 == t && hv.len() + 1 == t);
     let speed = |k: usize| if k == 0 { Dual::c(problem.instance.start.r) } else { Dual { v: r[k - 1], d: v[k - 1] } };
-    let total = forward(problem, &speed, hw);
+    let mut total = forward(problem, &speed, hw);
     backward(problem, &speed, hw, grad, hv);
+    if let Some(c) = problem.costs() {
+        total += -with_costs(c, t, &speed, grad, hv);
+    }
     (total.v, total.d)
+}
+
+/// The operating costs of the speeds (energy of every step, wear of every change), as a
+/// dual number; their gradient and Hessian-vector product are subtracted from `grad` and
+/// `hv` (the costs are smooth: energy `e0 + e1 r + e2 r^2`, wear `w (r_k - r_{k-1})^2`).
+fn with_costs(c: &OperatingCosts, t: usize, speed: &dyn Fn(usize) -> Dual, grad: &mut [f64], hv: &mut [f64]) -> Dual {
+    let [e0, e1, e2] = c.energy;
+    let (e0, e1, e2, w) = (Dual::c(e0), Dual::c(e1), Dual::c(e2), Dual::c(c.wear));
+    let two = Dual::c(2.0);
+    let mut total = Dual::c(0.0);
+    for k in 0..t {
+        let rk = speed(k);
+        total += e0 + e1 * rk + e2 * rk * rk;
+        if k > 0 {
+            let d = rk - speed(k - 1);
+            total += w * d * d;
+        }
+        if k >= 1 {
+            // d cost / d r_k, as `OperatingCosts::derivative`.
+            let mut dc = e1 + two * e2 * rk + two * w * (rk - speed(k - 1));
+            if k + 1 < t {
+                dc += -(two * w * (speed(k + 1) - rk));
+            }
+            grad[k - 1] -= dc.v;
+            hv[k - 1] -= dc.d;
+        }
+    }
+    total
 }
 
 fn forward(problem: &Problem, speed: &dyn Fn(usize) -> Dual, hw: &mut HessWorkspace) -> Dual {
