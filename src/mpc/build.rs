@@ -11,6 +11,13 @@ use crate::model::{Model, State};
 
 use super::{Budget, OperatingCosts, Problem};
 
+/// The closed loop's iteration budget per solve when the formulation sets none
+/// (`mpc.max_iterations`): 120, against the open-loop default of [`Budget::default`]. The
+/// default solver earns the same in closed loop with it as with 200 (paired over 40 seeds)
+/// and its slowest solves take about two thirds of the time; the measurement is in
+/// `benchmarks/results/default-solver`.
+pub const MPC_MAX_ITERATIONS: usize = 120;
+
 /// What every MPC solve of one closed-loop run shares.
 #[derive(Clone, Debug)]
 pub struct MpcSetup {
@@ -38,7 +45,7 @@ impl MpcSetup {
     pub fn from_formulation(f: &Formulation, steps: usize) -> Result<Self> {
         let model = f.model();
         let horizon = f.horizon();
-        let mut budget = Budget::default();
+        let mut budget = Budget { max_iterations: MPC_MAX_ITERATIONS, ..Budget::default() };
         if let Some(i) = f.mpc.max_iterations {
             budget.max_iterations = i.max(1);
         }

@@ -268,7 +268,7 @@ here; `u_{T-1}` reaches no step value and is held at 0.\n\
 - \"Terminated based on the Armijo condition\": each backtracking line search ends when \
 the Armijo condition holds (c1 = 1e-4, halving); the outer loop ends when the projected \
 gradient vanishes, when an iteration improves the objective by less than 1e-10 relative, \
-or on the budget (200 iterations, 500 ms per solve). `bfgs-fd` takes forward differences \
+or on the budget (120 iterations, 500 ms per solve). `bfgs-fd` takes forward differences \
 with step sqrt(machine epsilon) times the rate range (one rollout per variable), the \
 first step moves at most half the rate range, the inverse Hessian starts as \
 (s.y / y.y) I at the first update and an update is skipped when s.y <= 1e-10 |s||y|.\n\
