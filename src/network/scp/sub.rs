@@ -1,0 +1,440 @@
+//! The network SCP subproblem in full-state form: per belt, the speed deviations, the
+//! pre-pick content of every volume of every targeted material, the infeed, the discharge
+//! and the station picks of every step; the belts' blocks are coupled by the transfer
+//! flows (one equality per belt, step and material for the infeed).
+
+#![allow(clippy::needless_range_loop)] // index-heavy numeric code reads clearer with indices
+
+use clarabel::solver::SupportedConeT;
+
+use super::super::model::Source;
+use super::super::solver::NetProblem;
+use super::nominal::{smax_of, NetNominal};
+use crate::solvers::scp::lin::{boundary, discharge_weight, weight};
+use crate::solvers::scp::sparse::{clarabel_settings, Assembly, Conic, ConicResult};
+
+/// Column offsets of one belt's block.
+#[derive(Clone, Debug)]
+struct Cols {
+    /// `d_l` at `d0 + l - 1`, `l = 1..T-1`.
+    d0: usize,
+    /// `delta_l = d_l - d_{l-1}` at `w0 + l - 1` (with wear only).
+    w0: usize,
+    /// `xt_l[i][j]` at `xt0 + (l*nt + ti)*m + j`.
+    xt0: usize,
+    /// `q_l[i]` at `q0 + l*nt + ti`.
+    q0: usize,
+    /// `D_l[i]` (discharge) at `dc0 + l*nt + ti`.
+    dc0: usize,
+    /// Station block of step `l` at `sb0 + l*sw`; station `k` at `so[k]` in it: its pick
+    /// `P`, then what it sees `y_j`, then what it takes from each volume `pk_j`.
+    sb0: usize,
+    sw: usize,
+    so: Vec<usize>,
+    m: usize,
+    smax: usize,
+    smin: usize,
+}
+
+/// Result of one subproblem solve.
+#[derive(Clone, Debug)]
+pub struct NetSubResult {
+    /// Clarabel's result.
+    pub conic: ConicResult,
+    /// Predicted value at the solution: the linearised value with relaxed picking minus the
+    /// exact operating costs, without the proximal term ($); NaN when the solve failed.
+    pub value: f64,
+    /// Speed deviations `d_{b,l}`, belt-major `B*(T-1)`, `l = 1..T-1` (volumes per step).
+    pub d: Vec<f64>,
+}
+
+/// The subproblem with its fixed pattern and Clarabel solver, for one network and horizon.
+pub struct NetSubproblem {
+    cols: Vec<Cols>,
+    /// Tracked (network-targeted) materials and each material's slot.
+    tracked: Vec<usize>,
+    slot: Vec<Option<usize>>,
+    ncols: usize,
+    n_eq: usize,
+    n_ineq: usize,
+    trust_row: usize,
+    horizon: usize,
+    belts: usize,
+    wear: bool,
+    asm: Assembly,
+    /// Diagonal of the exact operating costs' quadratic term (the rest of `P` is the
+    /// proximal term).
+    p_cost: Vec<f64>,
+    conic: Option<Conic>,
+    tol: f64,
+    ipm_max_iter: u32,
+    share: Vec<f64>,
+}
+
+impl NetSubproblem {
+    /// A subproblem for `p`'s network and horizon with Clarabel tolerance `tol` and
+    /// interior-point iteration limit `ipm_max_iter`.
+    pub fn new(p: &NetProblem, tol: f64, ipm_max_iter: u32) -> Self {
+        let model = &p.model;
+        let t = p.horizon;
+        let nd = t.saturating_sub(1);
+        let n = model.n_materials();
+        let tracked: Vec<usize> = (0..n).filter(|&i| model.targeted[i]).collect();
+        let mut slot = vec![None; n];
+        for (k, &i) in tracked.iter().enumerate() {
+            slot[i] = Some(k);
+        }
+        let nt = tracked.len();
+        let wear = model.wear_per_m_s2 > 0.0;
+        let mut col = 0;
+        let mut cols = Vec::new();
+        let (mut n_eq, mut n_ineq) = (0, 0);
+        for nb in &model.belts {
+            let belt = &nb.belt;
+            let m = belt.volumes;
+            let smax = smax_of(belt.r_max, m);
+            let smin = (belt.r_min.floor() as usize).min(smax - 1);
+            let d0 = col;
+            col += nd;
+            let w0 = col;
+            if wear {
+                col += nd;
+                n_eq += nd;
+            }
+            let xt0 = col;
+            col += t * nt * m;
+            let q0 = col;
+            col += t * nt;
+            let dc0 = col;
+            col += t * nt;
+            let mut so = Vec::new();
+            let mut sw = 0;
+            for st in &belt.stations {
+                so.push(sw);
+                sw += 1 + 2 * (st.end - st.first);
+            }
+            let sb0 = col;
+            col += t * sw;
+            // Equalities: xt, q, D, and y and pk of every station volume, per step.
+            n_eq += t * (nt * m + 2 * nt + (sw - belt.stations.len()));
+            // Inequalities: three per station and step, speed and rate limits.
+            n_ineq += t * 3 * belt.stations.len() + 4 * nd;
+            cols.push(Cols { d0, w0, xt0, q0, dc0, sb0, sw, so, m, smax, smin });
+        }
+        let trust_row = n_eq + n_ineq;
+        n_ineq += 2 * nd * model.n_belts();
+        let share = vec![0.0; model.belts.iter().map(|b| b.belt.volumes).max().unwrap_or(0)];
+        NetSubproblem {
+            cols,
+            tracked,
+            slot,
+            ncols: col,
+            n_eq,
+            n_ineq,
+            trust_row,
+            horizon: t,
+            belts: model.n_belts(),
+            wear,
+            asm: Assembly::new(),
+            p_cost: vec![0.0; col],
+            conic: None,
+            tol,
+            ipm_max_iter,
+            share,
+        }
+    }
+
+    /// Whether this subproblem was built for `p`'s sizes.
+    pub fn fits(&self, p: &NetProblem) -> bool {
+        p.horizon == self.horizon
+            && p.model.n_belts() == self.belts
+            && (p.model.wear_per_m_s2 > 0.0) == self.wear
+            && p.model.targeted.iter().filter(|v| **v).count() == self.tracked.len()
+    }
+
+    /// Variables, rows and structural nonzeros of `A`.
+    pub fn size(&self) -> (usize, usize, usize) {
+        (self.ncols, self.n_eq + self.n_ineq, self.asm.nnz())
+    }
+
+    /// Assembles the subproblem around `nom` (the trajectory of `p`'s plan) with trust
+    /// radius `radius` and proximal weight `prox` ($ per (volume per step)^2).
+    pub fn assemble(&mut self, p: &NetProblem, nom: &NetNominal, radius: f64, prox: f64) {
+        let model = &p.model;
+        let econ = &model.economics;
+        let (n, t) = (model.n_materials(), self.horizon);
+        let nd = t.saturating_sub(1);
+        let nt = self.tracked.len();
+        let mut asm = std::mem::take(&mut self.asm);
+        asm.begin(self.n_eq + self.n_ineq, self.ncols);
+        self.p_cost.iter_mut().for_each(|v| *v = 0.0);
+        let mut re = 0usize;
+        let mut ri = self.n_eq;
+        for (b, nb) in model.belts.iter().enumerate() {
+            let belt = &nb.belt;
+            let c = &self.cols[b];
+            let m = c.m;
+            let x0 = &p.start.belts[b].x;
+            let covering = |i: usize, j: usize| {
+                belt.stations.iter().enumerate().filter(move |(_, s)| s.material == i && s.first <= j && j < s.end).map(|(k, _)| k)
+            };
+            let pk = |l: usize, k: usize, j: usize| {
+                c.sb0 + l * c.sw + c.so[k] + 1 + (belt.stations[k].end - belt.stations[k].first) + j - belt.stations[k].first
+            };
+            let yc = |l: usize, k: usize, j: usize| c.sb0 + l * c.sw + c.so[k] + 1 + j - belt.stations[k].first;
+            let pc = |l: usize, k: usize| c.sb0 + l * c.sw + c.so[k];
+            let xt = |l: usize, ti: usize, j: usize| c.xt0 + (l * nt + ti) * m + j;
+            if self.wear {
+                // delta_l - d_l + d_{l-1} = 0
+                for l in 1..t {
+                    asm.a(re, c.w0 + l - 1, 1.0);
+                    asm.a(re, c.d0 + l - 1, -1.0);
+                    if l > 1 {
+                        asm.a(re, c.d0 + l - 2, 1.0);
+                    }
+                    re += 1;
+                }
+            }
+            for l in 0..t {
+                let (s, f) = nom.seg[b * t + l];
+                let rb = nom.r[b * t + l];
+                // ---- infeed: q_l[i] - sum_e fraction * source(l - delay) = ext + pending
+                for (ti, &i) in self.tracked.iter().enumerate() {
+                    asm.a(re, c.q0 + l * nt + ti, 1.0);
+                    let mut rhs = p.ext[(b * t + l) * n + i];
+                    for &e in &model.in_edges[b] {
+                        let edge = &model.edges[e];
+                        if l < edge.delay {
+                            rhs += p.start.pending[e][l * n + i];
+                            continue;
+                        }
+                        let j = l - edge.delay;
+                        match edge.source {
+                            Source::Discharge(sb) => {
+                                asm.a(re, self.cols[sb].dc0 + j * nt + ti, -edge.fraction[i]);
+                            }
+                            Source::Station(sb, st) => {
+                                if model.belts[sb].belt.stations[st].material == i {
+                                    let cs = &self.cols[sb];
+                                    asm.a(re, cs.sb0 + j * cs.sw + cs.so[st], -edge.fraction[i]);
+                                }
+                            }
+                        }
+                    }
+                    asm.b[re] = rhs;
+                    re += 1;
+                }
+                // ---- transport: xt_l[j] - sum w x_l[src] - beta_j q_l - G_j d_l = (x_0 terms)
+                for (ti, &i) in self.tracked.iter().enumerate() {
+                    let q_bar = nom.q[b][l * n + i];
+                    for j in 0..m {
+                        asm.a(re, xt(l, ti, j), 1.0);
+                        let mut rhs = 0.0;
+                        let lo = (j as isize - c.smax as isize).max(0);
+                        let hi = j as isize - c.smin as isize;
+                        for src in lo..=hi {
+                            let su = src as usize;
+                            let w = weight(j, src, s, f);
+                            if l == 0 {
+                                rhs += w * x0[i * m + su];
+                            } else {
+                                asm.a(re, xt(l - 1, ti, su), -w);
+                                for k in covering(i, su) {
+                                    asm.a(re, pk(l - 1, k, su), w);
+                                }
+                            }
+                        }
+                        if j < c.smax {
+                            let (beta, _) = boundary(belt.infeed_mode, 1.0, rb, s, f, j);
+                            asm.a(re, c.q0 + l * nt + ti, -beta);
+                        }
+                        if l >= 1 {
+                            let mut g = 0.0;
+                            if j >= s {
+                                g -= nom.xb(b, l, i, j - s, n, m);
+                            }
+                            if j > s {
+                                g += nom.xb(b, l, i, j - s - 1, n, m);
+                            }
+                            g += boundary(belt.infeed_mode, q_bar, rb, s, f, j).1;
+                            asm.a(re, c.d0 + l - 1, -g);
+                        }
+                        asm.b[re] = rhs;
+                        re += 1;
+                    }
+                }
+                // ---- discharge: D_l[i] - sum dw x_l[j] - x_bar_l[m-s-1] d_l = (x_0 terms)
+                for (ti, &i) in self.tracked.iter().enumerate() {
+                    asm.a(re, c.dc0 + l * nt + ti, 1.0);
+                    let mut rhs = 0.0;
+                    for j in m - c.smax..m {
+                        let w = discharge_weight(j, m, s, f);
+                        if l == 0 {
+                            rhs += w * x0[i * m + j];
+                        } else {
+                            asm.a(re, xt(l - 1, ti, j), -w);
+                            for k in covering(i, j) {
+                                asm.a(re, pk(l - 1, k, j), w);
+                            }
+                        }
+                    }
+                    if l >= 1 {
+                        asm.a(re, c.d0 + l - 1, -nom.xb(b, l, i, m - s - 1, n, m));
+                    }
+                    asm.b[re] = rhs;
+                    re += 1;
+                }
+                // ---- stations: what each sees, and the linearised proportional split
+                let (off, wtot) = (&nom.seen_off[b].0, nom.seen_off[b].1);
+                for (k, st) in belt.stations.iter().enumerate() {
+                    let ti = self.slot[st.material].expect("a station's material is targeted");
+                    for j in st.first..st.end {
+                        asm.a(re, yc(l, k, j), 1.0);
+                        asm.a(re, xt(l, ti, j), -1.0);
+                        for k2 in covering(st.material, j).filter(|&k2| k2 < k) {
+                            asm.a(re, pk(l, k2, j), 1.0);
+                        }
+                        re += 1;
+                    }
+                    let seen = &nom.seen[b][l * wtot + off[k]..l * wtot + off[k] + st.end - st.first];
+                    let load: f64 = seen.iter().sum();
+                    let frac = if load > st.capacity { st.capacity / load } else { 1.0 };
+                    let w = st.end - st.first;
+                    for (jj, v) in seen.iter().enumerate() {
+                        self.share[jj] = if load > 0.0 { v / load } else { 1.0 / w as f64 };
+                    }
+                    for j in st.first..st.end {
+                        let sh = self.share[j - st.first];
+                        asm.a(re, pk(l, k, j), 1.0);
+                        asm.a(re, pc(l, k), -sh);
+                        for j2 in st.first..st.end {
+                            let e = f64::from(u8::from(j2 == j));
+                            asm.a(re, yc(l, k, j2), -frac * (e - sh));
+                        }
+                        re += 1;
+                    }
+                    // 0 <= P <= min(capacity, load seen)
+                    asm.a(ri, pc(l, k), -1.0);
+                    ri += 1;
+                    asm.a(ri, pc(l, k), 1.0);
+                    for j in st.first..st.end {
+                        asm.a(ri, yc(l, k, j), -1.0);
+                    }
+                    ri += 1;
+                    asm.a(ri, pc(l, k), 1.0);
+                    asm.b[ri] = st.capacity;
+                    ri += 1;
+                }
+            }
+            // ---- speed bounds and rate limits on r_l = r_bar_l + d_l
+            for l in 1..t {
+                let rb = nom.r[b * t + l];
+                asm.a(ri, c.d0 + l - 1, 1.0);
+                asm.b[ri] = belt.r_max - rb;
+                ri += 1;
+                asm.a(ri, c.d0 + l - 1, -1.0);
+                asm.b[ri] = rb - belt.r_min;
+                ri += 1;
+            }
+            for l in 0..nd {
+                let du = nom.r[b * t + l + 1] - nom.r[b * t + l];
+                asm.a(ri, c.d0 + l, 1.0);
+                if l > 0 {
+                    asm.a(ri, c.d0 + l - 1, -1.0);
+                }
+                asm.b[ri] = belt.u_max - du;
+                ri += 1;
+                asm.a(ri, c.d0 + l, -1.0);
+                if l > 0 {
+                    asm.a(ri, c.d0 + l - 1, 1.0);
+                }
+                asm.b[ri] = du - belt.u_min;
+                ri += 1;
+            }
+            // ---- objective: value coefficients (q = -c), exact operating costs
+            let kc = model.electricity_per_kwh * model.dt_s / 3600.0;
+            let cv = nb.dx_m / model.dt_s;
+            let e2 = 2.0 * kc * nb.energy.kw_per_m_s2 * cv * cv;
+            let wear2 = 2.0 * model.wear_per_m_s2 * cv * cv;
+            for l in 0..t {
+                let ext = &p.ext[(b * t + l) * n..(b * t + l + 1) * n];
+                asm.constant += ext.iter().map(|e| econ.tipping_fee * e).sum::<f64>();
+                for (k, st) in belt.stations.iter().enumerate() {
+                    asm.q[pc(l, k)] -= econ.price[st.material] * (1.0 - model.passed_station[b][k]);
+                }
+                for (ti, &i) in self.tracked.iter().enumerate() {
+                    asm.q[c.dc0 + l * nt + ti] += econ.opportunity_cost[i] * (1.0 - model.passed_discharge[b][i]);
+                }
+                let rb = nom.r[b * t + l];
+                let (e, de) = model.energy_cost(b, rb);
+                asm.constant -= e;
+                if l >= 1 {
+                    asm.q[c.d0 + l - 1] += de;
+                    self.p_cost[c.d0 + l - 1] += e2;
+                    if self.wear {
+                        let rp = nom.r[b * t + l - 1];
+                        asm.constant -= model.wear_cost(b, rp, rb);
+                        asm.q[c.w0 + l - 1] += wear2 * (rb - rp);
+                        self.p_cost[c.w0 + l - 1] += wear2;
+                    }
+                }
+            }
+        }
+        debug_assert_eq!(re, self.n_eq);
+        debug_assert_eq!(ri, self.trust_row);
+        // ---- trust region |d| <= radius, belt by belt
+        for b in 0..self.belts {
+            for l in 0..nd {
+                let col = self.cols[b].d0 + l;
+                asm.a(ri, col, 1.0);
+                asm.b[ri] = radius;
+                ri += 1;
+                asm.a(ri, col, -1.0);
+                asm.b[ri] = radius;
+                ri += 1;
+                asm.p_diag[col] = prox;
+            }
+        }
+        debug_assert_eq!(ri, self.n_eq + self.n_ineq);
+        for (p, c) in asm.p_diag.iter_mut().zip(&self.p_cost) {
+            *p += c;
+        }
+        asm.finish();
+        self.asm = asm;
+    }
+
+    /// Moves the trust region of the last assembly to `|d - centre| <= radius` (`centre`
+    /// belt-major `B*(T-1)`, `None` for 0).
+    pub fn set_region(&mut self, centre: Option<&[f64]>, radius: f64) {
+        let nd = self.horizon.saturating_sub(1);
+        for k in 0..self.belts * nd {
+            let c = centre.map_or(0.0, |v| v[k]);
+            self.asm.b[self.trust_row + 2 * k] = c + radius;
+            self.asm.b[self.trust_row + 2 * k + 1] = radius - c;
+        }
+    }
+
+    /// Solves the last assembly within `time_limit_s` seconds.
+    pub fn solve(&mut self, time_limit_s: f64) -> NetSubResult {
+        if self.conic.is_none() {
+            let cones = vec![SupportedConeT::ZeroConeT(self.n_eq), SupportedConeT::NonnegativeConeT(self.n_ineq)];
+            self.conic = Some(Conic::new(cones, clarabel_settings(self.tol, self.ipm_max_iter, time_limit_s, false)));
+        }
+        let conic = self.conic.as_mut().expect("set above");
+        let res = conic.solve(&self.asm, time_limit_s);
+        let nd = self.horizon.saturating_sub(1);
+        let ok = res.usable() && conic.x.len() == self.ncols && conic.x.iter().all(|v| v.is_finite());
+        let mut d = vec![0.0; self.belts * nd];
+        let value = if ok {
+            for (b, c) in self.cols.iter().enumerate() {
+                d[b * nd..(b + 1) * nd].copy_from_slice(&conic.x[c.d0..c.d0 + nd]);
+            }
+            let lin: f64 = self.asm.q.iter().zip(&conic.x).map(|(a, b)| a * b).sum();
+            let quad: f64 = self.p_cost.iter().zip(&conic.x).map(|(a, b)| 0.5 * a * b * b).sum();
+            self.asm.constant - lin - quad
+        } else {
+            f64::NAN
+        };
+        NetSubResult { conic: res, value, d }
+    }
+}

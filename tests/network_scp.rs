@@ -1,0 +1,239 @@
+//! SCP on the joint network problem: the subproblem's linear model against the true
+//! network rollout (first order, error shrinking like eps^2) and against the adjoint
+//! gradient, on a 2-belt network with a station-stream edge, a recirculation edge and
+//! energy and wear costs on; the one-belt network's subproblem against the single-belt
+//! full-state subproblem; the solver never worse than its start, within the bounds,
+//! deterministic.
+
+use std::time::Duration;
+
+use lcv::instance::{Instance, INSTANCE_SCHEMA};
+use lcv::model::{Belt, Economics, InfeedMode, Model, State, Station};
+use lcv::mpc::speed_space::ProjectionWorkspace;
+use lcv::mpc::{Budget, Problem};
+use lcv::network::scp::{realise, NetNominal, NetScpSettings, NetScpSolver, NetSubproblem};
+use lcv::network::{
+    net_rollout, net_value_and_gradient, Edge, Energy, NetBelt, NetGradWorkspace, NetModel, NetPlant, NetProblem, NetWorkspace, Source,
+};
+use lcv::solvers::scp::lin::{Layout, Nominal};
+use lcv::solvers::scp::{Form, Subproblem, Trust};
+
+fn belt(m: usize, stations: Vec<Station>) -> Belt {
+    Belt { volumes: m, stations, infeed_mode: InfeedMode::Metered, r_min: 0.5, r_max: 1.8, u_min: -0.1, u_max: 0.1 }
+}
+
+fn st(material: usize, first: usize, end: usize, capacity: f64) -> Station {
+    Station { name: format!("s{material}-{first}"), material, first, end, capacity }
+}
+
+/// Two belts, three materials (0 and 1 targeted, 2 not): belt 0's discharge goes to belt 1
+/// (80 %, 1 step), belt 0's station on material 1 passes half its picks to belt 1 (no
+/// delay), belt 1's discharge returns 30 % to belt 0 (2 steps).
+fn two_belts(costs: bool) -> NetModel {
+    let energy = Energy { kw_idle: 0.4, kw_per_m_s: 1.0, kw_per_m_s2: 3.0 };
+    let belts = vec![
+        NetBelt {
+            name: "a".into(),
+            belt: belt(12, vec![st(0, 3, 5, 0.6), st(1, 6, 8, 0.5)]),
+            dx_m: 0.5,
+            r_initial: 1.3,
+            energy: energy.clone(),
+        },
+        NetBelt { name: "b".into(), belt: belt(10, vec![st(1, 2, 4, 0.7), st(0, 5, 7, 0.3)]), dx_m: 0.5, r_initial: 1.3, energy },
+    ];
+    let edges = vec![
+        Edge { source: Source::Discharge(0), to: 1, fraction: vec![0.8; 3], delay: 1 },
+        Edge { source: Source::Station(0, 1), to: 1, fraction: vec![0.5; 3], delay: 0 },
+        Edge { source: Source::Discharge(1), to: 0, fraction: vec![0.3; 3], delay: 2 },
+    ];
+    let econ = Economics { price: vec![0.5, 0.3, 0.0], opportunity_cost: vec![0.2, 0.4, 0.0], tipping_fee: 0.01 };
+    let (elec, wear) = if costs { (2.0, 0.8) } else { (0.0, 0.0) };
+    NetModel::new(vec!["x".into(), "y".into(), "z".into()], belts, edges, vec![], econ, 1.0, elec, wear, vec![0, 1])
+}
+
+/// The network after `warm` steps of feed at the initial speeds, horizon `t`.
+fn problem(model: &NetModel, t: usize, warm: usize) -> NetProblem {
+    let (nb, n) = (model.n_belts(), model.n_materials());
+    let mut e = vec![0.0; nb * n];
+    e[..n].copy_from_slice(&[0.9, 0.7, 0.5]);
+    let mut plant = NetPlant::new(model, model.initial_state());
+    for _ in 0..warm {
+        plant.advance(&e, &vec![0.0; nb]);
+    }
+    let mut ext = vec![0.0; nb * t * n];
+    for k in 0..t {
+        ext[k * n..(k + 1) * n].copy_from_slice(&[0.9 + 0.1 * (k as f64).sin(), 0.7, 0.5]);
+    }
+    NetProblem { model: model.clone(), start: plant.state.clone(), ext, horizon: t }
+}
+
+/// A plan whose speeds stay between 1.15 and 1.45 (away from the integer speeds, where
+/// the transport has a kink).
+fn wavy_plan(p: &NetProblem) -> Vec<f64> {
+    let t = p.horizon;
+    (0..p.n_vars()).map(|j| if j % t == t - 1 { 0.0 } else { 0.03 * ((j % t) as f64 * 0.7 + (j / t) as f64).sin() }).collect()
+}
+
+/// The subproblem's predicted value at the fixed deviation `d` (the region shrunk to it).
+fn predict(sub: &mut NetSubproblem, d: &[f64]) -> f64 {
+    sub.set_region(Some(d), 1e-10);
+    let r = sub.solve(60.0);
+    assert!(r.value.is_finite(), "{:?}", r.conic.status);
+    r.value
+}
+
+#[test]
+fn the_linear_model_is_first_order_exact_and_has_the_adjoint_slope() {
+    let model = two_belts(true);
+    assert!(model.has_costs());
+    let t = 14;
+    let nd = t - 1;
+    let p = problem(&model, t, 40);
+    let plan = wavy_plan(&p);
+    let mut nom = NetNominal::new(&p);
+    nom.compute(&p, &plan);
+    let mut ws = NetWorkspace::new(&model, t);
+    let j0 = net_rollout(&model, &p.start, &plan, &p.ext, &mut ws);
+    assert_eq!(nom.value, j0, "the nominal pass is the rollout");
+    // The adjoint's speed derivatives (independent of the subproblem).
+    let mut gw = NetGradWorkspace::new(&model, t);
+    let mut g = vec![0.0; p.n_vars()];
+    net_value_and_gradient(&model, &p.start, &plan, &p.ext, &mut gw, &mut g);
+    let dr = gw.speed_derivatives().to_vec();
+    let mut sub = NetSubproblem::new(&p, 1e-10, 200);
+    sub.assemble(&p, &nom, 1.0, 0.0);
+    // The model at d = 0 is the true value.
+    let zero = vec![0.0; 2 * nd];
+    let v0 = predict(&mut sub, &zero);
+    assert!((v0 - j0).abs() <= 1e-6 * (1.0 + j0.abs()), "model at 0: {v0} vs J {j0}");
+    // A direction within the rate limits (changes of at most 0.02 per step).
+    let dir: Vec<f64> = (0..2 * nd).map(|k| 0.4 * ((k as f64) * 1.3).cos() + if k < nd { 0.3 } else { -0.2 }).collect();
+    let slope: f64 = (0..2).map(|b| (0..nd).map(|l| dr[b * t + l + 1] * dir[b * nd + l]).sum::<f64>()).sum();
+    let mut errs = Vec::new();
+    let mut proj = ProjectionWorkspace::default();
+    let mut trial = vec![0.0; p.n_vars()];
+    for eps in [0.04, 0.02, 0.01] {
+        let d: Vec<f64> = dir.iter().map(|v| eps * v).collect();
+        let pred = predict(&mut sub, &d) - j0;
+        realise(&p, &nom, &d, &mut trial, &mut proj);
+        let actual = net_rollout(&model, &p.start, &trial, &p.ext, &mut ws) - j0;
+        let err = (pred - actual).abs();
+        // The model's slope is the adjoint's: pred / eps -> slope, the difference O(eps).
+        assert!((pred / eps - slope).abs() <= eps * slope.abs().max(1.0), "eps {eps}: {pred} vs {slope} eps");
+        errs.push((eps, err, pred, actual));
+    }
+    eprintln!("{errs:?}, slope {slope}");
+    for w in errs.windows(2) {
+        // Halving eps cuts the error about four times (second order), allow 2.5.
+        assert!(w[1].1 <= w[0].1 / 2.5 + 1e-9, "errors {errs:?}");
+    }
+    assert!(errs[2].1 <= 0.05 * errs[2].3.abs(), "first-order agreement {errs:?}");
+}
+
+/// One belt alone as a network and as a single-belt problem (metered, same stations,
+/// prices and limits, costs off).
+fn one_belt() -> (NetProblem, Problem) {
+    let b = belt(14, vec![st(0, 3, 6, 0.5), st(1, 7, 9, 0.4), st(0, 8, 10, 0.3)]);
+    let econ = Economics { price: vec![0.5, 0.3, 0.0], opportunity_cost: vec![0.2, 0.4, 0.0], tipping_fee: 0.01 };
+    let nb = NetBelt { name: "one".into(), belt: b.clone(), dx_m: 0.5, r_initial: 1.3, energy: Energy::default() };
+    let model = NetModel::new(vec!["x".into(), "y".into(), "z".into()], vec![nb], vec![], vec![], econ.clone(), 1.0, 0.0, 0.0, vec![0]);
+    let t = 12;
+    let mut np = problem(&model, t, 30);
+    np.start.belts[0].r = 1.25;
+    let n = 3;
+    let forecast: Vec<Vec<f64>> = (0..t).map(|k| np.ext[k * n..(k + 1) * n].to_vec()).collect();
+    let instance = Instance {
+        schema: INSTANCE_SCHEMA.into(),
+        name: "one-belt".into(),
+        model: Model { materials: model.materials.clone(), belt: b, economics: econ, dx_m: 0.5, dt_s: 1.0 },
+        start: State { x: np.start.belts[0].x.clone(), r: 1.25 },
+        horizon: t,
+        forecast,
+        terminal: None,
+        start_variance: None,
+    };
+    instance.validate().unwrap();
+    (np, Problem::new(instance))
+}
+
+#[test]
+fn a_one_belt_network_has_the_single_belt_subproblem() {
+    let (np, sp) = one_belt();
+    let t = np.horizon;
+    let plan = wavy_plan(&np);
+    let mut ws = sp.workspace();
+    let j = sp.value(&plan, &mut ws);
+    let mut nws = NetWorkspace::new(&np.model, t);
+    assert_eq!(net_rollout(&np.model, &np.start, &plan, &np.ext, &mut nws), j, "the one-belt network is the belt");
+    let lay = Layout::new(&sp);
+    let mut snom = Nominal::default();
+    snom.compute(&sp, &lay, &sp.speeds(&plan), &mut ws);
+    let mut nom = NetNominal::new(&np);
+    nom.compute(&np, &plan);
+    for (radius, weight) in [(0.05, 0.0), (0.2, 0.5), (1.0, 2.0)] {
+        let mut single = Subproblem::new(lay.clone(), Form::FullState, Trust::Box { weight }, 0, 1e-9, true);
+        single.assemble(&sp, &snom, radius, None);
+        let a = single.solve(60.0);
+        let mut net = NetSubproblem::new(&np, 1e-9, 200);
+        net.assemble(&np, &nom, radius, weight);
+        net.set_region(None, radius);
+        let b = net.solve(60.0);
+        assert!(a.value.is_finite() && b.value.is_finite());
+        assert!(a.value > j, "the region {radius} holds a better model point");
+        assert!((a.value - b.value).abs() <= 1e-6 * (1.0 + j.abs()), "radius {radius}: single {} vs network {}", a.value, b.value);
+        if weight > 0.0 {
+            // A positive proximal weight makes the optimal deviation unique.
+            for (x, y) in a.d.iter().zip(&b.d) {
+                assert!((x - y).abs() <= 1e-4, "radius {radius}: d {x} vs {y}");
+            }
+        }
+    }
+}
+
+#[test]
+fn the_solver_improves_stays_feasible_and_repeats() {
+    let model = two_belts(true);
+    let t = 14;
+    let p = problem(&model, t, 40);
+    let start = wavy_plan(&p);
+    let mut ws = NetWorkspace::new(&model, t);
+    let j0 = net_rollout(&model, &p.start, &start, &p.ext, &mut ws);
+    let budget = Budget { max_iterations: 30, max_time: Duration::from_secs(600) };
+    for warmup in [false, true] {
+        let settings = NetScpSettings { warmup, ..Default::default() };
+        let mut a = NetScpSolver::new(settings.clone()).unwrap();
+        let ra = a.solve(&p, &start, &budget);
+        assert!(ra.value >= j0, "warm-up {warmup}: {} < start {j0}", ra.value);
+        assert_eq!(ra.value, net_rollout(&model, &p.start, &ra.plan, &p.ext, &mut ws), "scored by the rollout");
+        assert!(ra.status.is_ok(), "{:?}", ra.status);
+        if !warmup {
+            assert!(a.stats.accepted >= 1 && ra.value > j0 + 1e-6, "SCP alone gains: {} from {j0}", ra.value);
+        }
+        // Within the speed and rate limits.
+        for (b, nb) in model.belts.iter().enumerate() {
+            let mut r = p.start.belts[b].r;
+            for k in 0..t {
+                let u = ra.plan[b * t + k];
+                assert!(u >= nb.belt.u_min && u <= nb.belt.u_max, "belt {b} step {k}: change {u}");
+                let next = r + u;
+                assert!(
+                    next >= nb.belt.r_min - 1e-12 && next <= nb.belt.r_max + 1e-12,
+                    "warm-up {warmup}, belt {b} step {k}: speed {next}, plan {:?}",
+                    &ra.plan[b * t..(b + 1) * t]
+                );
+                r = next;
+            }
+        }
+        // Deterministic: a fresh solver and the same one again give the same plan.
+        let rb = NetScpSolver::new(settings).unwrap().solve(&p, &start, &budget);
+        assert_eq!(ra.plan, rb.plan);
+        let rc = a.solve(&p, &start, &budget);
+        assert_eq!(ra.plan, rc.plan);
+    }
+    // Bad settings name the field.
+    let bad = NetScpSettings { radius_min: 0.0, ..Default::default() };
+    match NetScpSolver::new(bad) {
+        Err(lcv::Error::Invalid { field, .. }) => assert_eq!(field, "network_scp.radius_min"),
+        other => panic!("expected an invalid field, got {:?}", other.err()),
+    }
+}
