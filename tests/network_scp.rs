@@ -11,6 +11,7 @@ use lcv::instance::{Instance, INSTANCE_SCHEMA};
 use lcv::model::{Belt, Economics, InfeedMode, Model, State, Station};
 use lcv::mpc::speed_space::ProjectionWorkspace;
 use lcv::mpc::{Budget, Problem};
+use lcv::network::control::{run, CentralMpc, CentralSolver};
 use lcv::network::scp::{realise, NetNominal, NetScpSettings, NetScpSolver, NetSubproblem};
 use lcv::network::{
     net_rollout, net_value_and_gradient, Edge, Energy, NetBelt, NetGradWorkspace, NetModel, NetPlant, NetProblem, NetWorkspace, Source,
@@ -236,4 +237,41 @@ fn the_solver_improves_stays_feasible_and_repeats() {
         Err(lcv::Error::Invalid { field, .. }) => assert_eq!(field, "network_scp.radius_min"),
         other => panic!("expected an invalid field, got {:?}", other.err()),
     }
+}
+
+#[test]
+fn the_centralized_mpc_runs_each_solver_and_defaults_to_lbfgs() {
+    let model = two_belts(true);
+    let (nb, n) = (model.n_belts(), model.n_materials());
+    let steps = 12;
+    let ext: Vec<Vec<f64>> =
+        (0..nb).map(|b| (0..steps * n).map(|j| if b == 0 { 0.6 + 0.1 * ((j / n) as f64).sin() } else { 0.0 }).collect()).collect();
+    let mean: Vec<Vec<f64>> = (0..nb).map(|b| vec![if b == 0 { 0.6 } else { 0.0 }; n]).collect();
+    let go = |c: &mut CentralMpc| run(&model, &ext, steps, c);
+    let default = go(&mut CentralMpc::new(&model, &mean, 10, 5));
+    let lbfgs = go(&mut CentralMpc::with_solver(&model, &mean, 10, 5, CentralSolver::Lbfgs));
+    assert_eq!(default.profit.to_bits(), lbfgs.profit.to_bits(), "the default is L-BFGS");
+    assert_eq!(default.speeds, lbfgs.speeds);
+    for which in [CentralSolver::Speed, CentralSolver::Scp] {
+        let a = go(&mut CentralMpc::with_solver(&model, &mean, 10, 5, which));
+        let b = go(&mut CentralMpc::with_solver(&model, &mean, 10, 5, which));
+        assert!(a.profit.is_finite() && a.balance_error <= 1e-9, "{which:?}");
+        assert_eq!(a.profit.to_bits(), b.profit.to_bits(), "{which:?} repeats to the bit");
+        for (k, v) in a.speeds.iter().enumerate() {
+            let nb = &model.belts[k / steps];
+            assert!(*v >= model.speed_m_s(k / steps, nb.belt.r_min) - 1e-12 && *v <= model.speed_m_s(k / steps, nb.belt.r_max) + 1e-12);
+        }
+    }
+    assert_eq!(CentralSolver::parse("scp", "f").unwrap(), CentralSolver::Scp);
+    assert_eq!(CentralSolver::Scp.name(), "scp");
+    match CentralSolver::parse("newton", "--central-solver") {
+        Err(lcv::Error::Invalid { field, .. }) => assert_eq!(field, "--central-solver"),
+        other => panic!("expected an invalid field, got {other:?}"),
+    }
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_lcv"))
+        .args(["network", "--central-solver", "newton", "--out", "/tmp/lcv-network-scp-bad"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--central-solver"));
 }

@@ -4,7 +4,8 @@
 //! seeded infeed of the network's simulated plant, the controllers seeing it through a
 //! camera and Kalman filter per belt (`--state estimated`, the default) or its true state
 //! (`--state true`); tables (Markdown, CSV, JSON, LaTeX) and SVG figures (belt speeds,
-//! station loads, profit rates) are written to `--out`.
+//! station loads, profit rates) are written to `--out`. `--central-solver` picks the
+//! centralized MPC's solver (`lbfgs`, the default; `speed`; `scp`).
 
 use std::fmt::Write as _;
 use std::path::Path;
@@ -15,7 +16,7 @@ use serde::Serialize;
 
 use crate::error::{Error, Result};
 use crate::network::control::{
-    best_constant, run, run_with, CentralMpc, ConstantSpeeds, DistributedMpc, LocalRules, NetController, RunResult,
+    best_constant, run, run_with, CentralMpc, CentralSolver, ConstantSpeeds, DistributedMpc, LocalRules, NetController, RunResult,
 };
 use crate::network::observe::Sensing;
 use crate::network::NetworkSpec;
@@ -45,6 +46,11 @@ pub struct Args {
     /// formulation's `[camera]` and `[estimation]`) or `true` (the plant's true state).
     #[arg(long, default_value = "estimated", value_parser = ["estimated", "true"])]
     pub state: String,
+    /// Solver of the centralized MPC: `lbfgs` (projected L-BFGS over the speed changes),
+    /// `speed` (spectral projected gradient over the speeds) or `scp` (sequential convex
+    /// programming with an L-BFGS warm-up), each with the formulation's iteration budget.
+    #[arg(long, default_value = "lbfgs", value_parser = CentralSolver::NAMES)]
+    pub central_solver: String,
 }
 
 /// The controllers, in table order.
@@ -88,6 +94,7 @@ pub fn run_cmd(a: Args) -> Result<()> {
     if a.runs == 0 || a.runs > 10_000 {
         return Err(Error::invalid("--runs", format!("{} is outside 1..=10000", a.runs)));
     }
+    let central = CentralSolver::parse(&a.central_solver, "--central-solver")?;
     let names = if a.formulation.is_empty() { vec!["network-2belt".to_string(), "network-mrf".to_string()] } else { a.formulation.clone() };
     let specs: Vec<NetworkSpec> = names.iter().map(|n| NetworkSpec::load_named(n)).collect::<Result<_>>()?;
     for spec in &specs {
@@ -104,7 +111,8 @@ pub fn run_cmd(a: Args) -> Result<()> {
         let model = spec.model();
         let seeds: Vec<u64> = (0..a.runs as u64).map(|r| a.seed + r).collect();
         let sensing = if a.state == "true" { Sensing::Truth } else { Sensing::cameras(spec, 0)? };
-        let results: Vec<Vec<RunResult>> = seeds.par_iter().map(|&seed| run_seed(spec, steps, seed, &sensing)).collect::<Result<_>>()?;
+        let results: Vec<Vec<RunResult>> =
+            seeds.par_iter().map(|&seed| run_seed(spec, steps, seed, &sensing, central)).collect::<Result<_>>()?;
         eprintln!("{}: {} runs of {} steps done at {:.0} s", spec.name, a.runs, steps, t0.elapsed().as_secs_f64());
         let hours = steps as f64 * spec.step_s / 3600.0;
         let targeted: Vec<usize> = (0..model.n_materials()).filter(|&i| model.targeted[i]).collect();
@@ -205,12 +213,14 @@ pub fn run_cmd(a: Args) -> Result<()> {
         );
     }
     let command = format!(
-        "lcv network {}--runs {} --hours {} --seed {} --state {} --out {}",
+        "lcv network {}--runs {} --hours {} --seed {} --state {}{} --out {}",
         names.iter().map(|n| format!("--formulation {n} ")).collect::<String>(),
         a.runs,
         a.hours,
         a.seed,
         a.state,
+        // The default solver is not named, so the published command reads as before.
+        if central == CentralSolver::Lbfgs { String::new() } else { format!(" --central-solver {}", central.name()) },
         a.out
     );
     let seen = if a.state == "true" { "the plant's true state" } else { "a camera and a Kalman filter per belt" };
@@ -288,13 +298,13 @@ pub fn run_cmd(a: Args) -> Result<()> {
 
 /// Every controller on one seed, in [`CONTROLLERS`] order, seeing the plant as `sensing`
 /// says (the cameras draw from `seed`).
-fn run_seed(spec: &NetworkSpec, steps: usize, seed: u64, sensing: &Sensing) -> Result<Vec<RunResult>> {
+fn run_seed(spec: &NetworkSpec, steps: usize, seed: u64, sensing: &Sensing, central: CentralSolver) -> Result<Vec<RunResult>> {
     let model = spec.model();
     let ext = spec.infeed(steps, seed);
     let mean = spec.mean_infeed();
     let (t, it) = (spec.mpc.horizon_steps, spec.mpc.max_iterations);
     let mut ctls: Vec<Box<dyn NetController>> = vec![
-        Box::new(CentralMpc::new(&model, &mean, t, it)),
+        Box::new(CentralMpc::with_solver(&model, &mean, t, it, central)),
         Box::new(DistributedMpc::new(&model, &mean, t, it)),
         Box::new(LocalRules::new(&model)),
         Box::new(ConstantSpeeds::twin(&model)),

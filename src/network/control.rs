@@ -5,9 +5,10 @@
 //! belt in the last step and the external feed known of it, and writes one speed change
 //! per belt:
 //!
-//! - [`CentralMpc`]: one MPC over all belts jointly ([`NetSolver`]) on the global state
-//!   (one global estimate), including what is in transit, with the mean external infeed as
-//!   forecast;
+//! - [`CentralMpc`]: one MPC over all belts jointly on the global state (one global
+//!   estimate), including what is in transit, with the mean external infeed as forecast;
+//!   its solver is the projected L-BFGS ([`NetSolver`], the default), the speed-space
+//!   solver ([`NetSpeedSolver`]) or SCP ([`NetScpSolver`]), see [`CentralSolver`];
 //! - [`DistributedMpc`]: one MPC per belt on its own belt's state alone; its infeed
 //!   forecast is its mean external feed plus the running mean of what has arrived from
 //!   upstream so far; what it passes on is not lost to it; no coordination;
@@ -25,8 +26,10 @@ use std::time::Duration;
 
 use super::model::{NetModel, NetPlant, NetState};
 use super::observe::{NetObserver, Sensing, View};
-use super::solver::{NetProblem, NetSolver};
-use crate::error::Result;
+use super::scp::{NetScpSettings, NetScpSolver};
+use super::solver::{NetProblem, NetSolveReport, NetSolver};
+use super::speed::NetSpeedSolver;
+use crate::error::{Error, Result};
 use crate::model::Model;
 use crate::mpc::Budget;
 use crate::solvers::local_target;
@@ -83,10 +86,60 @@ fn budget(iterations: usize) -> Budget {
     Budget { max_iterations: iterations, max_time: Duration::from_secs(60) }
 }
 
+/// Which solver the centralized MPC runs on the joint problem.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum CentralSolver {
+    /// Projected L-BFGS over the speed changes ([`NetSolver`]); the default.
+    #[default]
+    Lbfgs,
+    /// Spectral projected gradient over the speeds ([`NetSpeedSolver`]).
+    Speed,
+    /// Sequential convex programming ([`NetScpSolver`], default settings, its L-BFGS
+    /// warm-up included).
+    Scp,
+}
+
+impl CentralSolver {
+    /// Every name, in the order of the variants.
+    pub const NAMES: [&'static str; 3] = ["lbfgs", "speed", "scp"];
+
+    /// The solver of a name (`lbfgs`, `speed`, `scp`); errors name `field`.
+    pub fn parse(name: &str, field: &str) -> Result<Self> {
+        match name {
+            "lbfgs" => Ok(CentralSolver::Lbfgs),
+            "speed" => Ok(CentralSolver::Speed),
+            "scp" => Ok(CentralSolver::Scp),
+            other => Err(Error::invalid(field, format!("`{other}` is not one of lbfgs, speed, scp"))),
+        }
+    }
+
+    /// Its name.
+    pub fn name(self) -> &'static str {
+        Self::NAMES[self as usize]
+    }
+}
+
+/// The solver of a [`CentralMpc`], with its memory.
+enum Central {
+    Lbfgs(NetSolver),
+    Speed(NetSpeedSolver),
+    Scp(Box<NetScpSolver>),
+}
+
+impl Central {
+    fn solve(&mut self, p: &NetProblem, start: &[f64], budget: &Budget) -> NetSolveReport {
+        match self {
+            Central::Lbfgs(s) => s.solve(p, start, budget),
+            Central::Speed(s) => s.solve(p, start, budget),
+            Central::Scp(s) => s.solve(p, start, budget),
+        }
+    }
+}
+
 /// Centralized MPC: all speeds jointly on the true global state.
 pub struct CentralMpc {
     problem: NetProblem,
-    solver: NetSolver,
+    solver: Central,
     plan: Vec<f64>,
     iterations: usize,
     /// Iterations of the last solve.
@@ -95,8 +148,13 @@ pub struct CentralMpc {
 
 impl CentralMpc {
     /// The MPC of `model` over `horizon` steps with `iterations` per solve; `mean_ext` is the
-    /// mean external infeed per belt and material (per step).
+    /// mean external infeed per belt and material (per step). Solves with [`NetSolver`].
     pub fn new(model: &NetModel, mean_ext: &[Vec<f64>], horizon: usize, iterations: usize) -> Self {
+        Self::with_solver(model, mean_ext, horizon, iterations, CentralSolver::Lbfgs)
+    }
+
+    /// As [`Self::new`], solving with `which`.
+    pub fn with_solver(model: &NetModel, mean_ext: &[Vec<f64>], horizon: usize, iterations: usize, which: CentralSolver) -> Self {
         let n = model.n_materials();
         let mut ext = vec![0.0; model.n_belts() * horizon * n];
         for (b, mean) in mean_ext.iter().enumerate() {
@@ -105,7 +163,11 @@ impl CentralMpc {
             }
         }
         let problem = NetProblem { model: model.clone(), start: model.initial_state(), ext, horizon };
-        let solver = NetSolver::new(&problem);
+        let solver = match which {
+            CentralSolver::Lbfgs => Central::Lbfgs(NetSolver::new(&problem)),
+            CentralSolver::Speed => Central::Speed(NetSpeedSolver::new(&problem)),
+            CentralSolver::Scp => Central::Scp(Box::new(NetScpSolver::new(NetScpSettings::default()).expect("default settings are valid"))),
+        };
         CentralMpc { plan: vec![0.0; problem.n_vars()], problem, solver, iterations, last_iterations: 0 }
     }
 }
