@@ -10,13 +10,13 @@ use std::time::Duration;
 use lcv::instance::{Instance, INSTANCE_SCHEMA};
 use lcv::model::{Belt, Economics, InfeedMode, Model, State, Station};
 use lcv::mpc::speed_space::ProjectionWorkspace;
-use lcv::mpc::{Budget, Problem};
+use lcv::mpc::{Budget, OperatingCosts, Problem};
 use lcv::network::control::{run, CentralMpc, CentralSolver};
 use lcv::network::scp::{realise, NetNominal, NetScpSettings, NetScpSolver, NetSubproblem};
 use lcv::network::{
     net_rollout, net_value_and_gradient, Edge, Energy, NetBelt, NetGradWorkspace, NetModel, NetPlant, NetProblem, NetWorkspace, Source,
 };
-use lcv::solvers::scp::lin::{Layout, Nominal};
+use lcv::solvers::scp::lin::{plan_of, Layout, Nominal};
 use lcv::solvers::scp::{Form, Subproblem, Trust};
 
 fn belt(m: usize, stations: Vec<Station>) -> Belt {
@@ -132,12 +132,14 @@ fn the_linear_model_is_first_order_exact_and_has_the_adjoint_slope() {
 }
 
 /// One belt alone as a network and as a single-belt problem (metered, same stations,
-/// prices and limits, costs off).
-fn one_belt() -> (NetProblem, Problem) {
+/// prices and limits; with `costs`, the same energy and wear costs in both).
+fn one_belt(costs: bool) -> (NetProblem, Problem) {
     let b = belt(14, vec![st(0, 3, 6, 0.5), st(1, 7, 9, 0.4), st(0, 8, 10, 0.3)]);
     let econ = Economics { price: vec![0.5, 0.3, 0.0], opportunity_cost: vec![0.2, 0.4, 0.0], tipping_fee: 0.01 };
-    let nb = NetBelt { name: "one".into(), belt: b.clone(), dx_m: 0.5, r_initial: 1.3, energy: Energy::default() };
-    let model = NetModel::new(vec!["x".into(), "y".into(), "z".into()], vec![nb], vec![], vec![], econ.clone(), 1.0, 0.0, 0.0, vec![0]);
+    let (elec, kw, wear) = if costs { (100.0, [0.4, 1.0, 3.0], 5.0) } else { (0.0, [0.0; 3], 0.0) };
+    let energy = Energy { kw_idle: kw[0], kw_per_m_s: kw[1], kw_per_m_s2: kw[2] };
+    let nb = NetBelt { name: "one".into(), belt: b.clone(), dx_m: 0.5, r_initial: 1.3, energy };
+    let model = NetModel::new(vec!["x".into(), "y".into(), "z".into()], vec![nb], vec![], vec![], econ.clone(), 1.0, elec, wear, vec![0]);
     let t = 12;
     let mut np = problem(&model, t, 30);
     np.start.belts[0].r = 1.25;
@@ -154,18 +156,33 @@ fn one_belt() -> (NetProblem, Problem) {
         start_variance: None,
     };
     instance.validate().unwrap();
-    (np, Problem::new(instance))
+    let mut sp = Problem::new(instance);
+    sp.set_costs(OperatingCosts::new(elec, kw, wear, 0.5, 1.0));
+    assert_eq!(sp.costs().is_some(), costs);
+    (np, sp)
 }
 
 #[test]
 fn a_one_belt_network_has_the_single_belt_subproblem() {
-    let (np, sp) = one_belt();
+    for costs in [false, true] {
+        one_belt_against_the_single_belt(costs);
+    }
+}
+
+fn one_belt_against_the_single_belt(costs: bool) {
+    let (np, sp) = one_belt(costs);
     let t = np.horizon;
     let plan = wavy_plan(&np);
     let mut ws = sp.workspace();
     let j = sp.value(&plan, &mut ws);
     let mut nws = NetWorkspace::new(&np.model, t);
-    assert_eq!(net_rollout(&np.model, &np.start, &plan, &np.ext, &mut nws), j, "the one-belt network is the belt");
+    let jn = net_rollout(&np.model, &np.start, &plan, &np.ext, &mut nws);
+    if costs {
+        // The costs are summed in another order.
+        assert!((jn - j).abs() <= 1e-12 * j.abs(), "the one-belt network is the belt: {jn} vs {j}");
+    } else {
+        assert_eq!(jn, j, "the one-belt network is the belt");
+    }
     let lay = Layout::new(&sp);
     let mut snom = Nominal::default();
     snom.compute(&sp, &lay, &sp.speeds(&plan), &mut ws);
@@ -173,6 +190,9 @@ fn a_one_belt_network_has_the_single_belt_subproblem() {
     nom.compute(&np, &plan);
     for (radius, weight) in [(0.05, 0.0), (0.2, 0.5), (1.0, 2.0)] {
         let mut single = Subproblem::new(lay.clone(), Form::FullState, Trust::Box { weight }, 0, 1e-9, true);
+        if costs {
+            single = single.with_wear();
+        }
         single.assemble(&sp, &snom, radius, None);
         let a = single.solve(60.0);
         let mut net = NetSubproblem::new(&np, 1e-9, 200);
@@ -181,7 +201,12 @@ fn a_one_belt_network_has_the_single_belt_subproblem() {
         let b = net.solve(60.0);
         assert!(a.value.is_finite() && b.value.is_finite());
         assert!(a.value > j, "the region {radius} holds a better model point");
-        assert!((a.value - b.value).abs() <= 1e-6 * (1.0 + j.abs()), "radius {radius}: single {} vs network {}", a.value, b.value);
+        assert!(
+            (a.value - b.value).abs() <= 1e-6 * (1.0 + j.abs()),
+            "costs {costs}, radius {radius}: single {} vs network {}",
+            a.value,
+            b.value
+        );
         if weight > 0.0 {
             // A positive proximal weight makes the optimal deviation unique.
             for (x, y) in a.d.iter().zip(&b.d) {
@@ -274,4 +299,70 @@ fn the_centralized_mpc_runs_each_solver_and_defaults_to_lbfgs() {
         .unwrap();
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("--central-solver"));
+}
+
+/// Single-belt SCP with operating costs: the subproblem's predicted gain of its step (in a
+/// box of radius eps, no proximal term) equals the true change of `Problem::value` to first
+/// order, the error shrinking like eps^2 and far below the costs' own change, in the exact
+/// forms; the nominal value is the true value with costs.
+#[test]
+fn single_belt_scp_subproblems_carry_the_operating_costs() {
+    let (_, sp) = one_belt(true);
+    let (_, plain) = one_belt(false);
+    let plan = {
+        let t = sp.n_vars();
+        (0..t).map(|k| if k == t - 1 { 0.0 } else { 0.03 * (k as f64 * 0.7).sin() }).collect::<Vec<f64>>()
+    };
+    let mut ws = sp.workspace();
+    let j = sp.value(&plan, &mut ws);
+    assert!(j < plain.value(&plan, &mut ws), "the costs are charged");
+    let lay = Layout::new(&sp);
+    let mut nom = Nominal::default();
+    nom.compute(&sp, &lay, &sp.speeds(&plan), &mut ws);
+    assert!((nom.value - j).abs() <= 1e-12 * (1.0 + j.abs()), "nominal {} vs J {j}", nom.value);
+    for form in [Form::FullState, Form::Condensed] {
+        let mut errs = Vec::new();
+        for eps in [0.04, 0.02, 0.01] {
+            let mut sub = Subproblem::new(lay.clone(), form, Trust::Box { weight: 0.0 }, 0, 1e-10, true).with_wear();
+            sub.assemble(&sp, &nom, eps, None);
+            let r = sub.solve(60.0);
+            assert!(r.value.is_finite(), "{form:?}: {:?}", r.conic.status);
+            let mut rt = nom.r.clone();
+            rt[1..].iter_mut().zip(&r.d).for_each(|(a, d)| *a += d);
+            let actual = sp.value(&plan_of(&sp, &rt), &mut ws) - j;
+            let pred = r.value - j;
+            assert!(actual > 0.0, "{form:?} eps {eps}: the step gains ({actual})");
+            let err = (pred - actual).abs();
+            // The costs' own change along the step is far above the error: a model without
+            // them would miss the true change by about that much.
+            let c = sp.costs().unwrap();
+            let dcost = c.of_speeds(&sp.speeds(&plan_of(&sp, &rt))) - c.of_speeds(&nom.r);
+            assert!(dcost.abs() > 10.0 * err, "{form:?} eps {eps}: cost change {dcost} vs error {err}");
+            errs.push((eps, err, pred, actual));
+        }
+        for w in errs.windows(2) {
+            assert!(w[1].1 <= w[0].1 / 2.5 + 1e-12, "{form:?}: errors {errs:?}");
+        }
+        assert!(errs[2].1 <= 0.05 * errs[2].3, "{form:?}: first-order agreement {errs:?}");
+    }
+}
+
+#[test]
+fn single_belt_scp_solvers_run_with_costs_and_never_lose() {
+    let (_, sp) = one_belt(true);
+    let start = vec![0.0; sp.n_vars()];
+    let mut ws = sp.workspace();
+    let j0 = sp.value(&start, &mut ws);
+    let budget = Budget { max_iterations: 30, max_time: Duration::from_secs(600) };
+    for name in ["scp-qp", "scp-socp", "scp-risk", "scp-qp-speed"] {
+        let mut settings = lcv::solvers::Settings::new();
+        settings.insert("warmup".into(), serde_json::json!("none"));
+        for form in ["delay", "condensed", "full-state"] {
+            settings.insert("form".into(), serde_json::json!(form));
+            let rep = lcv::solvers::build(name, &settings).unwrap().solve(&sp, &start, &budget);
+            assert!(rep.status.is_ok(), "{name} {form}: {:?}", rep.status);
+            assert_eq!(rep.value, sp.value(&rep.plan, &mut ws), "{name} {form}: scored with the costs");
+            assert!(rep.value > j0, "{name} {form}: {} from {j0}", rep.value);
+        }
+    }
 }

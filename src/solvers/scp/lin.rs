@@ -129,7 +129,7 @@ pub struct Nominal {
     pub seg: Vec<(usize, f64)>,
     /// Post-pick states before each step, `(T+1) * n*m` (units).
     pub x: Vec<f64>,
-    /// True value `J` of the plan ($).
+    /// True value `J` of the plan ($), less the problem's operating costs when set.
     pub value: f64,
 }
 
@@ -153,6 +153,10 @@ impl Nominal {
         }
         if let Some(w) = &p.instance.terminal {
             total += w.iter().zip(&ws.x).map(|(a, b)| a * b).sum::<f64>();
+        }
+        if let Some(c) = p.costs() {
+            // The operating costs of the speeds, as `Problem::value` charges them.
+            total -= c.of_speeds(r);
         }
         self.value = total;
     }

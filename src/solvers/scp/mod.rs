@@ -7,7 +7,11 @@
 //! (`scp-qp`) or a ball (`scp-socp`). The step is accepted by the ratio of the true
 //! improvement (scored on the nonlinear model by [`Problem::value`]) to the predicted
 //! one, and the region grows or shrinks accordingly. By default an `lbfgs-adjoint` solve
-//! runs first and SCP starts from its plan ([`Warmup`]).
+//! runs first and SCP starts from its plan ([`Warmup`]). The problem's operating costs
+//! ([`Problem::costs`]) are in every subproblem's objective exactly: the energy of each
+//! step's speed on the speed deviations' diagonal of `P`, the wear of each change on one
+//! extra column per change ([`Subproblem::with_wear`]); without costs the subproblems are
+//! those of before, to the bit.
 
 pub mod lin;
 pub mod risk;
@@ -391,6 +395,7 @@ impl Scp {
         let r0 = problem.speeds(&plan);
         self.nom.compute(problem, &lay, &r0, &mut ws);
         let weight = st.prox * self.nom.value.abs().max(1e-9) / (t - 1) as f64;
+        let wear = problem.costs().is_some_and(|c| c.wear != 0.0);
         let rebuild = match &self.sub {
             Some(s) => {
                 s.layout != lay
@@ -399,11 +404,13 @@ impl Scp {
                     || s.risk_rows() != risk_rows
                     || s.station_picks() != (st.picks == Picks::Station)
                     || (s.e_factor > 0.0) != (st.e_factor > 0.0)
+                    || s.has_wear() != wear
             }
             None => true,
         };
         if rebuild {
-            self.sub = Some(Subproblem::new(lay.clone(), self.form, self.trust(weight), risk_rows, st.tol, st.picks == Picks::Station));
+            let sub = Subproblem::new(lay.clone(), self.form, self.trust(weight), risk_rows, st.tol, st.picks == Picks::Station);
+            self.sub = Some(if wear { sub.with_wear() } else { sub });
         }
         let mut sub = self.sub.take().expect("built above");
         // In the region's own units (the ball's radius is scaled by sqrt(T-1)).

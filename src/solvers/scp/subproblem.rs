@@ -97,6 +97,11 @@ pub struct Subproblem {
     n_ineq: usize,
     trust_rows: (usize, usize),
     tol: f64,
+    /// Columns `delta_l = d_l - d_{l-1}` (`l = 1..T-1`) of the wear term start here (`NONE`:
+    /// no wear columns).
+    wear0: usize,
+    /// Diagonal of the operating costs' quadratic term in `P` (empty when costs are off).
+    p_cost: Vec<f64>,
     // Condensed-form caches, per tracked material: sensitivities and adjoints.
     sens: Vec<f64>,
     lam: Vec<f64>,
@@ -161,10 +166,31 @@ impl Subproblem {
             n_ineq: 0,
             trust_rows: (0, 0),
             tol,
+            wear0: NONE,
+            p_cost: Vec::new(),
             sens: Vec::new(),
             lam: Vec::new(),
             dcoef: Vec::new(),
         }
+    }
+
+    /// The same subproblem with columns for the wear of the speed changes
+    /// (`delta_l = d_l - d_{l-1}`, one equality each), so that a wear cost enters `P` on a
+    /// diagonal; needed when the problem's [`OperatingCosts`] have a wear term.
+    ///
+    /// [`OperatingCosts`]: crate::mpc::OperatingCosts
+    pub fn with_wear(mut self) -> Self {
+        if self.wear0 == NONE {
+            let nd = self.layout.t.saturating_sub(1);
+            self.wear0 = self.ncols - usize::from(self.risk_rows > 0);
+            self.ncols += nd;
+        }
+        self
+    }
+
+    /// Whether it has the wear columns of [`Self::with_wear`].
+    pub fn has_wear(&self) -> bool {
+        self.wear0 != NONE
     }
 
     fn e_rows(&self) -> bool {
@@ -318,6 +344,17 @@ impl Subproblem {
                     asm.a(row, nd + l - 2, -1.0);
                 }
                 asm.a(row, l - 1, -1.0);
+                row += 1;
+            }
+        }
+        if self.wear0 != NONE {
+            // delta_l - d_l + d_{l-1} = 0 (d_0 = 0): the deviation of the change into r_l.
+            for l in 1..t {
+                asm.a(row, self.wear0 + l - 1, 1.0);
+                asm.a(row, l - 1, -1.0);
+                if l > 1 {
+                    asm.a(row, l - 2, 1.0);
+                }
                 row += 1;
             }
         }
@@ -583,15 +620,49 @@ impl Subproblem {
                 asm.p_diag[col] = weight;
             }
         }
+        self.cost_terms(p, nom, &mut asm);
         asm.finish();
         self.asm = asm;
+    }
+
+    /// The operating costs of `p` exactly (energy `e0 + e1 r + e2 r^2` of each step's speed
+    /// `r_l = r_bar_l + d_l`, wear `w (r_l - r_{l-1})^2` of each change through its column
+    /// `delta_l`), into the constant, `q` and the diagonal of `P` (also kept in `p_cost`).
+    fn cost_terms(&mut self, p: &Problem, nom: &Nominal, asm: &mut Assembly) {
+        self.p_cost.clear();
+        let Some(c) = p.costs() else {
+            return;
+        };
+        let t = self.layout.t;
+        self.p_cost.resize(self.ncols, 0.0);
+        for l in 0..t {
+            let (e, de) = c.energy(nom.r[l]);
+            asm.constant -= e;
+            if l >= 1 {
+                asm.q[l - 1] += de;
+                self.p_cost[l - 1] += 2.0 * c.energy[2];
+                if c.wear != 0.0 {
+                    assert!(self.wear0 != NONE, "a wear cost needs the columns of Subproblem::with_wear");
+                    let du = nom.r[l] - nom.r[l - 1];
+                    asm.constant -= c.wear * du * du;
+                    asm.q[self.wear0 + l - 1] += 2.0 * c.wear * du;
+                    self.p_cost[self.wear0 + l - 1] += 2.0 * c.wear;
+                }
+            }
+        }
+        for (a, b) in asm.p_diag.iter_mut().zip(&self.p_cost) {
+            *a += b;
+        }
     }
 
     fn count_rows(&self, t: usize) -> usize {
         let lay = &self.layout;
         let m = lay.m;
         let mut eq = 0;
-        let chain = if self.form == Form::Delay { t.saturating_sub(1) } else { 0 };
+        let mut chain = if self.form == Form::Delay { t.saturating_sub(1) } else { 0 };
+        if self.wear0 != NONE {
+            chain += t.saturating_sub(1);
+        }
         for &i in &lay.tracked {
             let (a, b) = match self.form {
                 Form::FullState => (0, m),
@@ -808,8 +879,14 @@ impl Subproblem {
         let ok = res.usable() && conic.x.len() == self.ncols && conic.x.iter().all(|v| v.is_finite());
         let (value, d) = if ok {
             let lin: f64 = self.asm.q.iter().zip(&conic.x).map(|(a, b)| a * b).sum();
-            // With a risk cone this is the value minus kappa standard deviations.
-            (self.asm.constant - lin, conic.x[..nd].to_vec())
+            // With a risk cone this is the value minus kappa standard deviations; with
+            // operating costs, their quadratic part is subtracted too (not the proximal term).
+            let value = if self.p_cost.is_empty() {
+                self.asm.constant - lin
+            } else {
+                self.asm.constant - lin - self.p_cost.iter().zip(&conic.x).map(|(a, b)| 0.5 * a * b * b).sum::<f64>()
+            };
+            (value, conic.x[..nd].to_vec())
         } else {
             (f64::NAN, vec![0.0; nd])
         };
