@@ -7,18 +7,19 @@
 //! The start state is the plant after 300 steps at the initial speeds with the mean feed;
 //! every solve starts from holding the speeds. L-BFGS runs with 20 iterations (the closed
 //! loop's budget) and 200; SCP with the same budgets (its L-BFGS warm-up gets the budget,
-//! then SCP gets it again).
+//! then SCP gets it again) and a deadline of 600 s per solve. Chains longer than `MAX_CHAIN`
+//! belts are not solved by SCP: their rows give the size of its first subproblem only.
 //!
 //! `cargo run --release --example network_scp [-- OUT_DIR [MAX_CHAIN]]` writes `results.csv`
-//! and `README.md` to `OUT_DIR` (default `benchmarks/results/network-scp`); chains longer
-//! than `MAX_CHAIN` belts (default 10) are skipped.
+//! and `README.md` to `OUT_DIR` (default `benchmarks/results/network-scp`); `MAX_CHAIN`
+//! defaults to 2.
 
 use std::fmt::Write as _;
 use std::time::{Duration, Instant};
 
 use lcv::model::{Belt, Economics, InfeedMode, Station};
 use lcv::mpc::Budget;
-use lcv::network::scp::{NetScpSettings, NetScpSolver};
+use lcv::network::scp::{NetNominal, NetScpSettings, NetScpSolver, NetSubproblem};
 use lcv::network::solver::NetSolver;
 use lcv::network::{Edge, Energy, NetBelt, NetModel, NetPlant, NetProblem, NetworkSpec, Source};
 
@@ -81,6 +82,10 @@ fn problem(model: &NetModel, mean: &[Vec<f64>], t: usize) -> NetProblem {
     NetProblem { model: model.clone(), start: plant.state.clone(), ext, horizon: t }
 }
 
+/// Deadline of one SCP solve (s): beyond it the solve returns its best plan so far with
+/// status `TimeLimit`.
+const SCP_SECONDS: u64 = 600;
+
 struct Row {
     case: String,
     belts: usize,
@@ -101,22 +106,33 @@ struct Row {
 fn main() {
     let mut args = std::env::args().skip(1);
     let out = args.next().unwrap_or_else(|| "benchmarks/results/network-scp".into());
-    let max_chain: usize = args.next().map_or(10, |s| s.parse().expect("MAX_CHAIN is a number"));
+    let max_chain: usize = args.next().map_or(2, |s| s.parse().expect("MAX_CHAIN is a number"));
     let mut cases: Vec<(String, NetModel, Vec<Vec<f64>>, usize)> = Vec::new();
-    for name in ["network-2belt", "network-mrf"].into_iter().filter(|_| std::env::var_os("NETSCP_CHAINS_ONLY").is_none()) {
+    for name in ["network-2belt", "network-mrf"] {
         let spec = NetworkSpec::load(&format!("formulations/{name}.toml")).expect("shipped network");
         cases.push((name.to_string(), spec.model(), spec.mean_infeed(), spec.mpc.horizon_steps));
     }
-    for belts in [1usize, 2, 5, 10].into_iter().filter(|b| *b <= max_chain) {
+    for belts in [1usize, 2, 5, 10] {
         let model = chain(belts);
         let mut mean = vec![vec![0.0; 4]; belts];
         mean[0].fill(0.6);
         cases.push((format!("chain-{belts}"), model, mean, 50));
     }
     let mut rows = Vec::new();
+    let mut sizes = Vec::new();
     for (case, model, mean, t) in &cases {
         let p = problem(model, mean, *t);
         let hold = vec![0.0; p.n_vars()];
+        if case.starts_with("chain-") && model.n_belts() > max_chain {
+            // The size of SCP's first subproblem only.
+            let mut nom = NetNominal::new(&p);
+            nom.compute(&p, &hold);
+            let mut sub = NetSubproblem::new(&p, 1e-4, 100);
+            sub.assemble(&p, &nom, 0.3, 0.0);
+            println!("{case}: SCP not run; its subproblem has {:?} (variables, rows, nonzeros)", sub.size());
+            sizes.push((case.clone(), model.n_belts(), p.n_vars(), sub.size()));
+            continue;
+        }
         for iters in [20usize, 200] {
             let budget = Budget { max_iterations: iters, max_time: Duration::from_secs(600) };
             // L-BFGS: median of 5 solves.
@@ -148,7 +164,7 @@ fn main() {
             // SCP: one solve (the subproblem's pattern is built inside it).
             let mut scp = NetScpSolver::new(NetScpSettings::default()).expect("default settings");
             let t0 = Instant::now();
-            let rep = scp.solve(&p, &hold, &budget);
+            let rep = scp.solve(&p, &hold, &Budget { max_time: Duration::from_secs(SCP_SECONDS), ..budget });
             let ms = t0.elapsed().as_secs_f64() * 1e3;
             let s = &scp.stats;
             rows.push(Row {
@@ -208,7 +224,7 @@ fn main() {
          shared 2-core machine). The start state is the plant after 300 steps at the initial speeds with the mean feed; every \
          solve starts from holding the speeds. `lbfgs` is the network's projected L-BFGS (`NetSolver`, the closed loop's \
          solver; median of 5 solves), `scp` is `NetScpSolver` with default settings (its L-BFGS warm-up with the budget, \
-         then up to the budget of SCP iterations; one solve). The formulations use their own horizon (150 steps) and mean \
+         then up to the budget of SCP iterations, within a deadline of {SCP_SECONDS} s; one solve). The formulations use their own horizon (150 steps) and mean \
          feed; the chains are those of `examples/network_scaling.rs` (100 volumes, 4 materials, horizon 50). QP: variables, \
          rows and nonzeros of the full-state subproblem.\n\n"
     );
@@ -228,6 +244,16 @@ fn main() {
             "| {} | {} | {} | {} | {} | {:.6} | {:.1} | {} | {} | {} | {} | {} |",
             r.case, r.belts, r.vars, r.solver, r.budget, r.value, r.ms, r.iterations, scp, qp, conic, r.status
         );
+    }
+    if !sizes.is_empty() {
+        md += "\nLonger chains, SCP not run (`MAX_CHAIN` = ";
+        let _ = write!(md, "{max_chain}");
+        md += "): the size of its first subproblem (from holding the speeds). The factorisation's front holds every belt's \
+               state of one step and every earlier speed deviation, so its time grows much faster than the size (see \
+               `formulations/CONVEX.md`, \"SCP on a network\").\n\n| case | belts | variables | QP vars / rows / nnz |\n| --- | --- | --- | --- |\n";
+        for (case, belts, vars, (a, b, c)) in &sizes {
+            let _ = writeln!(md, "| {case} | {belts} | {vars} | {a} / {b} / {c} |");
+        }
     }
     std::fs::create_dir_all(&out).expect("output directory");
     std::fs::write(format!("{out}/results.csv"), csv).expect("write results.csv");

@@ -10,6 +10,8 @@
 //! problem with [`solve`] (projected L-BFGS over the speed changes) or
 //! [`speed::NetSpeedSolver`] (spectral projected gradient over the speeds), or run the closed loop with the controllers of [`control`], on
 //! the true state or through a camera and Kalman filter per belt ([`observe`]).
+//! [`scp::NetScpSolver`] is sequential convex programming on the joint problem (per-belt
+//! linearisations coupled by the transfer flows, `formulations/CONVEX.md`).
 
 pub mod control;
 pub mod gradient;

@@ -22,8 +22,6 @@
 //! projected L-BFGS ([`NetSolver`]) runs first with the same budget and SCP starts from its
 //! plan; the best plan found is returned, within the speed and rate limits, scored by
 //! [`net_rollout`].
-//!
-//! [`net_rollout`]: super::net_rollout
 
 mod nominal;
 mod sub;
@@ -167,11 +165,6 @@ impl NetScpSolver {
             ws: None,
             proj: ProjectionWorkspace::default(),
         })
-    }
-
-    /// The subproblem of the last solve (for tests and benchmarks).
-    pub fn subproblem(&mut self) -> Option<&mut NetSubproblem> {
-        self.sub.as_mut()
     }
 
     /// Maximises `J` from the plan `start` (speed changes, belt-major `B*T`, clamped to the
