@@ -121,8 +121,8 @@ impl CentralSolver {
 
 /// The solver of a [`CentralMpc`], with its memory.
 enum Central {
-    Lbfgs(NetSolver),
-    Speed(NetSpeedSolver),
+    Lbfgs(Box<NetSolver>),
+    Speed(Box<NetSpeedSolver>),
     Scp(Box<NetScpSolver>),
 }
 
@@ -164,8 +164,8 @@ impl CentralMpc {
         }
         let problem = NetProblem { model: model.clone(), start: model.initial_state(), ext, horizon };
         let solver = match which {
-            CentralSolver::Lbfgs => Central::Lbfgs(NetSolver::new(&problem)),
-            CentralSolver::Speed => Central::Speed(NetSpeedSolver::new(&problem)),
+            CentralSolver::Lbfgs => Central::Lbfgs(Box::new(NetSolver::new(&problem))),
+            CentralSolver::Speed => Central::Speed(Box::new(NetSpeedSolver::new(&problem))),
             CentralSolver::Scp => Central::Scp(Box::new(NetScpSolver::new(NetScpSettings::default()).expect("default settings are valid"))),
         };
         CentralMpc { plan: vec![0.0; problem.n_vars()], problem, solver, iterations, last_iterations: 0 }
