@@ -366,3 +366,23 @@ fn single_belt_scp_solvers_run_with_costs_and_never_lose() {
         }
     }
 }
+
+#[test]
+fn short_horizons_and_odd_starts_do_not_panic() {
+    let model = two_belts(true);
+    for t in [1usize, 2] {
+        let p = problem(&model, t, 10);
+        let mut ws = NetWorkspace::new(&model, t);
+        // A start of the wrong length with a NaN: read as holding the speeds where missing.
+        let start = vec![f64::NAN, 5.0];
+        for warmup in [false, true] {
+            let mut s = NetScpSolver::new(NetScpSettings { warmup, ..Default::default() }).unwrap();
+            let rep = s.solve(&p, &start, &Budget { max_iterations: 5, max_time: Duration::from_secs(60) });
+            assert_eq!(rep.plan.len(), p.n_vars());
+            assert!(rep.value.is_finite());
+            assert_eq!(rep.value, net_rollout(&model, &p.start, &rep.plan, &p.ext, &mut ws));
+            let (lo, hi) = model.bounds(t);
+            assert!(rep.plan.iter().zip(lo.iter().zip(&hi)).all(|(u, (l, h))| u >= l && u <= h));
+        }
+    }
+}
