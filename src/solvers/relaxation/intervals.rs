@@ -13,7 +13,7 @@
 
 #![allow(clippy::needless_range_loop)] // index-heavy numeric code reads clearer with indices
 
-use crate::model::InfeedMode;
+use crate::model::{discharged, Belt, InfeedMode};
 use crate::mpc::Problem;
 
 /// Speed interval `[lo, hi]` of every step `l = 0..T` (volumes per step); `r_0` is the
@@ -151,10 +151,29 @@ fn candidates(a: f64, b: f64, out: &mut Vec<f64>) {
 /// `out` (reusing its memory).
 pub fn state_bounds_in(p: &Problem, sb: &SpeedBox, out: &mut StateBounds) {
     let model = &p.instance.model;
-    let b = &model.belt;
-    let (n, m, t) = (model.n_materials(), model.n_volumes(), p.n_vars());
+    let (n, t) = (model.n_materials(), p.n_vars());
+    let mut scratch = BoundsScratch::default();
+    bounds_begin(&model.belt, n, &p.instance.start.x, sb, t, out, &mut scratch);
+    for l in 0..t {
+        let q = &p.inflow()[l * n..(l + 1) * n];
+        bounds_step(&model.belt, n, l, q, q, out, &mut scratch);
+    }
+}
+
+/// Working memory of [`bounds_step`].
+#[derive(Clone, Debug, Default)]
+pub(crate) struct BoundsScratch {
+    tlo: Vec<f64>,
+    thi: Vec<f64>,
+    cand: Vec<f64>,
+}
+
+/// Sizes `out` for `t` steps of `belt` (`n` materials) from the start content `x0` over
+/// the speeds of `sb`, and sets the bounds before step 0 to `x0`.
+pub(crate) fn bounds_begin(belt: &Belt, n: usize, x0: &[f64], sb: &SpeedBox, t: usize, out: &mut StateBounds, scratch: &mut BoundsScratch) {
+    let m = belt.volumes;
     let nm = n * m;
-    let per_pick: usize = b.stations.iter().map(|s| s.end - s.first).sum();
+    let per_pick: usize = belt.stations.iter().map(|s| s.end - s.first).sum();
     out.lo.clear();
     out.lo.resize((t + 1) * nm, 0.0);
     out.hi.clear();
@@ -162,34 +181,49 @@ pub fn state_bounds_in(p: &Problem, sb: &SpeedBox, out: &mut StateBounds) {
     out.pick.clear();
     out.pick.resize(t * per_pick, (0.0, 0.0));
     out.pick_total.clear();
-    out.pick_total.resize(t * b.stations.len(), (0.0, 0.0));
+    out.pick_total.resize(t * belt.stations.len(), (0.0, 0.0));
     out.load.clear();
-    out.load.resize(t * b.stations.len(), (0.0, 0.0));
+    out.load.resize(t * belt.stations.len(), (0.0, 0.0));
     out.r.clear();
     out.r.extend_from_slice(&sb.r);
-    out.lo[..nm].copy_from_slice(&p.instance.start.x);
-    out.hi[..nm].copy_from_slice(&p.instance.start.x);
-    let mut tlo = vec![0.0; nm];
-    let mut thi = vec![0.0; nm];
-    let mut cand = Vec::with_capacity(m + 2);
+    out.lo[..nm].copy_from_slice(x0);
+    out.hi[..nm].copy_from_slice(x0);
+    scratch.tlo.clear();
+    scratch.tlo.resize(nm, 0.0);
+    scratch.thi.clear();
+    scratch.thi.resize(nm, 0.0);
+    scratch.cand.clear();
+    scratch.cand.reserve(m + 2);
+}
+
+/// One step `l` of the interval propagation ([`bounds_begin`] first, then the steps in
+/// order): the bounds before step `l + 1`, and the step's picks and loads, from those
+/// before step `l` with the step's infeed of each material in `[q_lo, q_hi]` (per-step
+/// units as [`Belt::step`] takes them; equal ends for a known infeed).
+pub(crate) fn bounds_step(belt: &Belt, n: usize, l: usize, q_lo: &[f64], q_hi: &[f64], out: &mut StateBounds, scratch: &mut BoundsScratch) {
+    let b = belt;
+    let m = b.volumes;
+    let nm = n * m;
+    let per_pick: usize = b.stations.iter().map(|s| s.end - s.first).sum();
+    let BoundsScratch { tlo, thi, cand } = scratch;
     let metered = b.infeed_mode == InfeedMode::Metered;
-    for l in 0..t {
-        let (ra, rb) = sb.r[l];
-        candidates(ra, rb, &mut cand);
+    {
+        let (ra, rb) = out.r[l];
+        candidates(ra, rb, cand);
         let (xlo, rest) = out.lo[l * nm..].split_at_mut(nm);
         let (xhi, _) = out.hi[l * nm..].split_at_mut(nm);
         let _ = rest;
         for i in 0..n {
-            let q = p.inflow()[l * n + i];
+            let (qa, qb) = (q_lo[i], q_hi[i]);
             // The source of the interpolation left of volume 0: the hopper's density
             // (metered: the feed is added apart, by its share).
-            let up = if metered { 0.0 } else { q };
+            let (up_lo, up_hi) = if metered { (0.0, 0.0) } else { (qa, qb) };
             for j in 0..m {
                 let (mut a, mut c) = (f64::INFINITY, f64::NEG_INFINITY);
-                for &r in &cand {
+                for &r in cand.iter() {
                     let s = r.floor() as isize;
                     let f = r - s as f64;
-                    let src = |d: isize, v: &[f64]| {
+                    let src = |d: isize, v: &[f64], up: f64| {
                         let k = j as isize - d;
                         if k < 0 {
                             up
@@ -197,14 +231,14 @@ pub fn state_bounds_in(p: &Problem, sb: &SpeedBox, out: &mut StateBounds) {
                             v[i * m + k as usize]
                         }
                     };
-                    let g = |v: &[f64]| (1.0 - f) * src(s, v) + if f > 0.0 { f * src(s + 1, v) } else { 0.0 };
-                    a = a.min(g(xlo));
-                    c = c.max(g(xhi));
+                    let g = |v: &[f64], up: f64| (1.0 - f) * src(s, v, up) + if f > 0.0 { f * src(s + 1, v, up) } else { 0.0 };
+                    a = a.min(g(xlo, up_lo));
+                    c = c.max(g(xhi, up_hi));
                 }
                 if metered {
                     let (alo, ahi) = share_bounds(j, ra, rb);
-                    a += q * alo;
-                    c += q * ahi;
+                    a += qa * alo;
+                    c += qb * ahi;
                 }
                 tlo[i * m + j] = a.max(0.0);
                 thi[i * m + j] = c.max(0.0);
@@ -230,7 +264,28 @@ pub fn state_bounds_in(p: &Problem, sb: &SpeedBox, out: &mut StateBounds) {
             out.pick_total[l * b.stations.len() + k] = (load_lo.min(st.capacity), load_hi.min(st.capacity));
             out.load[l * b.stations.len() + k] = (load_lo, load_hi);
         }
-        out.lo[(l + 1) * nm..(l + 2) * nm].copy_from_slice(&tlo);
-        out.hi[(l + 1) * nm..(l + 2) * nm].copy_from_slice(&thi);
+        out.lo[(l + 1) * nm..(l + 2) * nm].copy_from_slice(tlo);
+        out.hi[(l + 1) * nm..(l + 2) * nm].copy_from_slice(thi);
     }
+}
+
+/// Bounds `(lo, hi)` of what `belt` discharges of material `i` in step `l` over the
+/// plans of `out` (after [`bounds_step`] of step `l - 1`): the discharge is monotone in
+/// the content and piecewise linear in the speed with breakpoints at whole numbers, so its
+/// extremes are at the candidates of the step's speed interval, on the content's bounds.
+pub(crate) fn discharge_bounds(belt: &Belt, n: usize, l: usize, i: usize, out: &StateBounds, cand: &mut Vec<f64>) -> (f64, f64) {
+    let m = belt.volumes;
+    let nm = n * m;
+    let (ra, rb) = out.r[l];
+    candidates(ra, rb, cand);
+    let xlo = &out.lo[l * nm + i * m..l * nm + (i + 1) * m];
+    let xhi = &out.hi[l * nm + i * m..l * nm + (i + 1) * m];
+    let (mut a, mut c) = (f64::INFINITY, f64::NEG_INFINITY);
+    for &r in cand.iter() {
+        let s = r.floor() as usize;
+        let f = r - s as f64;
+        a = a.min(discharged(xlo, s, f));
+        c = c.max(discharged(xhi, s, f));
+    }
+    (a.max(0.0), c.max(0.0))
 }

@@ -16,23 +16,40 @@ use clarabel::solver::SolverStatus;
 use super::intervals::{share_bounds, weight_bounds, StateBounds};
 use super::ipm::Ipm;
 use crate::model::InfeedMode;
-use crate::mpc::Problem;
+use crate::mpc::{OperatingCosts, Problem};
 use crate::solvers::scp::lin::Layout;
 use crate::solvers::scp::sparse::{clarabel_settings, Assembly};
 
 /// Where a row's entries go: counted on the first pass (with the rows and entries of each
 /// family of constraints), written afterwards.
-struct Sink<'a> {
+pub(crate) struct Sink<'a> {
     asm: Option<&'a mut Assembly>,
-    row: usize,
+    /// The next row.
+    pub(crate) row: usize,
     /// Rows and entries per family (counting pass only), and the current family.
     families: Vec<RowFamily>,
     cur: usize,
 }
 
-impl Sink<'_> {
+impl<'a> Sink<'a> {
+    /// A sink that counts rows and entries (the first pass).
+    pub(crate) fn counting() -> Self {
+        Sink { asm: None, row: 0, families: Vec::new(), cur: 0 }
+    }
+
+    /// A sink that writes into `asm` (after [`Assembly::begin`]).
+    pub(crate) fn filling(asm: &'a mut Assembly) -> Self {
+        Sink { asm: Some(asm), row: 0, families: Vec::new(), cur: 0 }
+    }
+
+    /// The families counted so far.
+    pub(crate) fn into_families(self) -> Vec<RowFamily> {
+        self.families
+    }
+
+    /// Adds `v` at column `col` of the current row.
     #[inline]
-    fn e(&mut self, col: usize, v: f64) {
+    pub(crate) fn e(&mut self, col: usize, v: f64) {
         if let Some(a) = self.asm.as_deref_mut() {
             a.a(self.row, col, v);
         } else if let Some(f) = self.families.get_mut(self.cur) {
@@ -40,8 +57,9 @@ impl Sink<'_> {
         }
     }
 
+    /// Ends the current row with right-hand side `b`.
     #[inline]
-    fn end(&mut self, b: f64) {
+    pub(crate) fn end(&mut self, b: f64) {
         if let Some(a) = self.asm.as_deref_mut() {
             a.b[self.row] = b;
         } else if let Some(f) = self.families.get_mut(self.cur) {
@@ -51,7 +69,7 @@ impl Sink<'_> {
     }
 
     /// The rows that follow belong to family `name` (counting pass only).
-    fn family(&mut self, name: &'static str) {
+    pub(crate) fn family(&mut self, name: &'static str) {
         if self.asm.is_none() {
             self.cur = match self.families.iter().position(|f| f.name == name) {
                 Some(k) => k,
@@ -76,9 +94,10 @@ pub struct RowFamily {
     pub entries: usize,
 }
 
-/// Column offsets of the LP.
+/// Column offsets of one belt's block of the LP (absolute: the block starts at `base`).
 #[derive(Clone, Debug)]
-struct Cols {
+pub(crate) struct Cols {
+    base: usize,
     nd: usize,
     s_lo: usize,
     s_hi: usize,
@@ -95,20 +114,27 @@ struct Cols {
     na: usize,
     mm0: usize,
     n_st: usize,
-    ncols: usize,
+    /// Energy epigraph columns `E_l`, `l = 1..T-1` (costs with a quadratic term).
+    e0: Option<usize>,
+    /// Wear epigraph columns `W_l`, `l = 1..T-1` (costs with wear).
+    wr0: Option<usize>,
+    /// One past the block's last column.
+    pub(crate) ncols: usize,
 }
 
 impl Cols {
+    /// Column of the speed `r_l`, `l = 1..T-1`.
     #[inline]
-    fn r(&self, l: usize) -> usize {
-        l - 1
+    pub(crate) fn r(&self, l: usize) -> usize {
+        self.base + l - 1
     }
     #[inline]
     fn w(&self, l: usize, s: usize) -> usize {
         self.w0 + (l - 1) * self.ns() + (s - self.s_lo)
     }
+    /// Number of integer shifts.
     #[inline]
-    fn ns(&self) -> usize {
+    pub(crate) fn ns(&self) -> usize {
         self.s_hi - self.s_lo + 1
     }
     #[inline]
@@ -119,21 +145,101 @@ impl Cols {
     fn xt(&self, l: usize, k: usize, j: usize) -> usize {
         self.xt0 + (l * self.ntr + k) * self.m + j
     }
+    /// Column of the product `z_{l,s,k,j}`.
     #[inline]
-    fn z(&self, l: usize, s: usize, k: usize, j: usize) -> usize {
+    pub(crate) fn z(&self, l: usize, s: usize, k: usize, j: usize) -> usize {
         self.z0 + (((l - 1) * self.ns() + (s - self.s_lo)) * self.ntr + k) * self.m + j
     }
+    /// Column of the pick `pi_{l,st,j}` (`first` the station's first volume).
     #[inline]
-    fn p(&self, l: usize, st: usize, first: usize, j: usize) -> usize {
+    pub(crate) fn p(&self, l: usize, st: usize, first: usize, j: usize) -> usize {
         self.p0 + l * self.per_pick + self.pick_off[st] + (j - first)
     }
+    /// Column of the metered share `a_{l,j}`.
     #[inline]
-    fn a(&self, l: usize, j: usize) -> usize {
+    pub(crate) fn a(&self, l: usize, j: usize) -> usize {
         self.a0 + (l - 1) * self.na + j
     }
     #[inline]
     fn mm(&self, l: usize, st: usize) -> usize {
         self.mm0 + l * self.n_st + st
+    }
+    /// Smallest and largest integer shift.
+    pub(crate) fn shifts(&self) -> (usize, usize) {
+        (self.s_lo, self.s_hi)
+    }
+    /// Number of metered shares per step.
+    pub(crate) fn n_shares(&self) -> usize {
+        self.na
+    }
+}
+
+/// The columns of the relaxation of `p` with layout `lay`, starting at column `base`.
+pub(crate) fn cols_of(p: &Problem, lay: &Layout, base: usize) -> Cols {
+    let belt = &p.instance.model.belt;
+    let (m, t) = (lay.m, lay.t);
+    let nd = t.saturating_sub(1);
+    let s_lo = belt.r_min.floor() as usize;
+    let s_hi = (belt.r_max.ceil() as usize).min(m);
+    let ns = s_hi - s_lo + 1;
+    let ntr = lay.tracked.len();
+    let w0 = base + nd;
+    let x0 = w0 + nd * ns;
+    let xt0 = x0 + t * ntr * m;
+    let z0 = xt0 + t * ntr * m;
+    let per_pick: usize = lay.stations.iter().map(|s| s.2 - s.1).sum();
+    let pick_off = lay
+        .stations
+        .iter()
+        .scan(0, |acc, s| {
+            let o = *acc;
+            *acc += s.2 - s.1;
+            Some(o)
+        })
+        .collect();
+    let p0 = z0 + nd * ns * ntr * m;
+    let na = if belt.infeed_mode == InfeedMode::Metered { (belt.r_max.ceil() as usize).clamp(1, m) } else { 0 };
+    let a0 = p0 + t * per_pick;
+    let mm0 = a0 + nd * na;
+    let n_st = lay.stations.len();
+    let mut ncols = mm0 + t * n_st;
+    let (mut e0, mut wr0) = (None, None);
+    if let Some(costs) = p.costs() {
+        if costs.energy[2] > 0.0 {
+            e0 = Some(ncols);
+            ncols += nd;
+        }
+        if costs.wear > 0.0 {
+            wr0 = Some(ncols);
+            ncols += nd;
+        }
+    }
+    Cols { base, nd, s_lo, s_hi, ntr, m, w0, x0, xt0, z0, p0, per_pick, pick_off, a0, na, mm0, n_st, e0, wr0, ncols }
+}
+
+/// What the objective pays for one belt's streams: per station the price of a unit it
+/// picks, per material the cost of a unit of its discharge (used for targeted materials),
+/// and whether the tipping fee on its infeed is counted ($ per unit).
+#[derive(Clone, Debug)]
+pub(crate) struct Pricing {
+    /// Per station ($/unit picked).
+    pub(crate) station: Vec<f64>,
+    /// Per material ($/unit discharged).
+    pub(crate) loss: Vec<f64>,
+    /// Whether the block's objective counts the tipping fee on the infeed.
+    pub(crate) tipping: bool,
+}
+
+impl Pricing {
+    /// A single belt's: station prices, opportunity costs, tipping fee.
+    pub(crate) fn single(p: &Problem) -> Self {
+        let model = &p.instance.model;
+        let econ = &model.economics;
+        Pricing {
+            station: model.belt.stations.iter().map(|s| econ.price[s.material]).collect(),
+            loss: econ.opportunity_cost.clone(),
+            tipping: true,
+        }
     }
 }
 
@@ -160,6 +266,7 @@ pub struct LpSolution {
 pub struct RelaxationLp {
     lay: Layout,
     cols: Cols,
+    pricing: Pricing,
     asm: Assembly,
     pattern: Pattern,
     conic: Option<Ipm>,
@@ -209,37 +316,11 @@ impl RelaxationLp {
     /// safety `margin`.
     pub fn new(p: &Problem, tol: f64, margin: f64) -> Self {
         let lay = Layout::new(p);
-        let belt = &p.instance.model.belt;
-        let (m, t) = (lay.m, lay.t);
-        let nd = t.saturating_sub(1);
-        let s_lo = belt.r_min.floor() as usize;
-        let s_hi = (belt.r_max.ceil() as usize).min(m);
-        let ns = s_hi - s_lo + 1;
-        let ntr = lay.tracked.len();
-        let w0 = nd;
-        let x0 = w0 + nd * ns;
-        let xt0 = x0 + t * ntr * m;
-        let z0 = xt0 + t * ntr * m;
-        let per_pick: usize = lay.stations.iter().map(|s| s.2 - s.1).sum();
-        let pick_off = lay
-            .stations
-            .iter()
-            .scan(0, |acc, s| {
-                let o = *acc;
-                *acc += s.2 - s.1;
-                Some(o)
-            })
-            .collect();
-        let p0 = z0 + nd * ns * ntr * m;
-        let na = if belt.infeed_mode == InfeedMode::Metered { (belt.r_max.ceil() as usize).clamp(1, m) } else { 0 };
-        let a0 = p0 + t * per_pick;
-        let mm0 = a0 + nd * na;
-        let n_st = lay.stations.len();
-        let ncols = mm0 + t * n_st;
-        let cols = Cols { nd, s_lo, s_hi, ntr, m, w0, x0, xt0, z0, p0, per_pick, pick_off, a0, na, mm0, n_st, ncols };
+        let cols = cols_of(p, &lay, 0);
         RelaxationLp {
             lay,
             cols,
+            pricing: Pricing::single(p),
             asm: Assembly::new(),
             pattern: Pattern::default(),
             conic: None,
@@ -372,15 +453,15 @@ impl RelaxationLp {
             return Some(out);
         }
         column_box(p, &self.lay, &self.cols, sb, &mut self.col_lo, &mut self.col_hi);
-        let (c, lay, n_rows) = (&self.cols, &self.lay, self.n_rows);
+        let (c, lay, n_rows, pricing) = (&self.cols, &self.lay, self.n_rows, &self.pricing);
         let ob = self.obbt.get_or_insert_with(|| {
             let st = clarabel_settings(self.tol, self.max_iter, time_limit_s, false);
             ObbtLp { asm: Assembly::new(), conic: Ipm::new(self.n_eq, n_rows + 1, st), cut_cols: Vec::new(), q: Vec::new() }
         });
         ob.asm.begin(n_rows + 1, c.ncols);
-        let mut sink = Sink { asm: Some(&mut ob.asm), row: 0, families: Vec::new(), cur: 0 };
+        let mut sink = Sink::filling(&mut ob.asm);
         emit_rows(p, lay, c, &self.pattern, sb, &mut sink);
-        objective(p, lay, c, &mut ob.asm);
+        objective(p, lay, c, pricing, sb, &mut ob.asm);
         if ob.cut_cols.is_empty() {
             ob.cut_cols = (0..c.ncols).filter(|&k| ob.asm.q[k] != 0.0).collect();
         }
@@ -435,16 +516,16 @@ impl RelaxationLp {
     fn assemble(&mut self, p: &Problem, sb: &StateBounds) {
         if self.n_rows == 0 {
             self.pattern = Pattern::of(&self.cols, sb);
-            let mut count = Sink { asm: None, row: 0, families: Vec::new(), cur: 0 };
+            let mut count = Sink::counting();
             self.n_eq = emit_rows(p, &self.lay, &self.cols, &self.pattern, sb, &mut count);
             self.n_rows = count.row;
-            self.families = count.families;
+            self.families = count.into_families();
         }
         self.asm.begin(self.n_rows, self.cols.ncols);
-        let mut sink = Sink { asm: Some(&mut self.asm), row: 0, families: Vec::new(), cur: 0 };
+        let mut sink = Sink::filling(&mut self.asm);
         let n_eq = emit_rows(p, &self.lay, &self.cols, &self.pattern, sb, &mut sink);
         debug_assert_eq!(n_eq, self.n_eq);
-        self.objective(p);
+        objective(p, &self.lay, &self.cols, &self.pricing, sb, &mut self.asm);
         self.asm.finish();
         column_box(p, &self.lay, &self.cols, sb, &mut self.col_lo, &mut self.col_hi);
     }
@@ -587,16 +668,12 @@ impl RelaxationLp {
         }
         prod_gap + weight_gap * scale
     }
-
-    /// The objective (`q = -value coefficients`, the constant of the exact first step).
-    fn objective(&mut self, p: &Problem) {
-        objective(p, &self.lay, &self.cols, &mut self.asm);
-    }
 }
 
-/// The objective into `asm` (`q = -value coefficients`, the constant of the exact first
-/// step).
-fn objective(p: &Problem, lay: &Layout, c: &Cols, asm: &mut Assembly) {
+/// The objective of one belt's block into `asm` (`q = -value coefficients`, the constant of
+/// the exact first step), priced by `pricing`, with the operating costs of `p` over the
+/// speeds of `sb`.
+pub(crate) fn objective(p: &Problem, lay: &Layout, c: &Cols, pricing: &Pricing, sb: &StateBounds, asm: &mut Assembly) {
     {
         let model = &p.instance.model;
         let econ = &model.economics;
@@ -607,10 +684,13 @@ fn objective(p: &Problem, lay: &Layout, c: &Cols, asm: &mut Assembly) {
         for l in 0..t {
             for (st, s) in lay.stations.iter().enumerate() {
                 for j in s.1..s.2 {
-                    asm.q[c.p(l, st, s.1, j)] -= econ.price[s.0];
+                    asm.q[c.p(l, st, s.1, j)] -= pricing.station[st];
                 }
             }
             let phi: f64 = p.inflow()[l * n..(l + 1) * n].iter().sum();
+            if !pricing.tipping {
+                continue;
+            }
             if metered {
                 // A metered feeder delivers `q` whatever the speed.
                 asm.constant += econ.tipping_fee * phi;
@@ -622,7 +702,7 @@ fn objective(p: &Problem, lay: &Layout, c: &Cols, asm: &mut Assembly) {
         }
         for (k, &i) in lay.tracked.iter().enumerate() {
             if lay.targeted[i] {
-                let o = econ.opportunity_cost[i];
+                let o = pricing.loss[i];
                 // Step 0's discharge is exact.
                 let x0 = &p.instance.start.x[i * m..(i + 1) * m];
                 let out: f64 = (0..m)
@@ -642,6 +722,137 @@ fn objective(p: &Problem, lay: &Layout, c: &Cols, asm: &mut Assembly) {
                     asm.q[c.x(t, k, j)] -= w[i * m + j];
                 }
             }
+        }
+    }
+    if let Some(costs) = p.costs() {
+        cost_objective(costs, p.instance.start.r, c, sb, asm);
+    }
+}
+
+/// Tangent cuts per step of each convex cost (energy, wear) in the LP.
+const COST_CUTS: usize = 7;
+
+/// The `COST_CUTS` points spread over `[a, b]` (all `a` when `b <= a`).
+#[inline]
+fn cut_point(a: f64, b: f64, q: usize) -> f64 {
+    if b > a {
+        a + (b - a) * q as f64 / (COST_CUTS - 1) as f64
+    } else {
+        a
+    }
+}
+
+/// Range of the speed change `r_l - r_{l-1}` over the box: within the rate limits and the
+/// two steps' intervals.
+fn change_range(u_min: f64, u_max: f64, sb: &StateBounds, l: usize) -> (f64, f64) {
+    let (a, b) = sb.r[l];
+    let (pa, pb) = sb.r[l - 1];
+    let (lo, hi) = ((a - pb).max(u_min), (b - pa).min(u_max));
+    if lo <= hi {
+        (lo, hi)
+    } else {
+        (u_min, u_max)
+    }
+}
+
+/// The operating costs' part of the objective: the energy of step 0 (at the known `r0`) as
+/// a constant; of steps `1..T-1` as its epigraph column `E_l` (a quadratic term), as the
+/// linear cost itself (none) or as its secant over the step's speeds (a concave one,
+/// which lies below it there); the wear of each change as its epigraph column `W_l`.
+fn cost_objective(costs: &OperatingCosts, r0: f64, c: &Cols, sb: &StateBounds, asm: &mut Assembly) {
+    let [e0, e1, e2] = costs.energy;
+    asm.constant -= costs.energy(r0).0;
+    for l in 1..=c.nd {
+        if let Some(ec) = c.e0 {
+            asm.q[ec + l - 1] += 1.0;
+        } else if e2 == 0.0 {
+            asm.q[c.r(l)] += e1;
+            asm.constant -= e0;
+        } else {
+            let (a, b) = sb.r[l];
+            let slope = if b - a > 1e-12 { (costs.energy(b).0 - costs.energy(a).0) / (b - a) } else { 0.0 };
+            asm.q[c.r(l)] += slope;
+            asm.constant -= costs.energy(a).0 - slope * a;
+        }
+        if let Some(wc) = c.wr0 {
+            asm.q[wc + l - 1] += 1.0;
+        }
+    }
+}
+
+/// The tangent cuts of the convex costs (after every other row): `E_l >= e(r_p) + e'(r_p)
+/// (r_l - r_p)` at `COST_CUTS` points of the step's speed interval, and `W_l >= w (2 d_p
+/// d - d_p^2)` with `d = r_l - r_{l-1}` at as many points of its range; each intercept
+/// lowered by `1e-12 (1 + |value|)` for rounding. The true costs satisfy them (a convex
+/// function lies above its tangents).
+fn cost_rows(p: &Problem, c: &Cols, sb: &StateBounds, sink: &mut Sink) {
+    let Some(costs) = p.costs() else { return };
+    let belt = &p.instance.model.belt;
+    let r0 = p.instance.start.r;
+    if let Some(ec) = c.e0 {
+        sink.family("energy tangent cuts (E >= e(r_p) + e'(r_p)(r - r_p))");
+        for l in 1..=c.nd {
+            let (a, b) = sb.r[l];
+            for q in 0..COST_CUTS {
+                let rp = cut_point(a, b, q);
+                let (e, de) = costs.energy(rp);
+                // de r - E <= de rp - e
+                sink.e(c.r(l), de);
+                sink.e(ec + l - 1, -1.0);
+                sink.end(de * rp - e + 1e-12 * (1.0 + e.abs()));
+            }
+        }
+    }
+    if let Some(wc) = c.wr0 {
+        sink.family("wear tangent cuts (W >= w (2 d_p d - d_p^2))");
+        let w = costs.wear;
+        for l in 1..=c.nd {
+            let (a, b) = change_range(belt.u_min, belt.u_max, sb, l);
+            for q in 0..COST_CUTS {
+                let dp = cut_point(a, b, q);
+                // 2 w dp (r_l - r_{l-1}) - W <= w dp^2
+                let g = 2.0 * w * dp;
+                let mut rhs = w * dp * dp + 1e-12 * (1.0 + w * dp * dp);
+                sink.e(c.r(l), g);
+                if l == 1 {
+                    rhs += g * r0;
+                } else {
+                    sink.e(c.r(l - 1), -g);
+                }
+                sink.e(wc + l - 1, -1.0);
+                sink.end(rhs);
+            }
+        }
+    }
+}
+
+/// The box of the cost columns over the true costs: `E_l` between the least and largest
+/// energy over the step's speeds, `W_l` over its change's range.
+fn cost_box(p: &Problem, c: &Cols, sb: &StateBounds, lo: &mut [f64], hi: &mut [f64]) {
+    let Some(costs) = p.costs() else { return };
+    let belt = &p.instance.model.belt;
+    if let Some(ec) = c.e0 {
+        let [_, e1, e2] = costs.energy;
+        for l in 1..=c.nd {
+            let (a, b) = sb.r[l];
+            let mut pts = [a, b, a];
+            if e2 != 0.0 {
+                pts[2] = (-e1 / (2.0 * e2)).clamp(a, b);
+            }
+            let vals = pts.map(|r| costs.energy(r).0);
+            let (vl, vh) = widen(vals.iter().fold(f64::INFINITY, |x, v| x.min(*v)), vals.iter().fold(f64::NEG_INFINITY, |x, v| x.max(*v)));
+            lo[ec + l - 1] = vl;
+            hi[ec + l - 1] = vh;
+        }
+    }
+    if let Some(wc) = c.wr0 {
+        for l in 1..=c.nd {
+            let (a, b) = change_range(belt.u_min, belt.u_max, sb, l);
+            let least = if a <= 0.0 && b >= 0.0 { 0.0 } else { a.abs().min(b.abs()) };
+            let most = a.abs().max(b.abs());
+            let (vl, vh) = widen(costs.wear * least * least, costs.wear * most * most);
+            lo[wc + l - 1] = vl;
+            hi[wc + l - 1] = vh;
         }
     }
 }
@@ -667,7 +878,7 @@ fn widen(lo: f64, hi: f64) -> (f64, f64) {
 /// there (`formulations/CONVEX.md`, "Rows left out"); leaving a row out anywhere else only
 /// loosens a node's bound, never invalidates it.
 #[derive(Clone, Debug, Default)]
-struct Pattern {
+pub(crate) struct Pattern {
     /// Per step `l = 1..T-1` and shift: whether the two McCormick rows of `z = w x` that
     /// use `w`'s upper bound are emitted (left out when that bound is 1 or 0).
     upper: Vec<bool>,
@@ -677,7 +888,8 @@ struct Pattern {
 }
 
 impl Pattern {
-    fn of(c: &Cols, sb: &StateBounds) -> Self {
+    /// The pattern of the box `sb`.
+    pub(crate) fn of(c: &Cols, sb: &StateBounds) -> Self {
         let mut upper = Vec::with_capacity(c.nd * c.ns());
         for l in 1..=c.nd {
             let (rl, rh) = sb.r[l];
@@ -692,11 +904,20 @@ impl Pattern {
 
 /// Every row of the LP into `sink`, equalities first; returns the number of equalities.
 fn emit_rows(p: &Problem, lay: &Layout, c: &Cols, pat: &Pattern, sb: &StateBounds, sink: &mut Sink) -> usize {
+    emit_eq(p, lay, c, sink, &|_, _, _| None);
+    let n_eq = sink.row;
+    emit_ineq(p, lay, c, pat, sb, sink);
+    n_eq
+}
+
+/// The equality rows of one belt's block into `sink`. `inflow(l, k, j)` is the column, if
+/// any, of a further infeed of tracked material `k` into volume `j` at step `l >= 1` that
+/// the transport row adds (a network's inflow from other belts).
+pub(crate) fn emit_eq(p: &Problem, lay: &Layout, c: &Cols, sink: &mut Sink, inflow: &dyn Fn(usize, usize, usize) -> Option<usize>) {
     let model = &p.instance.model;
     let belt = &model.belt;
     let metered = belt.infeed_mode == InfeedMode::Metered;
     let (n, m, t) = (lay.n, lay.m, lay.t);
-    let nm = n * m;
     let (s_lo, s_hi, na) = (c.s_lo, c.s_hi, c.na);
     let r0 = p.instance.start.r;
     let (s0, f0) = (r0.floor() as usize, r0 - r0.floor());
@@ -754,6 +975,9 @@ fn emit_rows(p: &Problem, lay: &Layout, c: &Cols, pat: &Pattern, sb: &StateBound
                 if j < na {
                     sink.e(c.a(l, j), -q);
                 }
+                if let Some(y) = inflow(l, k, j) {
+                    sink.e(y, -1.0);
+                }
                 sink.end(0.0);
             }
         }
@@ -769,7 +993,16 @@ fn emit_rows(p: &Problem, lay: &Layout, c: &Cols, pat: &Pattern, sb: &StateBound
             }
         }
     }
-    let n_eq = sink.row;
+}
+
+/// The inequality rows of one belt's block into `sink` (after every block's equalities),
+/// the operating costs' cuts last.
+pub(crate) fn emit_ineq(p: &Problem, lay: &Layout, c: &Cols, pat: &Pattern, sb: &StateBounds, sink: &mut Sink) {
+    let belt = &p.instance.model.belt;
+    let (n, m, t) = (lay.n, lay.m, lay.t);
+    let nm = n * m;
+    let (s_lo, s_hi, na) = (c.s_lo, c.s_hi, c.na);
+    let r0 = p.instance.start.r;
     // --- inequalities (`A x <= b`) ---
     for l in 1..t {
         let (rl, rh) = sb.r[l];
@@ -929,7 +1162,7 @@ fn emit_rows(p: &Problem, lay: &Layout, c: &Cols, pat: &Pattern, sb: &StateBound
             }
         }
     }
-    n_eq
+    cost_rows(p, c, sb, sink);
 }
 
 /// The proportional rule of station `st` at step `l` as McCormick envelopes. With `c_j`
@@ -996,13 +1229,19 @@ fn proportional_pick_rows(lay: &Layout, c: &Cols, sb: &StateBounds, l: usize, st
 /// rows use, products by the corners of their factors' boxes, `xt` as `x_{l+1}` plus
 /// the picks covering the volume.
 fn column_box(p: &Problem, lay: &Layout, c: &Cols, sb: &StateBounds, lo: &mut Vec<f64>, hi: &mut Vec<f64>) {
-    let (n, m, t) = (lay.n, lay.m, lay.t);
-    let nm = n * m;
     lo.clear();
     lo.resize(c.ncols, 0.0);
     hi.clear();
     hi.resize(c.ncols, 0.0);
-    let _ = p;
+    block_box(p, lay, c, sb, lo, hi);
+}
+
+/// [`column_box`] of one belt's block into `lo`, `hi` (indexed by absolute column, at
+/// least `c.ncols` long).
+pub(crate) fn block_box(p: &Problem, lay: &Layout, c: &Cols, sb: &StateBounds, lo: &mut [f64], hi: &mut [f64]) {
+    let (n, m, t) = (lay.n, lay.m, lay.t);
+    let nm = n * m;
+    cost_box(p, c, sb, lo, hi);
     for l in 1..t {
         let (rl, rh) = sb.r[l];
         lo[c.r(l)] = rl;
