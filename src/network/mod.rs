@@ -15,6 +15,7 @@ pub mod control;
 pub mod gradient;
 pub mod model;
 pub mod observe;
+pub mod relax;
 pub mod solver;
 pub mod spec;
 pub mod speed;

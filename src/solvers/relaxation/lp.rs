@@ -870,7 +870,7 @@ fn widen_weights((lo, hi): (f64, f64)) -> (f64, f64) {
 
 /// `[lo, hi]` widened by [`WIDEN`].
 #[inline]
-fn widen(lo: f64, hi: f64) -> (f64, f64) {
+pub(crate) fn widen(lo: f64, hi: f64) -> (f64, f64) {
     (lo - WIDEN * (1.0 + lo.abs()), hi + WIDEN * (1.0 + hi.abs()))
 }
 
