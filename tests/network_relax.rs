@@ -39,12 +39,17 @@ fn network(seed: u64, nb: usize, costs: bool) -> NetProblem {
             let stop = rng.bernoulli(0.2);
             let belt = belt(&mut rng, n, m, stop);
             let r_initial = belt.r_min + rng.uniform() * (belt.r_max - belt.r_min);
-            let energy = Energy { kw_idle: 0.3, kw_per_m_s: 1.0 + rng.uniform(), kw_per_m_s2: if rng.bernoulli(0.7) { 3.0 * rng.uniform() } else { 0.0 } };
+            let energy = Energy {
+                kw_idle: 0.3,
+                kw_per_m_s: 1.0 + rng.uniform(),
+                kw_per_m_s2: if rng.bernoulli(0.7) { 3.0 * rng.uniform() } else { 0.0 },
+            };
             NetBelt { name: format!("b{b}"), belt, dx_m: 60.0, r_initial, energy }
         })
         .collect();
     let frac = |rng: &mut Stream| (0..n).map(|_| if rng.bernoulli(0.2) { 1.0 } else { rng.uniform() }).collect::<Vec<f64>>();
-    let mut edges: Vec<Edge> = (0..nb - 1).map(|b| Edge { source: Source::Discharge(b), to: b + 1, fraction: frac(&mut rng), delay: rng.below(3) }).collect();
+    let mut edges: Vec<Edge> =
+        (0..nb - 1).map(|b| Edge { source: Source::Discharge(b), to: b + 1, fraction: frac(&mut rng), delay: rng.below(3) }).collect();
     let last = nb - 1;
     let st = rng.below(belts[last].belt.stations.len());
     edges.push(Edge { source: Source::Station(last, st), to: rng.below(nb.min(2)), fraction: frac(&mut rng), delay: 1 + rng.below(2) });
@@ -63,7 +68,17 @@ fn network(seed: u64, nb: usize, costs: bool) -> NetProblem {
     for q in &mut start.pending {
         q.iter_mut().for_each(|v| *v = 0.3 * rng.uniform());
     }
-    let ext = (0..nb * t * n).map(|k| if k < t * n { 0.8 * rng.uniform() } else if rng.bernoulli(0.3) { 0.3 * rng.uniform() } else { 0.0 }).collect();
+    let ext = (0..nb * t * n)
+        .map(|k| {
+            if k < t * n {
+                0.8 * rng.uniform()
+            } else if rng.bernoulli(0.3) {
+                0.3 * rng.uniform()
+            } else {
+                0.0
+            }
+        })
+        .collect();
     NetProblem { model, start, ext, horizon: t }
 }
 
@@ -137,7 +152,13 @@ fn one_belt(seed: u64, costs: bool) -> (NetProblem, Problem) {
     let inst = Instance {
         schema: INSTANCE_SCHEMA.into(),
         name: "belt0".into(),
-        model: Model { materials: m0.materials.clone(), belt: b.belt.clone(), economics: m0.economics.clone(), dx_m: b.dx_m, dt_s: m0.dt_s },
+        model: Model {
+            materials: m0.materials.clone(),
+            belt: b.belt.clone(),
+            economics: m0.economics.clone(),
+            dx_m: b.dx_m,
+            dt_s: m0.dt_s,
+        },
         start: State { x: start.belts[0].x.clone(), r: start.belts[0].r },
         horizon: t,
         forecast: ext.chunks_exact(n).map(<[f64]>::to_vec).collect(),
@@ -147,7 +168,13 @@ fn one_belt(seed: u64, costs: bool) -> (NetProblem, Problem) {
     inst.validate().expect("valid instance");
     let mut single = Problem::new(inst);
     let e = &b.energy;
-    single.set_costs(OperatingCosts::new(m0.electricity_per_kwh, [e.kw_idle, e.kw_per_m_s, e.kw_per_m_s2], m0.wear_per_m_s2, b.dx_m, m0.dt_s));
+    single.set_costs(OperatingCosts::new(
+        m0.electricity_per_kwh,
+        [e.kw_idle, e.kw_per_m_s, e.kw_per_m_s2],
+        m0.wear_per_m_s2,
+        b.dx_m,
+        m0.dt_s,
+    ));
     (NetProblem { model, start, ext, horizon: t }, single)
 }
 
@@ -227,7 +254,15 @@ fn disconnected_belts_add() {
 /// into belt B (4 volumes, one station) after one step; B's discharge returns 40 % to A
 /// after two steps. T = 5, so each belt has 4 effective changes.
 fn tiny(costs: bool) -> NetProblem {
-    let belt = |m: usize, st: Station| Belt { volumes: m, stations: vec![st], infeed_mode: InfeedMode::Metered, r_min: 0.5, r_max: 1.5, u_min: -0.5, u_max: 0.5 };
+    let belt = |m: usize, st: Station| Belt {
+        volumes: m,
+        stations: vec![st],
+        infeed_mode: InfeedMode::Metered,
+        r_min: 0.5,
+        r_max: 1.5,
+        u_min: -0.5,
+        u_max: 0.5,
+    };
     let a = NetBelt {
         name: "A".into(),
         belt: belt(3, Station { name: "a".into(), material: 0, first: 1, end: 2, capacity: 0.3 }),

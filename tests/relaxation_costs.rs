@@ -16,7 +16,17 @@ fn random_plans(p: &Problem, seed: u64, count: usize) -> Vec<Vec<f64>> {
     (0..count)
         .map(|k| {
             let mut u: Vec<f64> = (0..p.n_vars())
-                .map(|_| if k % 3 == 0 { if g.bernoulli(0.5) { b.u_min } else { b.u_max } } else { b.u_min + (b.u_max - b.u_min) * g.uniform() })
+                .map(|_| {
+                    if k % 3 == 0 {
+                        if g.bernoulli(0.5) {
+                            b.u_min
+                        } else {
+                            b.u_max
+                        }
+                    } else {
+                        b.u_min + (b.u_max - b.u_min) * g.uniform()
+                    }
+                })
                 .collect();
             p.sanitize(&mut u);
             u

@@ -36,7 +36,9 @@ use crate::error::{Error, Result};
 use crate::instance::{Instance, INSTANCE_SCHEMA};
 use crate::model::{InfeedMode, Model};
 use crate::mpc::{OperatingCosts, Problem};
-use crate::solvers::relaxation::intervals::{bounds_begin, bounds_step, discharge_bounds, share_bounds, BoundsScratch, SpeedBox, StateBounds};
+use crate::solvers::relaxation::intervals::{
+    bounds_begin, bounds_step, discharge_bounds, share_bounds, BoundsScratch, SpeedBox, StateBounds,
+};
 use crate::solvers::relaxation::ipm::Ipm;
 use crate::solvers::relaxation::lp::{block_box, cols_of, emit_eq, emit_ineq, objective, widen, Cols, Pattern, Pricing, Sink};
 use crate::solvers::scp::lin::{plan_of, Layout};
@@ -168,7 +170,10 @@ fn check(p: &NetProblem, s: &NetRelaxSettings) -> Result<()> {
     }
     for (e, edge) in model.edges.iter().enumerate() {
         if p.start.pending[e].len() != edge.delay * n {
-            return Err(Error::invalid(format!("start.pending[{e}]"), format!("{} values, expected delay x materials", p.start.pending[e].len())));
+            return Err(Error::invalid(
+                format!("start.pending[{e}]"),
+                format!("{} values, expected delay x materials", p.start.pending[e].len()),
+            ));
         }
     }
     if cols > MAX_COLUMNS {
@@ -197,7 +202,9 @@ fn data_inflow(p: &NetProblem) -> Vec<Vec<f64>> {
                     q.iter_mut().zip(&p.start.pending[e][l * n..(l + 1) * n]).for_each(|(a, v)| *a += v);
                 } else if l == edge.delay {
                     match edge.source {
-                        Source::Discharge(s) => q.iter_mut().zip(&acc[s].discharged).zip(&edge.fraction).for_each(|((a, v), f)| *a += f * v),
+                        Source::Discharge(s) => {
+                            q.iter_mut().zip(&acc[s].discharged).zip(&edge.fraction).for_each(|((a, v), f)| *a += f * v)
+                        }
                         Source::Station(s, st) => {
                             let i = model.belts[s].belt.stations[st].material;
                             q[i] += edge.fraction[i] * acc[s].picked[st];
@@ -264,7 +271,13 @@ pub fn net_relaxation_bound(p: &NetProblem, settings: &NetRelaxSettings) -> Resu
         base = cols.ncols;
         let econ = &model.economics;
         let pricing = Pricing {
-            station: model.belts[b].belt.stations.iter().enumerate().map(|(k, s)| econ.price[s.material] * (1.0 - model.passed_station[b][k])).collect(),
+            station: model.belts[b]
+                .belt
+                .stations
+                .iter()
+                .enumerate()
+                .map(|(k, s)| econ.price[s.material] * (1.0 - model.passed_station[b][k]))
+                .collect(),
             loss: (0..n).map(|i| econ.opportunity_cost[i] * (1.0 - model.passed_discharge[b][i])).collect(),
             tipping: false,
         };

@@ -9,7 +9,9 @@
 //! propagated bounds and McCormick envelopes of the proportional rule. Every true
 //! trajectory is feasible for this linear program ([`lp`]), so its optimum bounds `J`
 //! from above; the bound reported is a weak-duality bound from Clarabel's dual point
-//! ([`ipm`]), valid whatever the solver's tolerance or status. The same LP over a box of speed intervals is the node bound of the
+//! ([`ipm`]), valid whatever the solver's tolerance or status. A problem's operating
+//! costs ([`Problem::costs`]) enter as epigraph columns above tangent cuts of the energy
+//! and the wear, so they lower the bound and keep it valid. The same LP over a box of speed intervals is the node bound of the
 //! branch-and-bound [`crate::solvers::bnb`]. The returned plan is the relaxation's
 //! speeds made feasible and scored on the true model (or the start plan, whichever is
 //! better).
