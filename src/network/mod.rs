@@ -11,12 +11,15 @@
 //! [`speed::NetSpeedSolver`] (spectral projected gradient over the speeds), or run the closed loop with the controllers of [`control`], on
 //! the true state or through a camera and Kalman filter per belt ([`observe`]).
 //! [`scp::NetScpSolver`] is sequential convex programming on the joint problem (per-belt
-//! linearisations coupled by the transfer flows, `formulations/CONVEX.md`).
+//! linearisations coupled by the transfer flows, `formulations/CONVEX.md`);
+//! [`relax::net_relaxation_bound`] bounds the value of every joint plan from above (the
+//! single-belt relaxation per belt, tied by the transfer flows).
 
 pub mod control;
 pub mod gradient;
 pub mod model;
 pub mod observe;
+pub mod relax;
 pub mod scp;
 pub mod solver;
 pub mod spec;
