@@ -160,7 +160,7 @@ impl GradWorkspace {
 /// How close a speed must be to a bound or an integer to count as on it (volumes per step):
 /// `1e-9 (1 + r_max)`, far above the rounding of plans that land there, far below any step.
 #[inline]
-fn on_bound_tol(r_max: f64) -> f64 {
+pub(crate) fn on_bound_tol(r_max: f64) -> f64 {
     1e-9 * (1.0 + r_max)
 }
 
@@ -168,7 +168,7 @@ fn on_bound_tol(r_max: f64) -> f64 {
 /// floor, except at an integer top speed, where only slowing down is feasible and the left
 /// branch `(r - 1, 1)` (same value) gives the derivative that matters.
 #[inline]
-fn branch(r: f64, r_max: f64) -> (usize, f64) {
+pub(crate) fn branch(r: f64, r_max: f64) -> (usize, f64) {
     // r >= 0, so the truncating cast is the floor (and needs no call to libm's `floor`).
     let s = (r as usize) as f64;
     if r == s && r >= r_max && r >= 1.0 {
@@ -359,7 +359,7 @@ fn transport_backward(x: &[f64], gy: &[f64], gx: &mut [f64], s: usize, f: f64, u
 /// The entries of the transport adjoint `gx[a] = w G(a+s) + f G(a+s+1)` (`G(p) = gy[p]` on
 /// the belt, `c_out` past its end) that read past the end of the block: `a >= m-s-1`.
 #[inline]
-fn adjoint_shift_ends(gy: &[f64], gx: &mut [f64], s: usize, f: f64, c_out: f64) {
+pub(crate) fn adjoint_shift_ends(gy: &[f64], gx: &mut [f64], s: usize, f: f64, c_out: f64) {
     let m = gy.len();
     if s >= m {
         gx.fill(c_out);
@@ -372,7 +372,7 @@ fn adjoint_shift_ends(gy: &[f64], gx: &mut [f64], s: usize, f: f64, c_out: f64) 
 /// The derivative in `r` of the value through one block's transport: through `y` (adjoint
 /// `gy`), the discharge (worth `c_out` a unit) and the upstream density (`dup = d up/dr`).
 #[inline]
-fn speed_derivative(x: &[f64], gy: &[f64], s: usize, f: f64, up: f64, dup: f64, c_out: f64) -> f64 {
+pub(crate) fn speed_derivative(x: &[f64], gy: &[f64], s: usize, f: f64, up: f64, dup: f64, c_out: f64) -> f64 {
     let m = x.len();
     // dy_j/dr = x[j-s-1] - x[j-s] for j > s; up - x[0] at j = s; plus the moving `up`.
     let mut d = 0.0;
@@ -505,7 +505,7 @@ fn backward(
 /// `rise > 0` and `rise >= -fall`, else `fall` if `fall < 0`), and 0 where neither side
 /// rises. Where `J` is smooth (`rise == fall`) that is the derivative itself.
 #[inline]
-fn steepest_ascent(rise: f64, fall: f64) -> f64 {
+pub(crate) fn steepest_ascent(rise: f64, fall: f64) -> f64 {
     if rise > 0.0 && rise >= -fall {
         rise
     } else if fall < 0.0 {

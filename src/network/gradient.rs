@@ -19,7 +19,7 @@
 
 use super::model::{gather_inflow, NetModel, NetState, Source};
 use crate::model::{discharged, remaining_fraction};
-use crate::mpc::gradient::diff_dot;
+use crate::mpc::gradient::{adjoint_shift_ends, branch, on_bound_tol, speed_derivative, steepest_ascent};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum Clamp {
@@ -130,59 +130,6 @@ impl NetGradWorkspace {
     /// The horizon (steps).
     pub fn horizon(&self) -> usize {
         self.horizon
-    }
-}
-
-#[inline]
-fn on_bound_tol(r_max: f64) -> f64 {
-    1e-9 * (1.0 + r_max)
-}
-
-/// The interpolation branch whose derivative the sweep returns (as in the single belt).
-#[inline]
-fn branch(r: f64, r_max: f64) -> (usize, f64) {
-    let s = (r as usize) as f64;
-    if r == s && r >= r_max && r >= 1.0 {
-        (s as usize - 1, 1.0)
-    } else {
-        (s as usize, r - s)
-    }
-}
-
-#[inline]
-fn adjoint_shift_ends(gy: &[f64], gx: &mut [f64], s: usize, f: f64, c_out: f64) {
-    let m = gy.len();
-    if s >= m {
-        gx.fill(c_out);
-    } else {
-        gx[m - s - 1] = (1.0 - f) * gy[m - 1] + f * c_out;
-        gx[m - s..].fill(c_out);
-    }
-}
-
-#[inline]
-fn speed_derivative(x: &[f64], gy: &[f64], s: usize, f: f64, up: f64, dup: f64, c_out: f64) -> f64 {
-    let m = x.len();
-    let mut d = 0.0;
-    if s < m {
-        d += diff_dot(&gy[s + 1..], &x[..m - s - 1], &x[1..m - s]);
-        d += gy[s] * (up - x[0] + f * dup);
-        d += c_out * x[m - s - 1];
-    }
-    if dup != 0.0 {
-        d += dup * gy[..s.min(m)].iter().sum::<f64>();
-    }
-    d
-}
-
-#[inline]
-fn steepest_ascent(rise: f64, fall: f64) -> f64 {
-    if rise > 0.0 && rise >= -fall {
-        rise
-    } else if fall < 0.0 {
-        fall
-    } else {
-        0.0
     }
 }
 
