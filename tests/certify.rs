@@ -35,6 +35,25 @@ fn random_plans(p: &Problem, g: &mut Stream, count: usize) -> Vec<Vec<f64>> {
         .collect()
 }
 
+/// 40 random plans of `p`, then every plan whose first (up to 4) free changes lie on 5
+/// evenly spaced levels of `[u_min, u_max]` (the rest held at 0).
+fn random_and_grid_plans(p: &Problem, g: &mut Stream) -> Vec<Vec<f64>> {
+    let mut plans = random_plans(p, g, 40);
+    let b = &p.instance.model.belt;
+    let k = 5usize;
+    let free = p.n_vars().saturating_sub(1).min(4);
+    for c in 0..k.pow(free as u32) {
+        let mut u = vec![0.0; p.n_vars()];
+        let mut c = c;
+        for v in u.iter_mut().take(free) {
+            *v = b.u_min + (b.u_max - b.u_min) * (c % k) as f64 / (k - 1) as f64;
+            c /= k;
+        }
+        plans.push(u);
+    }
+    plans
+}
+
 /// A random instance: `n` materials, `m` volumes, horizon `t`; `mode` 0 hopper, 1
 /// metered, 2 metered on a belt that may stop (`r_min = 0`).
 fn instance(seed: u64, n: usize, m: usize, t: usize, mode: u8) -> Instance {
@@ -259,19 +278,7 @@ fn tightening_keeps_every_better_plan() {
         state_bounds_in(&p, &root, &mut bounds);
         let mut lp = RelaxationLp::new(&p, 1e-5, 1e-6);
         let sol = lp.solve(&p, &bounds, 60.0).expect("the root LP solves");
-        let mut plans = random_plans(&p, &mut g, 40);
-        let b = &p.instance.model.belt;
-        let k = 5usize;
-        let free = p.n_vars().saturating_sub(1).min(4);
-        for c in 0..k.pow(free as u32) {
-            let mut u = vec![0.0; p.n_vars()];
-            let mut c = c;
-            for v in u.iter_mut().take(free) {
-                *v = b.u_min + (b.u_max - b.u_min) * (c % k) as f64 / (k - 1) as f64;
-                c /= k;
-            }
-            plans.push(u);
-        }
+        let plans = random_and_grid_plans(&p, &mut g);
         let values: Vec<f64> = plans.iter().map(|u| p.value(u, &mut ws)).collect();
         // A middling incumbent: the median of the plans' values.
         let mut sorted = values.clone();
@@ -311,19 +318,7 @@ fn obbt_keeps_every_better_plan() {
         state_bounds_in(&p, &root, &mut bounds);
         let mut lp = RelaxationLp::new(&p, 1e-5, 1e-6);
         lp.solve(&p, &bounds, 60.0).expect("the root LP solves");
-        let mut plans = random_plans(&p, &mut g, 40);
-        let b = &p.instance.model.belt;
-        let k = 5usize;
-        let free = p.n_vars().saturating_sub(1).min(4);
-        for c in 0..k.pow(free as u32) {
-            let mut u = vec![0.0; p.n_vars()];
-            let mut c = c;
-            for v in u.iter_mut().take(free) {
-                *v = b.u_min + (b.u_max - b.u_min) * (c % k) as f64 / (k - 1) as f64;
-                c /= k;
-            }
-            plans.push(u);
-        }
+        let plans = random_and_grid_plans(&p, &mut g);
         let values: Vec<f64> = plans.iter().map(|u| p.value(u, &mut ws)).collect();
         let mut sorted = values.clone();
         sorted.sort_by(f64::total_cmp);

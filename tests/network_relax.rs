@@ -205,34 +205,27 @@ fn disconnected_belts_add() {
         if a.model.n_materials() != b.model.n_materials() || a.horizon != b.horizon {
             continue;
         }
+        // One economy for both: `belts` without edges, with a's prices and costs.
+        let unlinked = |belts: Vec<NetBelt>| {
+            let order = (0..belts.len()).collect();
+            let m = &a.model;
+            NetModel::new(
+                m.materials.clone(),
+                belts,
+                vec![],
+                vec![],
+                m.economics.clone(),
+                m.dt_s,
+                m.electricity_per_kwh,
+                m.wear_per_m_s2,
+                order,
+            )
+        };
         let mut belts = a.model.belts.clone();
         belts.extend(b.model.belts.iter().cloned());
-        // One economy for both: b's problem re-priced with a's prices, costs as a's.
-        let model = NetModel::new(
-            a.model.materials.clone(),
-            belts,
-            vec![],
-            vec![],
-            a.model.economics.clone(),
-            a.model.dt_s,
-            a.model.electricity_per_kwh,
-            a.model.wear_per_m_s2,
-            vec![0, 1],
-        );
-        let b_alone = NetProblem {
-            model: NetModel::new(
-                a.model.materials.clone(),
-                b.model.belts.clone(),
-                vec![],
-                vec![],
-                a.model.economics.clone(),
-                a.model.dt_s,
-                a.model.electricity_per_kwh,
-                a.model.wear_per_m_s2,
-                vec![0],
-            ),
-            ..b.clone()
-        };
+        let model = unlinked(belts);
+        // b's problem re-priced with a's prices, costs as a's.
+        let b_alone = NetProblem { model: unlinked(b.model.belts.clone()), ..b.clone() };
         // Targeted materials are network-wide: make both belts target the same set so
         // that each alone prices its discharge as the pair does.
         if model.targeted != a.model.targeted || model.targeted != b_alone.model.targeted {

@@ -117,11 +117,7 @@ impl HighsLp {
                 let a = asm.a_matrix();
                 self.colptr.clone_from(&a.colptr);
                 self.rowval.clone_from(&a.rowval);
-                let mut count = vec![0usize; asm.m];
-                for &r in &self.rowval {
-                    count[r] += 1;
-                }
-                self.singleton = count.iter().enumerate().map(|(r, &c)| r >= self.n_eq && c == 1).collect();
+                self.singleton = super::ipm::singleton_rows(&self.rowval, asm.m, self.n_eq);
                 let (rlo, rhi, clo, chi) = self.bounds(asm, lo, hi);
                 let mut pb = ColProblem::new();
                 let rows: Vec<_> = (0..asm.m).map(|r| pb.add_row(rlo[r]..=rhi[r])).collect();

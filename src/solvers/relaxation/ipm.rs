@@ -97,11 +97,7 @@ impl Ipm {
             let a = asm.a_matrix();
             self.colptr.clone_from(&a.colptr);
             self.rowval.clone_from(&a.rowval);
-            let mut count = vec![0usize; asm.m];
-            for &r in &self.rowval {
-                count[r] += 1;
-            }
-            self.singleton = count.iter().enumerate().map(|(r, &c)| r >= self.n_eq && c == 1).collect();
+            self.singleton = singleton_rows(&self.rowval, asm.m, self.n_eq);
             match DefaultSolver::new(&p, &asm.q, &a, &asm.b, &self.cones, self.settings.clone()) {
                 Ok(s) => self.solver = Some(s),
                 Err(_) => {
@@ -160,6 +156,17 @@ impl Ipm {
             setup_seconds,
         }
     }
+}
+
+/// Which of the `m` rows are inequalities (`r >= n_eq`) with one nonzero: bounds on one
+/// column, whose duals the safe bound drops, cutting that column's box to the row instead.
+/// `rowval` is the row index of every nonzero of the constraint matrix.
+pub(crate) fn singleton_rows(rowval: &[usize], m: usize, n_eq: usize) -> Vec<bool> {
+    let mut count = vec![0usize; m];
+    for &r in rowval {
+        count[r] += 1;
+    }
+    count.iter().enumerate().map(|(r, &c)| r >= n_eq && c == 1).collect()
 }
 
 /// The weak-duality bound of the module doc from the dual point `y` (clipped in place;
