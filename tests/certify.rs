@@ -11,7 +11,7 @@ use convex_util::{grid_search, random_instance, random_metered_instance};
 use lcv::instance::Instance;
 use lcv::mpc::{Budget, Problem, Status};
 use lcv::rng::Stream;
-use lcv::solvers::bnb::{certify, split_point, BnbSettings};
+use lcv::solvers::bnb::{certify, split_point, BnbSettings, Branching};
 use lcv::solvers::relaxation::{state_bounds_in, RelaxationLp, SpeedBox, StateBounds};
 use proptest::prelude::*;
 
@@ -200,6 +200,36 @@ fn certify_is_exact_on_tiny_instances() {
     }
 }
 
+/// Two threads change when the children's LPs are solved, not what they find: on small
+/// instances (hopper, metered, a belt that may stop; both branching rules, with and
+/// without tightening) the certificate with `threads = 2` equals the one with 1 to the
+/// bit, node for node.
+#[test]
+fn two_threads_give_the_same_certificate() {
+    let cases: [(u64, usize, usize, usize, u8, Branching, usize); 4] = [
+        (31, 2, 6, 8, 0, Branching::Widest, 0),
+        (35, 2, 6, 8, 1, Branching::Violation, 0),
+        (33, 2, 6, 7, 2, Branching::Widest, 1),
+        (34, 2, 8, 10, 1, Branching::Widest, 0),
+    ];
+    for (seed, n, m, t, mode, branching, tighten_rounds) in cases {
+        let p = Problem::new(instance(seed, n, m, t, mode));
+        let budget = Budget { max_iterations: usize::MAX, max_time: Duration::from_secs(600) };
+        let run = |threads| {
+            let settings = BnbSettings { gap: 1e-5, max_nodes: 60, branching, tighten_rounds, threads, ..BnbSettings::default() };
+            certify(&p, &vec![0.0; p.n_vars()], &budget, &settings, None)
+        };
+        let (one, two) = (run(1), run(2));
+        assert!(one.nodes > 1, "case {seed}: the search branched ({} nodes)", one.nodes);
+        assert_eq!(one.nodes, two.nodes, "case {seed}: nodes");
+        assert_eq!(one.open, two.open, "case {seed}: open nodes");
+        assert_eq!(one.bound, two.bound, "case {seed}: bound");
+        assert_eq!(one.value, two.value, "case {seed}: value");
+        assert_eq!(one.plan, two.plan, "case {seed}: plan");
+        assert_eq!(one.lp_iterations, two.lp_iterations, "case {seed}: LP iterations");
+    }
+}
+
 /// The anytime contract: with no time at all there is still an incumbent, and any bound
 /// reported is at least its value.
 #[test]
@@ -238,6 +268,7 @@ fn certify_cli_names_the_bad_flag() {
         (vec!["certify", "--instance", inst, "--gap", "1.5"], "--gap"),
         (vec!["certify", "--instance", inst, "--gap", "NaN"], "--gap"),
         (vec!["certify", "--instance", inst, "--time-s", "0"], "--time-s"),
+        (vec!["certify", "--instance", inst, "--threads", "3"], "--threads"),
         (
             vec![
                 "certify",

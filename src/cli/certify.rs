@@ -42,6 +42,10 @@ pub struct Args {
     /// root (two LPs each; 0: off).
     #[arg(long, default_value_t = 0)]
     pub obbt_steps: usize,
+    /// Threads solving node LPs: 2 solves the two children of a node at once (the same
+    /// tree as 1, sooner).
+    #[arg(long, default_value_t = 2)]
+    pub threads: usize,
     /// Print the certificate (with the plan) as JSON.
     #[arg(long)]
     pub json: bool,
@@ -57,6 +61,9 @@ fn check(a: &Args) -> Result<()> {
     }
     if !(a.time_s.is_finite() && a.time_s > 0.0 && a.time_s <= 86_400.0) {
         return Err(Error::invalid("--time-s", format!("{} must be in (0, 86400]", a.time_s)));
+    }
+    if !(1..=2).contains(&a.threads) {
+        return Err(Error::invalid("--threads", format!("{} must be 1 or 2", a.threads)));
     }
     Ok(())
 }
@@ -83,6 +90,7 @@ pub fn run(a: Args) -> Result<()> {
         max_nodes: a.max_nodes,
         tighten_rounds: a.tighten_rounds,
         obbt_steps: a.obbt_steps,
+        threads: a.threads,
         local,
         ..BnbSettings::default()
     };

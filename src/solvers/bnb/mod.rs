@@ -15,7 +15,9 @@
 //! A node whose bound does not exceed the incumbent's value is closed. Anytime: at every
 //! moment there is an incumbent, a certified bound (the largest bound of an open or
 //! closed node, at least the incumbent) and a gap. Deterministic: no randomness, ties
-//! of the bound go to the older node.
+//! of the bound go to the older node. With two threads ([`BnbSettings::threads`]) the two
+//! children of a node are solved at once, the lower one always by the root's LP and the
+//! upper one by a second LP, so the tree is the same with one thread or two.
 
 mod node;
 mod search;
@@ -75,6 +77,9 @@ pub struct BnbSettings {
     /// ([`crate::solvers::relaxation::RelaxationLp::obbt`]), then the root LP again over
     /// the shrunk box (default 0, off).
     pub obbt_steps: usize,
+    /// Threads solving node LPs: 1, or 2 (the two children of a node solved at once, each
+    /// on its own LP; the same nodes, bounds and plans as with 1, only sooner).
+    pub threads: usize,
 }
 
 impl Default for BnbSettings {
@@ -92,6 +97,7 @@ impl Default for BnbSettings {
             local_on_improvement: true,
             tighten_rounds: 0,
             obbt_steps: 0,
+            threads: 2,
         }
     }
 }
@@ -108,6 +114,7 @@ impl BnbSettings {
         check::count("bnb", "local_iterations", self.local_iterations, 1, 1_000_000)?;
         check::count("bnb", "tighten_rounds", self.tighten_rounds, 0, 100)?;
         check::count("bnb", "obbt_steps", self.obbt_steps, 0, 100_000)?;
+        check::count("bnb", "threads", self.threads, 1, 2)?;
         check::closed_open("bnb", "local_time_s", self.local_time_s, 0.0, 86_400.0)?;
         for name in &self.local {
             if name == "bnb" || name == "relaxation" {

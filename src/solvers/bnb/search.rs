@@ -8,7 +8,7 @@ use super::node::{choose_step, split_point, Node};
 use super::{BnbSettings, Branching, Certificate, Progress};
 use crate::mpc::{Budget, Problem, Status};
 use crate::solvers::budget::Meter;
-use crate::solvers::relaxation::{state_bounds_in, RelaxationLp, SpeedBox, StateBounds};
+use crate::solvers::relaxation::{state_bounds_in, LpSolution, RelaxationLp, SpeedBox, StateBounds};
 use crate::solvers::scp::lin::plan_of;
 
 /// Denominator floor of the relative gap (\$): `gap = (bound - value) / max(|bound|, floor)`.
@@ -252,6 +252,10 @@ pub fn certify(
     };
     heap.push(Node { branch: branch(&lp, &root_box, &bounds), speeds: root_box, bound: root_bound, depth: 0, id: next_id });
     next_id += 1;
+    // The node LPs: the root's, which solves every lower child, and a second one for the
+    // upper children (made at the first branching), each with its state bounds.
+    let mut lps = vec![lp];
+    let mut kid_bounds = vec![bounds];
     // The largest bound of a node closed without branching (pruned, or too narrow to
     // branch): the certified bound never falls below it.
     let mut closed_max = f64::NEG_INFINITY;
@@ -283,17 +287,42 @@ pub fn certify(
         };
         cert.nodes += 1;
         let (a, b) = node.speeds.r[l];
-        for (lo, hi) in [(a, split), (split, b)] {
+        // The children whose box is not empty. Child `i` (0 below the split, 1 above) is
+        // always solved by LP `i`, with its own state bounds: an LP's iterates depend on
+        // the data it was set up and updated with, so this keeps the tree the same
+        // whether the two are solved at once (`threads = 2`) or one after the other.
+        let mut kids = Vec::with_capacity(2);
+        for (i, (lo, hi)) in [(a, split), (split, b)].into_iter().enumerate() {
             let mut sb = node.speeds.clone();
             sb.restrict(l, lo, hi);
-            if !sb.propagate(p) {
-                continue;
+            if sb.propagate(p) {
+                kids.push((i, sb));
             }
-            state_bounds_in(p, &sb, &mut bounds);
-            // Counted: two LPs were left when the node was taken.
+        }
+        if lps.len() < 2 {
+            lps.push(RelaxationLp::new(p, settings.tol, settings.margin));
+            kid_bounds.push(StateBounds::default());
+        }
+        // Counted: two LPs were left when the node was taken.
+        for _ in &kids {
             let _ = meter.next_iteration();
-            let time = meter.time_left().as_secs_f64();
-            let child = lp.solve(p, &bounds, time);
+        }
+        let pair = kids.len() == 2 && settings.threads > 1;
+        let mut sols = [None, None];
+        if pair {
+            for ((_, sb), bounds) in kids.iter().zip(kid_bounds.iter_mut()) {
+                state_bounds_in(p, sb, bounds);
+            }
+            sols = solve_pair(p, &mut lps, &kid_bounds, meter.time_left().as_secs_f64());
+        }
+        for (k, mut sb) in kids {
+            let child = if pair {
+                sols[k].take()
+            } else {
+                state_bounds_in(p, &sb, &mut kid_bounds[k]);
+                lps[k].solve(p, &kid_bounds[k], meter.time_left().as_secs_f64())
+            };
+            let (lp, bounds) = (&mut lps[k], &mut kid_bounds[k]);
             let (bound, br) = match child {
                 Some(sol) => {
                     cert.lp_iterations += u64::from(sol.iterations);
@@ -304,14 +333,14 @@ pub fn certify(
                     let bound = sol.bound.min(node.bound);
                     match tighten_node(
                         p,
-                        &mut lp,
+                        lp,
                         sb.clone(),
                         sol.bound,
                         bound,
                         inc.value,
                         settings,
                         &mut meter,
-                        &mut bounds,
+                        bounds,
                         &mut cert.lp_iterations,
                     ) {
                         Some((tight, b, r)) => {
@@ -319,7 +348,7 @@ pub fn certify(
                             if let Some(r) = r {
                                 inc.offer(p, plan_of(p, &r), &mut ws);
                             }
-                            (b, branch(&lp, &sb, &bounds))
+                            (b, branch(lp, &sb, bounds))
                         }
                         None => {
                             closed_max = closed_max.max(inc.value);
@@ -348,6 +377,18 @@ pub fn certify(
     cert.open = heap.len();
     let bound = open_max.max(closed_max).max(inc.value);
     finish(cert, inc, &meter, Some(bound))
+}
+
+/// Solves the two children's LPs at once, child 0 on this thread and child 1 on a
+/// scoped one, each with its own LP and bounds; a child whose solve panicked counts as
+/// unsolved.
+fn solve_pair(p: &Problem, lps: &mut [RelaxationLp], bounds: &[StateBounds], time_limit_s: f64) -> [Option<LpSolution>; 2] {
+    let (first, second) = lps.split_at_mut(1);
+    std::thread::scope(|scope| {
+        let other = scope.spawn(|| second[0].solve(p, &bounds[1], time_limit_s));
+        let mine = first[0].solve(p, &bounds[0], time_limit_s);
+        [mine, other.join().unwrap_or(None)]
+    })
 }
 
 fn finish(mut cert: Certificate, inc: Incumbent, meter: &Meter, bound: Option<f64>) -> Certificate {
