@@ -269,6 +269,7 @@ fn certify_cli_names_the_bad_flag() {
         (vec!["certify", "--instance", inst, "--gap", "NaN"], "--gap"),
         (vec!["certify", "--instance", inst, "--time-s", "0"], "--time-s"),
         (vec!["certify", "--instance", inst, "--threads", "3"], "--threads"),
+        (vec!["certify", "--instance", inst, "--branching", "deepest"], "--branching"),
         (
             vec![
                 "certify",

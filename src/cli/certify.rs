@@ -9,7 +9,7 @@ use super::common::to_json;
 use crate::error::{Error, Result};
 use crate::instance::Instance;
 use crate::mpc::{Budget, Problem};
-use crate::solvers::bnb::{certify, BnbSettings, Progress};
+use crate::solvers::bnb::{certify, BnbSettings, Branching, Progress};
 
 /// Arguments of `lcv certify`.
 #[derive(Debug, clap::Args)]
@@ -42,6 +42,10 @@ pub struct Args {
     /// root (two LPs each; 0: off).
     #[arg(long, default_value_t = 0)]
     pub obbt_steps: usize,
+    /// Branching rule: `widest` (the widest speed interval) or `violation` (the step whose
+    /// LP solution is furthest from the true products).
+    #[arg(long, default_value = "widest")]
+    pub branching: String,
     /// Threads solving node LPs: 2 solves the two children of a node at once (the same
     /// tree as 1, sooner).
     #[arg(long, default_value_t = 2)]
@@ -83,6 +87,11 @@ pub fn run(a: Args) -> Result<()> {
             (e.instance, Some(plan))
         }
     };
+    let branching = match a.branching.as_str() {
+        "widest" => Branching::Widest,
+        "violation" => Branching::Violation,
+        other => return Err(Error::invalid("--branching", format!("`{other}` is not `widest` or `violation`"))),
+    };
     let problem = Problem::new(inst);
     let local = if a.local == "none" { Vec::new() } else { a.local.split(',').map(|s| s.trim().to_string()).collect() };
     let settings = BnbSettings {
@@ -91,6 +100,7 @@ pub fn run(a: Args) -> Result<()> {
         tighten_rounds: a.tighten_rounds,
         obbt_steps: a.obbt_steps,
         threads: a.threads,
+        branching,
         local,
         ..BnbSettings::default()
     };
