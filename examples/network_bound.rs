@@ -10,10 +10,11 @@
 //! 2000 iterations each, from holding the speeds and from the relaxation's own plan, and
 //! that plan itself; the gap is `(bound - best) / |bound|`.
 //!
-//! `cargo run --release --example network_bound [-- OUT_DIR [T1,T2,..]]` writes
+//! `cargo run --release --example network_bound [-- OUT_DIR [T1,T2,..] [NAME,..]]` writes
 //! `results.csv` and `README.md` to `OUT_DIR` (default
 //! `benchmarks/results/network-bound`); the horizons of the shipped networks default to
-//! 30 and 60 steps.
+//! 30 and 60 steps; `NAME,..` keeps only the cases of those names (`network-2belt`,
+//! `network-mrf`, `chain-1`, `chain-2`; default all).
 
 use std::fmt::Write as _;
 use std::time::{Duration, Instant};
@@ -56,6 +57,7 @@ fn main() {
     let out = std::env::args().nth(1).unwrap_or_else(|| "benchmarks/results/network-bound".into());
     let horizons: Vec<usize> =
         std::env::args().nth(2).map(|s| s.split(',').filter_map(|v| v.parse().ok()).collect()).unwrap_or_else(|| vec![30, 60]);
+    let only: Option<Vec<String>> = std::env::args().nth(3).map(|s| s.split(',').map(str::to_string).collect());
     let mut cases: Vec<(String, NetProblem)> = Vec::new();
     for name in ["network-2belt", "network-mrf"] {
         let spec = NetworkSpec::load(&format!("formulations/{name}.toml")).expect("shipped network");
@@ -74,6 +76,9 @@ fn main() {
         mean[0].fill(0.6);
         let flat: Vec<f64> = mean.iter().flatten().copied().collect();
         cases.push((format!("chain-{belts}"), problem(&model, 300, |_| flat.clone(), &mean, 50)));
+    }
+    if let Some(only) = &only {
+        cases.retain(|(name, _)| only.contains(name));
     }
     let mut csv = String::from(
         "instance,belts,materials,volumes,horizon,plan_vars,lp_vars,lp_rows,lp_nnz,bound,status,clarabel_iterations,clarabel_s,total_s,relaxation_plan_value,lbfgs_hold_value,lbfgs_hold_iterations,lbfgs_relax_value,speed_hold_value,speed_relax_value,best_value,gap_pct,load\n",
