@@ -27,7 +27,7 @@ mod nominal;
 mod sub;
 
 pub use nominal::NetNominal;
-pub use sub::{NetSubResult, NetSubproblem};
+pub use sub::{NetForm, NetSubResult, NetSubproblem};
 
 use super::model::{net_rollout, NetWorkspace};
 use super::solver::{NetProblem, NetSolveReport, NetSolver};
@@ -62,6 +62,8 @@ pub struct NetScpSettings {
     pub ipm_max_iter: u32,
     /// Run the network L-BFGS solver ([`NetSolver`]) first and start from its plan.
     pub warmup: bool,
+    /// The subproblem's variables ([`NetForm`]).
+    pub form: NetForm,
 }
 
 impl Default for NetScpSettings {
@@ -78,6 +80,7 @@ impl Default for NetScpSettings {
             interior_stop: true,
             ipm_max_iter: 100,
             warmup: true,
+            form: NetForm::Condensed,
         }
     }
 }
@@ -223,8 +226,8 @@ impl NetScpSolver {
             best_value = self.nom.value;
         }
         let st = self.settings.clone();
-        if self.sub.as_ref().is_none_or(|s| !s.fits(p)) {
-            self.sub = Some(NetSubproblem::new(p, st.tol, st.ipm_max_iter));
+        if self.sub.as_ref().is_none_or(|s| !s.fits(p) || s.form() != st.form) {
+            self.sub = Some(NetSubproblem::with_form(p, st.form, st.tol, st.ipm_max_iter));
         }
         let mut sub = self.sub.take().expect("set above");
         let weight = st.prox * self.nom.value.abs().max(1e-9) / (p.model.n_belts() * nd) as f64;

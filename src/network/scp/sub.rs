@@ -1,7 +1,13 @@
-//! The network SCP subproblem in full-state form: per belt, the speed deviations, the
-//! pre-pick content of every volume of every targeted material, the infeed, the discharge
-//! and the station picks of every step; the belts' blocks are coupled by the transfer
-//! flows (one equality per belt, step and material for the infeed).
+//! The network SCP subproblem, in two forms ([`NetForm`]) that maximise the same
+//! linearised value. Full state: per belt, the speed deviations, the pre-pick content of
+//! every volume of every targeted material, the infeed, the discharge and the station
+//! picks of every step. Condensed: per belt and material only a window of volumes is
+//! carried (from its first station to its last, or to the belt's end when the belt's
+//! discharge feeds another belt); what lies upstream of the window is eliminated by
+//! forward sensitivities in the belt's speed deviations and infeed columns, what lies
+//! downstream (and the discharge, when it feeds nothing) by an adjoint sweep. In both,
+//! the belts' blocks are coupled by the transfer flows (one equality per belt, step and
+//! material for the infeed).
 
 #![allow(clippy::needless_range_loop)] // index-heavy numeric code reads clearer with indices
 
@@ -12,6 +18,39 @@ use super::super::solver::NetProblem;
 use super::nominal::{smax_of, NetNominal};
 use crate::solvers::scp::lin::{boundary, discharge_weight, weight};
 use crate::solvers::scp::sparse::{clarabel_settings, Assembly, Conic, ConicResult};
+use crate::solvers::scp::subproblem::transport_sensitivities;
+
+/// Which variables the network subproblem carries (`formulations/CONVEX.md`, "SCP on a
+/// network").
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum NetForm {
+    /// Every volume of every targeted material on every belt, and every belt's discharge.
+    FullState,
+    /// Per belt and material the window of its stations (to the belt's end when the
+    /// discharge feeds another belt); upstream eliminated by forward sensitivities in the
+    /// belt's speed deviations and infeed, downstream and an unused discharge by an
+    /// adjoint. Exact: the same optimum as [`NetForm::FullState`].
+    Condensed,
+}
+
+impl NetForm {
+    /// The form named `full-state` or `condensed`.
+    pub fn parse(s: &str) -> Option<NetForm> {
+        match s {
+            "full-state" => Some(NetForm::FullState),
+            "condensed" => Some(NetForm::Condensed),
+            _ => None,
+        }
+    }
+
+    /// The form's name (`full-state`, `condensed`).
+    pub fn name(self) -> &'static str {
+        match self {
+            NetForm::FullState => "full-state",
+            NetForm::Condensed => "condensed",
+        }
+    }
+}
 
 /// Column offsets of one belt's block.
 #[derive(Clone, Debug)]
@@ -20,11 +59,19 @@ struct Cols {
     d0: usize,
     /// `delta_l = d_l - d_{l-1}` at `w0 + l - 1` (with wear only).
     w0: usize,
-    /// `xt_l[i][j]` at `xt0 + (l*nt + ti)*m + j`.
+    /// `xt_l[i][j]` at `xt0 + l*wsum + woff[ti] + j - win[ti].0`, for `j` in the window
+    /// `win[ti]` (`[0, m)` in full state).
     xt0: usize,
+    win: Vec<(usize, usize)>,
+    woff: Vec<usize>,
+    wsum: usize,
+    /// Whether the discharge is a column (with its rows): always in full state, else when
+    /// it feeds another belt. Without it, the window's end is the stations' and the
+    /// discharge's cost is in the adjoint.
+    disc: bool,
     /// `q_l[i]` at `q0 + l*nt + ti`.
     q0: usize,
-    /// `D_l[i]` (discharge) at `dc0 + l*nt + ti`.
+    /// `D_l[i]` (discharge) at `dc0 + l*nt + ti` (when `disc`).
     dc0: usize,
     /// Station block of step `l` at `sb0 + l*sw`; station `k` at `so[k]` in it: its pick
     /// `P`, then what it sees `y_j`, then what it takes from each volume `pk_j`.
@@ -50,6 +97,7 @@ pub struct NetSubResult {
 
 /// The subproblem with its fixed pattern and Clarabel solver, for one network and horizon.
 pub struct NetSubproblem {
+    form: NetForm,
     cols: Vec<Cols>,
     /// Tracked (network-targeted) materials and each material's slot.
     tracked: Vec<usize>,
@@ -69,12 +117,38 @@ pub struct NetSubproblem {
     tol: f64,
     ipm_max_iter: u32,
     share: Vec<f64>,
+    sens: Sens,
+}
+
+/// Scratch of the condensed form, for one belt at a time: the forward sensitivities of
+/// the upstream volumes `x_l[j]`, `j < win.0`, of every tracked material (`d`: to the
+/// speed deviations, `nd` per volume; `q`: to the infeed columns, `T` per volume; `c`: the
+/// part that does not depend on either, the start's content carried), at the current
+/// step and the next; and the adjoint of the downstream volumes `[win.1, m)` at every
+/// step (`(T+1) (m - win.1)` per material without a discharge column).
+#[derive(Clone, Debug, Default)]
+struct Sens {
+    d: Vec<f64>,
+    d2: Vec<f64>,
+    q: Vec<f64>,
+    q2: Vec<f64>,
+    c: Vec<f64>,
+    c2: Vec<f64>,
+    lam: Vec<f64>,
+    /// Per tracked material: offsets in `d`, `q`, `c` and `lam`.
+    off: Vec<(usize, usize, usize, usize)>,
 }
 
 impl NetSubproblem {
-    /// A subproblem for `p`'s network and horizon with Clarabel tolerance `tol` and
-    /// interior-point iteration limit `ipm_max_iter`.
+    /// A full-state subproblem for `p`'s network and horizon with Clarabel tolerance `tol`
+    /// and interior-point iteration limit `ipm_max_iter`.
     pub fn new(p: &NetProblem, tol: f64, ipm_max_iter: u32) -> Self {
+        Self::with_form(p, NetForm::FullState, tol, ipm_max_iter)
+    }
+
+    /// A subproblem in `form` for `p`'s network and horizon with Clarabel tolerance `tol`
+    /// and interior-point iteration limit `ipm_max_iter`.
+    pub fn with_form(p: &NetProblem, form: NetForm, tol: f64, ipm_max_iter: u32) -> Self {
         let model = &p.model;
         let t = p.horizon;
         let nd = t.saturating_sub(1);
@@ -89,9 +163,37 @@ impl NetSubproblem {
         let mut col = 0;
         let mut cols = Vec::new();
         let (mut n_eq, mut n_ineq) = (0, 0);
-        for nb in &model.belts {
+        let (mut sens_d, mut sens_q, mut sens_c, mut sens_l) = (0, 0, 0, 0);
+        for (b, nb) in model.belts.iter().enumerate() {
             let belt = &nb.belt;
             let m = belt.volumes;
+            let feeds = model.edges.iter().any(|e| e.source == Source::Discharge(b));
+            let disc = form == NetForm::FullState || feeds;
+            let win: Vec<(usize, usize)> = tracked
+                .iter()
+                .map(|&i| {
+                    if form == NetForm::FullState {
+                        return (0, m);
+                    }
+                    let sts = belt.stations.iter().filter(|s| s.material == i);
+                    match (sts.clone().map(|s| s.first).min(), sts.map(|s| s.end).max()) {
+                        (Some(a), Some(e)) => (a, if disc { m } else { e }),
+                        _ => (m, m),
+                    }
+                })
+                .collect();
+            let mut woff = Vec::new();
+            let mut wsum = 0;
+            for &(a, e) in &win {
+                woff.push(wsum);
+                wsum += e - a;
+            }
+            sens_d = sens_d.max(win.iter().map(|w| w.0 * nd).sum::<usize>());
+            sens_q = sens_q.max(win.iter().map(|w| w.0 * t).sum::<usize>());
+            sens_c = sens_c.max(win.iter().map(|w| w.0).sum::<usize>());
+            if !disc {
+                sens_l = sens_l.max(win.iter().map(|w| (t + 1) * (m - w.1)).sum::<usize>());
+            }
             let smax = smax_of(belt.r_max, m);
             let smin = (belt.r_min.floor() as usize).min(smax - 1);
             let d0 = col;
@@ -102,11 +204,13 @@ impl NetSubproblem {
                 n_eq += nd;
             }
             let xt0 = col;
-            col += t * nt * m;
+            col += t * wsum;
             let q0 = col;
             col += t * nt;
             let dc0 = col;
-            col += t * nt;
+            if disc {
+                col += t * nt;
+            }
             let mut so = Vec::new();
             let mut sw = 0;
             for st in &belt.stations {
@@ -116,15 +220,26 @@ impl NetSubproblem {
             let sb0 = col;
             col += t * sw;
             // Equalities: xt, q, D, and y and pk of every station volume, per step.
-            n_eq += t * (nt * m + 2 * nt + (sw - belt.stations.len()));
+            n_eq += t * (wsum + nt + if disc { nt } else { 0 } + (sw - belt.stations.len()));
             // Inequalities: three per station and step, speed and rate limits.
             n_ineq += t * 3 * belt.stations.len() + 4 * nd;
-            cols.push(Cols { d0, w0, xt0, q0, dc0, sb0, sw, so, m, smax, smin });
+            cols.push(Cols { d0, w0, xt0, win, woff, wsum, disc, q0, dc0, sb0, sw, so, m, smax, smin });
         }
         let trust_row = n_eq + n_ineq;
         n_ineq += 2 * nd * model.n_belts();
         let share = vec![0.0; model.belts.iter().map(|b| b.belt.volumes).max().unwrap_or(0)];
+        let sens = Sens {
+            d: vec![0.0; sens_d],
+            d2: vec![0.0; sens_d],
+            q: vec![0.0; sens_q],
+            q2: vec![0.0; sens_q],
+            c: vec![0.0; sens_c],
+            c2: vec![0.0; sens_c],
+            lam: vec![0.0; sens_l],
+            off: vec![(0, 0, 0, 0); nt],
+        };
         NetSubproblem {
+            form,
             cols,
             tracked,
             slot,
@@ -141,13 +256,20 @@ impl NetSubproblem {
             tol,
             ipm_max_iter,
             share,
+            sens,
         }
+    }
+
+    /// The form it carries.
+    pub fn form(&self) -> NetForm {
+        self.form
     }
 
     /// Whether this subproblem was built for `p`'s sizes.
     pub fn fits(&self, p: &NetProblem) -> bool {
         p.horizon == self.horizon
             && p.model.n_belts() == self.belts
+            && p.model.belts.iter().zip(&self.cols).all(|(b, c)| b.belt.volumes == c.m)
             && (p.model.wear_per_m_s2 > 0.0) == self.wear
             && p.model.targeted.iter().filter(|v| **v).count() == self.tracked.len()
     }
@@ -170,11 +292,57 @@ impl NetSubproblem {
         self.p_cost.iter_mut().for_each(|v| *v = 0.0);
         let mut re = 0usize;
         let mut ri = self.n_eq;
+        let mut sens = std::mem::take(&mut self.sens);
         for (b, nb) in model.belts.iter().enumerate() {
             let belt = &nb.belt;
             let c = &self.cols[b];
             let m = c.m;
             let x0 = &p.start.belts[b].x;
+            let mode = belt.infeed_mode;
+            // G_l[i][j]: the derivative of xt_l[i][j] in r_l at the nominal point.
+            let gval = |l: usize, i: usize, j: usize| {
+                let (s, f) = nom.seg[b * t + l];
+                let mut g = 0.0;
+                if j >= s {
+                    g -= nom.xb(b, l, i, j - s, n, m);
+                }
+                if j > s {
+                    g += nom.xb(b, l, i, j - s - 1, n, m);
+                }
+                g + boundary(mode, nom.q[b][l * n + i], nom.r[b * t + l], s, f, j).1
+            };
+            // The condensed form's sensitivities start at the start's content; the adjoint
+            // of the downstream volumes runs backwards from 0 at the horizon.
+            let (mut od, mut oq, mut oc, mut ol) = (0, 0, 0, 0);
+            for (ti, &i) in self.tracked.iter().enumerate() {
+                let (wa, wb) = c.win[ti];
+                sens.off[ti] = (od, oq, oc, ol);
+                sens.d[od..od + wa * nd].iter_mut().for_each(|v| *v = 0.0);
+                sens.q[oq..oq + wa * t].iter_mut().for_each(|v| *v = 0.0);
+                sens.c[oc..oc + wa].copy_from_slice(&x0[i * m..i * m + wa]);
+                od += wa * nd;
+                oq += wa * t;
+                oc += wa;
+                if !c.disc {
+                    let dn = m - wb;
+                    let o = econ.opportunity_cost[i] * (1.0 - model.passed_discharge[b][i]);
+                    let lam = &mut sens.lam[ol..ol + (t + 1) * dn];
+                    lam[t * dn..].iter_mut().for_each(|v| *v = 0.0);
+                    for l in (0..t).rev() {
+                        let (s, f) = nom.seg[b * t + l];
+                        for j in wb..m {
+                            let mut v = -o * discharge_weight(j, m, s, f);
+                            for (dst, w) in [(j + s, 1.0 - f), (j + s + 1, f)] {
+                                if dst < m {
+                                    v += w * lam[(l + 1) * dn + dst - wb];
+                                }
+                            }
+                            lam[l * dn + j - wb] = v;
+                        }
+                    }
+                    ol += (t + 1) * dn;
+                }
+            }
             let covering = |i: usize, j: usize| {
                 belt.stations.iter().enumerate().filter(move |(_, s)| s.material == i && s.first <= j && j < s.end).map(|(k, _)| k)
             };
@@ -183,7 +351,7 @@ impl NetSubproblem {
             };
             let yc = |l: usize, k: usize, j: usize| c.sb0 + l * c.sw + c.so[k] + 1 + j - belt.stations[k].first;
             let pc = |l: usize, k: usize| c.sb0 + l * c.sw + c.so[k];
-            let xt = |l: usize, ti: usize, j: usize| c.xt0 + (l * nt + ti) * m + j;
+            let xt = |l: usize, ti: usize, j: usize| c.xt0 + l * c.wsum + c.woff[ti] + j - c.win[ti].0;
             if self.wear {
                 // delta_l - d_l + d_{l-1} = 0
                 for l in 1..t {
@@ -224,24 +392,42 @@ impl NetSubproblem {
                     asm.b[re] = rhs;
                     re += 1;
                 }
-                // ---- transport: xt_l[j] - sum w x_l[src] - beta_j q_l - G_j d_l = (x_0 terms)
+                // ---- transport: xt_l[j] - sum w x_l[src] - beta_j q_l - G_j d_l = (x_0 terms);
+                // a source upstream of the window is its sensitivities' affine function
                 for (ti, &i) in self.tracked.iter().enumerate() {
                     let q_bar = nom.q[b][l * n + i];
-                    for j in 0..m {
+                    let (wa, wb) = c.win[ti];
+                    let (od, oq, oc, _) = sens.off[ti];
+                    for j in wa..wb {
                         asm.a(re, xt(l, ti, j), 1.0);
                         let mut rhs = 0.0;
                         let lo = (j as isize - c.smax as isize).max(0);
                         let hi = j as isize - c.smin as isize;
+                        let mut upstream = false;
                         for src in lo..=hi {
                             let su = src as usize;
                             let w = weight(j, src, s, f);
                             if l == 0 {
                                 rhs += w * x0[i * m + su];
+                            } else if su < wa {
+                                rhs += w * sens.c[oc + su];
+                                upstream = true;
                             } else {
                                 asm.a(re, xt(l - 1, ti, su), -w);
                                 for k in covering(i, su) {
                                     asm.a(re, pk(l - 1, k, su), w);
                                 }
+                            }
+                        }
+                        if upstream {
+                            let srcs = lo..(wa as isize).min(hi + 1);
+                            for col in 0..l - 1 {
+                                let v: f64 = srcs.clone().map(|src| weight(j, src, s, f) * sens.d[od + src as usize * nd + col]).sum();
+                                asm.a(re, c.d0 + col, -v);
+                            }
+                            for col in 0..l {
+                                let v: f64 = srcs.clone().map(|src| weight(j, src, s, f) * sens.q[oq + src as usize * t + col]).sum();
+                                asm.a(re, c.q0 + col * nt + ti, -v);
                             }
                         }
                         if j < c.smax {
@@ -265,17 +451,37 @@ impl NetSubproblem {
                 }
                 // ---- discharge: D_l[i] - sum dw x_l[j] - x_bar_l[m-s-1] d_l = (x_0 terms)
                 for (ti, &i) in self.tracked.iter().enumerate() {
+                    if !c.disc {
+                        break;
+                    }
+                    let (wa, _) = c.win[ti];
+                    let (od, oq, oc, _) = sens.off[ti];
                     asm.a(re, c.dc0 + l * nt + ti, 1.0);
                     let mut rhs = 0.0;
+                    let mut upstream = false;
                     for j in m - c.smax..m {
                         let w = discharge_weight(j, m, s, f);
                         if l == 0 {
                             rhs += w * x0[i * m + j];
+                        } else if j < wa {
+                            rhs += w * sens.c[oc + j];
+                            upstream = true;
                         } else {
                             asm.a(re, xt(l - 1, ti, j), -w);
                             for k in covering(i, j) {
                                 asm.a(re, pk(l - 1, k, j), w);
                             }
+                        }
+                    }
+                    if upstream {
+                        let srcs = m - c.smax..wa.min(m);
+                        for col in 0..l - 1 {
+                            let v: f64 = srcs.clone().map(|j| discharge_weight(j, m, s, f) * sens.d[od + j * nd + col]).sum();
+                            asm.a(re, c.d0 + col, -v);
+                        }
+                        for col in 0..l {
+                            let v: f64 = srcs.clone().map(|j| discharge_weight(j, m, s, f) * sens.q[oq + j * t + col]).sum();
+                            asm.a(re, c.q0 + col * nt + ti, -v);
                         }
                     }
                     if l >= 1 {
@@ -325,6 +531,84 @@ impl NetSubproblem {
                     asm.b[ri] = st.capacity;
                     ri += 1;
                 }
+                if c.disc && c.win.iter().all(|w| w.0 == 0) {
+                    continue;
+                }
+                // ---- condensed: the adjoint's value of what step l moves into the
+                // downstream volumes [wb, m) (and discharges), on the sources' columns
+                for (ti, &i) in self.tracked.iter().enumerate() {
+                    if c.disc {
+                        break;
+                    }
+                    let (wa, wb) = c.win[ti];
+                    let (od, oq, oc, ol) = sens.off[ti];
+                    let dn = m - wb;
+                    let lam = &sens.lam[ol..ol + (t + 1) * dn];
+                    let o = econ.opportunity_cost[i] * (1.0 - model.passed_discharge[b][i]);
+                    if l == 0 {
+                        asm.constant += (wb..m).map(|j| lam[j - wb] * x0[i * m + j]).sum::<f64>();
+                    }
+                    for j in 0..wb {
+                        let mut kap = -o * discharge_weight(j, m, s, f);
+                        for (dst, w) in [(j + s, 1.0 - f), (j + s + 1, f)] {
+                            if dst < m && dst >= wb {
+                                kap += w * lam[(l + 1) * dn + dst - wb];
+                            }
+                        }
+                        if kap == 0.0 {
+                            continue;
+                        }
+                        if l == 0 {
+                            asm.constant += kap * x0[i * m + j];
+                        } else if j >= wa {
+                            asm.q[xt(l - 1, ti, j)] -= kap;
+                            for k in covering(i, j) {
+                                asm.q[pk(l - 1, k, j)] += kap;
+                            }
+                        } else {
+                            asm.constant += kap * sens.c[oc + j];
+                            for col in 0..l - 1 {
+                                asm.q[c.d0 + col] -= kap * sens.d[od + j * nd + col];
+                            }
+                            for col in 0..l {
+                                asm.q[c.q0 + col * nt + ti] -= kap * sens.q[oq + j * t + col];
+                            }
+                        }
+                    }
+                    // what enters downstream at the infeed, and the speed's derivative
+                    for j in wb..m.min(c.smax + 1) {
+                        let (beta, _) = boundary(mode, 1.0, rb, s, f, j);
+                        asm.q[c.q0 + l * nt + ti] -= lam[(l + 1) * dn + j - wb] * beta;
+                    }
+                    if l >= 1 {
+                        let mut dv: f64 = (wb..m).map(|j| lam[(l + 1) * dn + j - wb] * gval(l, i, j)).sum();
+                        dv -= o * nom.xb(b, l, i, m - s - 1, n, m);
+                        asm.q[c.d0 + l - 1] -= dv;
+                    }
+                }
+                // ---- condensed: the upstream sensitivities one step on (x_{l+1} from x_l)
+                if l + 1 < t {
+                    for (ti, &i) in self.tracked.iter().enumerate() {
+                        let (wa, _) = c.win[ti];
+                        if wa == 0 {
+                            continue;
+                        }
+                        let (od, oq, oc, _) = sens.off[ti];
+                        let (d, d2) = (&sens.d[od..od + wa * nd], &mut sens.d2[od..od + wa * nd]);
+                        transport_sensitivities(d, d2, wa, nd, l.min(nd), s, f);
+                        transport_sensitivities(&sens.q[oq..oq + wa * t], &mut sens.q2[oq..oq + wa * t], wa, t, l, s, f);
+                        transport_sensitivities(&sens.c[oc..oc + wa], &mut sens.c2[oc..oc + wa], wa, 1, 1, s, f);
+                        for j in 0..wa {
+                            if l >= 1 {
+                                sens.d2[od + j * nd + l - 1] += gval(l, i, j);
+                            }
+                            sens.q2[oq + j * t + l] += boundary(mode, 1.0, rb, s, f, j).0;
+                        }
+                    }
+                    std::mem::swap(&mut sens.d, &mut sens.d2);
+                    std::mem::swap(&mut sens.q, &mut sens.q2);
+                    std::mem::swap(&mut sens.c, &mut sens.c2);
+                }
             }
             // ---- speed bounds and rate limits on r_l = r_bar_l + d_l
             for l in 1..t {
@@ -363,7 +647,9 @@ impl NetSubproblem {
                     asm.q[pc(l, k)] -= econ.price[st.material] * (1.0 - model.passed_station[b][k]);
                 }
                 for (ti, &i) in self.tracked.iter().enumerate() {
-                    asm.q[c.dc0 + l * nt + ti] += econ.opportunity_cost[i] * (1.0 - model.passed_discharge[b][i]);
+                    if c.disc {
+                        asm.q[c.dc0 + l * nt + ti] += econ.opportunity_cost[i] * (1.0 - model.passed_discharge[b][i]);
+                    }
                 }
                 let rb = nom.r[b * t + l];
                 let (e, de) = model.energy_cost(b, rb);
@@ -380,6 +666,7 @@ impl NetSubproblem {
                 }
             }
         }
+        self.sens = sens;
         debug_assert_eq!(re, self.n_eq);
         debug_assert_eq!(ri, self.trust_row);
         // ---- trust region |d| <= radius, belt by belt

@@ -723,17 +723,10 @@ impl Subproblem {
             for l in 0..t {
                 let (s, f) = nom.seg[l];
                 let (cur, next) = self.sens[base + l * a * nd..base + (l + 2) * a * nd].split_at_mut(a * nd);
-                for j in 0..a {
-                    let row = &mut next[j * nd..(j + 1) * nd];
-                    row.iter_mut().for_each(|v| *v = 0.0);
-                    for (src, w) in [(j as isize - s as isize, 1.0 - f), (j as isize - s as isize - 1, f)] {
-                        if src >= 0 && w != 0.0 {
-                            let from = &cur[src as usize * nd..(src as usize + 1) * nd];
-                            row[..l.min(nd)].iter_mut().zip(&from[..l.min(nd)]).for_each(|(o, v)| *o += w * v);
-                        }
-                    }
-                    if l >= 1 {
-                        row[l - 1] += nom.g(p, l, i, j, m, n);
+                transport_sensitivities(cur, next, a, nd, l.min(nd), s, f);
+                if l >= 1 {
+                    for j in 0..a {
+                        next[j * nd + l - 1] += nom.g(p, l, i, j, m, n);
                     }
                 }
             }
@@ -961,5 +954,23 @@ impl Subproblem {
         let res = (0..self.n_eq).map(|r| (az[r] - self.asm.b[r]).abs()).fold(0.0, f64::max);
         let lin: f64 = self.asm.q.iter().zip(z).map(|(a, b)| a * b).sum();
         (res, self.asm.constant - lin)
+    }
+}
+
+/// One step of the nominal transport applied to sensitivity rows: `next[j]` (row `j` of
+/// `width` entries, `j < rows`) becomes `(1-f) cur[j-s] + f cur[j-s-1]` on the first
+/// `extent` entries and 0 on the rest (segment `(s, f)`; no infeed, no speed term: the
+/// caller adds what enters at step `l`). Shared by the single belt's condensed form and
+/// the network's.
+pub(crate) fn transport_sensitivities(cur: &[f64], next: &mut [f64], rows: usize, width: usize, extent: usize, s: usize, f: f64) {
+    for j in 0..rows {
+        let row = &mut next[j * width..(j + 1) * width];
+        row.iter_mut().for_each(|v| *v = 0.0);
+        for (src, w) in [(j as isize - s as isize, 1.0 - f), (j as isize - s as isize - 1, f)] {
+            if src >= 0 && w != 0.0 {
+                let from = &cur[src as usize * width..(src as usize + 1) * width];
+                row[..extent].iter_mut().zip(&from[..extent]).for_each(|(o, v)| *o += w * v);
+            }
+        }
     }
 }
