@@ -705,7 +705,14 @@ impl NetSubproblem {
     pub fn solve(&mut self, time_limit_s: f64) -> NetSubResult {
         if self.conic.is_none() {
             let cones = vec![SupportedConeT::ZeroConeT(self.n_eq), SupportedConeT::NonnegativeConeT(self.n_ineq)];
-            self.conic = Some(Conic::new(cones, clarabel_settings(self.tol, self.ipm_max_iter, time_limit_s, false)));
+            let mut settings = clarabel_settings(self.tol, self.ipm_max_iter, time_limit_s, false);
+            if self.form == NetForm::Condensed {
+                // The dense sensitivity rows: at Clarabel's default static regularisation
+                // (1e-8) its first KKT factorisation failed on some chain subproblems
+                // (NumericalError after one iteration); at 3e-8 and above they solve.
+                settings.static_regularization_constant = 1e-7;
+            }
+            self.conic = Some(Conic::new(cones, settings));
         }
         let conic = self.conic.as_mut().expect("set above");
         let res = conic.solve(&self.asm, time_limit_s);
