@@ -135,8 +135,22 @@ struct Sens {
     c: Vec<f64>,
     c2: Vec<f64>,
     lam: Vec<f64>,
+    /// With a discharge column: the sensitivities of the downstream volumes `[win.1, m)`,
+    /// rows of [`down_width`]: to what enters them from the window's last `smax` volumes
+    /// at each step `l >= 1` (`T smax`), to the speed deviations (`nd`), to the infeed
+    /// columns (`T`), and the start's content carried (1); current step and next.
+    z: Vec<f64>,
+    z2: Vec<f64>,
     /// Per tracked material: offsets in `d`, `q`, `c` and `lam`.
     off: Vec<(usize, usize, usize, usize)>,
+    /// Per tracked material: offset in `z`.
+    oz: Vec<usize>,
+}
+
+/// Width of a downstream sensitivity row: `T smax` window inputs, `T-1` speed deviations,
+/// `T` infeed columns, 1 constant.
+fn down_width(t: usize, smax: usize) -> usize {
+    t * smax + t.saturating_sub(1) + t + 1
 }
 
 impl NetSubproblem {
@@ -163,10 +177,12 @@ impl NetSubproblem {
         let mut col = 0;
         let mut cols = Vec::new();
         let (mut n_eq, mut n_ineq) = (0, 0);
-        let (mut sens_d, mut sens_q, mut sens_c, mut sens_l) = (0, 0, 0, 0);
+        let (mut sens_d, mut sens_q, mut sens_c, mut sens_l, mut sens_z) = (0, 0, 0, 0, 0);
         for (b, nb) in model.belts.iter().enumerate() {
             let belt = &nb.belt;
             let m = belt.volumes;
+            let smax = smax_of(belt.r_max, m);
+            let smin = (belt.r_min.floor() as usize).min(smax - 1);
             let feeds = model.edges.iter().any(|e| e.source == Source::Discharge(b));
             let disc = form == NetForm::FullState || feeds;
             let win: Vec<(usize, usize)> = tracked
@@ -177,7 +193,10 @@ impl NetSubproblem {
                     }
                     let sts = belt.stations.iter().filter(|s| s.material == i);
                     match (sts.clone().map(|s| s.first).min(), sts.map(|s| s.end).max()) {
-                        (Some(a), Some(e)) => (a, if disc { m } else { e }),
+                        // With a discharge column, the window reaches at least smax volumes
+                        // back from its end, so that everything entering the downstream
+                        // part comes from window columns.
+                        (Some(a), Some(e)) => (if disc { a.min(e.saturating_sub(smax)) } else { a }, e),
                         _ => (m, m),
                     }
                 })
@@ -193,9 +212,9 @@ impl NetSubproblem {
             sens_c = sens_c.max(win.iter().map(|w| w.0).sum::<usize>());
             if !disc {
                 sens_l = sens_l.max(win.iter().map(|w| (t + 1) * (m - w.1)).sum::<usize>());
+            } else {
+                sens_z = sens_z.max(win.iter().map(|w| (m - w.1) * down_width(t, smax)).sum::<usize>());
             }
-            let smax = smax_of(belt.r_max, m);
-            let smin = (belt.r_min.floor() as usize).min(smax - 1);
             let d0 = col;
             col += nd;
             let w0 = col;
@@ -236,7 +255,10 @@ impl NetSubproblem {
             c: vec![0.0; sens_c],
             c2: vec![0.0; sens_c],
             lam: vec![0.0; sens_l],
+            z: vec![0.0; sens_z],
+            z2: vec![0.0; sens_z],
             off: vec![(0, 0, 0, 0); nt],
+            oz: vec![0; nt],
         };
         NetSubproblem {
             form,
@@ -313,10 +335,21 @@ impl NetSubproblem {
             };
             // The condensed form's sensitivities start at the start's content; the adjoint
             // of the downstream volumes runs backwards from 0 at the horizon.
-            let (mut od, mut oq, mut oc, mut ol) = (0, 0, 0, 0);
+            let (mut od, mut oq, mut oc, mut ol, mut oz) = (0, 0, 0, 0, 0);
+            let zw = down_width(t, c.smax);
+            let (zd, zq, zc) = (t * c.smax, t * c.smax + nd, t * c.smax + nd + t);
             for (ti, &i) in self.tracked.iter().enumerate() {
                 let (wa, wb) = c.win[ti];
                 sens.off[ti] = (od, oq, oc, ol);
+                sens.oz[ti] = oz;
+                if c.disc && wb < m {
+                    let z = &mut sens.z[oz..oz + (m - wb) * zw];
+                    z.iter_mut().for_each(|v| *v = 0.0);
+                    for j in wb..m {
+                        z[(j - wb) * zw + zc] = x0[i * m + j];
+                    }
+                    oz += (m - wb) * zw;
+                }
                 sens.d[od..od + wa * nd].iter_mut().for_each(|v| *v = 0.0);
                 sens.q[oq..oq + wa * t].iter_mut().for_each(|v| *v = 0.0);
                 sens.c[oc..oc + wa].copy_from_slice(&x0[i * m..i * m + wa]);
@@ -454,11 +487,12 @@ impl NetSubproblem {
                     if !c.disc {
                         break;
                     }
-                    let (wa, _) = c.win[ti];
+                    let (wa, wb) = c.win[ti];
                     let (od, oq, oc, _) = sens.off[ti];
                     asm.a(re, c.dc0 + l * nt + ti, 1.0);
                     let mut rhs = 0.0;
                     let mut upstream = false;
+                    let mut downstream = false;
                     for j in m - c.smax..m {
                         let w = discharge_weight(j, m, s, f);
                         if l == 0 {
@@ -466,6 +500,9 @@ impl NetSubproblem {
                         } else if j < wa {
                             rhs += w * sens.c[oc + j];
                             upstream = true;
+                        } else if j >= wb {
+                            rhs += w * sens.z[sens.oz[ti] + (j - wb) * zw + zc];
+                            downstream = true;
                         } else {
                             asm.a(re, xt(l - 1, ti, j), -w);
                             for k in covering(i, j) {
@@ -482,6 +519,30 @@ impl NetSubproblem {
                         for col in 0..l {
                             let v: f64 = srcs.clone().map(|j| discharge_weight(j, m, s, f) * sens.q[oq + j * t + col]).sum();
                             asm.a(re, c.q0 + col * nt + ti, -v);
+                        }
+                    }
+                    if downstream {
+                        // x_l[j] for j >= wb: what the window's last smax volumes released
+                        // at steps l' (only those that can have reached the discharge at
+                        // the top speed), the speed deviations and the infeed.
+                        let z = &sens.z[sens.oz[ti]..];
+                        let srcs = (m - c.smax).max(wb)..m;
+                        let zsum = |k: usize| -> f64 { srcs.clone().map(|j| discharge_weight(j, m, s, f) * z[(j - wb) * zw + k]).sum() };
+                        let kmin = (m - c.smax + 1).saturating_sub(wb).div_ceil(c.smax).max(1);
+                        for lp in 1..(l + 1).saturating_sub(kmin) {
+                            for src in wb - c.smax..wb {
+                                let v = zsum(lp * c.smax + src + c.smax - wb);
+                                asm.a(re, xt(lp - 1, ti, src), -v);
+                                for k in covering(i, src) {
+                                    asm.a(re, pk(lp - 1, k, src), v);
+                                }
+                            }
+                        }
+                        for col in 0..l - 1 {
+                            asm.a(re, c.d0 + col, -zsum(zd + col));
+                        }
+                        for col in 0..l {
+                            asm.a(re, c.q0 + col * nt + ti, -zsum(zq + col));
                         }
                     }
                     if l >= 1 {
@@ -531,7 +592,7 @@ impl NetSubproblem {
                     asm.b[ri] = st.capacity;
                     ri += 1;
                 }
-                if c.disc && c.win.iter().all(|w| w.0 == 0) {
+                if c.disc && c.win.iter().all(|w| w.0 == 0 && w.1 == m) {
                     continue;
                 }
                 // ---- condensed: the adjoint's value of what step l moves into the
@@ -605,6 +666,37 @@ impl NetSubproblem {
                             sens.q2[oq + j * t + l] += boundary(mode, 1.0, rb, s, f, j).0;
                         }
                     }
+                    for (ti, &i) in self.tracked.iter().enumerate() {
+                        let (_, wb) = c.win[ti];
+                        if !c.disc || wb == m {
+                            continue;
+                        }
+                        let oz = sens.oz[ti];
+                        let (z, z2) = (&sens.z[oz..oz + (m - wb) * zw], &mut sens.z2[oz..oz + (m - wb) * zw]);
+                        for j in wb..m {
+                            let row = &mut z2[(j - wb) * zw..(j - wb + 1) * zw];
+                            row.iter_mut().for_each(|v| *v = 0.0);
+                            for (src, w) in [(j as isize - s as isize, 1.0 - f), (j as isize - s as isize - 1, f)] {
+                                if src < 0 || w == 0.0 {
+                                    continue;
+                                }
+                                let su = src as usize;
+                                if su >= wb {
+                                    let from = &z[(su - wb) * zw..(su - wb + 1) * zw];
+                                    row.iter_mut().zip(from).for_each(|(o, v)| *o += w * v);
+                                } else if l == 0 {
+                                    row[zc] += w * x0[i * m + su];
+                                } else {
+                                    row[l * c.smax + su + c.smax - wb] += w;
+                                }
+                            }
+                            if l >= 1 {
+                                row[zd + l - 1] += gval(l, i, j);
+                            }
+                            row[zq + l] += boundary(mode, 1.0, rb, s, f, j).0;
+                        }
+                    }
+                    std::mem::swap(&mut sens.z, &mut sens.z2);
                     std::mem::swap(&mut sens.d, &mut sens.d2);
                     std::mem::swap(&mut sens.q, &mut sens.q2);
                     std::mem::swap(&mut sens.c, &mut sens.c2);
