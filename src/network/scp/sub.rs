@@ -458,7 +458,9 @@ impl NetSubproblem {
                                 let v: f64 = srcs.clone().map(|src| weight(j, src, s, f) * sens.d[od + src as usize * nd + col]).sum();
                                 asm.a(re, c.d0 + col, -v);
                             }
-                            for col in 0..l {
+                            // (the infeed of step col is within smax (l - col) volumes of the
+                            // infeed at step l: only those columns can reach these sources)
+                            for col in (0..l).filter(|&col| (lo as usize) < c.smax * (l - col)) {
                                 let v: f64 = srcs.clone().map(|src| weight(j, src, s, f) * sens.q[oq + src as usize * t + col]).sum();
                                 asm.a(re, c.q0 + col * nt + ti, -v);
                             }
@@ -516,7 +518,7 @@ impl NetSubproblem {
                             let v: f64 = srcs.clone().map(|j| discharge_weight(j, m, s, f) * sens.d[od + j * nd + col]).sum();
                             asm.a(re, c.d0 + col, -v);
                         }
-                        for col in 0..l {
+                        for col in (0..l).filter(|&col| m - c.smax < c.smax * (l - col)) {
                             let v: f64 = srcs.clone().map(|j| discharge_weight(j, m, s, f) * sens.q[oq + j * t + col]).sum();
                             asm.a(re, c.q0 + col * nt + ti, -v);
                         }
@@ -541,7 +543,10 @@ impl NetSubproblem {
                         for col in 0..l - 1 {
                             asm.a(re, c.d0 + col, -zsum(zd + col));
                         }
-                        for col in 0..l {
+                        // The infeed enters the downstream part directly only when it starts
+                        // within smax volumes of the infeed.
+                        let reach = |col: usize| wb < c.smax && (m - c.smax).max(wb) < c.smax * (l - col);
+                        for col in (0..l).filter(|&col| reach(col)) {
                             asm.a(re, c.q0 + col * nt + ti, -zsum(zq + col));
                         }
                     }
