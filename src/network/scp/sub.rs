@@ -147,6 +147,33 @@ struct Sens {
     oz: Vec<usize>,
 }
 
+/// Whether belt `b`'s discharge is a column in `form`, and the window `[a, e)` of each
+/// tracked material's content columns.
+fn windows(model: &super::super::model::NetModel, b: usize, form: NetForm, tracked: &[usize]) -> (bool, Vec<(usize, usize)>) {
+    let belt = &model.belts[b].belt;
+    let m = belt.volumes;
+    let smax = smax_of(belt.r_max, m);
+    let feeds = model.edges.iter().any(|e| e.source == Source::Discharge(b));
+    let disc = form == NetForm::FullState || feeds;
+    let win = tracked
+        .iter()
+        .map(|&i| {
+            if form == NetForm::FullState {
+                return (0, m);
+            }
+            let sts = belt.stations.iter().filter(|s| s.material == i);
+            match (sts.clone().map(|s| s.first).min(), sts.map(|s| s.end).max()) {
+                // With a discharge column, the window reaches at least smax volumes back
+                // from its end, so that everything entering the downstream part comes
+                // from window columns.
+                (Some(a), Some(e)) => (if disc { a.min(e.saturating_sub(smax)) } else { a }, e),
+                _ => (m, m),
+            }
+        })
+        .collect();
+    (disc, win)
+}
+
 /// Width of a downstream sensitivity row: `T smax` window inputs, `T-1` speed deviations,
 /// `T` infeed columns, 1 constant.
 fn down_width(t: usize, smax: usize) -> usize {
@@ -183,24 +210,7 @@ impl NetSubproblem {
             let m = belt.volumes;
             let smax = smax_of(belt.r_max, m);
             let smin = (belt.r_min.floor() as usize).min(smax - 1);
-            let feeds = model.edges.iter().any(|e| e.source == Source::Discharge(b));
-            let disc = form == NetForm::FullState || feeds;
-            let win: Vec<(usize, usize)> = tracked
-                .iter()
-                .map(|&i| {
-                    if form == NetForm::FullState {
-                        return (0, m);
-                    }
-                    let sts = belt.stations.iter().filter(|s| s.material == i);
-                    match (sts.clone().map(|s| s.first).min(), sts.map(|s| s.end).max()) {
-                        // With a discharge column, the window reaches at least smax volumes
-                        // back from its end, so that everything entering the downstream
-                        // part comes from window columns.
-                        (Some(a), Some(e)) => (if disc { a.min(e.saturating_sub(smax)) } else { a }, e),
-                        _ => (m, m),
-                    }
-                })
-                .collect();
+            let (disc, win) = windows(model, b, form, &tracked);
             let mut woff = Vec::new();
             let mut wsum = 0;
             for &(a, e) in &win {
@@ -287,13 +297,16 @@ impl NetSubproblem {
         self.form
     }
 
-    /// Whether this subproblem was built for `p`'s sizes.
+    /// Whether this subproblem was built for `p`'s sizes (horizon, belts, volumes, stations,
+    /// tracked materials and which discharges feed another belt).
     pub fn fits(&self, p: &NetProblem) -> bool {
         p.horizon == self.horizon
             && p.model.n_belts() == self.belts
-            && p.model.belts.iter().zip(&self.cols).all(|(b, c)| b.belt.volumes == c.m)
             && (p.model.wear_per_m_s2 > 0.0) == self.wear
             && p.model.targeted.iter().filter(|v| **v).count() == self.tracked.len()
+            && p.model.belts.iter().zip(&self.cols).enumerate().all(|(k, (b, c))| {
+                b.belt.volumes == c.m && b.belt.stations.len() == c.so.len() && windows(&p.model, k, self.form, &self.tracked) == (c.disc, c.win.clone())
+            })
     }
 
     /// Variables, rows and structural nonzeros of `A`.
