@@ -305,7 +305,9 @@ impl NetSubproblem {
             && (p.model.wear_per_m_s2 > 0.0) == self.wear
             && p.model.targeted.iter().filter(|v| **v).count() == self.tracked.len()
             && p.model.belts.iter().zip(&self.cols).enumerate().all(|(k, (b, c))| {
-                b.belt.volumes == c.m && b.belt.stations.len() == c.so.len() && windows(&p.model, k, self.form, &self.tracked) == (c.disc, c.win.clone())
+                b.belt.volumes == c.m
+                    && b.belt.stations.len() == c.so.len()
+                    && windows(&p.model, k, self.form, &self.tracked) == (c.disc, c.win.clone())
             })
     }
 
