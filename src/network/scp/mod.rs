@@ -15,9 +15,9 @@
 //! infeed (upstream of the window by forward sensitivities in the belt's speed deviations
 //! and infeed, downstream by forward sensitivities of the discharge when it feeds another
 //! belt and by an adjoint when it does not), and the full-state form, which carries the
-//! content of every volume of every targeted material (the reference). The operating costs are in the
-//! objective exactly (energy convex quadratic in the speed, wear quadratic in the speed
-//! changes). Trust region and acceptance are those of `scp-qp`: a box `|d| <= radius` with
+//! content of every volume of every targeted material (the reference). The operating
+//! costs are in the objective exactly (energy convex quadratic in the speed, wear
+//! quadratic in the speed changes). Trust region and acceptance are those of `scp-qp`: a box `|d| <= radius` with
 //! the proximal term `prox |J| / (B (T-1)) / 2 |d|^2`, the trial speeds `r_bar + d`
 //! projected per belt onto its rate-limit polytope and scored by [`net_rollout`], accepted
 //! when the ratio of the true to the predicted gain is at least `accept`.

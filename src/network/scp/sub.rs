@@ -1,11 +1,12 @@
 //! The network SCP subproblem, in two forms ([`NetForm`]) that maximise the same
 //! linearised value. Full state: per belt, the speed deviations, the pre-pick content of
 //! every volume of every targeted material, the infeed, the discharge and the station
-//! picks of every step. Condensed: per belt and material only a window of volumes is
-//! carried (from its first station to its last, or to the belt's end when the belt's
-//! discharge feeds another belt); what lies upstream of the window is eliminated by
+//! picks of every step. Condensed: per belt and material only the window of its stations
+//! is carried (empty for a material the belt only carries), plus the infeed and, when it
+//! feeds another belt, the discharge; what lies upstream of the window is eliminated by
 //! forward sensitivities in the belt's speed deviations and infeed columns, what lies
-//! downstream (and the discharge, when it feeds nothing) by an adjoint sweep. In both,
+//! downstream by forward sensitivities of the discharge row when the discharge feeds
+//! another belt, and with the discharge by an adjoint sweep when it does not. In both,
 //! the belts' blocks are coupled by the transfer flows (one equality per belt, step and
 //! material for the infeed).
 
@@ -26,10 +27,11 @@ use crate::solvers::scp::subproblem::transport_sensitivities;
 pub enum NetForm {
     /// Every volume of every targeted material on every belt, and every belt's discharge.
     FullState,
-    /// Per belt and material the window of its stations (to the belt's end when the
-    /// discharge feeds another belt); upstream eliminated by forward sensitivities in the
-    /// belt's speed deviations and infeed, downstream and an unused discharge by an
-    /// adjoint. Exact: the same optimum as [`NetForm::FullState`].
+    /// Per belt and material the window of its stations, the infeed, and the discharge
+    /// when it feeds another belt; upstream eliminated by forward sensitivities in the
+    /// belt's speed deviations and infeed, downstream by forward sensitivities of the
+    /// discharge row (or, with a discharge that feeds nothing, by an adjoint). Exact: the
+    /// same optimum as [`NetForm::FullState`].
     Condensed,
 }
 
@@ -66,8 +68,8 @@ struct Cols {
     woff: Vec<usize>,
     wsum: usize,
     /// Whether the discharge is a column (with its rows): always in full state, else when
-    /// it feeds another belt. Without it, the window's end is the stations' and the
-    /// discharge's cost is in the adjoint.
+    /// it feeds another belt. Without it, the downstream part and the discharge's cost are
+    /// in the adjoint.
     disc: bool,
     /// `q_l[i]` at `q0 + l*nt + ti`.
     q0: usize,
