@@ -3,15 +3,16 @@
 //! same predicted value and step), and on two-belt networks (a recirculation edge and a
 //! station-stream edge; a line with materials passing through belts that do not pick
 //! them, a discharge that feeds nothing) against the full-state form (the same optimum:
-//! they maximise the same linearised value). The solver with the condensed form never
-//! loses, stays feasible and repeats.
+//! they maximise the same linearised value); the delay form's model at `d = 0` is the
+//! true value. The solver with the condensed or the delay form never loses, stays
+//! feasible and repeats.
 
 use std::time::Duration;
 
 use lcv::instance::{Instance, INSTANCE_SCHEMA};
 use lcv::model::{Belt, Economics, InfeedMode, Model, State, Station};
 use lcv::mpc::{Budget, OperatingCosts, Problem};
-use lcv::network::scp::{NetForm, NetNominal, NetScpSettings, NetScpSolver, NetSubproblem};
+use lcv::network::scp::{NetForm, NetNominal, NetScpSettings, NetScpSolver, NetSubproblem, E_FACTOR};
 use lcv::network::{net_rollout, Edge, Energy, NetBelt, NetModel, NetPlant, NetProblem, NetWorkspace, Source};
 use lcv::solvers::scp::lin::{Layout, Nominal};
 use lcv::solvers::scp::{Form, Subproblem, Trust};
@@ -111,6 +112,13 @@ fn condensed_and_full_state_have_the_same_optimum() {
             let mut full = NetSubproblem::with_form(&p, NetForm::FullState, 1e-10, 200);
             let mut cond = NetSubproblem::with_form(&p, NetForm::Condensed, 1e-10, 200);
             assert_eq!(cond.form(), NetForm::Condensed);
+            // The delay form approximates the dependence on earlier speeds, but at d = 0 it
+            // is the true network trajectory too.
+            let mut delay = NetSubproblem::with_form(&p, NetForm::Delay, 1e-10, 200);
+            delay.assemble(&p, &nom, 1e-9, 0.0);
+            delay.set_region(None, 1e-9);
+            let v0 = delay.solve(60.0).value;
+            assert!((v0 - j).abs() <= 1e-6 * (1.0 + j.abs()), "{name} costs {costs}: delay at 0 {v0} vs J {j}");
             for (radius, weight) in [(1e-9, 0.0), (0.05, 0.0), (0.2, 0.5), (1.0, 2.0)] {
                 full.assemble(&p, &nom, radius, weight);
                 cond.assemble(&p, &nom, radius, weight);
@@ -177,7 +185,7 @@ fn one_belt(costs: bool) -> (NetProblem, Problem) {
 }
 
 #[test]
-fn a_one_belt_network_has_the_single_belt_condensed_subproblem() {
+fn a_one_belt_network_has_the_single_belt_condensed_and_delay_subproblems() {
     for costs in [false, true] {
         let (np, sp) = one_belt(costs);
         let t = np.horizon;
@@ -191,28 +199,33 @@ fn a_one_belt_network_has_the_single_belt_condensed_subproblem() {
         nom.compute(&np, &plan);
         let mut nws = NetWorkspace::new(&np.model, t);
         assert!((net_rollout(&np.model, &np.start, &plan, &np.ext, &mut nws) - j).abs() <= 1e-12 * j.abs());
-        let mut net = NetSubproblem::with_form(&np, NetForm::Condensed, 1e-9, 200);
-        for (radius, weight) in [(0.05, 0.0), (0.2, 0.5), (1.0, 2.0)] {
-            let mut single = Subproblem::new(lay.clone(), Form::Condensed, Trust::Box { weight }, 0, 1e-9, true);
-            if costs {
-                single = single.with_wear();
-            }
-            single.assemble(&sp, &snom, radius, None);
-            let a = single.solve(60.0);
-            net.assemble(&np, &nom, radius, weight);
-            net.set_region(None, radius);
-            let b = net.solve(60.0);
-            assert!(a.value.is_finite() && b.value.is_finite());
-            assert!(a.value > j, "the region {radius} holds a better model point");
-            assert!(
-                (a.value - b.value).abs() <= 1e-6 * (1.0 + j.abs()),
-                "costs {costs}, radius {radius}: single {} vs network {}",
-                a.value,
-                b.value
-            );
-            if weight > 0.0 {
-                for (x, y) in a.d.iter().zip(&b.d) {
-                    assert!((x - y).abs() <= 1e-4, "costs {costs}, radius {radius}: d {x} vs {y}");
+        for (form, net_form) in [(Form::Condensed, NetForm::Condensed), (Form::Delay, NetForm::Delay)] {
+            let mut net = NetSubproblem::with_form(&np, net_form, 1e-9, 200);
+            for (radius, weight) in [(0.05, 0.0), (0.2, 0.5), (1.0, 2.0)] {
+                let mut single = Subproblem::new(lay.clone(), form, Trust::Box { weight }, 0, 1e-9, true);
+                if form == Form::Delay {
+                    single.e_factor = E_FACTOR;
+                }
+                if costs {
+                    single = single.with_wear();
+                }
+                single.assemble(&sp, &snom, radius, None);
+                let a = single.solve(60.0);
+                net.assemble(&np, &nom, radius, weight);
+                net.set_region(None, radius);
+                let b = net.solve(60.0);
+                assert!(a.value.is_finite() && b.value.is_finite());
+                assert!(a.value > j, "the region {radius} holds a better model point");
+                assert!(
+                    (a.value - b.value).abs() <= 1e-6 * (1.0 + j.abs()),
+                    "{form:?} costs {costs}, radius {radius}: single {} vs network {}",
+                    a.value,
+                    b.value
+                );
+                if weight > 0.0 {
+                    for (x, y) in a.d.iter().zip(&b.d) {
+                        assert!((x - y).abs() <= 1e-4, "{form:?} costs {costs}, radius {radius}: d {x} vs {y}");
+                    }
                 }
             }
         }
@@ -229,15 +242,15 @@ fn the_condensed_solver_improves_stays_feasible_and_repeats() {
         let mut ws = NetWorkspace::new(&model, t);
         let j0 = net_rollout(&model, &p.start, &start, &p.ext, &mut ws);
         let budget = Budget { max_iterations: 30, max_time: Duration::from_secs(600) };
-        for warmup in [false, true] {
-            let settings = NetScpSettings { warmup, form: NetForm::Condensed, ..Default::default() };
+        for (warmup, form) in [(false, NetForm::Condensed), (true, NetForm::Condensed), (false, NetForm::Delay), (true, NetForm::Delay)] {
+            let settings = NetScpSettings { warmup, form, ..Default::default() };
             let mut a = NetScpSolver::new(settings.clone()).unwrap();
             let ra = a.solve(&p, &start, &budget);
             assert!(ra.value >= j0, "warm-up {warmup}: {} < start {j0}", ra.value);
             assert_eq!(ra.value, net_rollout(&model, &p.start, &ra.plan, &p.ext, &mut ws), "scored by the rollout");
             assert!(ra.status.is_ok(), "{:?}", ra.status);
             if !warmup {
-                assert!(a.stats.accepted >= 1 && ra.value > j0 + 1e-6, "SCP alone gains: {} from {j0}", ra.value);
+                assert!(a.stats.accepted >= 1 && ra.value > j0 + 1e-6, "{form:?}: SCP alone gains: {} from {j0}", ra.value);
             }
             for (b, nb) in model.belts.iter().enumerate() {
                 let mut r = p.start.belts[b].r;
@@ -263,5 +276,6 @@ fn the_condensed_solver_improves_stays_feasible_and_repeats() {
     }
     assert_eq!(NetForm::parse("condensed"), Some(NetForm::Condensed));
     assert_eq!(NetForm::parse(NetForm::FullState.name()), Some(NetForm::FullState));
-    assert_eq!(NetForm::parse("delay"), None);
+    assert_eq!(NetForm::parse(NetForm::Delay.name()), Some(NetForm::Delay));
+    assert_eq!(NetForm::parse("state"), None);
 }

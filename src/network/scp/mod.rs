@@ -32,7 +32,7 @@ mod nominal;
 mod sub;
 
 pub use nominal::NetNominal;
-pub use sub::{NetForm, NetSubResult, NetSubproblem};
+pub use sub::{NetForm, NetSubResult, NetSubproblem, E_FACTOR};
 
 use super::model::{net_rollout, NetWorkspace};
 use super::solver::{NetProblem, NetSolveReport, NetSolver};
@@ -276,7 +276,17 @@ impl NetScpSolver {
             let trial_value = net_rollout(&p.model, &p.start, &trial, &p.ext, &mut ws);
             let actual = trial_value - cur_obj;
             let ratio = actual / pred;
-            let step = r.d.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+            let mut step = r.d.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+            if st.form == NetForm::Delay {
+                // The delay form's step length: also the largest displacement, in E_FACTOR.
+                for db in r.d.chunks(nd) {
+                    let mut e = 0.0f64;
+                    for v in db {
+                        e += v;
+                        step = step.max(e.abs() / E_FACTOR);
+                    }
+                }
+            }
             if actual > 0.0 && ratio >= st.accept {
                 cur.copy_from_slice(&trial);
                 self.nom.compute(p, &cur);

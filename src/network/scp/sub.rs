@@ -33,23 +33,35 @@ pub enum NetForm {
     /// discharge row (or, with a discharge that feeds nothing, by an adjoint). Exact: the
     /// same optimum as [`NetForm::FullState`].
     Condensed,
+    /// As [`NetForm::Condensed`], but the contents' dependence on earlier speed deviations
+    /// goes through the cumulative displacement `e_l = sum_{l' <= l} d_l'` at the average
+    /// sensitivity (the single belt's `Form::Delay`): sparse rows, approximate; the
+    /// objective's and the infeed's sensitivities stay exact, and `|e_l| <= E_FACTOR
+    /// radius`.
+    Delay,
 }
 
+/// Delay form: the bound on the cumulative displacement, in trust radii (the single
+/// belt's `e_factor` of `scp-qp`).
+pub const E_FACTOR: f64 = 10.0;
+
 impl NetForm {
-    /// The form named `full-state` or `condensed`.
+    /// The form named `full-state`, `condensed` or `delay`.
     pub fn parse(s: &str) -> Option<NetForm> {
         match s {
             "full-state" => Some(NetForm::FullState),
             "condensed" => Some(NetForm::Condensed),
+            "delay" => Some(NetForm::Delay),
             _ => None,
         }
     }
 
-    /// The form's name (`full-state`, `condensed`).
+    /// The form's name (`full-state`, `condensed`, `delay`).
     pub fn name(self) -> &'static str {
         match self {
             NetForm::FullState => "full-state",
             NetForm::Condensed => "condensed",
+            NetForm::Delay => "delay",
         }
     }
 }
@@ -61,6 +73,8 @@ struct Cols {
     d0: usize,
     /// `delta_l = d_l - d_{l-1}` at `w0 + l - 1` (with wear only).
     w0: usize,
+    /// `e_l = sum_{l' <= l} d_l'` at `e0 + l - 1` (delay form only).
+    e0: usize,
     /// `xt_l[i][j]` at `xt0 + l*wsum + woff[ti] + j - win[ti].0`, for `j` in the window
     /// `win[ti]` (`[0, m)` in full state).
     xt0: usize,
@@ -234,6 +248,11 @@ impl NetSubproblem {
                 col += nd;
                 n_eq += nd;
             }
+            let e0 = col;
+            if form == NetForm::Delay {
+                col += nd;
+                n_eq += nd;
+            }
             let xt0 = col;
             col += t * wsum;
             let q0 = col;
@@ -254,10 +273,13 @@ impl NetSubproblem {
             n_eq += t * (wsum + nt + if disc { nt } else { 0 } + (sw - belt.stations.len()));
             // Inequalities: three per station and step, speed and rate limits.
             n_ineq += t * 3 * belt.stations.len() + 4 * nd;
-            cols.push(Cols { d0, w0, xt0, win, woff, wsum, disc, q0, dc0, sb0, sw, so, m, smax, smin });
+            cols.push(Cols { d0, w0, e0, xt0, win, woff, wsum, disc, q0, dc0, sb0, sw, so, m, smax, smin });
         }
         let trust_row = n_eq + n_ineq;
         n_ineq += 2 * nd * model.n_belts();
+        if form == NetForm::Delay {
+            n_ineq += 2 * nd * model.n_belts();
+        }
         let share = vec![0.0; model.belts.iter().map(|b| b.belt.volumes).max().unwrap_or(0)];
         let sens = Sens {
             d: vec![0.0; sens_d],
@@ -413,6 +435,18 @@ impl NetSubproblem {
                     re += 1;
                 }
             }
+            if self.form == NetForm::Delay {
+                // e_l - e_{l-1} - d_l = 0 (e_0 = 0)
+                for l in 1..t {
+                    asm.a(re, c.e0 + l - 1, 1.0);
+                    if l > 1 {
+                        asm.a(re, c.e0 + l - 2, -1.0);
+                    }
+                    asm.a(re, c.d0 + l - 1, -1.0);
+                    re += 1;
+                }
+            }
+            let delay = self.form == NetForm::Delay;
             for l in 0..t {
                 let (s, f) = nom.seg[b * t + l];
                 let rb = nom.r[b * t + l];
@@ -471,9 +505,18 @@ impl NetSubproblem {
                         }
                         if upstream {
                             let srcs = lo..(wa as isize).min(hi + 1);
-                            for col in 0..l - 1 {
-                                let v: f64 = srcs.clone().map(|src| weight(j, src, s, f) * sens.d[od + src as usize * nd + col]).sum();
-                                asm.a(re, c.d0 + col, -v);
+                            let sd = |col: usize| -> f64 {
+                                srcs.clone().map(|src| weight(j, src, s, f) * sens.d[od + src as usize * nd + col]).sum()
+                            };
+                            if delay {
+                                if l >= 2 {
+                                    let avg = (0..l - 1).map(sd).sum::<f64>() / (l - 1) as f64;
+                                    asm.a(re, c.e0 + l - 2, -avg);
+                                }
+                            } else {
+                                for col in 0..l - 1 {
+                                    asm.a(re, c.d0 + col, -sd(col));
+                                }
                             }
                             // (the infeed of step col is within smax (l - col) volumes of the
                             // infeed at step l: only those columns can reach these sources)
@@ -531,9 +574,17 @@ impl NetSubproblem {
                     }
                     if upstream {
                         let srcs = m - c.smax..wa.min(m);
-                        for col in 0..l - 1 {
-                            let v: f64 = srcs.clone().map(|j| discharge_weight(j, m, s, f) * sens.d[od + j * nd + col]).sum();
-                            asm.a(re, c.d0 + col, -v);
+                        let sd =
+                            |col: usize| -> f64 { srcs.clone().map(|j| discharge_weight(j, m, s, f) * sens.d[od + j * nd + col]).sum() };
+                        if delay {
+                            if l >= 2 {
+                                let avg = (0..l - 1).map(sd).sum::<f64>() / (l - 1) as f64;
+                                asm.a(re, c.e0 + l - 2, -avg);
+                            }
+                        } else {
+                            for col in 0..l - 1 {
+                                asm.a(re, c.d0 + col, -sd(col));
+                            }
                         }
                         for col in (0..l).filter(|&col| m - c.smax < c.smax * (l - col)) {
                             let v: f64 = srcs.clone().map(|j| discharge_weight(j, m, s, f) * sens.q[oq + j * t + col]).sum();
@@ -557,8 +608,15 @@ impl NetSubproblem {
                                 }
                             }
                         }
-                        for col in 0..l - 1 {
-                            asm.a(re, c.d0 + col, -zsum(zd + col));
+                        if delay {
+                            if l >= 2 {
+                                let avg = (0..l - 1).map(|col| zsum(zd + col)).sum::<f64>() / (l - 1) as f64;
+                                asm.a(re, c.e0 + l - 2, -avg);
+                            }
+                        } else {
+                            for col in 0..l - 1 {
+                                asm.a(re, c.d0 + col, -zsum(zd + col));
+                            }
                         }
                         // The infeed enters the downstream part directly only when it starts
                         // within smax volumes of the infeed.
@@ -796,6 +854,20 @@ impl NetSubproblem {
                 asm.p_diag[col] = prox;
             }
         }
+        if self.form == NetForm::Delay {
+            // ---- |e_l| <= E_FACTOR radius
+            for b in 0..self.belts {
+                for l in 0..nd {
+                    let col = self.cols[b].e0 + l;
+                    asm.a(ri, col, 1.0);
+                    asm.b[ri] = E_FACTOR * radius;
+                    ri += 1;
+                    asm.a(ri, col, -1.0);
+                    asm.b[ri] = E_FACTOR * radius;
+                    ri += 1;
+                }
+            }
+        }
         debug_assert_eq!(ri, self.n_eq + self.n_ineq);
         for (p, c) in asm.p_diag.iter_mut().zip(&self.p_cost) {
             *p += c;
@@ -805,13 +877,26 @@ impl NetSubproblem {
     }
 
     /// Moves the trust region of the last assembly to `|d - centre| <= radius` (`centre`
-    /// belt-major `B*(T-1)`, `None` for 0).
+    /// belt-major `B*(T-1)`, `None` for 0); in the delay form also `|e - E| <= E_FACTOR
+    /// radius`, `E` the cumulative sums of `centre`.
     pub fn set_region(&mut self, centre: Option<&[f64]>, radius: f64) {
         let nd = self.horizon.saturating_sub(1);
         for k in 0..self.belts * nd {
             let c = centre.map_or(0.0, |v| v[k]);
             self.asm.b[self.trust_row + 2 * k] = c + radius;
             self.asm.b[self.trust_row + 2 * k + 1] = radius - c;
+        }
+        if self.form == NetForm::Delay {
+            let e_row = self.trust_row + 2 * self.belts * nd;
+            for b in 0..self.belts {
+                let mut e = 0.0;
+                for l in 0..nd {
+                    e += centre.map_or(0.0, |v| v[b * nd + l]);
+                    let k = b * nd + l;
+                    self.asm.b[e_row + 2 * k] = e + E_FACTOR * radius;
+                    self.asm.b[e_row + 2 * k + 1] = E_FACTOR * radius - e;
+                }
+            }
         }
     }
 
@@ -820,7 +905,7 @@ impl NetSubproblem {
         if self.conic.is_none() {
             let cones = vec![SupportedConeT::ZeroConeT(self.n_eq), SupportedConeT::NonnegativeConeT(self.n_ineq)];
             let mut settings = clarabel_settings(self.tol, self.ipm_max_iter, time_limit_s, false);
-            if self.form == NetForm::Condensed {
+            if self.form != NetForm::FullState {
                 // The dense sensitivity rows: at Clarabel's default static regularisation
                 // (1e-8) its first KKT factorisation failed on some chain subproblems
                 // (NumericalError after one iteration); at 3e-8 and above they solve.
