@@ -9,13 +9,15 @@
 //! material: the infeed is the external feed, plus what was in transit at the start, plus
 //! each in-edge's fraction of its source's (linearised) discharge or picked stream `delay`
 //! steps earlier. The decision variables are every belt's speed deviations `d_{b,l} =
-//! r_{b,l} - r_bar_{b,l}` (`l = 1..T-1`). The subproblem ([`NetSubproblem`]) has two forms
-//! ([`NetForm`], setting `form`) with the same optimum: the condensed form (the default),
+//! r_{b,l} - r_bar_{b,l}` (`l = 1..T-1`). The subproblem ([`NetSubproblem`]) has two exact
+//! forms ([`NetForm`], setting `form`) with the same optimum: the condensed form (the default),
 //! which per belt and material carries only the contents of its stations' window and the
 //! infeed (upstream of the window by forward sensitivities in the belt's speed deviations
 //! and infeed, downstream by forward sensitivities of the discharge when it feeds another
 //! belt and by an adjoint when it does not), and the full-state form, which carries the
-//! content of every volume of every targeted material (the reference). The operating
+//! content of every volume of every targeted material (the reference); and the delay form,
+//! the condensed one with earlier speed deviations through the cumulative displacement
+//! (sparser, approximate, not faster on the benchmarks). The operating
 //! costs are in the objective exactly (energy convex quadratic in the speed, wear
 //! quadratic in the speed changes). Trust region and acceptance are those of `scp-qp`: a box `|d| <= radius` with
 //! the proximal term `prox |J| / (B (T-1)) / 2 |d|^2`, the trial speeds `r_bar + d`
