@@ -9,10 +9,17 @@
 //! material: the infeed is the external feed, plus what was in transit at the start, plus
 //! each in-edge's fraction of its source's (linearised) discharge or picked stream `delay`
 //! steps earlier. The decision variables are every belt's speed deviations `d_{b,l} =
-//! r_{b,l} - r_bar_{b,l}` (`l = 1..T-1`), with the full state of every targeted material
-//! ([`NetSubproblem`], the full-state form: no condensing). The operating costs are in the
-//! objective exactly (energy convex quadratic in the speed, wear quadratic in the speed
-//! changes). Trust region and acceptance are those of `scp-qp`: a box `|d| <= radius` with
+//! r_{b,l} - r_bar_{b,l}` (`l = 1..T-1`). The subproblem ([`NetSubproblem`]) has two exact
+//! forms ([`NetForm`], setting `form`) with the same optimum: the condensed form (the default),
+//! which per belt and material carries only the contents of its stations' window and the
+//! infeed (upstream of the window by forward sensitivities in the belt's speed deviations
+//! and infeed, downstream by forward sensitivities of the discharge when it feeds another
+//! belt and by an adjoint when it does not), and the full-state form, which carries the
+//! content of every volume of every targeted material (the reference); and the delay form,
+//! the condensed one with earlier speed deviations through the cumulative displacement
+//! (sparser, approximate, not faster on the benchmarks). The operating
+//! costs are in the objective exactly (energy convex quadratic in the speed, wear
+//! quadratic in the speed changes). Trust region and acceptance are those of `scp-qp`: a box `|d| <= radius` with
 //! the proximal term `prox |J| / (B (T-1)) / 2 |d|^2`, the trial speeds `r_bar + d`
 //! projected per belt onto its rate-limit polytope and scored by [`net_rollout`], accepted
 //! when the ratio of the true to the predicted gain is at least `accept`.
@@ -27,7 +34,7 @@ mod nominal;
 mod sub;
 
 pub use nominal::NetNominal;
-pub use sub::{NetSubResult, NetSubproblem};
+pub use sub::{NetForm, NetSubResult, NetSubproblem, E_FACTOR};
 
 use super::model::{net_rollout, NetWorkspace};
 use super::solver::{NetProblem, NetSolveReport, NetSolver};
@@ -62,6 +69,8 @@ pub struct NetScpSettings {
     pub ipm_max_iter: u32,
     /// Run the network L-BFGS solver ([`NetSolver`]) first and start from its plan.
     pub warmup: bool,
+    /// The subproblem's variables ([`NetForm`]).
+    pub form: NetForm,
 }
 
 impl Default for NetScpSettings {
@@ -78,6 +87,7 @@ impl Default for NetScpSettings {
             interior_stop: true,
             ipm_max_iter: 100,
             warmup: true,
+            form: NetForm::Condensed,
         }
     }
 }
@@ -223,8 +233,8 @@ impl NetScpSolver {
             best_value = self.nom.value;
         }
         let st = self.settings.clone();
-        if self.sub.as_ref().is_none_or(|s| !s.fits(p)) {
-            self.sub = Some(NetSubproblem::new(p, st.tol, st.ipm_max_iter));
+        if self.sub.as_ref().is_none_or(|s| !s.fits(p) || s.form() != st.form) {
+            self.sub = Some(NetSubproblem::with_form(p, st.form, st.tol, st.ipm_max_iter));
         }
         let mut sub = self.sub.take().expect("set above");
         let weight = st.prox * self.nom.value.abs().max(1e-9) / (p.model.n_belts() * nd) as f64;
@@ -268,7 +278,17 @@ impl NetScpSolver {
             let trial_value = net_rollout(&p.model, &p.start, &trial, &p.ext, &mut ws);
             let actual = trial_value - cur_obj;
             let ratio = actual / pred;
-            let step = r.d.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+            let mut step = r.d.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+            if st.form == NetForm::Delay {
+                // The delay form's step length: also the largest displacement, in E_FACTOR.
+                for db in r.d.chunks(nd) {
+                    let mut e = 0.0f64;
+                    for v in db {
+                        e += v;
+                        step = step.max(e.abs() / E_FACTOR);
+                    }
+                }
+            }
             if actual > 0.0 && ratio >= st.accept {
                 cur.copy_from_slice(&trial);
                 self.nom.compute(p, &cur);
