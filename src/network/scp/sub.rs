@@ -192,6 +192,22 @@ fn windows(model: &super::super::model::NetModel, b: usize, form: NetForm, track
 
 /// Width of a downstream sensitivity row: `T smax` window inputs, `T-1` speed deviations,
 /// `T` infeed columns, 1 constant.
+/// Writes into row `re` of step `l` the terms `-sd(col)` of the earlier speed deviations
+/// `d_{col+1}` (`col < l - 1`), each on its column `d0 + col`; in the delay form their
+/// average instead, on the cumulative displacement `e0 + l - 2`.
+fn speed_terms(asm: &mut Assembly, re: usize, l: usize, delay: bool, d0: usize, e0: usize, sd: impl Fn(usize) -> f64) {
+    if delay {
+        if l >= 2 {
+            let avg = (0..l - 1).map(&sd).sum::<f64>() / (l - 1) as f64;
+            asm.a(re, e0 + l - 2, -avg);
+        }
+    } else {
+        for col in 0..l - 1 {
+            asm.a(re, d0 + col, -sd(col));
+        }
+    }
+}
+
 fn down_width(t: usize, smax: usize) -> usize {
     t * smax + t.saturating_sub(1) + t + 1
 }
@@ -508,16 +524,7 @@ impl NetSubproblem {
                             let sd = |col: usize| -> f64 {
                                 srcs.clone().map(|src| weight(j, src, s, f) * sens.d[od + src as usize * nd + col]).sum()
                             };
-                            if delay {
-                                if l >= 2 {
-                                    let avg = (0..l - 1).map(sd).sum::<f64>() / (l - 1) as f64;
-                                    asm.a(re, c.e0 + l - 2, -avg);
-                                }
-                            } else {
-                                for col in 0..l - 1 {
-                                    asm.a(re, c.d0 + col, -sd(col));
-                                }
-                            }
+                            speed_terms(&mut asm, re, l, delay, c.d0, c.e0, sd);
                             // (the infeed of step col is within smax (l - col) volumes of the
                             // infeed at step l: only those columns can reach these sources)
                             for col in (0..l).filter(|&col| (lo as usize) < c.smax * (l - col)) {
@@ -576,16 +583,7 @@ impl NetSubproblem {
                         let srcs = m - c.smax..wa.min(m);
                         let sd =
                             |col: usize| -> f64 { srcs.clone().map(|j| discharge_weight(j, m, s, f) * sens.d[od + j * nd + col]).sum() };
-                        if delay {
-                            if l >= 2 {
-                                let avg = (0..l - 1).map(sd).sum::<f64>() / (l - 1) as f64;
-                                asm.a(re, c.e0 + l - 2, -avg);
-                            }
-                        } else {
-                            for col in 0..l - 1 {
-                                asm.a(re, c.d0 + col, -sd(col));
-                            }
-                        }
+                        speed_terms(&mut asm, re, l, delay, c.d0, c.e0, sd);
                         for col in (0..l).filter(|&col| m - c.smax < c.smax * (l - col)) {
                             let v: f64 = srcs.clone().map(|j| discharge_weight(j, m, s, f) * sens.q[oq + j * t + col]).sum();
                             asm.a(re, c.q0 + col * nt + ti, -v);

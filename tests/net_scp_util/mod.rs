@@ -1,0 +1,87 @@
+//! Fixtures shared by the network SCP tests: belts, stations, a warmed-up problem with a
+//! forecast, a plan away from the integer speeds, and one belt posed both as a network
+//! and as a single-belt problem.
+#![allow(dead_code)]
+
+use lcv::instance::{Instance, INSTANCE_SCHEMA};
+use lcv::model::{Belt, Economics, InfeedMode, Model, State, Station};
+use lcv::mpc::{OperatingCosts, Problem};
+use lcv::network::{Energy, NetBelt, NetModel, NetPlant, NetProblem};
+
+/// The forecast of the third material: steady at 0.5, or varying around it.
+#[derive(Clone, Copy, Debug)]
+pub enum Feed {
+    /// 0.5 per step.
+    Steady,
+    /// `0.5 + 0.2 cos(k / 2)` at step `k`.
+    Varying,
+}
+
+/// A metered belt of `m` volumes with speeds 0.5-1.8 and rate limits of 0.1 volumes per
+/// step per step.
+pub fn belt(m: usize, stations: Vec<Station>) -> Belt {
+    Belt { volumes: m, stations, infeed_mode: InfeedMode::Metered, r_min: 0.5, r_max: 1.8, u_min: -0.1, u_max: 0.1 }
+}
+
+/// A station picking `material` from volumes `first..end` up to `capacity` per step.
+pub fn st(material: usize, first: usize, end: usize, capacity: f64) -> Station {
+    Station { name: format!("s{material}-{first}"), material, first, end, capacity }
+}
+
+/// The network after `warm` steps of feed at the initial speeds, horizon `t`.
+pub fn problem_fed(model: &NetModel, t: usize, warm: usize, feed: Feed) -> NetProblem {
+    let (nb, n) = (model.n_belts(), model.n_materials());
+    let mut e = vec![0.0; nb * n];
+    e[..n].copy_from_slice(&[0.9, 0.7, 0.5]);
+    let mut plant = NetPlant::new(model, model.initial_state());
+    for _ in 0..warm {
+        plant.advance(&e, &vec![0.0; nb]);
+    }
+    let mut ext = vec![0.0; nb * t * n];
+    for k in 0..t {
+        let third = match feed {
+            Feed::Steady => 0.5,
+            Feed::Varying => 0.5 + 0.2 * (0.5 * k as f64).cos(),
+        };
+        ext[k * n..(k + 1) * n].copy_from_slice(&[0.9 + 0.1 * (k as f64).sin(), 0.7, third]);
+    }
+    NetProblem { model: model.clone(), start: plant.state.clone(), ext, horizon: t }
+}
+
+/// A plan whose speeds stay between 1.15 and 1.45 (away from the integer speeds, where
+/// the transport has a kink).
+pub fn wavy_plan(p: &NetProblem) -> Vec<f64> {
+    let t = p.horizon;
+    (0..p.n_vars()).map(|j| if j % t == t - 1 { 0.0 } else { 0.03 * ((j % t) as f64 * 0.7 + (j / t) as f64).sin() }).collect()
+}
+
+/// One belt alone as a network and as a single-belt problem (metered, same stations,
+/// prices and limits; with `costs`, the same energy and wear costs in both).
+pub fn one_belt_fed(costs: bool, feed: Feed) -> (NetProblem, Problem) {
+    let b = belt(14, vec![st(0, 3, 6, 0.5), st(1, 7, 9, 0.4), st(0, 8, 10, 0.3)]);
+    let econ = Economics { price: vec![0.5, 0.3, 0.0], opportunity_cost: vec![0.2, 0.4, 0.0], tipping_fee: 0.01 };
+    let (elec, kw, wear) = if costs { (100.0, [0.4, 1.0, 3.0], 5.0) } else { (0.0, [0.0; 3], 0.0) };
+    let energy = Energy { kw_idle: kw[0], kw_per_m_s: kw[1], kw_per_m_s2: kw[2] };
+    let nb = NetBelt { name: "one".into(), belt: b.clone(), dx_m: 0.5, r_initial: 1.3, energy };
+    let model = NetModel::new(vec!["x".into(), "y".into(), "z".into()], vec![nb], vec![], vec![], econ.clone(), 1.0, elec, wear, vec![0]);
+    let t = 12;
+    let mut np = problem_fed(&model, t, 30, feed);
+    np.start.belts[0].r = 1.25;
+    let n = 3;
+    let forecast: Vec<Vec<f64>> = (0..t).map(|k| np.ext[k * n..(k + 1) * n].to_vec()).collect();
+    let instance = Instance {
+        schema: INSTANCE_SCHEMA.into(),
+        name: "one-belt".into(),
+        model: Model { materials: model.materials.clone(), belt: b, economics: econ, dx_m: 0.5, dt_s: 1.0 },
+        start: State { x: np.start.belts[0].x.clone(), r: 1.25 },
+        horizon: t,
+        forecast,
+        terminal: None,
+        start_variance: None,
+    };
+    instance.validate().unwrap();
+    let mut sp = Problem::new(instance);
+    sp.set_costs(OperatingCosts::new(elec, kw, wear, 0.5, 1.0));
+    assert_eq!(sp.costs().is_some(), costs);
+    (np, sp)
+}
