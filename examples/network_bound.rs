@@ -14,13 +14,17 @@
 //! `results.csv` and `README.md` to `OUT_DIR` (default
 //! `benchmarks/results/network-bound`); the horizons of the shipped networks default to
 //! 30 and 60 steps; `NAME,..` keeps only the cases of those names (`network-2belt`,
-//! `network-mrf`, `chain-1`, `chain-2`; default all).
+//! `network-mrf`, `chain-1`, `chain-2`; default `all`). A fourth argument `scp` also runs
+//! the network SCP (`NetScpSolver`, default settings: condensed, L-BFGS warm-up) from the
+//! best plan with a budget of 200 iterations, counts its plan in the best, and adds the
+//! columns `scp_value` and `scp_s`.
 
 use std::fmt::Write as _;
 use std::time::{Duration, Instant};
 
 use lcv::mpc::Budget;
 use lcv::network::relax::{net_relaxation_bound, NetRelaxSettings};
+use lcv::network::scp::{NetScpSettings, NetScpSolver};
 use lcv::network::solver::NetSolver;
 use lcv::network::speed::NetSpeedSolver;
 use lcv::network::{NetModel, NetPlant, NetProblem, NetworkSpec};
@@ -57,7 +61,8 @@ fn main() {
     let out = std::env::args().nth(1).unwrap_or_else(|| "benchmarks/results/network-bound".into());
     let horizons: Vec<usize> =
         std::env::args().nth(2).map(|s| s.split(',').filter_map(|v| v.parse().ok()).collect()).unwrap_or_else(|| vec![30, 60]);
-    let only: Option<Vec<String>> = std::env::args().nth(3).map(|s| s.split(',').map(str::to_string).collect());
+    let only: Option<Vec<String>> = std::env::args().nth(3).filter(|s| s != "all").map(|s| s.split(',').map(str::to_string).collect());
+    let with_scp = std::env::args().nth(4).as_deref() == Some("scp");
     let mut cases: Vec<(String, NetProblem)> = Vec::new();
     for name in ["network-2belt", "network-mrf"] {
         let spec = NetworkSpec::load(&format!("formulations/{name}.toml")).expect("shipped network");
@@ -81,8 +86,9 @@ fn main() {
         cases.retain(|(name, _)| only.contains(name));
     }
     let mut csv = String::from(
-        "instance,belts,materials,volumes,horizon,plan_vars,lp_vars,lp_rows,lp_nnz,bound,status,clarabel_iterations,clarabel_s,total_s,relaxation_plan_value,lbfgs_hold_value,lbfgs_hold_iterations,lbfgs_relax_value,speed_hold_value,speed_relax_value,best_value,gap_pct,load\n",
+        "instance,belts,materials,volumes,horizon,plan_vars,lp_vars,lp_rows,lp_nnz,bound,status,clarabel_iterations,clarabel_s,total_s,relaxation_plan_value,lbfgs_hold_value,lbfgs_hold_iterations,lbfgs_relax_value,speed_hold_value,speed_relax_value,best_value,gap_pct,load",
     );
+    csv += if with_scp { ",scp_value,scp_s\n" } else { "\n" };
     let mut md = String::from("# Network relaxation: certified bound and gap\n\n");
     md += "`cargo run --release --example network_bound` (`examples/network_bound.rs`). Each problem starts from the plant \
            after 300 steps at the initial speeds (the spec's generated infeed, seed 7; the chains' constant feed of 0.6 per \
@@ -92,6 +98,10 @@ fn main() {
            gradient over the speeds (`NetSpeedSolver`), 2000 iterations each, from holding the speeds and from the \
            relaxation's plan, and that plan; gap = (bound - best) / |bound|. Times are wall times on 2 cores \
            shared with other sessions; the load (1, 5, 15 min, before / after the bound; the run itself keeps one core busy) is given next to each.\n\n";
+    if with_scp {
+        md += "With `scp`: the network SCP (`NetScpSolver`, default settings) also runs from the best of those plans with a \
+               budget of 200 iterations, and its plan counts in the best (`scp_value`, `scp_s` in `results.csv`).\n\n";
+    }
     md += "| instance | belts | volumes | T | LP vars / rows / nnz | bound ($) | status | Clarabel it | Clarabel (s) | relaxation plan ($) | L-BFGS from hold ($) | speed-space from hold ($) | best ($) | gap | load |\n";
     md += "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n";
     for (name, p) in &cases {
@@ -115,7 +125,21 @@ fn main() {
         let speed_hold = speed.solve(p, &vec![0.0; p.n_vars()], &budget);
         let speed_relax = speed.solve(p, &r.plan, &budget);
         let speed_best = speed_hold.value.max(speed_relax.value);
-        let best = hold.value.max(from_relax.value).max(r.plan_value).max(speed_best);
+        let mut best = hold.value.max(from_relax.value).max(r.plan_value).max(speed_best);
+        let scp = with_scp.then(|| {
+            let plans = [
+                (&hold.plan, hold.value),
+                (&from_relax.plan, from_relax.value),
+                (&speed_hold.plan, speed_hold.value),
+                (&speed_relax.plan, speed_relax.value),
+            ];
+            let start = plans.iter().max_by(|a, b| a.1.total_cmp(&b.1)).map(|x| x.0.clone()).unwrap_or_else(|| r.plan.clone());
+            let mut solver = NetScpSolver::new(NetScpSettings::default()).expect("default settings");
+            solver.solve(p, &start, &Budget { max_iterations: 200, max_time: Duration::from_secs(600) })
+        });
+        if let Some(s) = &scp {
+            best = best.max(s.value);
+        }
         let gap = 100.0 * (r.bound - best) / r.bound.abs();
         let status = format!("{:?}", r.status);
         let ld = format!("{load_before} / {}", load());
@@ -133,7 +157,10 @@ fn main() {
             speed_hold.value,
             speed_relax.value
         );
-        let _ = writeln!(
+        if let Some(s) = &scp {
+            println!("{name} T {}: SCP from the best plan {:.6} in {:.1} s", p.horizon, s.value, s.time.as_secs_f64());
+        }
+        let _ = write!(
             csv,
             "{name},{},{},{},{},{},{},{},{},{},{status},{},{:.3},{:.3},{},{},{},{},{},{},{},{:.4},{}",
             model.n_belts(),
@@ -158,6 +185,12 @@ fn main() {
             gap,
             ld.replace(',', " ")
         );
+        match &scp {
+            Some(s) => {
+                let _ = writeln!(csv, ",{},{:.3}", s.value, s.time.as_secs_f64());
+            }
+            None => csv.push('\n'),
+        }
         let _ = writeln!(
             md,
             "| {name} | {} | {} | {} | {} / {} / {} | {:.6} | {status} | {} | {:.1} | {:.6} | {:.6} | {:.6} | {:.6} | {gap:.3} % | {ld} |",

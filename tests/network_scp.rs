@@ -1,9 +1,9 @@
 //! SCP on the joint network problem: the subproblem's linear model against the true
 //! network rollout (first order, error shrinking like eps^2) and against the adjoint
 //! gradient, on a 2-belt network with a station-stream edge, a recirculation edge and
-//! energy and wear costs on; the one-belt network's subproblem against the single-belt
-//! full-state subproblem; the solver never worse than its start, within the bounds,
-//! deterministic.
+//! energy and wear costs on; the solver never worse than its start, within the bounds,
+//! deterministic. (The one-belt network's subproblems against the single belt's, in all
+//! three forms, are in `network_scp_condensed.rs`.)
 
 use std::time::Duration;
 
@@ -110,60 +110,6 @@ fn the_linear_model_is_first_order_exact_and_has_the_adjoint_slope() {
         assert!(w[1].1 <= w[0].1 / 2.5 + 1e-9, "errors {errs:?}");
     }
     assert!(errs[2].1 <= 0.05 * errs[2].3.abs(), "first-order agreement {errs:?}");
-}
-
-#[test]
-fn a_one_belt_network_has_the_single_belt_subproblem() {
-    for costs in [false, true] {
-        one_belt_against_the_single_belt(costs);
-    }
-}
-
-fn one_belt_against_the_single_belt(costs: bool) {
-    let (np, sp) = one_belt(costs);
-    let t = np.horizon;
-    let plan = wavy_plan(&np);
-    let mut ws = sp.workspace();
-    let j = sp.value(&plan, &mut ws);
-    let mut nws = NetWorkspace::new(&np.model, t);
-    let jn = net_rollout(&np.model, &np.start, &plan, &np.ext, &mut nws);
-    if costs {
-        // The costs are summed in another order.
-        assert!((jn - j).abs() <= 1e-12 * j.abs(), "the one-belt network is the belt: {jn} vs {j}");
-    } else {
-        assert_eq!(jn, j, "the one-belt network is the belt");
-    }
-    let lay = Layout::new(&sp);
-    let mut snom = Nominal::default();
-    snom.compute(&sp, &lay, &sp.speeds(&plan), &mut ws);
-    let mut nom = NetNominal::new(&np);
-    nom.compute(&np, &plan);
-    for (radius, weight) in [(0.05, 0.0), (0.2, 0.5), (1.0, 2.0)] {
-        let mut single = Subproblem::new(lay.clone(), Form::FullState, Trust::Box { weight }, 0, 1e-9, true);
-        if costs {
-            single = single.with_wear();
-        }
-        single.assemble(&sp, &snom, radius, None);
-        let a = single.solve(60.0);
-        let mut net = NetSubproblem::new(&np, 1e-9, 200);
-        net.assemble(&np, &nom, radius, weight);
-        net.set_region(None, radius);
-        let b = net.solve(60.0);
-        assert!(a.value.is_finite() && b.value.is_finite());
-        assert!(a.value > j, "the region {radius} holds a better model point");
-        assert!(
-            (a.value - b.value).abs() <= 1e-6 * (1.0 + j.abs()),
-            "costs {costs}, radius {radius}: single {} vs network {}",
-            a.value,
-            b.value
-        );
-        if weight > 0.0 {
-            // A positive proximal weight makes the optimal deviation unique.
-            for (x, y) in a.d.iter().zip(&b.d) {
-                assert!((x - y).abs() <= 1e-4, "radius {radius}: d {x} vs {y}");
-            }
-        }
-    }
 }
 
 #[test]

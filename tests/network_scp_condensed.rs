@@ -1,6 +1,6 @@
 //! The network SCP subproblem in condensed form (`NetForm::Condensed`) against independent
-//! routes: a one-belt network against the single belt's `Form::Condensed` subproblem (the
-//! same predicted value and step), and on two-belt networks (a recirculation edge and a
+//! routes: a one-belt network against the single belt's subproblem in each form
+//! (full state, condensed, delay: the same predicted value and step), and on two-belt networks (a recirculation edge and a
 //! station-stream edge; a line with materials passing through belts that do not pick
 //! them, a discharge that feeds nothing) against the full-state form (the same optimum:
 //! they maximise the same linearised value); the delay form's model at `d = 0` is the
@@ -136,7 +136,7 @@ fn condensed_and_full_state_have_the_same_optimum() {
 }
 
 #[test]
-fn a_one_belt_network_has_the_single_belt_condensed_and_delay_subproblems() {
+fn a_one_belt_network_has_the_single_belt_subproblems() {
     for costs in [false, true] {
         let (np, sp) = one_belt(costs);
         let t = np.horizon;
@@ -149,8 +149,16 @@ fn a_one_belt_network_has_the_single_belt_condensed_and_delay_subproblems() {
         let mut nom = NetNominal::new(&np);
         nom.compute(&np, &plan);
         let mut nws = NetWorkspace::new(&np.model, t);
-        assert!((net_rollout(&np.model, &np.start, &plan, &np.ext, &mut nws) - j).abs() <= 1e-12 * j.abs());
-        for (form, net_form) in [(Form::Condensed, NetForm::Condensed), (Form::Delay, NetForm::Delay)] {
+        let jn = net_rollout(&np.model, &np.start, &plan, &np.ext, &mut nws);
+        if costs {
+            // The costs are summed in another order.
+            assert!((jn - j).abs() <= 1e-12 * j.abs(), "the one-belt network is the belt: {jn} vs {j}");
+        } else {
+            assert_eq!(jn, j, "the one-belt network is the belt");
+        }
+        for (form, net_form) in
+            [(Form::FullState, NetForm::FullState), (Form::Condensed, NetForm::Condensed), (Form::Delay, NetForm::Delay)]
+        {
             let mut net = NetSubproblem::with_form(&np, net_form, 1e-9, 200);
             for (radius, weight) in [(0.05, 0.0), (0.2, 0.5), (1.0, 2.0)] {
                 let mut single = Subproblem::new(lay.clone(), form, Trust::Box { weight }, 0, 1e-9, true);
@@ -174,6 +182,7 @@ fn a_one_belt_network_has_the_single_belt_condensed_and_delay_subproblems() {
                     b.value
                 );
                 if weight > 0.0 {
+                    // A positive proximal weight makes the optimal deviation unique.
                     for (x, y) in a.d.iter().zip(&b.d) {
                         assert!((x - y).abs() <= 1e-4, "{form:?} costs {costs}, radius {radius}: d {x} vs {y}");
                     }
