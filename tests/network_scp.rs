@@ -19,7 +19,7 @@ use lcv::solvers::scp::lin::{plan_of, Layout, Nominal};
 use lcv::solvers::scp::{Form, Subproblem, Trust};
 
 mod net_scp_util;
-use net_scp_util::{belt, one_belt_fed, problem_fed, st, wavy_plan, Feed};
+use net_scp_util::{assert_within_limits, belt, one_belt_fed, problem_fed, st, wavy_plan, Feed};
 
 /// The shared problem with this file's forecast.
 fn problem(model: &NetModel, t: usize, warm: usize) -> NetProblem {
@@ -132,20 +132,7 @@ fn the_solver_improves_stays_feasible_and_repeats() {
             assert!(a.stats.accepted >= 1 && ra.value > j0 + 1e-6, "SCP alone gains: {} from {j0}", ra.value);
         }
         // Within the speed and rate limits.
-        for (b, nb) in model.belts.iter().enumerate() {
-            let mut r = p.start.belts[b].r;
-            for k in 0..t {
-                let u = ra.plan[b * t + k];
-                assert!(u >= nb.belt.u_min && u <= nb.belt.u_max, "belt {b} step {k}: change {u}");
-                let next = r + u;
-                assert!(
-                    next >= nb.belt.r_min - 1e-12 && next <= nb.belt.r_max + 1e-12,
-                    "warm-up {warmup}, belt {b} step {k}: speed {next}, plan {:?}",
-                    &ra.plan[b * t..(b + 1) * t]
-                );
-                r = next;
-            }
-        }
+        assert_within_limits(&p, &ra.plan, &format!("warm-up {warmup}"));
         // Deterministic: a fresh solver and the same one again give the same plan.
         let rb = NetScpSolver::new(settings).unwrap().solve(&p, &start, &budget);
         assert_eq!(ra.plan, rb.plan);

@@ -17,7 +17,7 @@ use lcv::solvers::scp::lin::{Layout, Nominal};
 use lcv::solvers::scp::{Form, Subproblem, Trust};
 
 mod net_scp_util;
-use net_scp_util::{belt, one_belt_fed, problem_fed, st, wavy_plan, Feed};
+use net_scp_util::{assert_within_limits, belt, one_belt_fed, problem_fed, st, wavy_plan, Feed};
 
 /// The shared problem with this file's forecast.
 fn problem(model: &NetModel, t: usize, warm: usize) -> NetProblem {
@@ -212,16 +212,7 @@ fn the_condensed_solver_improves_stays_feasible_and_repeats() {
             if !warmup {
                 assert!(a.stats.accepted >= 1 && ra.value > j0 + 1e-6, "{form:?}: SCP alone gains: {} from {j0}", ra.value);
             }
-            for (b, nb) in model.belts.iter().enumerate() {
-                let mut r = p.start.belts[b].r;
-                for k in 0..t {
-                    let u = ra.plan[b * t + k];
-                    assert!(u >= nb.belt.u_min && u <= nb.belt.u_max, "belt {b} step {k}: change {u}");
-                    let next = r + u;
-                    assert!(next >= nb.belt.r_min - 1e-12 && next <= nb.belt.r_max + 1e-12, "belt {b} step {k}: speed {next}");
-                    r = next;
-                }
-            }
+            assert_within_limits(&p, &ra.plan, &format!("{form:?}, warm-up {warmup}"));
             let rb = NetScpSolver::new(settings).unwrap().solve(&p, &start, &budget);
             assert_eq!(ra.plan, rb.plan);
             let rc = a.solve(&p, &start, &budget);

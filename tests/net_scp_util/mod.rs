@@ -85,3 +85,23 @@ pub fn one_belt_fed(costs: bool, feed: Feed) -> (NetProblem, Problem) {
     assert_eq!(sp.costs().is_some(), costs);
     (np, sp)
 }
+
+/// Asserts that `plan` (speed changes, belt-major) keeps every belt of `p` within its rate
+/// limits and, from its start speed, within its speed limits; `what` names the case.
+pub fn assert_within_limits(p: &NetProblem, plan: &[f64], what: &str) {
+    let t = p.horizon;
+    for (b, nb) in p.model.belts.iter().enumerate() {
+        let mut r = p.start.belts[b].r;
+        for k in 0..t {
+            let u = plan[b * t + k];
+            assert!(u >= nb.belt.u_min && u <= nb.belt.u_max, "{what}, belt {b} step {k}: change {u}");
+            let next = r + u;
+            assert!(
+                next >= nb.belt.r_min - 1e-12 && next <= nb.belt.r_max + 1e-12,
+                "{what}, belt {b} step {k}: speed {next}, plan {:?}",
+                &plan[b * t..(b + 1) * t]
+            );
+            r = next;
+        }
+    }
+}

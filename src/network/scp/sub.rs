@@ -606,16 +606,7 @@ impl NetSubproblem {
                                 }
                             }
                         }
-                        if delay {
-                            if l >= 2 {
-                                let avg = (0..l - 1).map(|col| zsum(zd + col)).sum::<f64>() / (l - 1) as f64;
-                                asm.a(re, c.e0 + l - 2, -avg);
-                            }
-                        } else {
-                            for col in 0..l - 1 {
-                                asm.a(re, c.d0 + col, -zsum(zd + col));
-                            }
-                        }
+                        speed_terms(&mut asm, re, l, delay, c.d0, c.e0, |col| zsum(zd + col));
                         // The infeed enters the downstream part directly only when it starts
                         // within smax volumes of the infeed.
                         let reach = |col: usize| wb < c.smax && (m - c.smax).max(wb) < c.smax * (l - col);
@@ -843,12 +834,7 @@ impl NetSubproblem {
         for b in 0..self.belts {
             for l in 0..nd {
                 let col = self.cols[b].d0 + l;
-                asm.a(ri, col, 1.0);
-                asm.b[ri] = radius;
-                ri += 1;
-                asm.a(ri, col, -1.0);
-                asm.b[ri] = radius;
-                ri += 1;
+                ri = asm.abs_at_most(ri, col, radius);
                 asm.p_diag[col] = prox;
             }
         }
@@ -856,13 +842,7 @@ impl NetSubproblem {
             // ---- |e_l| <= E_FACTOR radius
             for b in 0..self.belts {
                 for l in 0..nd {
-                    let col = self.cols[b].e0 + l;
-                    asm.a(ri, col, 1.0);
-                    asm.b[ri] = E_FACTOR * radius;
-                    ri += 1;
-                    asm.a(ri, col, -1.0);
-                    asm.b[ri] = E_FACTOR * radius;
-                    ri += 1;
+                    ri = asm.abs_at_most(ri, self.cols[b].e0 + l, E_FACTOR * radius);
                 }
             }
         }

@@ -75,6 +75,17 @@ impl Assembly {
         self.cursor += 1;
     }
 
+    /// Emits `|x_col| <= bound` as the two rows `x_col <= bound` and `-x_col <= bound` at
+    /// `row` and `row + 1`; returns the next free row.
+    #[inline]
+    pub fn abs_at_most(&mut self, row: usize, col: usize, bound: f64) -> usize {
+        self.a(row, col, 1.0);
+        self.b[row] = bound;
+        self.a(row + 1, col, -1.0);
+        self.b[row + 1] = bound;
+        row + 2
+    }
+
     /// Ends a pass: on the first, builds the CSC layout; always refreshes `nzval`.
     pub fn finish(&mut self) {
         assert_eq!(self.cursor, self.rows.len(), "emission count changed");

@@ -512,12 +512,7 @@ impl Subproblem {
         self.e_rows_at = row;
         if self.e_rows() {
             for col in nd..2 * nd {
-                asm.a(row, col, 1.0);
-                asm.b[row] = radius * self.e_factor;
-                row += 1;
-                asm.a(row, col, -1.0);
-                asm.b[row] = radius * self.e_factor;
-                row += 1;
+                row = asm.abs_at_most(row, col, radius * self.e_factor);
             }
         }
         // ---- trust region
@@ -525,12 +520,7 @@ impl Subproblem {
         match self.trust {
             Trust::Box { .. } => {
                 for col in 0..nd {
-                    asm.a(row, col, 1.0);
-                    asm.b[row] = radius;
-                    row += 1;
-                    asm.a(row, col, -1.0);
-                    asm.b[row] = radius;
-                    row += 1;
+                    row = asm.abs_at_most(row, col, radius);
                 }
                 self.n_ineq = row - self.n_eq;
             }
