@@ -31,6 +31,9 @@ pub struct Args {
     /// Print one line per row.
     #[arg(long, short)]
     pub verbose: bool,
+    /// Also write every open-loop row's plan to `plans.jsonl` in the output directory.
+    #[arg(long)]
+    pub keep_plans: bool,
 }
 
 /// Subcommands of `lcv bench`.
@@ -67,8 +70,14 @@ pub fn run(a: Args) -> Result<()> {
         Some(s) => Shard::parse(s)?,
         None => Shard::default(),
     };
-    let opts =
-        RunOptions { shard, limit: a.limit, closed_loop: harness::closed_loop::default_runner(), verbose: a.verbose, ..Default::default() };
+    let opts = RunOptions {
+        shard,
+        limit: a.limit,
+        closed_loop: harness::closed_loop::default_runner(),
+        verbose: a.verbose,
+        keep_plans: a.keep_plans,
+        ..Default::default()
+    };
     let stats = harness::run_suite(&suite, &out, &opts)?;
     eprintln!(
         "{}: {} rows written, {} already done, {} in {:.2} s (solves {:.2} s, instances {:.2} s, harness overhead {:.3} s)",

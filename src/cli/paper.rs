@@ -65,7 +65,7 @@ pub struct Args {
     /// Run the paper's physical experiment on the digital twin instead (`lab-2mat` on the
     /// item plant through the camera and filter; `src/paper/lab.rs`), writing into --out
     /// (the published one: `--out paper/lab/`); --runs is its runs per plant.
-    #[arg(long, conflicts_with_all = ["sweep", "oracle", "readme_only", "freeze_timing_sets", "materials", "hours", "plant", "no_timings", "freeze_hard_sets"])]
+    #[arg(long, conflicts_with_all = ["sweep", "oracle", "readme_only", "freeze_timing_sets", "materials", "hours", "plant", "no_timings", "freeze_hard_sets", "fold_hard_sets"])]
     pub lab: bool,
     /// Minutes per lab run (with --lab).
     #[arg(long, requires = "lab", default_value_t = crate::paper::lab::DEFAULT_LAB_MINUTES)]
@@ -78,6 +78,14 @@ pub struct Args {
     /// them to this directory (`benchmarks/instances`; see `src/paper/hard_sets.rs`), then stop.
     #[arg(long, value_name = "DIR")]
     pub freeze_hard_sets: Option<String>,
+    /// Only fold the plans kept by benchmark runs (`--plans`) into the hard sets in this
+    /// directory where they are better than an entry's best-known plan (see
+    /// `src/paper/hard_sets.rs`), then stop.
+    #[arg(long, value_name = "DIR", conflicts_with = "freeze_hard_sets", requires = "plans")]
+    pub fold_hard_sets: Option<String>,
+    /// A results directory of `lcv bench --keep-plans` (with `--fold-hard-sets`; repeat for several).
+    #[arg(long, value_name = "RESULTS", requires = "fold_hard_sets")]
+    pub plans: Vec<std::path::PathBuf>,
     /// Seconds of `global` search per hard instance (with `--freeze-hard-sets`).
     #[arg(long, default_value_t = 25.0, requires = "freeze_hard_sets")]
     pub hard_search_seconds: f64,
@@ -90,6 +98,21 @@ pub fn run(a: Args) -> Result<()> {
             println!("written {}", path.display());
         }
         println!("rebuild (cargo build --release) to embed them");
+        return Ok(());
+    }
+    if let Some(dir) = &a.fold_hard_sets {
+        let changed = crate::paper::hard_sets::fold_hard_sets(std::path::Path::new(dir), &a.plans)?;
+        for f in &changed {
+            println!(
+                "{}: {:.9} -> {:.9} ({:+.4} %) by {}",
+                f.entry,
+                f.before,
+                f.after,
+                100.0 * (f.after - f.before) / f.before.abs().max(1e-12),
+                f.method
+            );
+        }
+        println!("{} entries folded", changed.len());
         return Ok(());
     }
     if let Some(dir) = &a.freeze_hard_sets {

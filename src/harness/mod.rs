@@ -4,7 +4,10 @@
 //!
 //! Output directory of a run: `meta.json` (the suite as run, its hash, the shard, the
 //! number of rows of the suite, the machine, run statistics), `results.csv` +
-//! `results.json` (open loop) or `closed_loop.csv` + `closed_loop.json` (closed loop).
+//! `results.json` (open loop) or `closed_loop.csv` + `closed_loop.json` (closed loop),
+//! and, when asked ([`RunOptions::keep_plans`]), `plans.jsonl`: one [`PlanRecord`] per
+//! open-loop row, the plan the solver returned (so a better plan than an instance set's
+//! `best_known` can be folded into it, `lcv paper --fold-hard-sets`).
 //!
 //! `meta.json` is written before the first row, so a directory holding rows always says
 //! which suite they belong to: a run into a directory of another suite, or into one
@@ -184,12 +187,74 @@ pub struct RunOptions {
     pub verbose: bool,
     /// The solver registry.
     pub solvers: SolverFactory,
+    /// Append every open-loop row's plan to `plans.jsonl` ([`PLANS_FILE`]).
+    pub keep_plans: bool,
 }
 
 impl Default for RunOptions {
     fn default() -> Self {
-        RunOptions { shard: Shard::default(), limit: None, closed_loop: None, verbose: false, solvers: crate::solvers::build }
+        RunOptions {
+            shard: Shard::default(),
+            limit: None,
+            closed_loop: None,
+            verbose: false,
+            solvers: crate::solvers::build,
+            keep_plans: false,
+        }
     }
+}
+
+/// File of the kept plans in a results directory (JSON Lines, one [`PlanRecord`] each).
+pub const PLANS_FILE: &str = "plans.jsonl";
+
+/// One kept plan: the row it belongs to and the plan the solver returned.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlanRecord {
+    /// The row's job number.
+    pub job: u64,
+    /// The row's instance id.
+    pub instance: String,
+    /// The instance's own name (for a timing-set entry, the name of its instance).
+    pub formulation: String,
+    /// The solver's label.
+    pub solver: String,
+    /// The repetition.
+    pub rep: usize,
+    /// The plan's value on the true model, as the harness scored it ($).
+    pub value: f64,
+    /// Wall time of the solve that returned it (s).
+    pub time_s: f64,
+    /// The plan as returned (speed changes, volumes per step per step).
+    pub plan: Vec<f64>,
+}
+
+/// Reads the kept plans of a results directory. A last line cut short (a run killed while
+/// writing it) is skipped; any other line that does not parse is an error naming it.
+pub fn read_plans(dir: &Path) -> Result<Vec<PlanRecord>> {
+    let p = dir.join(PLANS_FILE);
+    let text = crate::io::read_text(&p)?;
+    let lines: Vec<&str> = text.lines().collect();
+    let mut out = Vec::with_capacity(lines.len());
+    for (i, line) in lines.iter().enumerate() {
+        if line.trim().is_empty() {
+            continue;
+        }
+        match serde_json::from_str::<PlanRecord>(line) {
+            Ok(r) => out.push(r),
+            Err(_) if i + 1 == lines.len() && !text.ends_with('\n') => {}
+            Err(e) => return Err(Error::parse(format!("{} line {}", p.display(), i + 1), e)),
+        }
+    }
+    Ok(out)
+}
+
+fn append_plan(dir: &Path, rec: &PlanRecord) -> Result<()> {
+    use std::io::Write;
+    let p = dir.join(PLANS_FILE);
+    let mut f = std::fs::OpenOptions::new().create(true).append(true).open(&p).map_err(|e| Error::io(p.display().to_string(), e))?;
+    let line = serde_json::to_string(rec).expect("serialisable") + "\n";
+    f.write_all(line.as_bytes()).map_err(|e| Error::io(p.display().to_string(), e))
 }
 
 /// Reads `meta.json` of `dir`.
@@ -208,7 +273,7 @@ fn write_meta(dir: &Path, meta: &Meta) -> Result<()> {
 }
 
 /// Files of a results directory that only `lcv bench` writes.
-const RESULT_FILES: &[&str] = &["meta.json", "results.csv", "results.json", "closed_loop.csv", "closed_loop.json"];
+const RESULT_FILES: &[&str] = &["meta.json", "results.csv", "results.json", "closed_loop.csv", "closed_loop.json", PLANS_FILE];
 
 /// The meta of `dir` for `suite` and `shard` (`jobs` rows in the whole suite): the
 /// existing one when resuming (it must be the same suite, shard and row count), or a new
@@ -353,7 +418,7 @@ pub fn run_suite(suite: &Suite, dir: &Path, opts: &RunOptions) -> Result<RunStat
     let mut table = Table::open(dir, results_stem(suite.kind), results_columns(suite.kind))?;
     check_rows_belong(&table, suite, jobs, opts.shard, "--out", &dir.display().to_string())?;
     let complete = match runner {
-        None => run_open_loop(suite, &instance_jobs, &mut table, opts, &mut stats)?,
+        None => run_open_loop(suite, &instance_jobs, &mut table, opts, &mut stats, dir)?,
         Some(r) => closed_loop::run_closed_loop(suite, r, &mut table, opts, &mut stats)?,
     };
     stats.complete = complete && table.len() == shard_rows(suite.kind, suite.repetitions, jobs, opts.shard);
@@ -397,7 +462,14 @@ pub fn status_cells(s: &Status) -> (String, String) {
     (s.as_str().to_string(), s.detail())
 }
 
-fn run_open_loop(suite: &Suite, jobs: &[suite::InstanceJob], table: &mut Table, opts: &RunOptions, stats: &mut RunStats) -> Result<bool> {
+fn run_open_loop(
+    suite: &Suite,
+    jobs: &[suite::InstanceJob],
+    table: &mut Table,
+    opts: &RunOptions,
+    stats: &mut RunStats,
+    dir: &Path,
+) -> Result<bool> {
     let (ns, reps) = (suite.solvers.len(), suite.repetitions);
     let mut complete = true;
     for (i, ij) in jobs.iter().enumerate() {
@@ -458,6 +530,21 @@ fn run_open_loop(suite: &Suite, jobs: &[suite::InstanceJob], table: &mut Table, 
                     float_cell(ij.known().0),
                     float_cell(ij.known().1),
                 ];
+                // The plan goes first: a run killed between the two writes repeats the
+                // row on resume, and a repeated plan is harmless where a lost one is not.
+                if opts.keep_plans {
+                    let rec = PlanRecord {
+                        job,
+                        instance: ij.id.clone(),
+                        formulation: ij.formulation.clone(),
+                        solver: entry.label().to_string(),
+                        rep,
+                        value,
+                        time_s: elapsed,
+                        plan: rep_out.plan.clone(),
+                    };
+                    append_plan(dir, &rec)?;
+                }
                 table.push(cells)?;
                 stats.rows_written += 1;
                 if opts.verbose {
@@ -540,6 +627,16 @@ pub fn merge(inputs: &[&Path], out: &Path) -> Result<Meta> {
     std::fs::create_dir_all(out).map_err(|e| Error::io(out.display().to_string(), e))?;
     table.set_files(out, results_stem(kind));
     table.save()?;
+    // Kept plans: every shard's, in job order.
+    if inputs.iter().any(|d| d.join(PLANS_FILE).exists()) {
+        let mut plans = Vec::new();
+        for d in inputs.iter().filter(|d| d.join(PLANS_FILE).exists()) {
+            plans.extend(read_plans(d)?);
+        }
+        plans.sort_by_key(|r| r.job);
+        let text: String = plans.iter().map(|r| serde_json::to_string(r).expect("serialisable") + "\n").collect();
+        crate::io::write_atomic(out.join(PLANS_FILE), text.as_bytes())?;
+    }
     let meta = Meta {
         schema: META_SCHEMA.into(),
         suite_hash: first.suite_hash.clone(),
