@@ -1,5 +1,5 @@
 //! Kept plans (`lcv bench --keep-plans`) and their fold into the hard sets' best-known
-//! plans (`lcv paper --fold-hard-sets`): every row's plan is kept with the value the
+//! plans (`lcv paper --fold-best-known`): every row's plan is kept with the value the
 //! harness scored, a run killed mid-line still reads, and a fold takes a kept plan only
 //! where its own score on the true model beats the entry's best-known value.
 
@@ -9,7 +9,8 @@ use std::time::Duration;
 use lcv::harness::{self, PlanRecord, RunOptions, Suite};
 use lcv::model::{InfeedMode, Workspace};
 use lcv::mpc::{Budget, Problem};
-use lcv::paper::hard_sets::{draw_instance, fold_hard_sets, HARD_SET_FILES};
+use lcv::paper::fold::fold_best_known;
+use lcv::paper::hard_sets::{draw_instance, HARD_SET_FILES};
 use lcv::paper::timing_set::{BestKnown, TimingEntry, TimingSet};
 
 fn tmp(name: &str) -> PathBuf {
@@ -143,11 +144,12 @@ fn a_fold_takes_only_a_better_plan_by_its_own_score() {
     ];
     let run = tmp("run-plans");
     write_plans(&run, &recs);
-    let changed = fold_hard_sets(&dir, std::slice::from_ref(&run)).unwrap();
+    let files: Vec<PathBuf> = HARD_SET_FILES.iter().map(|f| dir.join(f)).collect();
+    let changed = fold_best_known(&files, std::slice::from_ref(&run)).unwrap();
     assert_eq!(changed.len(), 1, "{changed:?}");
     assert_eq!(changed[0].entry, h.name);
     assert!(changed[0].method.starts_with("good (rep 0) in "), "{}", changed[0].method);
-    assert_eq!(changed[0].before, hold_value);
+    assert_eq!(changed[0].before, Some(hold_value));
 
     // The file reads back (its load checks the value against a fresh score) with a plan
     // at least as good as the kept one; the polish may only add to it.
@@ -160,15 +162,29 @@ fn a_fold_takes_only_a_better_plan_by_its_own_score() {
     assert!(known.value >= better_value);
     assert_eq!(known.seed, 7);
     assert!(known.seconds >= 1.5);
-    assert!(set.description.contains("--fold-hard-sets"));
+    assert!(set.description.contains("--fold-best-known"));
     // The metered set had nothing better: not rewritten.
     assert_eq!(std::fs::read_to_string(dir.join(HARD_SET_FILES[1])).unwrap(), metered_text);
 
     // A second fold of the same plans changes nothing.
-    assert!(fold_hard_sets(&dir, &[run]).unwrap().is_empty());
+    assert!(fold_best_known(&files, std::slice::from_ref(&run)).unwrap().is_empty());
     // A results directory without kept plans is an error naming it.
     let empty = tmp("empty");
     write_plans(&empty, &[]);
-    let err = fold_hard_sets(&dir, &[empty]).unwrap_err().to_string();
+    let err = fold_best_known(&files, &[empty]).unwrap_err().to_string();
     assert!(err.contains("--plans"), "{err}");
+
+    // A `/1` set (no best-known plans) takes the best kept plan of each entry it has one
+    // for, and becomes `/2`; the liar's recorded value is again ignored.
+    let bare = TimingSet::new("bare", "no best known", vec![TimingEntry::new(h.clone(), vec![0.0; h.horizon])]);
+    assert_eq!(bare.schema, "lcv-timing-set/1");
+    let bare_path = dir.join("bare.json");
+    std::fs::write(&bare_path, bare.to_json()).unwrap();
+    let changed = fold_best_known(std::slice::from_ref(&bare_path), &[run]).unwrap();
+    assert_eq!(changed.len(), 1);
+    assert_eq!(changed[0].before, None);
+    assert!(changed[0].method.starts_with("good "), "{}", changed[0].method);
+    let set = TimingSet::from_json_str(&std::fs::read_to_string(&bare_path).unwrap(), "bare").unwrap();
+    assert_eq!(set.schema, "lcv-timing-set/2");
+    assert!(set.entries[0].best_known.as_ref().unwrap().value >= better_value);
 }

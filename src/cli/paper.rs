@@ -65,7 +65,7 @@ pub struct Args {
     /// Run the paper's physical experiment on the digital twin instead (`lab-2mat` on the
     /// item plant through the camera and filter; `src/paper/lab.rs`), writing into --out
     /// (the published one: `--out paper/lab/`); --runs is its runs per plant.
-    #[arg(long, conflicts_with_all = ["sweep", "oracle", "readme_only", "freeze_timing_sets", "materials", "hours", "plant", "no_timings", "freeze_hard_sets", "fold_hard_sets"])]
+    #[arg(long, conflicts_with_all = ["sweep", "oracle", "readme_only", "freeze_timing_sets", "materials", "hours", "plant", "no_timings", "freeze_hard_sets", "fold_best_known"])]
     pub lab: bool,
     /// Minutes per lab run (with --lab).
     #[arg(long, requires = "lab", default_value_t = crate::paper::lab::DEFAULT_LAB_MINUTES)]
@@ -78,13 +78,13 @@ pub struct Args {
     /// them to this directory (`benchmarks/instances`; see `src/paper/hard_sets.rs`), then stop.
     #[arg(long, value_name = "DIR")]
     pub freeze_hard_sets: Option<String>,
-    /// Only fold the plans kept by benchmark runs (`--plans`) into the hard sets in this
-    /// directory where they are better than an entry's best-known plan (see
-    /// `src/paper/hard_sets.rs`), then stop.
-    #[arg(long, value_name = "DIR", conflicts_with = "freeze_hard_sets", requires = "plans")]
-    pub fold_hard_sets: Option<String>,
-    /// A results directory of `lcv bench --keep-plans` (with `--fold-hard-sets`; repeat for several).
-    #[arg(long, value_name = "RESULTS", requires = "fold_hard_sets")]
+    /// Only fold the plans kept by benchmark runs (`--plans`) into these timing-set files
+    /// (repeat for several) where they are better than an entry's best-known plan (see
+    /// `src/paper/fold.rs`), then stop.
+    #[arg(long, value_name = "SET.json", conflicts_with = "freeze_hard_sets", requires = "plans")]
+    pub fold_best_known: Vec<std::path::PathBuf>,
+    /// A results directory of `lcv bench --keep-plans` (with `--fold-best-known`; repeat for several).
+    #[arg(long, value_name = "RESULTS")]
     pub plans: Vec<std::path::PathBuf>,
     /// Seconds of `global` search per hard instance (with `--freeze-hard-sets`).
     #[arg(long, default_value_t = 25.0, requires = "freeze_hard_sets")]
@@ -100,19 +100,20 @@ pub fn run(a: Args) -> Result<()> {
         println!("rebuild (cargo build --release) to embed them");
         return Ok(());
     }
-    if let Some(dir) = &a.fold_hard_sets {
-        let changed = crate::paper::hard_sets::fold_hard_sets(std::path::Path::new(dir), &a.plans)?;
+    if !a.plans.is_empty() && a.fold_best_known.is_empty() {
+        return Err(Error::invalid("--plans", "only with --fold-best-known"));
+    }
+    if !a.fold_best_known.is_empty() {
+        let changed = crate::paper::fold::fold_best_known(&a.fold_best_known, &a.plans)?;
         for f in &changed {
-            println!(
-                "{}: {:.9} -> {:.9} ({:+.4} %) by {}",
-                f.entry,
-                f.before,
-                f.after,
-                100.0 * (f.after - f.before) / f.before.abs().max(1e-12),
-                f.method
-            );
+            match f.before {
+                Some(b) => {
+                    println!("{}: {b:.9} -> {:.9} ({:+.4} %) by {}", f.entry, f.after, 100.0 * (f.after - b) / b.abs().max(1e-12), f.method)
+                }
+                None => println!("{}: (none) -> {:.9} by {}", f.entry, f.after, f.method),
+            }
         }
-        println!("{} entries folded", changed.len());
+        println!("{} entries folded; rebuild (cargo build --release) to embed a folded paper-3mat set", changed.len());
         return Ok(());
     }
     if let Some(dir) = &a.freeze_hard_sets {

@@ -7,7 +7,7 @@
 //! `results.json` (open loop) or `closed_loop.csv` + `closed_loop.json` (closed loop),
 //! and, when asked ([`RunOptions::keep_plans`]), `plans.jsonl`: one [`PlanRecord`] per
 //! open-loop row, the plan the solver returned (so a better plan than an instance set's
-//! `best_known` can be folded into it, `lcv paper --fold-hard-sets`).
+//! `best_known` can be folded into it, [`crate::paper::fold`]).
 //!
 //! `meta.json` is written before the first row, so a directory holding rows always says
 //! which suite they belong to: a run into a directory of another suite, or into one

@@ -36,9 +36,7 @@
 //! plans depend on the search time, since `global` is anytime.
 //!
 //! A later run may find better plans (the IPOPT peer, a longer `global`): run it with
-//! `lcv bench --keep-plans`, then [`fold_hard_sets`] (`lcv paper --fold-hard-sets DIR
-//! --plans RESULTS`) replaces an entry's best-known plan by the best kept plan of that
-//! entry when it scores higher on the true model, polished by `pqn-speed`.
+//! `lcv bench --keep-plans`, then fold its plans in ([`super::fold`]).
 
 use std::time::{Duration, Instant};
 
@@ -241,95 +239,4 @@ pub fn freeze_hard_sets(dir: &std::path::Path, seed: u64, seconds: f64) -> Resul
         written.push(path);
     }
     Ok(written)
-}
-
-/// Iterations of the `pqn-speed` polish of a folded plan.
-pub const FOLD_POLISH_ITERATIONS: usize = 1000;
-
-/// What [`fold_hard_sets`] changed in one entry.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Folded {
-    /// The entry's instance name (`hard-hopper/3`).
-    pub entry: String,
-    /// Its best-known value before ($).
-    pub before: f64,
-    /// And after ($).
-    pub after: f64,
-    /// The new best-known plan's `method`.
-    pub method: String,
-}
-
-/// Folds the plans kept by benchmark runs (`lcv bench --keep-plans`; each of `runs` is a
-/// results directory holding `plans.jsonl`) into the hard sets in `dir`
-/// ([`HARD_SET_FILES`]): per entry, the kept plans of its instance that are inside the
-/// rate limits are scored on the true model, and when the best of them scores above the
-/// entry's best-known value it is polished by `pqn-speed` ([`FOLD_POLISH_ITERATIONS`]
-/// iterations) and the better of the two becomes the best-known plan, its `method` naming
-/// the solver and the run, its `seconds` adding the solve's and the polish's wall time.
-/// Entries without a better kept plan are left as they are. Each set is written back
-/// (temporary file, then rename) only if an entry changed, with a note of the fold in its
-/// description. Returns what changed.
-pub fn fold_hard_sets(dir: &std::path::Path, runs: &[std::path::PathBuf]) -> Result<Vec<Folded>> {
-    let mut kept = Vec::new();
-    for run in runs {
-        let plans = crate::harness::read_plans(run)?;
-        if plans.is_empty() {
-            return Err(crate::error::Error::invalid("--plans", format!("{} holds no kept plans", run.display())));
-        }
-        kept.extend(plans.into_iter().map(|p| (run.display().to_string(), p)));
-    }
-    let mut changed = Vec::new();
-    for file in HARD_SET_FILES {
-        let path = dir.join(file);
-        let text = crate::io::read_text(&path)?;
-        let mut set = TimingSet::from_json_str(&text, &path.display().to_string())?;
-        let mut folded_here = 0;
-        for e in set.entries.iter_mut() {
-            let Some(known) = e.best_known.as_ref() else { continue };
-            let mut ws = crate::model::Workspace::new(&e.instance.model);
-            let mut best: Option<(f64, &str, &crate::harness::PlanRecord)> = None;
-            for (run, rec) in kept.iter().filter(|(_, r)| r.formulation == e.instance.name) {
-                if e.instance.check_plan(&rec.plan).is_err() {
-                    continue;
-                }
-                let v = e.instance.score(&rec.plan, &mut ws);
-                if v.is_finite() && best.as_ref().is_none_or(|b| v > b.0) {
-                    best = Some((v, run.as_str(), rec));
-                }
-            }
-            let Some((value, run, rec)) = best else { continue };
-            if value <= known.value {
-                continue;
-            }
-            let t0 = Instant::now();
-            let problem = Problem::new(e.instance.clone());
-            let budget = Budget { max_iterations: FOLD_POLISH_ITERATIONS, max_time: Duration::from_secs(60) };
-            let polish = build("pqn-speed", &Settings::new())?.solve(&problem, &rec.plan, &budget);
-            let mut method = format!("{} (rep {}) in {run}, kept plan", rec.solver, rec.rep);
-            let mut next = (value, rec.plan.clone());
-            if polish.value.is_finite() && polish.value > value && e.instance.check_plan(&polish.plan).is_ok() {
-                let v = e.instance.score(&polish.plan, &mut ws);
-                if v > value {
-                    next = (v, polish.plan);
-                    method.push_str(&format!(", then pqn-speed ({FOLD_POLISH_ITERATIONS} iterations) from it"));
-                }
-            }
-            let before = known.value;
-            let seconds = known.seconds + rec.time_s.max(0.0) + t0.elapsed().as_secs_f64();
-            let seed = known.seed;
-            changed.push(Folded { entry: e.instance.name.clone(), before, after: next.0, method: method.clone() });
-            e.best_known = Some(BestKnown { value: next.0, plan: next.1, method, seconds, seed });
-            folded_here += 1;
-        }
-        if folded_here > 0 {
-            let runs_text: Vec<String> = runs.iter().map(|r| r.display().to_string()).collect();
-            set.description.push_str(&format!(
-                "; folded with `lcv paper --fold-hard-sets DIR --plans {}`: {folded_here} entries took a better kept plan",
-                runs_text.join(" --plans ")
-            ));
-            set.validate()?;
-            crate::io::write_atomic(&path, set.to_json().as_bytes())?;
-        }
-    }
-    Ok(changed)
 }

@@ -5,6 +5,7 @@
 
 mod figures;
 pub(crate) use figures::COLOURS;
+pub mod fold;
 pub mod hard_sets;
 pub mod lab;
 mod lab_report;

@@ -223,7 +223,12 @@ mod tests {
     #[test]
     fn the_shipped_cold_set_is_what_a_fresh_draw_gives() {
         let shipped = TimingSet::from_json_str(COLD_SET_JSON, SET_FILES[0]).unwrap();
-        assert!(shipped == crate::paper::capture_cold().unwrap(), "the cold set differs from a fresh draw");
+        let fresh = crate::paper::capture_cold().unwrap();
+        // Best-known plans folded in later (`src/paper/fold.rs`) are not part of the draw.
+        let drawn = |s: &TimingSet| s.entries.iter().map(|e| (e.instance.clone(), e.start.clone())).collect::<Vec<_>>();
+        assert!(drawn(&shipped) == drawn(&fresh), "the cold set differs from a fresh draw");
+        assert_eq!(shipped.name, fresh.name);
+        assert!(shipped.description.starts_with(&fresh.description), "{}", shipped.description);
     }
 
     /// A `/2` set with a best-known plan reads back to the bit; a wrong value, a plan

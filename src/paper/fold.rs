@@ -1,0 +1,123 @@
+//! Folding kept plans into a timing set's best-known plans: a benchmark run with
+//! `lcv bench --keep-plans` writes every solver's plan to `plans.jsonl`; [`fold_best_known`]
+//! (`lcv paper --fold-best-known SET.json --plans RESULTS`) makes the best of them an
+//! entry's best-known plan where it scores higher on the true model than the entry's
+//! current one (or where the entry has none), polished by `pqn-speed`. So the reference of
+//! a set is the best plan any recorded run found, the IPOPT peer's included, and a value is
+//! never taken on trust: every kept plan is checked against the rate limits and scored
+//! afresh.
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use super::timing_set::{BestKnown, TimingSet};
+use crate::error::{Error, Result};
+use crate::harness::PlanRecord;
+use crate::mpc::{Budget, Problem};
+use crate::solvers::{build, Settings};
+
+/// Iterations of the `pqn-speed` polish of a folded plan (its stall test off: the polish
+/// runs until it converges, finds no gain, or uses them all).
+pub const FOLD_POLISH_ITERATIONS: usize = 1000;
+
+/// What [`fold_best_known`] changed in one entry.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Folded {
+    /// The entry's instance name (`hard-hopper/3`, `paper-3mat/T100/...`).
+    pub entry: String,
+    /// Its best-known value before ($); `None` where it had none.
+    pub before: Option<f64>,
+    /// And after ($).
+    pub after: f64,
+    /// The new best-known plan's `method`.
+    pub method: String,
+}
+
+/// Folds the plans kept by benchmark runs (each of `runs` a results directory holding
+/// `plans.jsonl`) into the timing sets `sets` (files, rewritten in place): per entry, the
+/// kept plans of its instance (matched by the instance's name) that are inside the rate
+/// limits are scored on the true model; when the best of them scores above the entry's
+/// best-known value, or the entry has none, it is polished by `pqn-speed`
+/// ([`FOLD_POLISH_ITERATIONS`]) and the better of the two becomes the
+/// best-known plan: its `method` names the solver and the run, its `seconds` adds the
+/// solve's and the polish's wall time to the entry's earlier search, its `seed` is kept
+/// (0 for an entry that had none). A set is written back (temporary file, then rename)
+/// only if an entry changed, with a note of the fold in its description. Returns what
+/// changed, in the order of the sets and entries.
+pub fn fold_best_known(sets: &[PathBuf], runs: &[PathBuf]) -> Result<Vec<Folded>> {
+    if sets.is_empty() {
+        return Err(Error::invalid("--fold-best-known", "give the timing-set files to fold into"));
+    }
+    if runs.is_empty() {
+        return Err(Error::invalid("--plans", "give the results directories whose kept plans to fold"));
+    }
+    let mut kept: Vec<(String, PlanRecord)> = Vec::new();
+    for run in runs {
+        let plans = crate::harness::read_plans(run)?;
+        if plans.is_empty() {
+            return Err(Error::invalid("--plans", format!("{} holds no kept plans", run.display())));
+        }
+        kept.extend(plans.into_iter().map(|p| (run.display().to_string(), p)));
+    }
+    let runs_text: Vec<String> = runs.iter().map(|r| r.display().to_string()).collect();
+    let mut changed = Vec::new();
+    for path in sets {
+        fold_into(path, &kept, &runs_text.join(" --plans "), &mut changed)?;
+    }
+    Ok(changed)
+}
+
+/// Folds `kept` into the set at `path`; returns the number of entries changed.
+fn fold_into(path: &Path, kept: &[(String, PlanRecord)], runs_text: &str, changed: &mut Vec<Folded>) -> Result<usize> {
+    let text = crate::io::read_text(path)?;
+    let mut set = TimingSet::from_json_str(&text, &path.display().to_string())?;
+    let mut folded_here = 0;
+    for e in set.entries.iter_mut() {
+        let mut ws = crate::model::Workspace::new(&e.instance.model);
+        let mut best: Option<(f64, &str, &PlanRecord)> = None;
+        for (run, rec) in kept.iter().filter(|(_, r)| r.formulation == e.instance.name) {
+            if e.instance.check_plan(&rec.plan).is_err() {
+                continue;
+            }
+            let v = e.instance.score(&rec.plan, &mut ws);
+            if v.is_finite() && best.as_ref().is_none_or(|b| v > b.0) {
+                best = Some((v, run.as_str(), rec));
+            }
+        }
+        let Some((value, run, rec)) = best else { continue };
+        let before = e.best_known.as_ref().map(|k| k.value);
+        if before.is_some_and(|b| value <= b) {
+            continue;
+        }
+        let t0 = Instant::now();
+        let problem = Problem::new(e.instance.clone());
+        let budget = Budget { max_iterations: FOLD_POLISH_ITERATIONS, max_time: Duration::from_secs(60) };
+        let mut settings = Settings::new();
+        settings.insert("stall_window".into(), 0.into());
+        let polish = build("pqn-speed", &settings)?.solve(&problem, &rec.plan, &budget);
+        let mut method = format!("{} (rep {}) in {run}, kept plan", rec.solver, rec.rep);
+        let mut next = (value, rec.plan.clone());
+        if e.instance.check_plan(&polish.plan).is_ok() {
+            let v = e.instance.score(&polish.plan, &mut ws);
+            if v > value {
+                next = (v, polish.plan);
+                method.push_str(&format!(", then pqn-speed (stall test off, at most {FOLD_POLISH_ITERATIONS} iterations) from it"));
+            }
+        }
+        let (earlier, seed) = e.best_known.as_ref().map_or((0.0, 0), |k| (k.seconds, k.seed));
+        let seconds = earlier + rec.time_s.max(0.0) + t0.elapsed().as_secs_f64();
+        changed.push(Folded { entry: e.instance.name.clone(), before, after: next.0, method: method.clone() });
+        e.best_known = Some(BestKnown { value: next.0, plan: next.1, method, seconds, seed });
+        folded_here += 1;
+    }
+    if folded_here > 0 {
+        set.description.push_str(&format!(
+            "; folded with `lcv paper --fold-best-known FILE --plans {runs_text}`: {folded_here} entries took a better kept plan"
+        ));
+        // Entries with a best-known plan need the `/2` schema.
+        let set = TimingSet::new(&set.name, &set.description, set.entries);
+        set.validate()?;
+        crate::io::write_atomic(path, set.to_json().as_bytes())?;
+    }
+    Ok(folded_here)
+}
