@@ -51,6 +51,10 @@ fn every_row_keeps_its_plan_and_a_cut_last_line_still_reads() {
     for (rec, row) in plans.iter().zip(&recs[1..]) {
         assert_eq!(rec.job.to_string(), row[col("job")]);
         assert_eq!(rec.solver, row[col("solver")]);
+        assert_eq!(
+            rec.instance_hash.as_deref().unwrap(),
+            harness::instance_hash(&jobs.iter().find(|j| j.id == rec.instance).unwrap().build().unwrap())
+        );
         assert_eq!(rec.value, row[col("value")].parse::<f64>().unwrap());
         // The plan scores its recorded value on a fresh build of its instance.
         let ij = jobs.iter().find(|j| j.id == rec.instance).unwrap();
@@ -120,27 +124,34 @@ fn a_fold_takes_only_a_better_plan_by_its_own_score() {
     let better = solve(&hp, "lbfgs-adjoint", 10);
     let better_value = h.score(&better, &mut Workspace::new(&h.model));
     assert!(better_value > hold_value + 1e-6, "{better_value} against {hold_value}");
-    let rec = |name: &str, solver: &str, value: f64, plan: Vec<f64>| PlanRecord {
+    let rec = |inst: &lcv::instance::Instance, solver: &str, value: f64, plan: Vec<f64>| PlanRecord {
         job: 0,
-        instance: format!("x/{name}"),
-        formulation: name.into(),
+        instance: format!("x/{}", inst.name),
+        formulation: inst.name.clone(),
+        instance_hash: Some(harness::instance_hash(inst)),
         solver: solver.into(),
         rep: 0,
         value,
         time_s: 0.5,
         plan,
     };
+    let mut other = h.clone();
+    other.forecast[0][0] += 1.0;
+    let other_plan = solve(&Problem::new(other.clone()), "pqn-speed", 1000);
     // Outside the rate limits: a step of 10 volumes per step in the first speed change.
     let mut wild = better.clone();
     wild[0] = 10.0;
     let m = &metered.entries[0].instance;
     let recs = vec![
-        rec(&h.name, "good", better_value, better.clone()),
+        rec(h, "good", better_value, better.clone()),
         // A recorded value is not trusted: this plan is the hold plan.
-        rec(&h.name, "liar", 1e9, vec![0.0; h.horizon]),
-        rec(&h.name, "short", 1e9, vec![0.0; h.horizon - 1]),
-        rec(&h.name, "wild", 1e9, wild),
-        rec(&m.name, "weak", 1e9, solve(&Problem::new(m.clone()), "lbfgs-adjoint", 3)),
+        rec(h, "liar", 1e9, vec![0.0; h.horizon]),
+        rec(h, "short", 1e9, vec![0.0; h.horizon - 1]),
+        rec(h, "wild", 1e9, wild),
+        rec(m, "weak", 1e9, solve(&Problem::new(m.clone()), "lbfgs-adjoint", 3)),
+        // The same name, another instance (one more unit of infeed at the first step): not
+        // this entry's plan, however good.
+        rec(&other, "impostor", 1e9, other_plan),
     ];
     let run = tmp("run-plans");
     write_plans(&run, &recs);
@@ -180,7 +191,13 @@ fn a_fold_takes_only_a_better_plan_by_its_own_score() {
     assert_eq!(bare.schema, "lcv-timing-set/1");
     let bare_path = dir.join("bare.json");
     std::fs::write(&bare_path, bare.to_json()).unwrap();
-    let changed = fold_best_known(std::slice::from_ref(&bare_path), &[run]).unwrap();
+    // The plans as an older build wrote them (no instance hash): matched by name.
+    let legacy = tmp("legacy-plans");
+    let mut old = recs[..2].to_vec();
+    old.iter_mut().for_each(|r| r.instance_hash = None);
+    write_plans(&legacy, &old);
+    assert!(!std::fs::read_to_string(legacy.join(harness::PLANS_FILE)).unwrap().contains("instance_hash"));
+    let changed = fold_best_known(std::slice::from_ref(&bare_path), &[legacy]).unwrap();
     assert_eq!(changed.len(), 1);
     assert_eq!(changed[0].before, None);
     assert!(changed[0].method.starts_with("good "), "{}", changed[0].method);

@@ -161,7 +161,15 @@ pub struct Meta {
 
 /// Hex FNV-1a 64 of the suite's canonical JSON: equal suites give equal hashes.
 pub fn suite_hash(s: &Suite) -> String {
-    let text = serde_json::to_string(s).expect("serialisable");
+    fnv_hex(&serde_json::to_string(s).expect("serialisable"))
+}
+
+/// Hex FNV-1a 64 of an instance's JSON: the key a kept plan is matched to its instance by.
+pub fn instance_hash(i: &crate::instance::Instance) -> String {
+    fnv_hex(&serde_json::to_string(i).expect("serialisable"))
+}
+
+fn fnv_hex(text: &str) -> String {
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
     for b in text.bytes() {
         h ^= u64::from(b);
@@ -217,6 +225,10 @@ pub struct PlanRecord {
     pub instance: String,
     /// The instance's own name (for a timing-set entry, the name of its instance).
     pub formulation: String,
+    /// [`instance_hash`] of the instance solved (absent in files written before it was
+    /// recorded, which are matched by `formulation` alone).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub instance_hash: Option<String>,
     /// The solver's label.
     pub solver: String,
     /// The repetition.
@@ -537,6 +549,7 @@ fn run_open_loop(
                         job,
                         instance: ij.id.clone(),
                         formulation: ij.formulation.clone(),
+                        instance_hash: Some(instance_hash(&p.instance)),
                         solver: entry.label().to_string(),
                         rep,
                         value,

@@ -35,7 +35,9 @@ pub struct Folded {
 
 /// Folds the plans kept by benchmark runs (each of `runs` a results directory holding
 /// `plans.jsonl`) into the timing sets `sets` (files, rewritten in place): per entry, the
-/// kept plans of its instance (matched by the instance's name) that are inside the rate
+/// kept plans of its instance (matched by [`crate::harness::instance_hash`]: the same
+/// instance, to the bit, not just the same name; a record without a hash, from an older
+/// build, by the instance's name) that are inside the rate
 /// limits are scored on the true model; when the best of them scores above the entry's
 /// best-known value, or the entry has none, it is polished by `pqn-speed`
 /// ([`FOLD_POLISH_ITERATIONS`]) and the better of the two becomes the
@@ -75,7 +77,9 @@ fn fold_into(path: &Path, kept: &[(String, PlanRecord)], runs_text: &str, change
     for e in set.entries.iter_mut() {
         let mut ws = crate::model::Workspace::new(&e.instance.model);
         let mut best: Option<(f64, &str, &PlanRecord)> = None;
-        for (run, rec) in kept.iter().filter(|(_, r)| r.formulation == e.instance.name) {
+        let hash = crate::harness::instance_hash(&e.instance);
+        let mine = |r: &PlanRecord| r.instance_hash.as_ref().map_or(r.formulation == e.instance.name, |h| *h == hash);
+        for (run, rec) in kept.iter().filter(|(_, r)| mine(r)) {
             if e.instance.check_plan(&rec.plan).is_err() {
                 continue;
             }
