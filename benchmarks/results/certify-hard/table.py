@@ -1,6 +1,13 @@
-# The table of README.md from the certificates of benchmarks/certify-hard.sh: python3 table.py [PREFIX]
+# The tables of README.md from the certificates of benchmarks/certify-hard.sh:
+#   python3 table.py [PREFIX] [--now]
+# Every search started from its entry's best_known plan of the day and kept it as the
+# incumbent, so by default the gap is that of the certificate's incumbent (the best_known
+# the run saw); --now measures it against the entry's best_known in benchmarks/instances
+# today (raised since by folded plans), with the same bounds.
 import json, os, sys
-prefix = sys.argv[1] if len(sys.argv) > 1 else ''
+args = [a for a in sys.argv[1:] if a != '--now']
+now = '--now' in sys.argv[1:]
+prefix = args[0] if args else ''
 print("| entry | best_known | certified bound | gap of best_known | time (s) | nodes | root LP (vars, rows, nnz) | interior-point iterations |")
 print("|---|---|---|---|---|---|---|---|")
 gaps=[]
@@ -10,9 +17,12 @@ for s in ['hopper','metered']:
         f=os.path.join(os.path.dirname(os.path.abspath(__file__)), '%s%s-%d.json'%(prefix,s,k))
         if not os.path.exists(f) or os.path.getsize(f)==0: continue
         c=json.load(open(f))
-        bk=d['entries'][k]['best_known']['value']
+        known=d['entries'][k]['best_known']['value']
+        bk=known if now else c['value']
         b=c['bound']
-        assert c['value'] >= bk - 1e-12
+        # The certificate started from the best_known plan of its day; best_known may have
+        # risen since (folded plans), but never above a certified bound.
+        assert b is None or b >= known - 1e-9 * max(1.0, abs(known)), (s, k, b, known)
         g=max(0,(b-bk)/max(abs(b),1e-3)) if b is not None else None
         gaps.append(g)
         print("| hard-%s-%02d | %.6f | %s | %s | %.1f | %d | %d, %d, %d | %d |"%(s,k,bk,'%.6g'%b if b is not None else '-', '%.2f %%'%(100*g) if g is not None else '-', c['seconds'], c['nodes'], *c['lp_size'], c['lp_iterations']))
