@@ -77,6 +77,20 @@ fn every_row_keeps_its_plan_and_a_cut_last_line_still_reads() {
     let text = std::fs::read_to_string(&path).unwrap();
     std::fs::write(&path, &text[..text.len() - 20]).unwrap();
     assert_eq!(harness::read_plans(&dir).unwrap().len(), 7);
+    // A run killed while writing a plan, then resumed: the torn line is cut off before the
+    // new records are appended (here the torn record's row was written, so it is not
+    // re-run: 4 + 3 records).
+    let part = tmp("part");
+    let opts = |limit| RunOptions { keep_plans: true, limit, ..Default::default() };
+    harness::run_suite(&suite, &part, &opts(Some(5))).unwrap();
+    let ppath = part.join(harness::PLANS_FILE);
+    let ptext = std::fs::read_to_string(&ppath).unwrap();
+    std::fs::write(&ppath, &ptext[..ptext.len() - 20]).unwrap();
+    let st = harness::run_suite(&suite, &part, &opts(None)).unwrap();
+    assert_eq!(st.rows_written, 3);
+    let resumed = harness::read_plans(&part).unwrap();
+    assert_eq!(resumed.len(), 7);
+    assert_eq!(resumed.iter().map(|r| r.job).collect::<Vec<_>>(), vec![0, 1, 2, 3, 5, 6, 7]);
     // A bad line in the middle is an error naming the line.
     let mut lines: Vec<&str> = text.lines().collect();
     lines[2] = "{\"job\": 2, \"oops\"";

@@ -261,6 +261,21 @@ pub fn read_plans(dir: &Path) -> Result<Vec<PlanRecord>> {
     Ok(out)
 }
 
+/// Cuts a last line left short by a killed run off `plans.jsonl`, so that the records a
+/// resumed run appends start on a line of their own.
+fn repair_plans(dir: &Path) -> Result<()> {
+    let p = dir.join(PLANS_FILE);
+    if !p.is_file() {
+        return Ok(());
+    }
+    let text = crate::io::read_text(&p)?;
+    if text.is_empty() || text.ends_with('\n') {
+        return Ok(());
+    }
+    let keep = text.rfind('\n').map_or(0, |i| i + 1);
+    crate::io::write_atomic(&p, &text.as_bytes()[..keep])
+}
+
 fn append_plan(dir: &Path, rec: &PlanRecord) -> Result<()> {
     use std::io::Write;
     let p = dir.join(PLANS_FILE);
@@ -429,6 +444,9 @@ pub fn run_suite(suite: &Suite, dir: &Path, opts: &RunOptions) -> Result<RunStat
     write_meta(dir, &meta)?;
     let mut table = Table::open(dir, results_stem(suite.kind), results_columns(suite.kind))?;
     check_rows_belong(&table, suite, jobs, opts.shard, "--out", &dir.display().to_string())?;
+    if opts.keep_plans {
+        repair_plans(dir)?;
+    }
     let complete = match runner {
         None => run_open_loop(suite, &instance_jobs, &mut table, opts, &mut stats, dir)?,
         Some(r) => closed_loop::run_closed_loop(suite, r, &mut table, opts, &mut stats)?,
