@@ -34,18 +34,19 @@ pub struct Folded {
 }
 
 /// Folds the plans kept by benchmark runs (each of `runs` a results directory holding
-/// `plans.jsonl`) into the timing sets `sets` (files, rewritten in place): per entry, the
-/// kept plans of its instance (matched by [`crate::harness::instance_hash`]: the same
-/// instance, to the bit, not just the same name; a record without a hash, from an older
-/// build, by the instance's name) that are inside the rate
-/// limits are scored on the true model; when the best of them scores above the entry's
-/// best-known value, or the entry has none, it is polished by `pqn-speed`
-/// ([`FOLD_POLISH_ITERATIONS`]) and the better of the two becomes the
-/// best-known plan: its `method` names the solver and the run, its `seconds` adds the
-/// solve's and the polish's wall time to the entry's earlier search, its `seed` is kept
-/// (0 for an entry that had none). A set is written back (temporary file, then rename)
-/// only if an entry changed, with a note of the fold in its description. Returns what
-/// changed, in the order of the sets and entries.
+/// `plans.jsonl`) into the timing sets `sets` (files, rewritten in place).
+///
+/// Per entry, the kept plans of its instance are those matched by
+/// [`crate::harness::instance_hash`] (the same instance to the bit, not just the same
+/// name; a record without a hash, from an older build, by the instance's name) and inside
+/// the rate limits; each is scored on the true model. When the best of them scores above
+/// the entry's best-known value, or the entry has none, it is polished by `pqn-speed`
+/// ([`FOLD_POLISH_ITERATIONS`]) and the better of the two becomes the best-known plan: its
+/// `method` names the solver and the run, its `seconds` adds the solve's and the polish's
+/// wall time to the entry's earlier search, its `seed` is kept (0 for an entry that had
+/// none). A set is written back (temporary file, then rename) only if an entry changed,
+/// with a note of the fold in its description. Returns what changed, in the order of the
+/// sets and entries.
 pub fn fold_best_known(sets: &[PathBuf], runs: &[PathBuf]) -> Result<Vec<Folded>> {
     if sets.is_empty() {
         return Err(Error::invalid("--fold-best-known", "give the timing-set files to fold into"));
