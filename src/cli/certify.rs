@@ -42,6 +42,10 @@ pub struct Args {
     /// root (two LPs each; 0: off).
     #[arg(long, default_value_t = 0)]
     pub obbt_steps: usize,
+    /// Optimization-based bound tightening of this many station loads at the root, the
+    /// loosest first (two LPs each; 0: off).
+    #[arg(long, default_value_t = 0)]
+    pub obbt_loads: usize,
     /// Branching rule: `widest` (the widest speed interval) or `violation` (the step whose
     /// LP solution is furthest from the true products).
     #[arg(long, default_value = "widest")]
@@ -99,6 +103,7 @@ pub fn run(a: Args) -> Result<()> {
         max_nodes: a.max_nodes,
         tighten_rounds: a.tighten_rounds,
         obbt_steps: a.obbt_steps,
+        obbt_loads: a.obbt_loads,
         threads: a.threads,
         branching,
         local,
@@ -144,6 +149,7 @@ pub fn run(a: Args) -> Result<()> {
         "lp          {} variables, {} rows, {} nonzeros; {} interior-point iterations",
         cert.lp_size.0, cert.lp_size.1, cert.lp_size.2, cert.lp_iterations
     );
+    println!("lps         {} solved, of which {} bound tightening; {} loads shrunk", cert.lps, cert.obbt_lps, cert.loads_shrunk);
     println!("time        {:.3} s", cert.seconds);
     let plan: Vec<String> = cert.plan.iter().map(|u| format!("{u:.6}")).collect();
     println!("plan        {}", plan.join(" "));

@@ -27,7 +27,7 @@ use std::time::Instant;
 use serde::{Deserialize, Serialize};
 
 pub use node::{choose_step, split_point, Node};
-pub use search::{certify, relative_gap, GAP_FLOOR};
+pub use search::{certify, rank_loads, relative_gap, GAP_FLOOR};
 
 use crate::mpc::{Budget, Problem, SolveReport, Solver, Status};
 
@@ -77,6 +77,13 @@ pub struct BnbSettings {
     /// ([`crate::solvers::relaxation::RelaxationLp::obbt`]), then the root LP again over
     /// the shrunk box (default 0, off).
     pub obbt_steps: usize,
+    /// Optimization-based bound tightening of station loads at the root (after
+    /// `obbt_steps`): the this many loads whose proportional-picking envelope can be the
+    /// loosest (the widest part of their interval above the station's capacity, see
+    /// [`rank_loads`]), two LPs each with the cutoff `J >= incumbent`
+    /// ([`crate::solvers::relaxation::RelaxationLp::obbt_loads`]); the cut intervals then
+    /// enter the state bounds of the root and of every node (default 0, off).
+    pub obbt_loads: usize,
     /// Threads solving node LPs: 1, or 2 (the two children of a node solved at once, each
     /// on its own LP; the same nodes, bounds and plans as with 1, only sooner).
     pub threads: usize,
@@ -97,6 +104,7 @@ impl Default for BnbSettings {
             local_on_improvement: true,
             tighten_rounds: 0,
             obbt_steps: 0,
+            obbt_loads: 0,
             threads: 2,
         }
     }
@@ -114,6 +122,7 @@ impl BnbSettings {
         check::count("bnb", "local_iterations", self.local_iterations, 1, 1_000_000)?;
         check::count("bnb", "tighten_rounds", self.tighten_rounds, 0, 100)?;
         check::count("bnb", "obbt_steps", self.obbt_steps, 0, 100_000)?;
+        check::count("bnb", "obbt_loads", self.obbt_loads, 0, 1_000_000)?;
         check::count("bnb", "threads", self.threads, 1, 2)?;
         check::closed_open("bnb", "local_time_s", self.local_time_s, 0.0, 86_400.0)?;
         for name in &self.local {
@@ -152,6 +161,12 @@ pub struct Certificate {
     pub lp_iterations: u64,
     /// Size of the LP: variables, rows, nonzeros.
     pub lp_size: (usize, usize, usize),
+    /// LPs solved: node LPs, re-solves and the bound-tightening LPs.
+    pub lps: usize,
+    /// Of which the root's optimization-based bound-tightening LPs (speeds and loads).
+    pub obbt_lps: usize,
+    /// Station loads whose interval the root's load tightening shrank.
+    pub loads_shrunk: usize,
     /// `converged` (gap reached or tree exhausted), `time-limit` or `iteration-limit`
     /// (the node budget).
     pub status: Status,

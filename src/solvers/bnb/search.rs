@@ -8,7 +8,7 @@ use super::node::{choose_step, split_point, Node};
 use super::{BnbSettings, Branching, Certificate, Progress};
 use crate::mpc::{Budget, Problem, Status};
 use crate::solvers::budget::Meter;
-use crate::solvers::relaxation::{state_bounds_in, LpSolution, RelaxationLp, SpeedBox, StateBounds};
+use crate::solvers::relaxation::{state_bounds_clamped, state_bounds_in, LpSolution, RelaxationLp, SpeedBox, StateBounds};
 use crate::solvers::scp::lin::plan_of;
 
 /// Denominator floor of the relative gap (\$): `gap = (bound - value) / max(|bound|, floor)`.
@@ -70,6 +70,7 @@ fn tighten_node(
     settings: &BnbSettings,
     meter: &mut Meter,
     bounds: &mut StateBounds,
+    cut: Option<&[(f64, f64)]>,
     lp_iterations: &mut u64,
 ) -> Option<(SpeedBox, f64, Option<Vec<f64>>)> {
     let mut plan_r = None;
@@ -85,12 +86,13 @@ fn tighten_node(
             return None;
         }
         let moved = sb.r.iter().zip(&before.r).any(|(a, b)| (a.0 - b.0) > settings.min_width || (b.1 - a.1) > settings.min_width);
+        if !state_bounds_clamped(p, &sb, cut, bounds) {
+            return None;
+        }
         if !moved || meter.out_of_time() || meter.iterations_left() < 1 {
             // Keep the shrunk box (valid), no re-solve for a hair's width.
-            state_bounds_in(p, &sb, bounds);
             break;
         }
-        state_bounds_in(p, &sb, bounds);
         let _ = meter.next_iteration();
         match lp.solve(p, bounds, meter.time_left().as_secs_f64()) {
             Some(sol) => {
@@ -123,11 +125,13 @@ fn obbt_root(
     meter: &mut Meter,
     bounds: &mut StateBounds,
     lp_iterations: &mut u64,
+    obbt_lps: &mut usize,
 ) -> Option<(f64, Option<Vec<f64>>)> {
     state_bounds_in(p, sb, bounds);
     let steps: Vec<usize> = (1..p.n_vars()).take(settings.obbt_steps).collect();
     let out = lp.obbt(p, bounds, sb, &steps, incumbent, meter.time_left().as_secs_f64())?;
     *lp_iterations += out.iterations;
+    *obbt_lps += out.lps;
     if out.shrunk == 0 {
         return Some((bound, None));
     }
@@ -145,6 +149,85 @@ fn obbt_root(
             (b > incumbent).then_some((b, Some(sol.r)))
         }
         None => Some((bound, None)),
+    }
+}
+
+/// The station loads `(step, station)` of `bounds` ranked for load tightening, at most
+/// `k`: by the width of the part of the load's interval above the station's capacity
+/// `gamma`, `max(L_hi, gamma) - max(L_lo, gamma)` (units), the largest first, the earlier
+/// step and then station on ties. That is the width of `M = max(L, gamma)`'s interval,
+/// the factor of the McCormick envelopes of `pi_j M = gamma c_j`: both the secant of `M`
+/// (when the interval straddles `gamma`) and the envelopes (when it lies above) are as
+/// loose as it is wide. Loads of width 0 (`L_hi <= gamma`: the picks are exact) are left
+/// out.
+pub fn rank_loads(p: &Problem, bounds: &StateBounds, k: usize) -> Vec<(usize, usize)> {
+    let stations = &p.instance.model.belt.stations;
+    let n_st = stations.len();
+    let mut scored: Vec<(f64, usize, usize)> = Vec::new();
+    if n_st == 0 {
+        return Vec::new();
+    }
+    for (idx, &(lo, hi)) in bounds.load.iter().enumerate() {
+        let cap = stations[idx % n_st].capacity;
+        let w = hi.max(cap) - lo.max(cap);
+        if w > 0.0 {
+            scored.push((w, idx / n_st, idx % n_st));
+        }
+    }
+    // Stable: ties keep the step-major order.
+    scored.sort_by(|a, b| b.0.total_cmp(&a.0));
+    scored.into_iter().take(k).map(|(_, l, st)| (l, st)).collect()
+}
+
+/// What [`obbt_loads_root`] found: the root's bound and LP speeds (`None` when no re-solve
+/// was made), and the cut load intervals to use at every node.
+struct LoadCut {
+    bound: f64,
+    r: Option<Vec<f64>>,
+    intervals: Option<Vec<(f64, f64)>>,
+}
+
+/// Optimization-based bound tightening of the root's `settings.obbt_loads` loosest
+/// station loads ([`rank_loads`], [`RelaxationLp::obbt_loads`]) for the plans worth more
+/// than `incumbent`, the later states re-propagated from the cut loads
+/// ([`state_bounds_clamped`]), then the root LP again: `None` when no plan of the box
+/// beats the incumbent. Leaves `bounds` at the root's (cut) bounds.
+#[allow(clippy::too_many_arguments)]
+fn obbt_loads_root(
+    p: &Problem,
+    lp: &mut RelaxationLp,
+    sb: &SpeedBox,
+    bound: f64,
+    incumbent: f64,
+    settings: &BnbSettings,
+    meter: &mut Meter,
+    bounds: &mut StateBounds,
+    cert: &mut Certificate,
+) -> Option<LoadCut> {
+    state_bounds_in(p, sb, bounds);
+    let loads = rank_loads(p, bounds, settings.obbt_loads);
+    let mut intervals = bounds.load.clone();
+    let out = lp.obbt_loads(p, bounds, &loads, &mut intervals, incumbent, meter.time_left().as_secs_f64())?;
+    cert.lp_iterations += out.iterations;
+    cert.obbt_lps += out.lps;
+    cert.loads_shrunk = out.shrunk;
+    if out.shrunk == 0 {
+        return Some(LoadCut { bound, r: None, intervals: None });
+    }
+    if !state_bounds_clamped(p, sb, Some(&intervals), bounds) {
+        return None;
+    }
+    let cut = LoadCut { bound, r: None, intervals: Some(intervals) };
+    if meter.out_of_time() || meter.next_iteration().is_err() {
+        return Some(cut);
+    }
+    match lp.solve(p, bounds, meter.time_left().as_secs_f64()) {
+        Some(sol) => {
+            cert.lp_iterations += u64::from(sol.iterations);
+            let b = bound.min(sol.bound);
+            (b > incumbent).then_some(LoadCut { bound: b, r: Some(sol.r), ..cut })
+        }
+        None => Some(cut),
     }
 }
 
@@ -179,6 +262,9 @@ pub fn certify(
         root_seconds: 0.0,
         lp_iterations: 0,
         lp_size: (0, 0, 0),
+        lps: 0,
+        obbt_lps: 0,
+        loads_shrunk: 0,
         status: Status::Converged,
     };
     if let Err(limit) = meter.next_iteration() {
@@ -217,6 +303,7 @@ pub fn certify(
         settings,
         &mut meter,
         &mut bounds,
+        None,
         &mut cert.lp_iterations,
     ) {
         Some((sb, b, r)) => {
@@ -229,18 +316,43 @@ pub fn certify(
         None => inc.value,
     };
     let root_bound = if settings.obbt_steps > 0 && root_bound > inc.value {
-        obbt_root(p, &mut lp, &mut root_box, root_bound, inc.value, settings, &mut meter, &mut bounds, &mut cert.lp_iterations).map_or(
+        obbt_root(
+            p,
+            &mut lp,
+            &mut root_box,
+            root_bound,
             inc.value,
-            |(b, r)| {
-                if let Some(r) = r {
-                    inc.offer(p, plan_of(p, &r), &mut ws);
-                }
-                b
-            },
+            settings,
+            &mut meter,
+            &mut bounds,
+            &mut cert.lp_iterations,
+            &mut cert.obbt_lps,
         )
+        .map_or(inc.value, |(b, r)| {
+            if let Some(r) = r {
+                inc.offer(p, plan_of(p, &r), &mut ws);
+            }
+            b
+        })
     } else {
         root_bound
     };
+    let mut load_cut: Option<Vec<(f64, f64)>> = None;
+    let root_bound = if settings.obbt_loads > 0 && root_bound > inc.value {
+        match obbt_loads_root(p, &mut lp, &root_box, root_bound, inc.value, settings, &mut meter, &mut bounds, &mut cert) {
+            Some(cut) => {
+                if let Some(r) = cut.r {
+                    inc.offer(p, plan_of(p, &r), &mut ws);
+                }
+                load_cut = cut.intervals;
+                cut.bound
+            }
+            None => inc.value,
+        }
+    } else {
+        root_bound
+    };
+    let cut = load_cut.as_deref();
     cert.root_seconds = (meter.elapsed() - t_root).as_secs_f64();
     cert.root_bound = Some(root_bound.max(inc.value));
     let mut next_id = 0u64;
@@ -291,17 +403,19 @@ pub fn certify(
         // always solved by LP `i`, with its own state bounds: an LP's iterates depend on
         // the data it was set up and updated with, so this keeps the tree the same
         // whether the two are solved at once (`threads = 2`) or one after the other.
+        if lps.len() < 2 {
+            lps.push(RelaxationLp::new(p, settings.tol, settings.margin));
+            kid_bounds.push(StateBounds::default());
+        }
+        // A child whose cut loads leave an interval empty holds no plan better than the
+        // incumbent of the cut: it is dropped like an empty box.
         let mut kids = Vec::with_capacity(2);
         for (i, (lo, hi)) in [(a, split), (split, b)].into_iter().enumerate() {
             let mut sb = node.speeds.clone();
             sb.restrict(l, lo, hi);
-            if sb.propagate(p) {
+            if sb.propagate(p) && state_bounds_clamped(p, &sb, cut, &mut kid_bounds[i]) {
                 kids.push((i, sb));
             }
-        }
-        if lps.len() < 2 {
-            lps.push(RelaxationLp::new(p, settings.tol, settings.margin));
-            kid_bounds.push(StateBounds::default());
         }
         // Counted: two LPs were left when the node was taken.
         for _ in &kids {
@@ -310,18 +424,10 @@ pub fn certify(
         let pair = kids.len() == 2 && settings.threads > 1;
         let mut sols = [None, None];
         if pair {
-            for ((_, sb), bounds) in kids.iter().zip(kid_bounds.iter_mut()) {
-                state_bounds_in(p, sb, bounds);
-            }
             sols = solve_pair(p, &mut lps, &kid_bounds, meter.time_left().as_secs_f64());
         }
         for (k, mut sb) in kids {
-            let child = if pair {
-                sols[k].take()
-            } else {
-                state_bounds_in(p, &sb, &mut kid_bounds[k]);
-                lps[k].solve(p, &kid_bounds[k], meter.time_left().as_secs_f64())
-            };
+            let child = if pair { sols[k].take() } else { lps[k].solve(p, &kid_bounds[k], meter.time_left().as_secs_f64()) };
             let (lp, bounds) = (&mut lps[k], &mut kid_bounds[k]);
             let (bound, br) = match child {
                 Some(sol) => {
@@ -341,6 +447,7 @@ pub fn certify(
                         settings,
                         &mut meter,
                         bounds,
+                        cut,
                         &mut cert.lp_iterations,
                     ) {
                         Some((tight, b, r)) => {
@@ -393,6 +500,8 @@ fn solve_pair(p: &Problem, lps: &mut [RelaxationLp], bounds: &[StateBounds], tim
 
 fn finish(mut cert: Certificate, inc: Incumbent, meter: &Meter, bound: Option<f64>) -> Certificate {
     cert.seconds = meter.elapsed().as_secs_f64();
+    // The meter counts the root LP, every node LP and re-solve.
+    cert.lps = meter.iterations() + cert.obbt_lps;
     cert.value = inc.value;
     cert.plan = inc.plan;
     cert.bound = bound;

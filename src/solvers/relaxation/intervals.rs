@@ -150,14 +150,26 @@ fn candidates(a: f64, b: f64, out: &mut Vec<f64>) {
 /// Interval propagation over the plans in `sb` (already [`SpeedBox::propagate`]d), into
 /// `out` (reusing its memory).
 pub fn state_bounds_in(p: &Problem, sb: &SpeedBox, out: &mut StateBounds) {
+    state_bounds_clamped(p, sb, None, out);
+}
+
+/// [`state_bounds_in`] with each station's load at each step also cut to `loads` (`T *
+/// stations` intervals, units, as [`StateBounds::load`]; for instance from
+/// [`super::RelaxationLp::obbt_loads`]): the picks and the states after every cut load are
+/// propagated from the cut interval, so the later steps tighten too. Returns false when a
+/// cut leaves a load's interval empty (no plan of the box has its loads in `loads`); the
+/// bounds are then still written, with that load at the cut's lower end.
+pub fn state_bounds_clamped(p: &Problem, sb: &SpeedBox, loads: Option<&[(f64, f64)]>, out: &mut StateBounds) -> bool {
     let model = &p.instance.model;
     let (n, t) = (model.n_materials(), p.n_vars());
     let mut scratch = BoundsScratch::default();
     bounds_begin(&model.belt, n, &p.instance.start.x, sb, t, out, &mut scratch);
+    let mut nonempty = true;
     for l in 0..t {
         let q = &p.inflow()[l * n..(l + 1) * n];
-        bounds_step(&model.belt, n, l, q, q, out, &mut scratch);
+        nonempty &= bounds_step_clamped(&model.belt, n, l, q, q, loads, out, &mut scratch);
     }
+    nonempty
 }
 
 /// Working memory of [`bounds_step`].
@@ -201,6 +213,23 @@ pub(crate) fn bounds_begin(belt: &Belt, n: usize, x0: &[f64], sb: &SpeedBox, t: 
 /// before step `l` with the step's infeed of each material in `[q_lo, q_hi]` (per-step
 /// units as [`Belt::step`] takes them; equal ends for a known infeed).
 pub(crate) fn bounds_step(belt: &Belt, n: usize, l: usize, q_lo: &[f64], q_hi: &[f64], out: &mut StateBounds, scratch: &mut BoundsScratch) {
+    bounds_step_clamped(belt, n, l, q_lo, q_hi, None, out, scratch);
+}
+
+/// [`bounds_step`] with the step's loads cut to `loads` (`T * stations`, see
+/// [`state_bounds_clamped`]); false when a cut interval is empty.
+#[allow(clippy::too_many_arguments)]
+fn bounds_step_clamped(
+    belt: &Belt,
+    n: usize,
+    l: usize,
+    q_lo: &[f64],
+    q_hi: &[f64],
+    loads: Option<&[(f64, f64)]>,
+    out: &mut StateBounds,
+    scratch: &mut BoundsScratch,
+) -> bool {
+    let mut nonempty = true;
     let b = belt;
     let m = b.volumes;
     let nm = n * m;
@@ -247,8 +276,16 @@ pub(crate) fn bounds_step(belt: &Belt, n: usize, l: usize, q_lo: &[f64], q_hi: &
         let mut off = l * per_pick;
         for (k, st) in b.stations.iter().enumerate() {
             let base = st.material * m;
-            let load_lo: f64 = (st.first..st.end).map(|j| tlo[base + j]).sum();
-            let load_hi: f64 = (st.first..st.end).map(|j| thi[base + j]).sum();
+            let mut load_lo: f64 = (st.first..st.end).map(|j| tlo[base + j]).sum();
+            let mut load_hi: f64 = (st.first..st.end).map(|j| thi[base + j]).sum();
+            if let Some(&(cl, ch)) = loads.and_then(|v| v.get(l * b.stations.len() + k)) {
+                load_lo = load_lo.max(cl);
+                load_hi = load_hi.min(ch);
+                if load_lo > load_hi {
+                    nonempty = false;
+                    load_hi = load_lo;
+                }
+            }
             // Left on the belt: `x max(0, 1 - gamma / load)`, nondecreasing in the load;
             // picked per volume: `x min(1, gamma / load)`, nonincreasing in it.
             let keep = |load: f64| if load > st.capacity { 1.0 - st.capacity / load } else { 0.0 };
@@ -267,6 +304,7 @@ pub(crate) fn bounds_step(belt: &Belt, n: usize, l: usize, q_lo: &[f64], q_hi: &
         out.lo[(l + 1) * nm..(l + 2) * nm].copy_from_slice(tlo);
         out.hi[(l + 1) * nm..(l + 2) * nm].copy_from_slice(thi);
     }
+    nonempty
 }
 
 /// Bounds `(lo, hi)` of what `belt` discharges of material `i` in step `l` over the

@@ -452,6 +452,88 @@ impl RelaxationLp {
         if self.conic.is_none() || speeds.r.len() != self.lay.t || !incumbent.is_finite() {
             return Some(out);
         }
+        self.obbt_setup(p, sb, incumbent, time_limit_s);
+        let mut terms = Vec::with_capacity(1);
+        for &l in steps {
+            if l == 0 || l >= self.lay.t {
+                continue;
+            }
+            terms.clear();
+            terms.push((self.cols.r(l), 1.0));
+            let Some((lo, hi)) = self.obbt_range(&terms, time_limit_s - t0.elapsed().as_secs_f64(), &mut out) else {
+                break;
+            };
+            let (a, b) = (speeds.r[l].0.max(lo), speeds.r[l].1.min(hi));
+            if a > b {
+                self.obbt_restore();
+                return None;
+            }
+            if a > speeds.r[l].0 || b < speeds.r[l].1 {
+                speeds.r[l] = (a, b);
+                out.shrunk += 1;
+            }
+        }
+        self.obbt_restore();
+        Some(out)
+    }
+
+    /// Optimization-based bound tightening of station loads for the plans worth at least
+    /// `incumbent` ($) whose speeds and states lie in `sb`: for each `(l, st)` of `loads`
+    /// (step, station) two LPs over the relaxation's rows plus the cutoff `J >= incumbent`
+    /// (minimise, then maximise the load `L = sum_j c_j` the station sees, written as the
+    /// LP writes it: the carried contents `xt_l[k][j]` of its volumes minus the picks of
+    /// the stations listed before it), each bounded by the weak-duality bound of its dual
+    /// point ([`super::ipm`]) rounded outwards. Every such plan's lifted trajectory
+    /// satisfies every row, so its load lies in the new interval. Cuts `intervals` (`T *
+    /// stations`, units, indexed as [`StateBounds::load`]; to be passed to
+    /// [`super::state_bounds_clamped`]); `None` when an interval becomes empty (no plan of
+    /// the box beats the incumbent). Uses the pattern of the first [`Self::solve`] (call
+    /// it first); `time_limit_s` is shared by all the LPs.
+    #[allow(clippy::too_many_arguments)]
+    pub fn obbt_loads(
+        &mut self,
+        p: &Problem,
+        sb: &StateBounds,
+        loads: &[(usize, usize)],
+        intervals: &mut [(f64, f64)],
+        incumbent: f64,
+        time_limit_s: f64,
+    ) -> Option<ObbtOutcome> {
+        let t0 = std::time::Instant::now();
+        let mut out = ObbtOutcome::default();
+        let n_st = self.lay.stations.len();
+        if self.conic.is_none() || intervals.len() != self.lay.t * n_st || !incumbent.is_finite() {
+            return Some(out);
+        }
+        self.obbt_setup(p, sb, incumbent, time_limit_s);
+        let mut terms = Vec::new();
+        for &(l, st) in loads {
+            if l >= self.lay.t || st >= n_st {
+                continue;
+            }
+            terms.clear();
+            load_terms(&self.lay, &self.cols, l, st, &mut terms);
+            let Some((lo, hi)) = self.obbt_range(&terms, time_limit_s - t0.elapsed().as_secs_f64(), &mut out) else {
+                break;
+            };
+            let cur = intervals[l * n_st + st];
+            let (a, b) = (cur.0.max(lo), cur.1.min(hi));
+            if a > b {
+                self.obbt_restore();
+                return None;
+            }
+            if a > cur.0 || b < cur.1 {
+                intervals[l * n_st + st] = (a, b);
+                out.shrunk += 1;
+            }
+        }
+        self.obbt_restore();
+        Some(out)
+    }
+
+    /// Writes the bound-tightening LP over `sb` (the relaxation's rows and the cutoff
+    /// `J >= incumbent`) and the columns' box; its objective is set by [`Self::obbt_range`].
+    fn obbt_setup(&mut self, p: &Problem, sb: &StateBounds, incumbent: f64, time_limit_s: f64) {
         column_box(p, &self.lay, &self.cols, sb, &mut self.col_lo, &mut self.col_hi);
         let (c, lay, n_rows, pricing) = (&self.cols, &self.lay, self.n_rows, &self.pricing);
         let ob = self.obbt.get_or_insert_with(|| {
@@ -473,42 +555,45 @@ impl RelaxationLp {
         ob.asm.b[n_rows] = ob.asm.constant - incumbent + self.margin * (1.0 + incumbent.abs());
         ob.asm.finish();
         ob.q.clone_from(&ob.asm.q);
-        let (lo, hi) = (&self.col_lo, &self.col_hi);
-        for &l in steps {
-            if l == 0 || l >= self.lay.t {
-                continue;
+    }
+
+    /// The range `[lo, hi]` of `sum_k a_k x_k` (`terms` as `(column, a_k)`) over the
+    /// bound-tightening LP of the last [`Self::obbt_setup`]: two LPs, each bounded by its
+    /// safe bound rounded outwards (an unbounded end when Clarabel returns no point).
+    /// `None` when `time_left_s` runs out before the first.
+    fn obbt_range(&mut self, terms: &[(usize, f64)], time_left_s: f64, out: &mut ObbtOutcome) -> Option<(f64, f64)> {
+        let ob = self.obbt.as_mut()?;
+        let t0 = std::time::Instant::now();
+        let (mut a, mut b) = (f64::NEG_INFINITY, f64::INFINITY);
+        for sign in [1.0, -1.0] {
+            let left = time_left_s - t0.elapsed().as_secs_f64();
+            if left <= 0.0 {
+                return if sign > 0.0 { None } else { Some((a, b)) };
             }
-            let k = c.r(l);
-            let (mut a, mut b) = speeds.r[l];
-            for sign in [1.0, -1.0] {
-                let left = time_limit_s - t0.elapsed().as_secs_f64();
-                if left <= 0.0 {
-                    return Some(out);
-                }
-                ob.asm.q.iter_mut().for_each(|v| *v = 0.0);
-                ob.asm.q[k] = sign;
-                let res = ob.conic.solve(&ob.asm, lo, hi, left);
-                out.lps += 1;
-                out.iterations += u64::from(res.iterations);
-                let Some(v) = res.safe_min else { continue };
-                // Rounding of the bound, on the safe side.
-                let v = v - 1e-9 * (1.0 + v.abs());
-                if sign > 0.0 {
-                    a = a.max(v);
-                } else {
-                    b = b.min(-v);
-                }
+            ob.asm.q.iter_mut().for_each(|v| *v = 0.0);
+            for &(k, v) in terms {
+                ob.asm.q[k] += sign * v;
             }
-            if a > b {
-                return None;
-            }
-            if a > speeds.r[l].0 || b < speeds.r[l].1 {
-                speeds.r[l] = (a, b);
-                out.shrunk += 1;
+            let res = ob.conic.solve(&ob.asm, &self.col_lo, &self.col_hi, left);
+            out.lps += 1;
+            out.iterations += u64::from(res.iterations);
+            let Some(v) = res.safe_min else { continue };
+            // Rounding of the bound, on the safe side.
+            let v = v - 1e-9 * (1.0 + v.abs());
+            if sign > 0.0 {
+                a = v;
+            } else {
+                b = -v;
             }
         }
-        ob.asm.q.clone_from(&ob.q);
-        Some(out)
+        Some((a, b))
+    }
+
+    /// Puts the relaxation's objective back into the bound-tightening LP.
+    fn obbt_restore(&mut self) {
+        if let Some(ob) = self.obbt.as_mut() {
+            ob.asm.q.clone_from(&ob.q);
+        }
     }
 
     /// Writes the LP over `sb` into the assembly (the pattern from the first call) and the
@@ -1220,6 +1305,23 @@ fn proportional_pick_rows(lay: &Layout, c: &Cols, sb: &StateBounds, l: usize, st
             sink.e(p, sign * a_p);
             seen(sink, j, -sign * cap);
             sink.end(sign * rhs);
+        }
+    }
+}
+
+/// The load station `st` sees at step `l` as the LP writes it, into `terms` as `(column,
+/// coefficient)`: `sum_j c_j` with `c_j = xt_l[k][j]` minus the picks of the stations listed
+/// before it of the same material covering `j` (the left side of `M >= L` in
+/// [`proportional_pick_rows`]).
+fn load_terms(lay: &Layout, c: &Cols, l: usize, st: usize, terms: &mut Vec<(usize, f64)>) {
+    let (mat, first, end, _) = lay.stations[st];
+    let Some(k) = lay.tracked.iter().position(|&i| i == mat) else { return };
+    for j in first..end {
+        terms.push((c.xt(l, k, j), 1.0));
+        for (o, so) in lay.stations[..st].iter().enumerate() {
+            if so.0 == mat && so.1 <= j && j < so.2 {
+                terms.push((c.p(l, o, so.1, j), -1.0));
+            }
         }
     }
 }

@@ -29,7 +29,9 @@ use serde::Deserialize;
 use super::budget::Meter;
 use super::scp::lin::plan_of;
 use crate::mpc::{Budget, Problem, SolveReport, Solver, Status};
-pub use intervals::{metered_share, share_bounds, state_bounds, state_bounds_in, weight_bounds, SpeedBox, StateBounds};
+pub use intervals::{
+    metered_share, share_bounds, state_bounds, state_bounds_clamped, state_bounds_in, weight_bounds, SpeedBox, StateBounds,
+};
 pub use lp::{LpSolution, RelaxationLp};
 
 /// Settings of `relaxation`.
