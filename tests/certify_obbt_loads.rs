@@ -1,0 +1,236 @@
+//! Optimization-based bound tightening of the station loads (`RelaxationLp::obbt_loads`,
+//! `bnb`'s `obbt_loads`, `lcv certify --obbt-loads`): on random small instances (hopper,
+//! metered, a belt that may stop) every plan worth more than the incumbent keeps the true
+//! load of every station at every step inside the tightened interval and its states
+//! inside the bounds re-propagated from it, and the root bound after tightening stays
+//! above its value; with load tightening `certify` still closes tiny instances and agrees
+//! with a brute force over a grid of plans.
+
+mod convex_util;
+
+use std::time::Duration;
+
+use convex_util::{random_instance, random_metered_instance};
+use lcv::instance::Instance;
+use lcv::mpc::{Budget, Problem, Status};
+use lcv::rng::Stream;
+use lcv::solvers::bnb::{certify, rank_loads, BnbSettings};
+use lcv::solvers::relaxation::{state_bounds_clamped, state_bounds_in, RelaxationLp, SpeedBox, StateBounds};
+
+/// A random instance: `n` materials, `m` volumes, horizon `t`; `mode` 0 hopper, 1
+/// metered, 2 metered on a belt that may stop (`r_min = 0`). (As in `tests/certify.rs`.)
+fn instance(seed: u64, n: usize, m: usize, t: usize, mode: u8) -> Instance {
+    let mut inst = if mode == 0 { random_instance(seed, n, m, t) } else { random_metered_instance(seed, n, m, t) };
+    if mode == 2 {
+        let b = &mut inst.model.belt;
+        b.r_min = 0.0;
+        inst.start.r = inst.start.r.min(b.r_max);
+    }
+    inst.validate().expect("valid");
+    inst
+}
+
+/// 40 random plans of `p` (each change uniform in the rate limits), then every plan whose
+/// first (up to 4) free changes lie on 5 evenly spaced levels of `[u_min, u_max]`.
+fn random_and_grid_plans(p: &Problem, g: &mut Stream) -> Vec<Vec<f64>> {
+    let b = &p.instance.model.belt;
+    let mut plans: Vec<Vec<f64>> = (0..40)
+        .map(|_| {
+            let mut u: Vec<f64> = (0..p.n_vars()).map(|_| b.u_min + (b.u_max - b.u_min) * g.uniform()).collect();
+            p.sanitize(&mut u);
+            u
+        })
+        .collect();
+    let k = 5usize;
+    let free = p.n_vars().saturating_sub(1).min(4);
+    for c in 0..k.pow(free as u32) {
+        let mut u = vec![0.0; p.n_vars()];
+        let mut c = c;
+        for v in u.iter_mut().take(free) {
+            *v = b.u_min + (b.u_max - b.u_min) * (c % k) as f64 / (k - 1) as f64;
+            c /= k;
+        }
+        plans.push(u);
+    }
+    plans
+}
+
+/// The true trajectory of plan `u` on the model, step by step (an independent route: the
+/// model's own step, not the relaxation): each step's station loads (`T * stations`) and
+/// the post-pick states before every step (`(T+1) * n*m`, as `StateBounds::lo`).
+fn trajectory(p: &Problem, u: &[f64]) -> (Vec<f64>, Vec<f64>) {
+    let model = &p.instance.model;
+    let n = model.n_materials();
+    let mut ws = p.workspace();
+    ws.x.copy_from_slice(&p.instance.start.x);
+    let mut states = ws.x.clone();
+    let mut loads = Vec::new();
+    let mut r = p.instance.start.r;
+    for (l, q) in p.inflow().chunks_exact(n).enumerate() {
+        ws.step(model, r, q);
+        loads.extend_from_slice(&ws.acc.load);
+        states.extend_from_slice(&ws.x);
+        r = model.belt.next_speed(r, u[l]);
+    }
+    (loads, states)
+}
+
+/// Whether `v` lies in `[lo, hi]` up to rounding (`1e-9 (1 + |v|)`).
+fn inside(v: f64, lo: f64, hi: f64) -> bool {
+    let tol = 1e-9 * (1.0 + v.abs());
+    v >= lo - tol && v <= hi + tol
+}
+
+/// Load OBBT over every load keeps every plan worth more than the incumbent (the 80th
+/// percentile of a set of grid and random plans' values): its true loads lie in the
+/// tightened intervals, its true states in the bounds re-propagated from them, and the
+/// root LP over those bounds is still at least its value. Some interval does shrink, and
+/// on some instance by more than 1 % of its width (the test is not vacuous).
+#[test]
+fn load_obbt_keeps_every_better_plan() {
+    let (mut checked, mut shrunk, mut big) = (0, 0, 0);
+    for seed in 0..18u64 {
+        let (n, m, t, mode) = (1 + (seed % 2) as usize, 3 + (seed % 4) as usize, 3 + (seed % 4) as usize, (seed % 3) as u8);
+        let p = Problem::new(instance(500 + seed, n, m, t, mode));
+        let n_st = p.instance.model.belt.stations.len();
+        let mut g = Stream::new(seed, "obbt-loads-test");
+        let mut ws = p.workspace();
+        let mut root = SpeedBox::reachable(&p);
+        root.propagate(&p);
+        let mut bounds = StateBounds::default();
+        state_bounds_in(&p, &root, &mut bounds);
+        let mut lp = RelaxationLp::new(&p, 1e-5, 1e-6);
+        lp.solve(&p, &bounds, 60.0).expect("the root LP solves");
+        let plans = random_and_grid_plans(&p, &mut g);
+        let values: Vec<f64> = plans.iter().map(|u| p.value(u, &mut ws)).collect();
+        let mut sorted = values.clone();
+        sorted.sort_by(f64::total_cmp);
+        let incumbent = sorted[sorted.len() * 4 / 5];
+        let loads: Vec<(usize, usize)> = (0..t).flat_map(|l| (0..n_st).map(move |st| (l, st))).collect();
+        let mut cut = bounds.load.clone();
+        let out = lp.obbt_loads(&p, &bounds, &loads, &mut cut, incumbent, 60.0);
+        let mut tight = StateBounds::default();
+        let mut tight_bound = f64::INFINITY;
+        if let Some(o) = out {
+            assert_eq!(o.lps, 2 * loads.len(), "seed {seed}: two LPs per load");
+            shrunk += o.shrunk;
+            for (a, b) in cut.iter().zip(&bounds.load) {
+                assert!(a.0 >= b.0 && a.1 <= b.1, "seed {seed}: an interval grew: {a:?} from {b:?}");
+                if (a.0 - b.0) + (b.1 - a.1) > 0.01 * (b.1 - b.0) {
+                    big += 1;
+                }
+            }
+            if state_bounds_clamped(&p, &root, Some(&cut), &mut tight) {
+                let mut lp2 = RelaxationLp::new(&p, 1e-8, 1e-6);
+                tight_bound = lp2.solve(&p, &tight, 60.0).expect("the tightened root LP solves").bound;
+            } else {
+                tight_bound = f64::NEG_INFINITY;
+            }
+        }
+        for (u, v) in plans.iter().zip(&values) {
+            if *v <= incumbent {
+                continue;
+            }
+            assert!(out.is_some(), "seed {seed}: declared empty, but a plan is worth {v} > {incumbent}");
+            let (true_loads, states) = trajectory(&p, u);
+            for (k, (&ld, &(lo, hi))) in true_loads.iter().zip(&cut).enumerate() {
+                assert!(inside(ld, lo, hi), "seed {seed}: plan worth {v} > {incumbent}: load {k} = {ld} outside [{lo}, {hi}]");
+            }
+            assert_eq!(states.len(), tight.lo.len(), "seed {seed}: the cut bounds are empty, but a plan is worth {v}");
+            for (k, &x) in states.iter().enumerate() {
+                assert!(inside(x, tight.lo[k], tight.hi[k]), "seed {seed}: state {k} = {x} outside [{}, {}]", tight.lo[k], tight.hi[k]);
+            }
+            assert!(tight_bound >= *v, "seed {seed}: tightened root bound {tight_bound} below a plan's value {v}");
+            checked += 1;
+        }
+    }
+    assert!(checked > 50, "only {checked} better plans checked");
+    assert!(shrunk > 0, "load OBBT shrank no interval on any instance");
+    assert!(big > 0, "load OBBT shrank no interval by 1 % of its width");
+}
+
+/// [`rank_loads`] orders by the width of the part of the load's interval above the
+/// station's capacity, the earlier load on ties, and leaves out loads never above it
+/// (the intervals written by hand).
+#[test]
+fn rank_loads_orders_by_width_above_capacity() {
+    let p = Problem::new(instance(3, 1, 4, 5, 0));
+    let n_st = p.instance.model.belt.stations.len();
+    let cap: Vec<f64> = p.instance.model.belt.stations.iter().map(|s| s.capacity).collect();
+    let mut bounds = StateBounds::default();
+    state_bounds_in(&p, &SpeedBox::reachable(&p), &mut bounds);
+    // Step-major: (step, station 0) gets these; other stations never reach capacity.
+    let by_step = |g: f64| [(0.0, 0.5 * g), (g - 1.0, g + 3.0), (g + 1.0, g + 2.0), (0.0, g + 3.0), (g + 0.5, g + 2.5)];
+    for (l, iv) in by_step(cap[0]).into_iter().enumerate() {
+        bounds.load[l * n_st] = iv;
+        for st in 1..n_st {
+            bounds.load[l * n_st + st] = (0.0, 0.9 * cap[st]);
+        }
+    }
+    // Widths above capacity: 0, 3, 1, 3, 2.
+    assert_eq!(rank_loads(&p, &bounds, 10), vec![(1, 0), (3, 0), (4, 0), (2, 0)]);
+    assert_eq!(rank_loads(&p, &bounds, 2), vec![(1, 0), (3, 0)]);
+    assert!(rank_loads(&p, &bounds, 0).is_empty());
+}
+
+/// Best value over the grid of plans whose free changes take `k` evenly spaced levels of
+/// `[u_min, u_max]` (as in `tests/certify.rs`).
+fn brute_force(p: &Problem, k: usize) -> f64 {
+    let b = &p.instance.model.belt;
+    let free = p.n_vars().saturating_sub(1);
+    let mut ws = p.workspace();
+    let mut u = vec![0.0; p.n_vars()];
+    let mut best = f64::NEG_INFINITY;
+    for code in 0..k.pow(free as u32) {
+        let mut c = code;
+        for v in u.iter_mut().take(free) {
+            *v = b.u_min + (b.u_max - b.u_min) * (c % k) as f64 / (k - 1) as f64;
+            c /= k;
+        }
+        best = best.max(p.value(&u, &mut ws));
+    }
+    best
+}
+
+/// With root load OBBT on every load (the cut used at every node), `certify` still closes
+/// the gap to 1e-4 on tiny instances and agrees with the brute force over a grid of plans
+/// (an independent route), with one thread and with two (the same tree).
+#[test]
+fn certify_with_load_obbt_matches_brute_force() {
+    for (seed, n, m, t, mode, levels) in [(11u64, 1, 4, 4, 0u8, 21usize), (14, 1, 5, 4, 1, 21), (15, 2, 4, 4, 2, 21)] {
+        let p = Problem::new(instance(seed, n, m, t, mode));
+        let brute = brute_force(&p, levels);
+        let mut nodes = Vec::new();
+        for threads in [1, 2] {
+            let settings = BnbSettings { gap: 1e-4, obbt_loads: 1000, threads, ..BnbSettings::default() };
+            let budget = Budget { max_iterations: usize::MAX, max_time: Duration::from_secs(120) };
+            let cert = certify(&p, &vec![0.0; p.n_vars()], &budget, &settings, None);
+            let bound = cert.bound.expect("a bound");
+            assert_eq!(cert.status, Status::Converged, "case {seed}: {} nodes, gap {:?}", cert.nodes, cert.gap);
+            assert!(brute <= bound, "case {seed}: brute force {brute} above the bound {bound}");
+            let scale = bound.abs().max(1e-3);
+            assert!(cert.value >= brute - 1e-4 * scale, "case {seed}: certified plan {} below the brute force {brute}", cert.value);
+            assert!(cert.lps >= cert.obbt_lps, "case {seed}: {} LPs, {} of them OBBT", cert.lps, cert.obbt_lps);
+            nodes.push(cert.nodes);
+        }
+        assert_eq!(nodes[0], nodes[1], "case {seed}: one thread and two branch different trees");
+    }
+}
+
+/// `obbt_loads` is validated with an error naming the field, and `lcv certify
+/// --obbt-loads` runs: the certified bound is at least the plan's value.
+#[test]
+fn obbt_loads_setting_and_flag() {
+    let bad = BnbSettings { obbt_loads: 10_000_000, ..BnbSettings::default() };
+    let err = bad.validate().expect_err("too many loads").to_string();
+    assert!(err.contains("obbt_loads"), "{err}");
+    let inst = concat!(env!("CARGO_MANIFEST_DIR"), "/benchmarks/certify-instances/tiny-1mat-hopper.json");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_lcv"))
+        .args(["certify", "--instance", inst, "--time-s", "30", "--obbt-loads", "3", "--json", "--quiet"])
+        .output()
+        .expect("lcv runs");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
+    assert!(v["bound"].as_f64().unwrap() >= v["value"].as_f64().unwrap());
+    assert!(v["obbt_lps"].as_u64().unwrap() > 0, "no load OBBT LP was solved");
+}
