@@ -163,8 +163,8 @@ fn rank_loads_orders_by_width_above_capacity() {
     let by_step = |g: f64| [(0.0, 0.5 * g), (g - 1.0, g + 3.0), (g + 1.0, g + 2.0), (0.0, g + 3.0), (g + 0.5, g + 2.5)];
     for (l, iv) in by_step(cap[0]).into_iter().enumerate() {
         bounds.load[l * n_st] = iv;
-        for st in 1..n_st {
-            bounds.load[l * n_st + st] = (0.0, 0.9 * cap[st]);
+        for (st, c) in cap.iter().enumerate().skip(1) {
+            bounds.load[l * n_st + st] = (0.0, 0.9 * c);
         }
     }
     // Widths above capacity: 0, 3, 1, 3, 2.
