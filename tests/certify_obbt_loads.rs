@@ -149,11 +149,11 @@ fn load_obbt_keeps_every_better_plan() {
     assert!(big > 0, "load OBBT shrank no interval by 1 % of its width");
 }
 
-/// [`rank_loads`] orders by the width of the part of the load's interval above the
-/// station's capacity, the earlier load on ties, and leaves out loads never above it
-/// (the intervals written by hand).
+/// [`rank_loads`] orders by the priced excess, then by the width of the part of the
+/// load's interval above the station's capacity, then the earlier load, and leaves out
+/// loads never above it (intervals and excesses written by hand).
 #[test]
-fn rank_loads_orders_by_width_above_capacity() {
+fn rank_loads_orders_by_excess_then_width() {
     let p = Problem::new(instance(3, 1, 4, 5, 0));
     let n_st = p.instance.model.belt.stations.len();
     let cap: Vec<f64> = p.instance.model.belt.stations.iter().map(|s| s.capacity).collect();
@@ -167,10 +167,55 @@ fn rank_loads_orders_by_width_above_capacity() {
             bounds.load[l * n_st + st] = (0.0, 0.9 * c);
         }
     }
-    // Widths above capacity: 0, 3, 1, 3, 2.
-    assert_eq!(rank_loads(&p, &bounds, 10), vec![(1, 0), (3, 0), (4, 0), (2, 0)]);
-    assert_eq!(rank_loads(&p, &bounds, 2), vec![(1, 0), (3, 0)]);
-    assert!(rank_loads(&p, &bounds, 0).is_empty());
+    // Widths above capacity: 0, 3, 1, 3, 2. No excess: by width.
+    assert_eq!(rank_loads(&p, &bounds, |_, _| 0.0, 10), vec![(1, 0), (3, 0), (4, 0), (2, 0)]);
+    assert_eq!(rank_loads(&p, &bounds, |_, _| 0.0, 2), vec![(1, 0), (3, 0)]);
+    assert!(rank_loads(&p, &bounds, |_, _| 0.0, 0).is_empty());
+    // Excess at steps 2 and 4 (2 the larger in size), and at step 0 (never above capacity:
+    // left out), and a rounding-sized one at step 3 (counts as none).
+    let excess = |l: usize, st: usize| match (l, st) {
+        (0, 0) => 5.0,
+        (2, 0) => -0.2,
+        (4, 0) => 0.1,
+        (3, 0) => 1e-12,
+        _ => 0.0,
+    };
+    assert_eq!(rank_loads(&p, &bounds, excess, 10), vec![(2, 0), (4, 0), (1, 0), (3, 0)]);
+    assert_eq!(rank_loads(&p, &bounds, excess, 1), vec![(2, 0)]);
+}
+
+/// [`RelaxationLp::pick_excess`] is 0 where the LP is exact, over the point box of one
+/// plan's speeds (the bounds pin the true trajectory), and not 0 somewhere at the root of
+/// some instance (where the envelopes are loose).
+#[test]
+fn pick_excess_vanishes_at_a_point_box() {
+    let mut positive = 0;
+    for seed in 0..12u64 {
+        let (n, m, t, mode) = (1 + (seed % 2) as usize, 3 + (seed % 4) as usize, 3 + (seed % 4) as usize, (seed % 3) as u8);
+        let p = Problem::new(instance(500 + seed, n, m, t, mode));
+        let n_st = p.instance.model.belt.stations.len();
+        let mut g = Stream::new(seed, "pick-excess-test");
+        let u = &random_and_grid_plans(&p, &mut g)[0];
+        let r = p.speeds(u);
+        let point = SpeedBox { r: r.iter().map(|&v| (v, v)).collect() };
+        let mut bounds = StateBounds::default();
+        state_bounds_in(&p, &point, &mut bounds);
+        let mut lp = RelaxationLp::new(&p, 1e-8, 1e-6);
+        lp.solve(&p, &bounds, 60.0).expect("the point LP solves");
+        for l in 0..t {
+            for st in 0..n_st {
+                let e = lp.pick_excess(l, st);
+                assert!(e.abs() < 1e-5, "seed {seed}: excess {e} at step {l}, station {st} of a point box");
+            }
+        }
+        let mut root = SpeedBox::reachable(&p);
+        root.propagate(&p);
+        state_bounds_in(&p, &root, &mut bounds);
+        let mut lp = RelaxationLp::new(&p, 1e-8, 1e-6);
+        lp.solve(&p, &bounds, 60.0).expect("the root LP solves");
+        positive += (0..t).flat_map(|l| (0..n_st).map(move |st| (l, st))).filter(|&(l, st)| lp.pick_excess(l, st).abs() > 1e-3).count();
+    }
+    assert!(positive > 0, "no root's picks differ from the rule's anywhere");
 }
 
 /// Best value over the grid of plans whose free changes take `k` evenly spaced levels of

@@ -153,30 +153,36 @@ fn obbt_root(
 }
 
 /// The station loads `(step, station)` of `bounds` ranked for load tightening, at most
-/// `k`: by the width of the part of the load's interval above the station's capacity
-/// `gamma`, `max(L_hi, gamma) - max(L_lo, gamma)` (units), the largest first, the earlier
-/// step and then station on ties. That is the width of `M = max(L, gamma)`'s interval,
-/// the factor of the McCormick envelopes of `pi_j M = gamma c_j`: both the secant of `M`
-/// (when the interval straddles `gamma`) and the envelopes (when it lies above) are as
-/// loose as it is wide. Loads of width 0 (`L_hi <= gamma`: the picks are exact) are left
-/// out.
-pub fn rank_loads(p: &Problem, bounds: &StateBounds, k: usize) -> Vec<(usize, usize)> {
+/// `k`. Candidates are the loads whose `M = max(L, gamma)` has an interval of positive
+/// width `max(L_hi, gamma) - max(L_lo, gamma)` (units; `gamma` the station's capacity):
+/// both the secant of `M` (interval straddling `gamma`) and the McCormick envelopes of
+/// `pi_j M = gamma c_j` (above it) are as loose as it is wide, and where `L_hi <= gamma`
+/// the picks are exact. They are ordered by `|excess(l, st)|` (units; the root LP's
+/// [`RelaxationLp::pick_excess`]: how far the LP's picks are from what the true rule
+/// would pick from its load, where the envelopes are loose at the LP's optimum) times the
+/// price of the station's material, the largest first, then by the width, then the
+/// earlier step and station. An excess below `1e-9 (1 + gamma)` counts as 0.
+pub fn rank_loads(p: &Problem, bounds: &StateBounds, excess: impl Fn(usize, usize) -> f64, k: usize) -> Vec<(usize, usize)> {
     let stations = &p.instance.model.belt.stations;
+    let price = &p.instance.model.economics.price;
     let n_st = stations.len();
-    let mut scored: Vec<(f64, usize, usize)> = Vec::new();
-    if n_st == 0 {
+    let mut scored: Vec<(f64, f64, usize, usize)> = Vec::new();
+    if n_st == 0 || k == 0 {
         return Vec::new();
     }
     for (idx, &(lo, hi)) in bounds.load.iter().enumerate() {
-        let cap = stations[idx % n_st].capacity;
+        let (l, st) = (idx / n_st, idx % n_st);
+        let cap = stations[st].capacity;
         let w = hi.max(cap) - lo.max(cap);
         if w > 0.0 {
-            scored.push((w, idx / n_st, idx % n_st));
+            let e = excess(l, st).abs();
+            let e = if e > 1e-9 * (1.0 + cap) { e * price[stations[st].material].abs() } else { 0.0 };
+            scored.push((e, w, l, st));
         }
     }
     // Stable: ties keep the step-major order.
-    scored.sort_by(|a, b| b.0.total_cmp(&a.0));
-    scored.into_iter().take(k).map(|(_, l, st)| (l, st)).collect()
+    scored.sort_by(|a, b| b.0.total_cmp(&a.0).then(b.1.total_cmp(&a.1)));
+    scored.into_iter().take(k).map(|(_, _, l, st)| (l, st)).collect()
 }
 
 /// What [`obbt_loads_root`] found: the root's bound and LP speeds (`None` when no re-solve
@@ -188,7 +194,8 @@ struct LoadCut {
 }
 
 /// Optimization-based bound tightening of the root's `settings.obbt_loads` loosest
-/// station loads ([`rank_loads`], [`RelaxationLp::obbt_loads`]) for the plans worth more
+/// station loads ([`rank_loads`] with the excess of the root LP just solved,
+/// [`RelaxationLp::obbt_loads`]) for the plans worth more
 /// than `incumbent`, the later states re-propagated from the cut loads
 /// ([`state_bounds_clamped`]), then the root LP again: `None` when no plan of the box
 /// beats the incumbent. Leaves `bounds` at the root's (cut) bounds.
@@ -205,7 +212,7 @@ fn obbt_loads_root(
     cert: &mut Certificate,
 ) -> Option<LoadCut> {
     state_bounds_in(p, sb, bounds);
-    let loads = rank_loads(p, bounds, settings.obbt_loads);
+    let loads = rank_loads(p, bounds, |l, st| lp.pick_excess(l, st), settings.obbt_loads);
     let mut intervals = bounds.load.clone();
     let out = lp.obbt_loads(p, bounds, &loads, &mut intervals, incumbent, meter.time_left().as_secs_f64())?;
     cert.lp_iterations += out.iterations;

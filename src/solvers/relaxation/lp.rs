@@ -723,6 +723,32 @@ impl RelaxationLp {
         Some(shrunk)
     }
 
+    /// How much more station `st` picks at step `l` in the last solution than the true
+    /// rule would from the load the solution has it see: `sum_j pi_j - min(L, gamma)`
+    /// (units; 0 before a solve; negative when it picks less). Where it is not 0 the
+    /// proportional-picking envelopes are loose at the solution.
+    pub fn pick_excess(&self, l: usize, st: usize) -> f64 {
+        let Some(conic) = &self.conic else { return 0.0 };
+        let x = &conic.x;
+        let c = &self.cols;
+        if l >= self.lay.t || st >= self.lay.stations.len() || x.len() != c.ncols {
+            return 0.0;
+        }
+        let (mat, first, end, cap) = self.lay.stations[st];
+        let Some(k) = self.lay.tracked.iter().position(|&i| i == mat) else { return 0.0 };
+        let (mut load, mut picked) = (0.0, 0.0);
+        for j in first..end {
+            load += x[c.xt(l, k, j)];
+            for (o, so) in self.lay.stations[..st].iter().enumerate() {
+                if so.0 == mat && so.1 <= j && j < so.2 {
+                    load -= x[c.p(l, o, so.1, j)];
+                }
+            }
+            picked += x[c.p(l, st, first, j)];
+        }
+        picked - load.min(cap)
+    }
+
     /// How far the last solution's products are from their true values at step `l`
     /// (`sum_{s,k,j} |z - w x|`) plus how far its weights are from the two-point
     /// weights of its speed (`sum_s |w_s - hat_s(r)|`, times the largest state bound):
