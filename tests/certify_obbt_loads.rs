@@ -171,11 +171,12 @@ fn rank_loads_orders_by_excess_then_width() {
     assert_eq!(rank_loads(&p, &bounds, |_, _| 0.0, 10), vec![(1, 0), (3, 0), (4, 0), (2, 0)]);
     assert_eq!(rank_loads(&p, &bounds, |_, _| 0.0, 2), vec![(1, 0), (3, 0)]);
     assert!(rank_loads(&p, &bounds, |_, _| 0.0, 0).is_empty());
-    // Excess at steps 2 and 4 (2 the larger in size), and at step 0 (never above capacity:
-    // left out), and a rounding-sized one at step 3 (counts as none).
+    // Excess at steps 2 and 4 (2 the larger), and at step 0 (never above capacity: left
+    // out), a rounding-sized one at step 3 and an underpick at step 1 (both count as none).
     let excess = |l: usize, st: usize| match (l, st) {
         (0, 0) => 5.0,
-        (2, 0) => -0.2,
+        (1, 0) => -1.0,
+        (2, 0) => 0.2,
         (4, 0) => 0.1,
         (3, 0) => 1e-12,
         _ => 0.0,

@@ -79,7 +79,7 @@ pub struct BnbSettings {
     pub obbt_steps: usize,
     /// Optimization-based bound tightening of station loads at the root (after
     /// `obbt_steps`): this many loads whose proportional-picking envelopes are the
-    /// loosest (the LP's picks furthest from the true rule's at the root LP's optimum, then the widest part of
+    /// loosest (the most overpicked at the root LP's optimum, then the widest part of
     /// their interval above the station's capacity, see [`rank_loads`]), two LPs each with the cutoff `J >= incumbent`
     /// ([`crate::solvers::relaxation::RelaxationLp::obbt_loads`]); the cut intervals then
     /// enter the state bounds of the root and of every node (default 0, off).

@@ -157,11 +157,12 @@ fn obbt_root(
 /// width `max(L_hi, gamma) - max(L_lo, gamma)` (units; `gamma` the station's capacity):
 /// both the secant of `M` (interval straddling `gamma`) and the McCormick envelopes of
 /// `pi_j M = gamma c_j` (above it) are as loose as it is wide, and where `L_hi <= gamma`
-/// the picks are exact. They are ordered by `|excess(l, st)|` (units; the root LP's
-/// [`RelaxationLp::pick_excess`]: how far the LP's picks are from what the true rule
-/// would pick from its load, where the envelopes are loose at the LP's optimum) times the
-/// price of the station's material, the largest first, then by the width, then the
-/// earlier step and station. An excess below `1e-9 (1 + gamma)` counts as 0.
+/// the picks are exact. They are ordered by `excess(l, st)` (units; the root LP's
+/// [`RelaxationLp::pick_excess`]: how much more the LP picks than the true rule would
+/// from its load, which the bound is paid the station's price for) times the price of
+/// the station's material, the largest first, then by the width, then the earlier step
+/// and station. An excess below `1e-9 (1 + gamma)` (or an underpick) counts as 0: ranking
+/// by its size instead was measured to pick worse loads.
 pub fn rank_loads(p: &Problem, bounds: &StateBounds, excess: impl Fn(usize, usize) -> f64, k: usize) -> Vec<(usize, usize)> {
     let stations = &p.instance.model.belt.stations;
     let price = &p.instance.model.economics.price;
@@ -175,7 +176,7 @@ pub fn rank_loads(p: &Problem, bounds: &StateBounds, excess: impl Fn(usize, usiz
         let cap = stations[st].capacity;
         let w = hi.max(cap) - lo.max(cap);
         if w > 0.0 {
-            let e = excess(l, st).abs();
+            let e = excess(l, st);
             let e = if e > 1e-9 * (1.0 + cap) { e * price[stations[st].material].abs() } else { 0.0 };
             scored.push((e, w, l, st));
         }
