@@ -3,11 +3,14 @@
 //! and exactness on tiny instances against an independent brute force over a grid of
 //! plans.
 
+mod certify_util;
 mod convex_util;
 
 use std::time::Duration;
 
-use convex_util::{grid_search, random_instance, random_metered_instance};
+use certify_util::{brute_force, instance, random_and_grid_plans, random_plans};
+
+use convex_util::grid_search;
 use lcv::instance::Instance;
 use lcv::mpc::{Budget, Problem, Status};
 use lcv::rng::Stream;
@@ -21,50 +24,6 @@ fn node_bound(p: &Problem, sb: &SpeedBox) -> f64 {
     state_bounds_in(p, sb, &mut bounds);
     let mut lp = RelaxationLp::new(p, 1e-8, 1e-6);
     lp.solve(p, &bounds, 60.0).expect("the node LP solves").bound
-}
-
-/// Random plans of `p` (each change uniform in the rate limits).
-fn random_plans(p: &Problem, g: &mut Stream, count: usize) -> Vec<Vec<f64>> {
-    let b = &p.instance.model.belt;
-    (0..count)
-        .map(|_| {
-            let mut u: Vec<f64> = (0..p.n_vars()).map(|_| b.u_min + (b.u_max - b.u_min) * g.uniform()).collect();
-            p.sanitize(&mut u);
-            u
-        })
-        .collect()
-}
-
-/// 40 random plans of `p`, then every plan whose first (up to 4) free changes lie on 5
-/// evenly spaced levels of `[u_min, u_max]` (the rest held at 0).
-fn random_and_grid_plans(p: &Problem, g: &mut Stream) -> Vec<Vec<f64>> {
-    let mut plans = random_plans(p, g, 40);
-    let b = &p.instance.model.belt;
-    let k = 5usize;
-    let free = p.n_vars().saturating_sub(1).min(4);
-    for c in 0..k.pow(free as u32) {
-        let mut u = vec![0.0; p.n_vars()];
-        let mut c = c;
-        for v in u.iter_mut().take(free) {
-            *v = b.u_min + (b.u_max - b.u_min) * (c % k) as f64 / (k - 1) as f64;
-            c /= k;
-        }
-        plans.push(u);
-    }
-    plans
-}
-
-/// A random instance: `n` materials, `m` volumes, horizon `t`; `mode` 0 hopper, 1
-/// metered, 2 metered on a belt that may stop (`r_min = 0`).
-fn instance(seed: u64, n: usize, m: usize, t: usize, mode: u8) -> Instance {
-    let mut inst = if mode == 0 { random_instance(seed, n, m, t) } else { random_metered_instance(seed, n, m, t) };
-    if mode == 2 {
-        let b = &mut inst.model.belt;
-        b.r_min = 0.0;
-        inst.start.r = inst.start.r.min(b.r_max);
-    }
-    inst.validate().expect("valid");
-    inst
 }
 
 /// A random node around the speeds `r` of a plan: each step's reachable interval cut to
@@ -142,27 +101,6 @@ proptest! {
     fn node_bounds_dominate_the_plans_inside(seed in 0u64..1_000_000, n in 1usize..=2, m in 3usize..=6, t in 2usize..=7, mode in 0u8..3) {
         check_nodes(instance(seed, n, m, t, mode), seed)?;
     }
-}
-
-/// The best value over a grid of plans: every free change `u_0..u_{T-2}` on `k` evenly
-/// spaced levels of `[u_min, u_max]` (an independent route to the optimum: rollouts
-/// only).
-fn brute_force(p: &Problem, k: usize) -> f64 {
-    let b = &p.instance.model.belt;
-    let free = p.n_vars().saturating_sub(1);
-    let mut ws = p.workspace();
-    let mut u = vec![0.0; p.n_vars()];
-    let mut best = f64::NEG_INFINITY;
-    let total = k.pow(free as u32);
-    for code in 0..total {
-        let mut c = code;
-        for v in u.iter_mut().take(free) {
-            *v = b.u_min + (b.u_max - b.u_min) * (c % k) as f64 / (k - 1) as f64;
-            c /= k;
-        }
-        best = best.max(p.value(&u, &mut ws));
-    }
-    best
 }
 
 /// On tiny instances (n <= 2, m <= 6, T <= 8) the certificate closes the gap to 1e-4,

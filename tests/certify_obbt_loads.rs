@@ -6,54 +6,17 @@
 //! above its value; with load tightening `certify` still closes tiny instances and agrees
 //! with a brute force over a grid of plans.
 
+mod certify_util;
 mod convex_util;
 
 use std::time::Duration;
 
-use convex_util::{random_instance, random_metered_instance};
-use lcv::instance::Instance;
+use certify_util::{brute_force, instance, random_and_grid_plans};
+
 use lcv::mpc::{Budget, Problem, Status};
 use lcv::rng::Stream;
 use lcv::solvers::bnb::{certify, rank_loads, BnbSettings};
 use lcv::solvers::relaxation::{state_bounds_clamped, state_bounds_in, RelaxationLp, SpeedBox, StateBounds};
-
-/// A random instance: `n` materials, `m` volumes, horizon `t`; `mode` 0 hopper, 1
-/// metered, 2 metered on a belt that may stop (`r_min = 0`). (As in `tests/certify.rs`.)
-fn instance(seed: u64, n: usize, m: usize, t: usize, mode: u8) -> Instance {
-    let mut inst = if mode == 0 { random_instance(seed, n, m, t) } else { random_metered_instance(seed, n, m, t) };
-    if mode == 2 {
-        let b = &mut inst.model.belt;
-        b.r_min = 0.0;
-        inst.start.r = inst.start.r.min(b.r_max);
-    }
-    inst.validate().expect("valid");
-    inst
-}
-
-/// 40 random plans of `p` (each change uniform in the rate limits), then every plan whose
-/// first (up to 4) free changes lie on 5 evenly spaced levels of `[u_min, u_max]`.
-fn random_and_grid_plans(p: &Problem, g: &mut Stream) -> Vec<Vec<f64>> {
-    let b = &p.instance.model.belt;
-    let mut plans: Vec<Vec<f64>> = (0..40)
-        .map(|_| {
-            let mut u: Vec<f64> = (0..p.n_vars()).map(|_| b.u_min + (b.u_max - b.u_min) * g.uniform()).collect();
-            p.sanitize(&mut u);
-            u
-        })
-        .collect();
-    let k = 5usize;
-    let free = p.n_vars().saturating_sub(1).min(4);
-    for c in 0..k.pow(free as u32) {
-        let mut u = vec![0.0; p.n_vars()];
-        let mut c = c;
-        for v in u.iter_mut().take(free) {
-            *v = b.u_min + (b.u_max - b.u_min) * (c % k) as f64 / (k - 1) as f64;
-            c /= k;
-        }
-        plans.push(u);
-    }
-    plans
-}
 
 /// The true trajectory of plan `u` on the model, step by step (an independent route: the
 /// model's own step, not the relaxation): each step's station loads (`T * stations`) and
@@ -217,25 +180,6 @@ fn pick_excess_vanishes_at_a_point_box() {
         positive += (0..t).flat_map(|l| (0..n_st).map(move |st| (l, st))).filter(|&(l, st)| lp.pick_excess(l, st).abs() > 1e-3).count();
     }
     assert!(positive > 0, "no root's picks differ from the rule's anywhere");
-}
-
-/// Best value over the grid of plans whose free changes take `k` evenly spaced levels of
-/// `[u_min, u_max]` (as in `tests/certify.rs`).
-fn brute_force(p: &Problem, k: usize) -> f64 {
-    let b = &p.instance.model.belt;
-    let free = p.n_vars().saturating_sub(1);
-    let mut ws = p.workspace();
-    let mut u = vec![0.0; p.n_vars()];
-    let mut best = f64::NEG_INFINITY;
-    for code in 0..k.pow(free as u32) {
-        let mut c = code;
-        for v in u.iter_mut().take(free) {
-            *v = b.u_min + (b.u_max - b.u_min) * (c % k) as f64 / (k - 1) as f64;
-            c /= k;
-        }
-        best = best.max(p.value(&u, &mut ws));
-    }
-    best
 }
 
 /// With root load OBBT on every load (the cut used at every node), `certify` still closes
