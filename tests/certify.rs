@@ -8,7 +8,7 @@ mod convex_util;
 
 use std::time::Duration;
 
-use certify_util::{brute_force, instance, random_and_grid_plans, random_plans};
+use certify_util::{brute_force, instance, obbt_case, random_and_grid_plans, random_plans, ObbtCase};
 
 use convex_util::grid_search;
 use lcv::instance::Instance;
@@ -278,22 +278,7 @@ fn tightening_keeps_every_better_plan() {
 fn obbt_keeps_every_better_plan() {
     let (mut checked, mut shrunk) = (0, 0);
     for seed in 0..16u64 {
-        let (n, m, t, mode) = (1 + (seed % 2) as usize, 3 + (seed % 4) as usize, 3 + (seed % 4) as usize, (seed % 3) as u8);
-        let p = Problem::new(instance(700 + seed, n, m, t, mode));
-        let mut g = Stream::new(seed, "obbt-test");
-        let mut ws = p.workspace();
-        let mut root = SpeedBox::reachable(&p);
-        root.propagate(&p);
-        let mut bounds = StateBounds::default();
-        state_bounds_in(&p, &root, &mut bounds);
-        let mut lp = RelaxationLp::new(&p, 1e-5, 1e-6);
-        lp.solve(&p, &bounds, 60.0).expect("the root LP solves");
-        let plans = random_and_grid_plans(&p, &mut g);
-        let values: Vec<f64> = plans.iter().map(|u| p.value(u, &mut ws)).collect();
-        let mut sorted = values.clone();
-        sorted.sort_by(f64::total_cmp);
-        // A high incumbent (the 80th percentile), so that the cutoff bites.
-        let incumbent = sorted[sorted.len() * 4 / 5];
+        let ObbtCase { p, root, bounds, mut lp, plans, values, incumbent, .. } = obbt_case(700, seed, "obbt-test");
         let mut sb = root.clone();
         let steps: Vec<usize> = (1..p.n_vars()).collect();
         let out = lp.obbt(&p, &bounds, &mut sb, &steps, incumbent, 60.0);

@@ -11,7 +11,7 @@ mod convex_util;
 
 use std::time::Duration;
 
-use certify_util::{brute_force, instance, random_and_grid_plans};
+use certify_util::{brute_force, instance, obbt_case, random_and_grid_plans, ObbtCase};
 
 use lcv::mpc::{Budget, Problem, Status};
 use lcv::rng::Stream;
@@ -53,22 +53,8 @@ fn inside(v: f64, lo: f64, hi: f64) -> bool {
 fn load_obbt_keeps_every_better_plan() {
     let (mut checked, mut shrunk, mut big) = (0, 0, 0);
     for seed in 0..18u64 {
-        let (n, m, t, mode) = (1 + (seed % 2) as usize, 3 + (seed % 4) as usize, 3 + (seed % 4) as usize, (seed % 3) as u8);
-        let p = Problem::new(instance(500 + seed, n, m, t, mode));
+        let ObbtCase { p, t, root, bounds, mut lp, plans, values, incumbent } = obbt_case(500, seed, "obbt-loads-test");
         let n_st = p.instance.model.belt.stations.len();
-        let mut g = Stream::new(seed, "obbt-loads-test");
-        let mut ws = p.workspace();
-        let mut root = SpeedBox::reachable(&p);
-        root.propagate(&p);
-        let mut bounds = StateBounds::default();
-        state_bounds_in(&p, &root, &mut bounds);
-        let mut lp = RelaxationLp::new(&p, 1e-5, 1e-6);
-        lp.solve(&p, &bounds, 60.0).expect("the root LP solves");
-        let plans = random_and_grid_plans(&p, &mut g);
-        let values: Vec<f64> = plans.iter().map(|u| p.value(u, &mut ws)).collect();
-        let mut sorted = values.clone();
-        sorted.sort_by(f64::total_cmp);
-        let incumbent = sorted[sorted.len() * 4 / 5];
         let loads: Vec<(usize, usize)> = (0..t).flat_map(|l| (0..n_st).map(move |st| (l, st))).collect();
         let mut cut = bounds.load.clone();
         let out = lp.obbt_loads(&p, &bounds, &loads, &mut cut, incumbent, 60.0);

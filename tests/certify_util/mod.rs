@@ -7,6 +7,7 @@
 use lcv::instance::Instance;
 use lcv::mpc::Problem;
 use lcv::rng::Stream;
+use lcv::solvers::relaxation::{state_bounds_in, RelaxationLp, SpeedBox, StateBounds};
 
 use super::convex_util::{random_instance, random_metered_instance};
 
@@ -73,4 +74,39 @@ pub fn brute_force(p: &Problem, k: usize) -> f64 {
         best = best.max(p.value(&u, &mut ws));
     }
     best
+}
+
+/// The set-up of the bound-tightening soundness tests: the random small instance of
+/// `seed` (1-2 materials, 3-6 volumes, 3-6 steps, the three modes in turn, drawn from
+/// `base + seed`), its propagated root box and bounds, the root LP solved, the random and
+/// grid plans (stream `label`) with their values, and an incumbent at their 80th
+/// percentile, high enough for the cutoff `J >= incumbent` to bite.
+pub struct ObbtCase {
+    pub p: Problem,
+    pub t: usize,
+    pub root: SpeedBox,
+    pub bounds: StateBounds,
+    pub lp: RelaxationLp,
+    pub plans: Vec<Vec<f64>>,
+    pub values: Vec<f64>,
+    pub incumbent: f64,
+}
+
+pub fn obbt_case(base: u64, seed: u64, label: &str) -> ObbtCase {
+    let (n, m, t, mode) = (1 + (seed % 2) as usize, 3 + (seed % 4) as usize, 3 + (seed % 4) as usize, (seed % 3) as u8);
+    let p = Problem::new(instance(base + seed, n, m, t, mode));
+    let mut g = Stream::new(seed, label);
+    let mut ws = p.workspace();
+    let mut root = SpeedBox::reachable(&p);
+    root.propagate(&p);
+    let mut bounds = StateBounds::default();
+    state_bounds_in(&p, &root, &mut bounds);
+    let mut lp = RelaxationLp::new(&p, 1e-5, 1e-6);
+    lp.solve(&p, &bounds, 60.0).expect("the root LP solves");
+    let plans = random_and_grid_plans(&p, &mut g);
+    let values: Vec<f64> = plans.iter().map(|u| p.value(u, &mut ws)).collect();
+    let mut sorted = values.clone();
+    sorted.sort_by(f64::total_cmp);
+    let incumbent = sorted[sorted.len() * 4 / 5];
+    ObbtCase { p, t, root, bounds, lp, plans, values, incumbent }
 }
