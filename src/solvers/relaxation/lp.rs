@@ -735,17 +735,13 @@ impl RelaxationLp {
             return 0.0;
         }
         let (mat, first, end, cap) = self.lay.stations[st];
-        let Some(k) = self.lay.tracked.iter().position(|&i| i == mat) else { return 0.0 };
-        let (mut load, mut picked) = (0.0, 0.0);
-        for j in first..end {
-            load += x[c.xt(l, k, j)];
-            for (o, so) in self.lay.stations[..st].iter().enumerate() {
-                if so.0 == mat && so.1 <= j && j < so.2 {
-                    load -= x[c.p(l, o, so.1, j)];
-                }
-            }
-            picked += x[c.p(l, st, first, j)];
+        if !self.lay.tracked.contains(&mat) {
+            return 0.0;
         }
+        let mut terms = Vec::new();
+        load_terms(&self.lay, c, l, st, &mut terms);
+        let load: f64 = terms.iter().map(|&(k, a)| a * x[k]).sum();
+        let picked: f64 = (first..end).map(|j| x[c.p(l, st, first, j)]).sum();
         picked - load.min(cap)
     }
 
