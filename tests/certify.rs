@@ -8,9 +8,9 @@ mod convex_util;
 
 use std::time::Duration;
 
-use certify_util::{brute_force, instance, obbt_case, random_and_grid_plans, random_plans, ObbtCase};
+use certify_util::{brute_force, instance, tightening_case, TighteningCase};
 
-use convex_util::grid_search;
+use convex_util::{grid_search, random_plans};
 use lcv::instance::Instance;
 use lcv::mpc::{Budget, Problem, Status};
 use lcv::rng::Stream;
@@ -238,24 +238,10 @@ fn certify_cli_names_the_bad_flag() {
 fn tightening_keeps_every_better_plan() {
     let mut checked = 0;
     for seed in 0..24u64 {
-        let (n, m, t, mode) = (1 + (seed % 2) as usize, 3 + (seed % 4) as usize, 3 + (seed % 4) as usize, (seed % 3) as u8);
-        let p = Problem::new(instance(900 + seed, n, m, t, mode));
-        let mut g = Stream::new(seed, "tighten-test");
-        let mut ws = p.workspace();
-        let mut root = SpeedBox::reachable(&p);
-        root.propagate(&p);
-        let mut bounds = StateBounds::default();
-        state_bounds_in(&p, &root, &mut bounds);
-        let mut lp = RelaxationLp::new(&p, 1e-5, 1e-6);
-        let sol = lp.solve(&p, &bounds, 60.0).expect("the root LP solves");
-        let plans = random_and_grid_plans(&p, &mut g);
-        let values: Vec<f64> = plans.iter().map(|u| p.value(u, &mut ws)).collect();
         // A middling incumbent: the median of the plans' values.
-        let mut sorted = values.clone();
-        sorted.sort_by(f64::total_cmp);
-        let incumbent = sorted[sorted.len() / 2];
+        let TighteningCase { p, root, lp, root_bound, plans, values, incumbent, .. } = tightening_case(900, seed, "tighten-test", (1, 2));
         let mut sb = root.clone();
-        let out = lp.tighten(&mut sb, sol.bound, incumbent);
+        let out = lp.tighten(&mut sb, root_bound, incumbent);
         for (u, v) in plans.iter().zip(&values) {
             if *v <= incumbent {
                 continue;
@@ -278,7 +264,7 @@ fn tightening_keeps_every_better_plan() {
 fn obbt_keeps_every_better_plan() {
     let (mut checked, mut shrunk) = (0, 0);
     for seed in 0..16u64 {
-        let ObbtCase { p, root, bounds, mut lp, plans, values, incumbent, .. } = obbt_case(700, seed, "obbt-test");
+        let TighteningCase { p, root, bounds, mut lp, plans, values, incumbent, .. } = tightening_case(700, seed, "obbt-test", (4, 5));
         let mut sb = root.clone();
         let steps: Vec<usize> = (1..p.n_vars()).collect();
         let out = lp.obbt(&p, &bounds, &mut sb, &steps, incumbent, 60.0);

@@ -11,7 +11,7 @@ mod convex_util;
 
 use std::time::Duration;
 
-use certify_util::{brute_force, instance, obbt_case, random_and_grid_plans, ObbtCase};
+use certify_util::{brute_force, instance, random_and_grid_plans, tightening_case, TighteningCase};
 
 use lcv::mpc::{Budget, Problem, Status};
 use lcv::rng::Stream;
@@ -53,7 +53,8 @@ fn inside(v: f64, lo: f64, hi: f64) -> bool {
 fn load_obbt_keeps_every_better_plan() {
     let (mut checked, mut shrunk, mut big) = (0, 0, 0);
     for seed in 0..18u64 {
-        let ObbtCase { p, t, root, bounds, mut lp, plans, values, incumbent } = obbt_case(500, seed, "obbt-loads-test");
+        let TighteningCase { p, t, root, bounds, mut lp, plans, values, incumbent, .. } =
+            tightening_case(500, seed, "obbt-loads-test", (4, 5));
         let n_st = p.instance.model.belt.stations.len();
         let loads: Vec<(usize, usize)> = (0..t).flat_map(|l| (0..n_st).map(move |st| (l, st))).collect();
         let mut cut = bounds.load.clone();

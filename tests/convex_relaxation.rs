@@ -3,25 +3,13 @@
 
 mod convex_util;
 
-use convex_util::{budget, grid_search, random_instance, random_metered_instance};
+use convex_util::{budget, grid_search, random_instance, random_metered_instance, random_plans};
 use lcv::instance::Instance;
 use lcv::mpc::{Problem, Solver};
 use lcv::rng::Stream;
 use lcv::solvers::relaxation::{metered_share, state_bounds, Relaxation};
 use lcv::solvers::scp::{Scp, ScpSettings, Variant};
 use proptest::prelude::*;
-
-fn random_plans(p: &Problem, seed: u64, count: usize) -> Vec<Vec<f64>> {
-    let mut g = Stream::new(seed, "plans");
-    let b = &p.instance.model.belt;
-    (0..count)
-        .map(|_| {
-            let mut u: Vec<f64> = (0..p.n_vars()).map(|_| b.u_min + (b.u_max - b.u_min) * g.uniform()).collect();
-            p.sanitize(&mut u);
-            u
-        })
-        .collect()
-}
 
 /// Checks that the relaxation's bound of `inst` dominates the value of a grid of
 /// piecewise-constant plans, random plans, both SCP plans and its own plan.
@@ -42,7 +30,7 @@ fn check_bound_dominates(inst: Instance, seed: u64) -> Result<(), TestCaseError>
     let (grid_best, _, all) = grid_search(&p, 5);
     best = best.max(grid_best);
     let mut ws = p.workspace();
-    for u in random_plans(&p, seed, 40) {
+    for u in random_plans(&p, &mut Stream::new(seed, "plans"), 40) {
         let v = p.value(&u, &mut ws);
         prop_assert!(v <= bound, "random plan {v} above bound {bound}");
     }
@@ -181,7 +169,7 @@ fn state_bounds_contain_true_trajectories() {
         let p = Problem::new(inst);
         let sb = state_bounds(&p);
         let nm = p.instance.model.state_len();
-        for u in random_plans(&p, seed, 10) {
+        for u in random_plans(&p, &mut Stream::new(seed, "plans"), 10) {
             let tr = p.instance.score_traced(&u);
             let mut ws = p.workspace();
             ws.x.copy_from_slice(&p.instance.start.x);

@@ -19,7 +19,7 @@ use lcv::solvers::scp::lin::{plan_of, Layout, Nominal};
 use lcv::solvers::scp::{Form, Subproblem, Trust};
 
 mod net_scp_util;
-use net_scp_util::{assert_within_limits, belt, one_belt_fed, problem_fed, st, wavy_plan, Feed};
+use net_scp_util::{belt, check_net_scp, one_belt_fed, problem_fed, st, wavy_plan, Feed};
 
 /// The shared problem with this file's forecast.
 fn problem(model: &NetModel, t: usize, warm: usize) -> NetProblem {
@@ -123,21 +123,7 @@ fn the_solver_improves_stays_feasible_and_repeats() {
     let budget = Budget { max_iterations: 30, max_time: Duration::from_secs(600) };
     for warmup in [false, true] {
         let settings = NetScpSettings { warmup, ..Default::default() };
-        let mut a = NetScpSolver::new(settings.clone()).unwrap();
-        let ra = a.solve(&p, &start, &budget);
-        assert!(ra.value >= j0, "warm-up {warmup}: {} < start {j0}", ra.value);
-        assert_eq!(ra.value, net_rollout(&model, &p.start, &ra.plan, &p.ext, &mut ws), "scored by the rollout");
-        assert!(ra.status.is_ok(), "{:?}", ra.status);
-        if !warmup {
-            assert!(a.stats.accepted >= 1 && ra.value > j0 + 1e-6, "SCP alone gains: {} from {j0}", ra.value);
-        }
-        // Within the speed and rate limits.
-        assert_within_limits(&p, &ra.plan, &format!("warm-up {warmup}"));
-        // Deterministic: a fresh solver and the same one again give the same plan.
-        let rb = NetScpSolver::new(settings).unwrap().solve(&p, &start, &budget);
-        assert_eq!(ra.plan, rb.plan);
-        let rc = a.solve(&p, &start, &budget);
-        assert_eq!(ra.plan, rc.plan);
+        check_net_scp(&model, &p, &start, j0, &mut ws, settings, &budget, &format!("warm-up {warmup}"));
     }
     // Bad settings name the field.
     let bad = NetScpSettings { radius_min: 0.0, ..Default::default() };

@@ -62,16 +62,16 @@ pub fn fold_best_known(sets: &[PathBuf], runs: &[PathBuf]) -> Result<Vec<Folded>
         }
         kept.extend(plans.into_iter().map(|p| (run.display().to_string(), p)));
     }
-    let runs_text: Vec<String> = runs.iter().map(|r| r.display().to_string()).collect();
+    let runs_text = runs.iter().map(|r| r.display().to_string()).collect::<Vec<_>>().join(" --plans ");
     let mut changed = Vec::new();
     for path in sets {
-        fold_into(path, &kept, &runs_text.join(" --plans "), &mut changed)?;
+        fold_into(path, &kept, &runs_text, &mut changed)?;
     }
     Ok(changed)
 }
 
-/// Folds `kept` into the set at `path`; returns the number of entries changed.
-fn fold_into(path: &Path, kept: &[(String, PlanRecord)], runs_text: &str, changed: &mut Vec<Folded>) -> Result<usize> {
+/// Folds `kept` into the set at `path`, appending what changed to `changed`.
+fn fold_into(path: &Path, kept: &[(String, PlanRecord)], runs_text: &str, changed: &mut Vec<Folded>) -> Result<()> {
     let text = crate::io::read_text(path)?;
     let mut set = TimingSet::from_json_str(&text, &path.display().to_string())?;
     let mut folded_here = 0;
@@ -124,5 +124,5 @@ fn fold_into(path: &Path, kept: &[(String, PlanRecord)], runs_text: &str, change
         set.validate()?;
         crate::io::write_atomic(path, set.to_json().as_bytes())?;
     }
-    Ok(folded_here)
+    Ok(())
 }

@@ -9,19 +9,7 @@ use lcv::mpc::Problem;
 use lcv::rng::Stream;
 use lcv::solvers::relaxation::{state_bounds_in, RelaxationLp, SpeedBox, StateBounds};
 
-use super::convex_util::{random_instance, random_metered_instance};
-
-/// Random plans of `p` (each change uniform in the rate limits).
-pub fn random_plans(p: &Problem, g: &mut Stream, count: usize) -> Vec<Vec<f64>> {
-    let b = &p.instance.model.belt;
-    (0..count)
-        .map(|_| {
-            let mut u: Vec<f64> = (0..p.n_vars()).map(|_| b.u_min + (b.u_max - b.u_min) * g.uniform()).collect();
-            p.sanitize(&mut u);
-            u
-        })
-        .collect()
-}
+use super::convex_util::{random_instance, random_metered_instance, random_plans};
 
 /// 40 random plans of `p`, then every plan whose first (up to 4) free changes lie on 5
 /// evenly spaced levels of `[u_min, u_max]` (the rest held at 0).
@@ -78,21 +66,23 @@ pub fn brute_force(p: &Problem, k: usize) -> f64 {
 
 /// The set-up of the bound-tightening soundness tests: the random small instance of
 /// `seed` (1-2 materials, 3-6 volumes, 3-6 steps, the three modes in turn, drawn from
-/// `base + seed`), its propagated root box and bounds, the root LP solved, the random and
-/// grid plans (stream `label`) with their values, and an incumbent at their 80th
-/// percentile, high enough for the cutoff `J >= incumbent` to bite.
-pub struct ObbtCase {
+/// `base + seed`), its propagated root box and bounds, the root LP solved (and its
+/// bound), the random and grid plans (stream `label`) with their values, and an
+/// incumbent at the `num / den` quantile of those values (the 80th percentile makes the
+/// cutoff `J >= incumbent` bite).
+pub struct TighteningCase {
     pub p: Problem,
     pub t: usize,
     pub root: SpeedBox,
     pub bounds: StateBounds,
     pub lp: RelaxationLp,
+    pub root_bound: f64,
     pub plans: Vec<Vec<f64>>,
     pub values: Vec<f64>,
     pub incumbent: f64,
 }
 
-pub fn obbt_case(base: u64, seed: u64, label: &str) -> ObbtCase {
+pub fn tightening_case(base: u64, seed: u64, label: &str, (num, den): (usize, usize)) -> TighteningCase {
     let (n, m, t, mode) = (1 + (seed % 2) as usize, 3 + (seed % 4) as usize, 3 + (seed % 4) as usize, (seed % 3) as u8);
     let p = Problem::new(instance(base + seed, n, m, t, mode));
     let mut g = Stream::new(seed, label);
@@ -102,11 +92,11 @@ pub fn obbt_case(base: u64, seed: u64, label: &str) -> ObbtCase {
     let mut bounds = StateBounds::default();
     state_bounds_in(&p, &root, &mut bounds);
     let mut lp = RelaxationLp::new(&p, 1e-5, 1e-6);
-    lp.solve(&p, &bounds, 60.0).expect("the root LP solves");
+    let root_bound = lp.solve(&p, &bounds, 60.0).expect("the root LP solves").bound;
     let plans = random_and_grid_plans(&p, &mut g);
     let values: Vec<f64> = plans.iter().map(|u| p.value(u, &mut ws)).collect();
     let mut sorted = values.clone();
     sorted.sort_by(f64::total_cmp);
-    let incumbent = sorted[sorted.len() * 4 / 5];
-    ObbtCase { p, t, root, bounds, lp, plans, values, incumbent }
+    let incumbent = sorted[sorted.len() * num / den];
+    TighteningCase { p, t, root, bounds, lp, root_bound, plans, values, incumbent }
 }

@@ -145,3 +145,16 @@ pub fn reference_multistart(p: &Problem, starts: &[Vec<f64>], iters: usize) -> f
     }
     best
 }
+
+/// `count` random plans of `p` from the stream `g` (each change uniform in the rate
+/// limits).
+pub fn random_plans(p: &Problem, g: &mut Stream, count: usize) -> Vec<Vec<f64>> {
+    let b = &p.instance.model.belt;
+    (0..count)
+        .map(|_| {
+            let mut u: Vec<f64> = (0..p.n_vars()).map(|_| b.u_min + (b.u_max - b.u_min) * g.uniform()).collect();
+            p.sanitize(&mut u);
+            u
+        })
+        .collect()
+}

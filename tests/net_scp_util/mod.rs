@@ -5,8 +5,9 @@
 
 use lcv::instance::{Instance, INSTANCE_SCHEMA};
 use lcv::model::{Belt, Economics, InfeedMode, Model, State, Station};
-use lcv::mpc::{OperatingCosts, Problem};
-use lcv::network::{Energy, NetBelt, NetModel, NetPlant, NetProblem};
+use lcv::mpc::{Budget, OperatingCosts, Problem};
+use lcv::network::scp::{NetScpSettings, NetScpSolver};
+use lcv::network::{net_rollout, Energy, NetBelt, NetModel, NetPlant, NetProblem, NetWorkspace};
 
 /// The forecast of the third material: steady at 0.5, or varying around it.
 #[derive(Clone, Copy, Debug)]
@@ -104,4 +105,34 @@ pub fn assert_within_limits(p: &NetProblem, plan: &[f64], what: &str) {
             r = next;
         }
     }
+}
+
+/// One network SCP solve of `p` from `start` (worth `j0`) with `settings`, checked: no
+/// worse than the start, scored by the rollout, a success status, a gain by SCP alone
+/// when not warmed up, inside the speed and rate limits, and deterministic (a fresh
+/// solver and the same one again give the same plan). `what` names the case in failures.
+#[allow(clippy::too_many_arguments)]
+pub fn check_net_scp(
+    model: &NetModel,
+    p: &NetProblem,
+    start: &[f64],
+    j0: f64,
+    ws: &mut NetWorkspace,
+    settings: NetScpSettings,
+    budget: &Budget,
+    what: &str,
+) {
+    let mut a = NetScpSolver::new(settings.clone()).unwrap();
+    let ra = a.solve(p, start, budget);
+    assert!(ra.value >= j0, "{what}: {} < start {j0}", ra.value);
+    assert_eq!(ra.value, net_rollout(model, &p.start, &ra.plan, &p.ext, ws), "{what}: scored by the rollout");
+    assert!(ra.status.is_ok(), "{what}: {:?}", ra.status);
+    if !settings.warmup {
+        assert!(a.stats.accepted >= 1 && ra.value > j0 + 1e-6, "{what}: SCP alone gains: {} from {j0}", ra.value);
+    }
+    assert_within_limits(p, &ra.plan, what);
+    let rb = NetScpSolver::new(settings).unwrap().solve(p, start, budget);
+    assert_eq!(ra.plan, rb.plan, "{what}: a fresh solver");
+    let rc = a.solve(p, start, budget);
+    assert_eq!(ra.plan, rc.plan, "{what}: the same solver again");
 }
