@@ -497,6 +497,7 @@ pub fn certify(
 /// Solves the two children's LPs at once, child 0 on this thread and child 1 on a
 /// scoped one, each with its own LP and bounds; a child whose solve panicked counts as
 /// unsolved.
+#[cfg(not(feature = "highs"))]
 fn solve_pair(p: &Problem, lps: &mut [RelaxationLp], bounds: &[StateBounds], time_limit_s: f64) -> [Option<LpSolution>; 2] {
     let (first, second) = lps.split_at_mut(1);
     std::thread::scope(|scope| {
@@ -504,6 +505,14 @@ fn solve_pair(p: &Problem, lps: &mut [RelaxationLp], bounds: &[StateBounds], tim
         let mine = first[0].solve(p, &bounds[0], time_limit_s);
         [mine, other.join().unwrap_or(None)]
     })
+}
+
+/// With the feature `highs` an LP can hold a HiGHS model, whose handle is not `Send`, so
+/// the two children are solved one after the other (the same bounds, on one thread).
+#[cfg(feature = "highs")]
+fn solve_pair(p: &Problem, lps: &mut [RelaxationLp], bounds: &[StateBounds], time_limit_s: f64) -> [Option<LpSolution>; 2] {
+    let (first, second) = lps.split_at_mut(1);
+    [first[0].solve(p, &bounds[0], time_limit_s), second[0].solve(p, &bounds[1], time_limit_s)]
 }
 
 fn finish(mut cert: Certificate, inc: Incumbent, meter: &Meter, bound: Option<f64>) -> Certificate {
