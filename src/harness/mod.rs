@@ -284,13 +284,24 @@ fn append_plan(dir: &Path, rec: &PlanRecord) -> Result<()> {
     f.write_all(line.as_bytes()).map_err(|e| Error::io(p.display().to_string(), e))
 }
 
-/// Reads `meta.json` of `dir`.
+/// Reads `meta.json` of `dir`: its schema, its shard (`1 <= k <= n`) and its row count (at
+/// most [`suite::MAX_JOBS`]) are checked, so an edited file is bad input, not a panic.
 pub fn read_meta(dir: &Path) -> Result<Meta> {
     let p = dir.join("meta.json");
     let text = crate::io::read_text(&p)?;
     let meta: Meta = serde_json::from_str(&text).map_err(|e| Error::parse(p.display().to_string(), e))?;
     if meta.schema != META_SCHEMA {
         return Err(Error::invalid("meta.json: schema", format!("`{}`, expected `{META_SCHEMA}`", meta.schema)));
+    }
+    let Shard { k, n } = meta.shard;
+    if n == 0 || k == 0 || k > n || n > suite::MAX_JOBS {
+        return Err(Error::invalid(
+            format!("{}: shard", p.display()),
+            format!("{k}/{n}: expected K/N with 1 <= K <= N <= {}", suite::MAX_JOBS),
+        ));
+    }
+    if let Some(j) = meta.jobs.filter(|&j| j > suite::MAX_JOBS) {
+        return Err(Error::invalid(format!("{}: jobs", p.display()), format!("{j} rows is beyond the limit {}", suite::MAX_JOBS)));
     }
     Ok(meta)
 }
@@ -587,10 +598,35 @@ fn run_open_loop(
     Ok(complete)
 }
 
+/// Checks the output directory of a merge before any work: it does not exist, is empty, or
+/// holds an earlier merge of the same suite (`meta.json` with `merged_from`), so a merge
+/// never writes its results over a run, another suite's results or unrelated files.
+fn check_merge_out(out: &Path, suite_hash: &str) -> Result<()> {
+    let shown = out.display();
+    let Ok(mut entries) = std::fs::read_dir(out) else { return Ok(()) };
+    if entries.next().is_none() {
+        return Ok(());
+    }
+    if !out.join("meta.json").is_file() {
+        return Err(Error::invalid("--out", format!("{shown} is not empty and holds no results; give a new directory")));
+    }
+    let meta = read_meta(out).map_err(|e| Error::invalid("--out", format!("{shown} holds a meta.json that does not read ({e})")))?;
+    if meta.merged_from.is_empty() || meta.suite_hash != suite_hash {
+        return Err(Error::invalid(
+            "--out",
+            format!(
+                "{shown} holds results that are not an earlier merge of this suite; merging would overwrite them; give a new directory"
+            ),
+        ));
+    }
+    Ok(())
+}
+
 /// Merges shard directories into `out`: every shard `1..=N` of one suite exactly once,
 /// each holding exactly its rows (counted against the suite, not taken from its
 /// `complete` flag); the merged rows equal those of an unsharded run (in job order).
-/// `out` must not be one of the shards.
+/// `out` must not be one of the shards, and must be new, empty or an earlier merge of
+/// the same suite.
 pub fn merge(inputs: &[&Path], out: &Path) -> Result<Meta> {
     if inputs.is_empty() {
         return Err(Error::invalid("merge", "give the shard directories to merge"));
@@ -603,6 +639,7 @@ pub fn merge(inputs: &[&Path], out: &Path) -> Result<Meta> {
     }
     let metas: Vec<Meta> = inputs.iter().map(|d| read_meta(d)).collect::<Result<_>>()?;
     let first = &metas[0];
+    check_merge_out(out, &first.suite_hash)?;
     let n = first.shard.n;
     let mut seen = vec![false; n];
     for (d, m) in inputs.iter().zip(&metas) {
