@@ -10,6 +10,7 @@ use std::time::{Duration, Instant};
 
 use super::common::load_formulation;
 use crate::error::{Error, Result};
+use crate::formulation::show;
 use crate::perception::formats::{coco_records, guess_format, read_log, yolo_text, Format};
 use crate::perception::Calibration;
 use crate::stats::{median, quantile};
@@ -72,6 +73,20 @@ pub fn run(a: Args) -> Result<()> {
     }
     if frames.is_empty() {
         return Err(Error::invalid("--detections", format!("`{}` holds no usable frame ({})", a.detections, rej.summary())));
+    }
+    if a.rate > 0.0 {
+        let first = frames[0].time_s;
+        let span = frames.iter().map(|fr| fr.time_s - first).fold(0.0, f64::max);
+        if Duration::try_from_secs_f64(span / a.rate).is_err() {
+            return Err(Error::invalid(
+                "--rate",
+                format!(
+                    "{}: the log spans {} s, which at this rate is beyond any wait; give a larger --rate or 0",
+                    show(a.rate),
+                    show(span)
+                ),
+            ));
+        }
     }
     let stream = TcpStream::connect(&a.connect).map_err(|e| Error::invalid("--connect", format!("`{}`: {e}", a.connect)))?;
     let fail = |e: std::io::Error| Error::Failed(format!("lcv replay: {e}"));

@@ -7,6 +7,9 @@ use crate::error::{Error, Result};
 use crate::instance::Instance;
 use crate::mpc::{Budget, Problem};
 
+/// Largest `--max-time-ms`: one day (ms).
+pub const MAX_TIME_MS: f64 = 86_400_000.0;
+
 /// Arguments of `lcv solve`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -55,8 +58,11 @@ pub fn run(a: Args) -> Result<()> {
         },
         None => crate::solvers::Settings::new(),
     };
-    if !(a.max_time_ms.is_finite() && a.max_time_ms > 0.0) {
-        return Err(Error::invalid("--max-time-ms", format!("{} must be positive", a.max_time_ms)));
+    if !(a.max_time_ms.is_finite() && a.max_time_ms > 0.0 && a.max_time_ms <= MAX_TIME_MS) {
+        return Err(Error::invalid(
+            "--max-time-ms",
+            format!("{} must be in (0, {MAX_TIME_MS}] ms", crate::formulation::show(a.max_time_ms)),
+        ));
     }
     let mut solver = crate::solvers::build(&a.solver, &settings)?;
     let problem = Problem::new(inst);
