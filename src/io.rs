@@ -92,11 +92,25 @@ pub fn check_output_file(field: &str, out: &str, inputs: &[(&str, &str)]) -> Res
 }
 
 /// Checks that output `out` (flag `field`) is none of `inputs` (flag, path), comparing
-/// canonicalised paths.
+/// canonicalised paths, and lies inside none of the inputs that are directories (a YOLO
+/// label directory: a file written there would replace or join its inputs).
 pub fn check_not_input(field: &str, out: &str, inputs: &[(&str, &str)]) -> Result<()> {
+    // The nearest existing directory above `out` (which may not exist yet), canonicalised.
+    let out_dir = Path::new(out)
+        .ancestors()
+        .skip(1)
+        .map(|d| if d.as_os_str().is_empty() { Path::new(".") } else { d })
+        .find_map(|d| std::fs::canonicalize(d).ok());
     for (flag, input) in inputs {
         if same_file(Path::new(out), Path::new(input)) {
             return Err(Error::invalid(field, format!("{out} is also the input {flag}; writing it would destroy the input")));
+        }
+        let inside = match (&out_dir, std::fs::canonicalize(input)) {
+            (Some(o), Ok(i)) => i.is_dir() && o.starts_with(&i),
+            _ => false,
+        };
+        if inside {
+            return Err(Error::invalid(field, format!("{out} is inside the input directory {flag} ({input}); write it elsewhere")));
         }
     }
     Ok(())

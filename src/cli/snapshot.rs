@@ -1,6 +1,6 @@
 //! `lcv snapshot`: an MPC instance from a simulation at a given step.
 
-use super::common::{check_output, load_formulation, to_json, write_out};
+use super::common::{check_output, infeed_csv_input, load_formulation, to_json, write_out};
 use crate::error::{Error, Result};
 use crate::formulation::Forecast;
 use crate::instance::snapshot;
@@ -38,6 +38,7 @@ pub fn parse_forecast(s: &str) -> std::result::Result<Forecast, String> {
 pub fn run(a: Args) -> Result<()> {
     check_output("--out", &a.out, &[("--formulation", a.formulation.as_deref())])?;
     let f = load_formulation(&a.formulation)?;
+    check_output("--out", &a.out, &[("the formulation's infeed.csv", infeed_csv_input(&f).as_deref())])?;
     let v = a.speed.unwrap_or_else(|| f.initial_speed_m_s());
     if !(v.is_finite() && v >= f.belt.speed_min_m_s && v <= f.belt.speed_max_m_s) {
         return Err(Error::invalid(

@@ -36,10 +36,13 @@ pub fn run(a: Args) -> Result<()> {
         return Err(Error::invalid("--deadline-ms", format!("{} must be in (0, 60000] ms", a.deadline_ms)));
     }
     if let Some(out) = &a.out {
-        crate::io::check_writable_file("--out", std::path::Path::new(out))?;
+        crate::io::check_output_file("--out", out, &[("--formulation", &a.formulation)])?;
     }
     crate::solvers::by_name(&a.solver)?;
     let f = Formulation::load(&a.formulation)?;
+    if let (Some(out), Some(csv)) = (&a.out, super::common::infeed_csv_input(&f)) {
+        crate::io::check_output_file("--out", out, &[("the formulation's infeed.csv", &csv)])?;
+    }
     let cfg = SoakConfig {
         seed: a.seed.unwrap_or(f.seed),
         formulation: f,
