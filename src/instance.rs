@@ -135,9 +135,15 @@ impl Instance {
         Ok(())
     }
 
-    /// Parses and validates an instance from JSON; `origin` names it in errors.
+    /// Parses and validates an instance from JSON; `origin` names it in errors (a document
+    /// of another schema, e.g. a timing set, is named as such).
     pub fn from_json_str(text: &str, origin: &str) -> Result<Self> {
-        let inst: Instance = serde_json::from_str(text).map_err(|e| Error::parse(origin, e))?;
+        let inst: Instance = serde_json::from_str(text).map_err(|e| match schema_of(text) {
+            Some(s) if s != INSTANCE_SCHEMA => {
+                Error::invalid("schema", format!("{origin} is a `{s}` document, not an instance (`{INSTANCE_SCHEMA}`)"))
+            }
+            _ => Error::parse(origin, e),
+        })?;
         inst.validate()?;
         Ok(inst)
     }
@@ -169,6 +175,17 @@ impl Instance {
         let mut ws = Workspace::new(&self.model);
         rollout_traced(&self.model, &self.start, u, &self.forecast_flat(), self.terminal.as_deref(), &mut ws)
     }
+}
+
+/// The `schema` tag of a JSON document (`lcv-instance/1`, `lcv-timing-set/2`, ...), if it
+/// is an object with a string `schema`: tells a user which document was given where
+/// another was expected.
+pub fn schema_of(text: &str) -> Option<String> {
+    #[derive(Deserialize)]
+    struct Tag {
+        schema: String,
+    }
+    serde_json::from_str::<Tag>(text).ok().map(|t| t.schema)
 }
 
 /// The instance of formulation `f` at step `at_step` of a run at constant speed

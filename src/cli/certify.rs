@@ -7,6 +7,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 
 use super::common::to_json;
 use crate::error::{Error, Result};
+use crate::formulation::show;
 use crate::instance::Instance;
 use crate::mpc::{Budget, Problem};
 use crate::solvers::bnb::{certify, BnbSettings, Branching, Progress};
@@ -65,10 +66,10 @@ pub struct Args {
 /// Checks the flags; errors name the flag.
 fn check(a: &Args) -> Result<()> {
     if !(a.gap.is_finite() && (0.0..1.0).contains(&a.gap)) {
-        return Err(Error::invalid("--gap", format!("{} must be in [0, 1)", a.gap)));
+        return Err(Error::invalid("--gap", format!("{} must be in [0, 1)", show(a.gap))));
     }
     if !(a.time_s.is_finite() && a.time_s > 0.0 && a.time_s <= 86_400.0) {
-        return Err(Error::invalid("--time-s", format!("{} must be in (0, 86400]", a.time_s)));
+        return Err(Error::invalid("--time-s", format!("{} must be in (0, 86400]", show(a.time_s))));
     }
     if !(1..=2).contains(&a.threads) {
         return Err(Error::invalid("--threads", format!("{} must be 1 or 2", a.threads)));
@@ -80,6 +81,18 @@ fn check(a: &Args) -> Result<()> {
 pub fn run(a: Args) -> Result<()> {
     check(&a)?;
     let text = crate::io::read_text(&a.instance)?;
+    match (a.entry, crate::instance::schema_of(&text)) {
+        (None, Some(s)) if s.starts_with("lcv-timing-set/") => {
+            return Err(Error::invalid(
+                "--entry",
+                format!("{} is a timing set (`{s}`): give --entry K to certify its entry K", a.instance),
+            ));
+        }
+        (Some(_), Some(s)) if s == crate::instance::INSTANCE_SCHEMA => {
+            return Err(Error::invalid("--entry", format!("{} is an instance (`{s}`), not a timing set: drop --entry", a.instance)));
+        }
+        _ => {}
+    }
     let (inst, start) = match a.entry {
         None => (Instance::from_json_str(&text, &a.instance)?, None),
         Some(k) => {
@@ -109,7 +122,14 @@ pub fn run(a: Args) -> Result<()> {
         local,
         ..BnbSettings::default()
     };
-    settings.validate()?;
+    // Name the flag the user typed, not the solver setting it fills.
+    const FLAGS: [&str; 7] = ["gap", "max_nodes", "tighten_rounds", "obbt_steps", "obbt_loads", "threads", "local"];
+    settings.validate().map_err(|e| {
+        e.in_field(|f| match f.strip_prefix("solver.bnb.").filter(|k| FLAGS.contains(k)) {
+            Some(k) => format!("--{}", k.replace('_', "-")),
+            None => f.to_string(),
+        })
+    })?;
     let budget = Budget { max_iterations: usize::MAX, max_time: Duration::from_secs_f64(a.time_s) };
     let bar = if a.quiet { ProgressBar::hidden() } else { ProgressBar::new_spinner() };
     if let Ok(style) = ProgressStyle::with_template("certify [{elapsed_precise}] {msg}") {

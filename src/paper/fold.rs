@@ -34,7 +34,9 @@ pub struct Folded {
 }
 
 /// Folds the plans kept by benchmark runs (each of `runs` a results directory holding
-/// `plans.jsonl`) into the timing sets `sets` (files, rewritten in place).
+/// `plans.jsonl`) into the timing sets `sets` (files, rewritten in place). Every set is
+/// read and checked before any is rewritten; a set given twice, or a results directory
+/// without `plans.jsonl`, is bad input.
 ///
 /// Per entry, the kept plans of its instance are those matched by
 /// [`crate::harness::instance_hash`] (the same instance to the bit, not just the same
@@ -54,8 +56,29 @@ pub fn fold_best_known(sets: &[PathBuf], runs: &[PathBuf]) -> Result<Vec<Folded>
     if runs.is_empty() {
         return Err(Error::invalid("--plans", "give the results directories whose kept plans to fold"));
     }
+    // Every set is read and checked before any is folded, so a bad one rewrites none.
+    let mut parsed: Vec<(&Path, TimingSet)> = Vec::with_capacity(sets.len());
+    for (j, path) in sets.iter().enumerate() {
+        if let Some(earlier) = sets[..j].iter().find(|e| crate::io::same_file(e, path)) {
+            return Err(Error::invalid("--fold-best-known", format!("{} is given twice (also as {})", path.display(), earlier.display())));
+        }
+        let text = crate::io::read_text(path)?;
+        let set = TimingSet::from_json_str(&text, &path.display().to_string()).map_err(|e| match crate::instance::schema_of(&text) {
+            Some(s) if !s.starts_with("lcv-timing-set/") => {
+                Error::invalid("--fold-best-known", format!("{} is a `{s}` document, not a timing set", path.display()))
+            }
+            _ => e,
+        })?;
+        parsed.push((path.as_path(), set));
+    }
     let mut kept: Vec<(String, PlanRecord)> = Vec::new();
     for run in runs {
+        if !run.join(crate::harness::PLANS_FILE).is_file() {
+            return Err(Error::invalid(
+                "--plans",
+                format!("{} holds no {}: give a results directory of `lcv bench --keep-plans`", run.display(), crate::harness::PLANS_FILE),
+            ));
+        }
         let plans = crate::harness::read_plans(run)?;
         if plans.is_empty() {
             return Err(Error::invalid("--plans", format!("{} holds no kept plans", run.display())));
@@ -64,16 +87,14 @@ pub fn fold_best_known(sets: &[PathBuf], runs: &[PathBuf]) -> Result<Vec<Folded>
     }
     let runs_text = runs.iter().map(|r| r.display().to_string()).collect::<Vec<_>>().join(" --plans ");
     let mut changed = Vec::new();
-    for path in sets {
-        fold_into(path, &kept, &runs_text, &mut changed)?;
+    for (path, set) in parsed {
+        fold_into(path, set, &kept, &runs_text, &mut changed)?;
     }
     Ok(changed)
 }
 
-/// Folds `kept` into the set at `path`, appending what changed to `changed`.
-fn fold_into(path: &Path, kept: &[(String, PlanRecord)], runs_text: &str, changed: &mut Vec<Folded>) -> Result<()> {
-    let text = crate::io::read_text(path)?;
-    let mut set = TimingSet::from_json_str(&text, &path.display().to_string())?;
+/// Folds `kept` into `set`, read from `path`, appending what changed to `changed`.
+fn fold_into(path: &Path, mut set: TimingSet, kept: &[(String, PlanRecord)], runs_text: &str, changed: &mut Vec<Folded>) -> Result<()> {
     let mut folded_here = 0;
     for e in set.entries.iter_mut() {
         let mut ws = crate::model::Workspace::new(&e.instance.model);
