@@ -66,6 +66,12 @@ pub fn run(a: Args) -> Result<()> {
     let suite_path = a.suite.ok_or_else(|| Error::invalid("--suite", "missing: give the suite file"))?;
     let out = a.out.ok_or_else(|| Error::invalid("--out", "missing: give the output directory"))?;
     let suite = Suite::load(&suite_path)?;
+    if a.keep_plans && suite.kind != harness::SuiteKind::OpenLoop {
+        return Err(Error::invalid(
+            "--keep-plans",
+            format!("{suite_path} is a closed-loop suite: only open-loop rows have a plan to keep"),
+        ));
+    }
     let shard = match &a.shard {
         Some(s) => Shard::parse(s)?,
         None => Shard::default(),

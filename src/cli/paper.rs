@@ -93,6 +93,15 @@ pub struct Args {
 
 /// Runs the experiment and prints the table.
 pub fn run(a: Args) -> Result<()> {
+    // The files a freeze writes must be writable before its long search starts.
+    for (flag, dir, files) in [
+        ("--freeze-timing-sets", &a.freeze_timing_sets, &crate::paper::timing_set::SET_FILES),
+        ("--freeze-hard-sets", &a.freeze_hard_sets, &crate::paper::hard_sets::HARD_SET_FILES),
+    ] {
+        for f in dir.iter().flat_map(|d| files.iter().map(move |f| std::path::Path::new(d).join(f))) {
+            crate::io::check_writable_file(flag, &f)?;
+        }
+    }
     if let Some(dir) = &a.freeze_timing_sets {
         for path in crate::paper::freeze_timing_sets(std::path::Path::new(dir))? {
             println!("written {}", path.display());
