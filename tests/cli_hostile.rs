@@ -1,0 +1,253 @@
+//! Hostile input to the newest commands, one test per finding of the audit: each case
+//! exited with a panic, an abort, a status other than 2, an error naming no flag, or
+//! wrote over an input. Every case must now exit 2 naming the flag or field, and leave
+//! its inputs as they were.
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+
+fn lcv(args: &[&str]) -> (i32, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_lcv")).args(args).output().expect("run lcv");
+    (out.status.code().unwrap_or(-1), String::from_utf8_lossy(&out.stderr).into_owned())
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("lcv-hostile-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// Exit 2, `field` named on stderr, no panic.
+fn exits_2_naming(args: &[&str], field: &str) {
+    let (code, err) = lcv(args);
+    assert_eq!(code, 2, "{args:?}: {err}");
+    assert!(err.contains(field), "{args:?}: `{field}` not named in {err}");
+    assert!(!err.contains("panicked"), "{args:?}: {err}");
+}
+
+/// Runs `args` and asserts it succeeded.
+fn ok(args: &[&str]) {
+    let (code, err) = lcv(args);
+    assert_eq!(code, 0, "{args:?}: {err}");
+}
+
+/// An instance of paper-2mat (horizon 100) written to `dir/inst.json`.
+fn instance(dir: &Path) -> PathBuf {
+    let p = dir.join("inst.json");
+    ok(&["snapshot", "--formulation", "paper-2mat", "--at-step", "10", "--out", s(&p)]);
+    p
+}
+
+/// A one-entry timing set of [`instance`] (`dir/set.json`) and a results directory of
+/// `lcv bench --keep-plans` on it (`dir/run`).
+fn set_and_plans(dir: &Path) -> (PathBuf, PathBuf) {
+    let inst: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(instance(dir)).unwrap()).unwrap();
+    let set = serde_json::json!({"schema": "lcv-timing-set/1", "name": "one", "description": "d",
+        "entries": [{"instance": inst, "start": vec![0.0; 100]}]});
+    std::fs::write(dir.join("set.json"), set.to_string()).unwrap();
+    let suite = "name = \"one\"\ntime_limit_s = 5.0\nmax_iterations = 5\n[[instances]]\nname = \"t\"\ntiming_set = \"set.json\"\n\
+                 [[solvers]]\nname = \"lbfgs-adjoint\"\n";
+    std::fs::write(dir.join("suite.toml"), suite).unwrap();
+    ok(&["bench", "--suite", s(&dir.join("suite.toml")), "--out", s(&dir.join("run")), "--keep-plans", "--no-report"]);
+    (dir.join("set.json"), dir.join("run"))
+}
+
+/// Shards 1/2 and 2/2 of a two-row suite, in `dir/s1` and `dir/s2`.
+fn shards(dir: &Path) -> (PathBuf, PathBuf) {
+    let suite = "name = \"m\"\ntime_limit_s = 60.0\n[[instances]]\nname = \"p2\"\nformulation = \"paper-2mat\"\nsteps = [60, 90]\n\
+                 [[solvers]]\nname = \"constant\"\n";
+    std::fs::write(dir.join("m.toml"), suite).unwrap();
+    for k in 1..=2 {
+        ok(&["bench", "--suite", s(&dir.join("m.toml")), "--out", s(&dir.join(format!("s{k}"))), "--shard", &format!("{k}/2")]);
+    }
+    (dir.join("s1"), dir.join("s2"))
+}
+
+#[test]
+fn merge_checks_the_shard_and_row_count_of_meta_json() {
+    // Before: k = 0 or k > n panicked on an index, n = 1e15 aborted allocating, jobs = 1e15 looped.
+    let d = tmp("meta");
+    let (s1, s2) = shards(&d);
+    let meta: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(s1.join("meta.json")).unwrap()).unwrap();
+    let bad = d.join("bad");
+    std::fs::create_dir_all(&bad).unwrap();
+    std::fs::copy(s1.join("results.csv"), bad.join("results.csv")).unwrap();
+    for (k, n, jobs, field) in
+        [(0, 2, 2, "shard"), (3, 2, 2, "shard"), (1, 1_000_000_000_000_000u64, 2, "shard"), (1, 2, 1u64 << 50, "jobs")]
+    {
+        let mut m = meta.clone();
+        m["shard"] = serde_json::json!({"k": k, "n": n});
+        m["jobs"] = serde_json::json!(jobs);
+        std::fs::write(bad.join("meta.json"), m.to_string()).unwrap();
+        exits_2_naming(&["bench", "merge", "--out", s(&d.join("merged")), s(&bad), s(&s2)], &format!("meta.json: {field}"));
+    }
+}
+
+#[test]
+fn merge_never_writes_over_a_directory_that_is_not_an_earlier_merge() {
+    // Before: the merge wrote its results.csv (and report) into any existing directory.
+    let d = tmp("mergeout");
+    let (s1, s2) = shards(&d);
+    let other = d.join("other");
+    std::fs::create_dir_all(&other).unwrap();
+    std::fs::write(other.join("results.csv"), "keep\n").unwrap();
+    exits_2_naming(&["bench", "merge", "--out", s(&other), s(&s1), s(&s2)], "--out");
+    assert_eq!(std::fs::read_to_string(other.join("results.csv")).unwrap(), "keep\n");
+    // A whole run of the suite is not a merge either; an earlier merge may be redone.
+    ok(&["bench", "--suite", s(&d.join("m.toml")), "--out", s(&d.join("whole")), "--no-report"]);
+    let before = std::fs::read_to_string(d.join("whole/meta.json")).unwrap();
+    exits_2_naming(&["bench", "merge", "--out", s(&d.join("whole")), s(&s1), s(&s2)], "--out");
+    assert_eq!(std::fs::read_to_string(d.join("whole/meta.json")).unwrap(), before);
+    ok(&["bench", "merge", "--out", s(&d.join("merged")), s(&s1), s(&s2)]);
+    ok(&["bench", "merge", "--out", s(&d.join("merged")), s(&s1), s(&s2)]);
+}
+
+#[test]
+fn solve_bounds_its_time_budget() {
+    // Before: 1e300 ms panicked converting to a Duration.
+    let d = tmp("solve");
+    exits_2_naming(&["solve", "--instance", s(&instance(&d)), "--solver", "constant", "--max-time-ms", "1e300"], "--max-time-ms");
+}
+
+#[test]
+fn replay_refuses_a_rate_that_makes_a_wait_unrepresentable() {
+    // Before: a tiny --rate panicked converting the second frame's wait to a Duration.
+    let mut server = Command::new(env!("CARGO_BIN_EXE_lcv"))
+        .args(["serve", "--listen", "127.0.0.1:0"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut first = String::new();
+    BufReader::new(server.stdout.as_mut().unwrap()).read_line(&mut first).unwrap();
+    let addr = first.trim().strip_prefix("listening on ").unwrap().to_string();
+    let log = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/paper3-items.jsonl");
+    let (code, err) = lcv(&["replay", "--connect", &addr, "--detections", log, "--rate", "1e-300"]);
+    let _ = server.kill();
+    let _ = server.wait();
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("--rate") && !err.contains("panicked"), "{err}");
+}
+
+/// A copy of paper-2mat reading its infeed from `dir/infeed.csv`; returns the formulation.
+fn csv_formulation(dir: &Path) -> PathBuf {
+    ok(&["infeed", "--formulation", "paper-2mat", "--hours", "0.05", "--out", s(&dir.join("infeed.csv"))]);
+    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/formulations/paper-2mat.toml")).unwrap();
+    let f = dir.join("f.toml");
+    std::fs::write(&f, text.replacen("source = \"generated\"", "source = \"csv\"\ncsv = \"infeed.csv\"", 1)).unwrap();
+    f
+}
+
+#[test]
+fn snapshot_never_writes_over_the_formulations_infeed_csv() {
+    // Before: exit 0, the recorded infeed replaced by the instance.
+    let d = tmp("snapcsv");
+    let f = csv_formulation(&d);
+    let csv = std::fs::read_to_string(d.join("infeed.csv")).unwrap();
+    exits_2_naming(&["snapshot", "--formulation", s(&f), "--at-step", "5", "--out", s(&d.join("infeed.csv"))], "--out");
+    assert_eq!(std::fs::read_to_string(d.join("infeed.csv")).unwrap(), csv);
+}
+
+#[test]
+fn soak_never_writes_over_its_inputs() {
+    // Before: exit 0, the formulation (or its infeed.csv) replaced by the summary.
+    let d = tmp("soak");
+    let f = csv_formulation(&d);
+    for input in [f.clone(), d.join("infeed.csv")] {
+        let before = std::fs::read_to_string(&input).unwrap();
+        exits_2_naming(&["soak", "--formulation", s(&f), "--hours", "0.005", "--out", s(&input)], "--out");
+        assert_eq!(std::fs::read_to_string(&input).unwrap(), before);
+    }
+}
+
+#[test]
+fn estimate_never_writes_into_a_yolo_label_directory() {
+    // Before: exit 0, a label file of the input replaced by the estimate CSV.
+    let d = tmp("yolo");
+    let labels = d.join("labels");
+    std::fs::create_dir_all(&labels).unwrap();
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/paper3-items-yolo");
+    for e in std::fs::read_dir(&src).unwrap() {
+        let e = e.unwrap();
+        std::fs::copy(e.path(), labels.join(e.file_name())).unwrap();
+    }
+    let target = labels.join("frame_000001.txt");
+    let before = std::fs::read_to_string(&target).unwrap();
+    exits_2_naming(&["estimate", "--detections", s(&labels), "--format", "yolo", "--out", s(&target)], "--out");
+    assert_eq!(std::fs::read_to_string(&target).unwrap(), before);
+}
+
+#[test]
+fn fold_reads_every_set_before_rewriting_any() {
+    // Before: the first set was rewritten, then the second (an instance) failed to parse.
+    let d = tmp("foldall");
+    let (set, run) = set_and_plans(&d);
+    let before = std::fs::read_to_string(&set).unwrap();
+    let inst = d.join("inst.json");
+    exits_2_naming(&["paper", "--fold-best-known", s(&set), "--fold-best-known", s(&inst), "--plans", s(&run)], "--fold-best-known");
+    assert_eq!(std::fs::read_to_string(&set).unwrap(), before);
+    let again = d.join(".").join("set.json");
+    exits_2_naming(&["paper", "--fold-best-known", s(&set), "--fold-best-known", s(&again), "--plans", s(&run)], "given twice");
+    assert_eq!(std::fs::read_to_string(&set).unwrap(), before);
+}
+
+#[test]
+fn fold_names_plans_for_a_results_directory_without_kept_plans() {
+    // Before: `DIR/plans.jsonl: No such file or directory`, naming no flag.
+    let d = tmp("foldplans");
+    let (set, run) = set_and_plans(&d);
+    std::fs::remove_file(run.join("plans.jsonl")).unwrap();
+    exits_2_naming(&["paper", "--fold-best-known", s(&set), "--plans", s(&run)], "--plans");
+}
+
+#[test]
+fn certify_and_solve_say_which_document_they_were_given() {
+    // Before: `unknown field ...` parse errors that named neither --entry nor the schema.
+    let d = tmp("docs");
+    let inst = instance(&d);
+    let set = concat!(env!("CARGO_MANIFEST_DIR"), "/benchmarks/instances/hard-hopper.json");
+    exits_2_naming(&["certify", "--instance", set, "--quiet"], "--entry");
+    exits_2_naming(&["certify", "--instance", s(&inst), "--entry", "0", "--quiet"], "--entry");
+    exits_2_naming(&["solve", "--instance", set], "lcv-timing-set/2");
+}
+
+#[test]
+fn certify_names_the_flags_it_was_given() {
+    // Before: `solver.bnb.obbt_steps`, `solver.bnb.local`: settings the user never typed.
+    let d = tmp("flags");
+    let inst = instance(&d);
+    exits_2_naming(&["certify", "--instance", s(&inst), "--obbt-steps", "1000000", "--quiet"], "--obbt-steps:");
+    exits_2_naming(&["certify", "--instance", s(&inst), "--local", "nope", "--quiet"], "--local:");
+}
+
+#[test]
+fn bench_refuses_keep_plans_on_a_closed_loop_suite() {
+    // Before: exit 0, no plan kept and nothing said.
+    let d = tmp("keepcl");
+    let suite = concat!(env!("CARGO_MANIFEST_DIR"), "/benchmarks/closed-loop.toml");
+    exits_2_naming(&["bench", "--suite", suite, "--out", s(&d.join("out")), "--keep-plans", "--limit", "0"], "--keep-plans");
+}
+
+#[test]
+fn network_names_out_when_it_is_a_file() {
+    // Before: `FILE: File exists (os error 17)`.
+    let d = tmp("netout");
+    std::fs::write(d.join("file"), "x").unwrap();
+    exits_2_naming(&["network", "--formulation", "network-2belt", "--runs", "1", "--hours", "0.001", "--out", s(&d.join("file"))], "--out");
+}
+
+#[test]
+fn freezing_hard_sets_checks_its_files_before_the_search() {
+    // Before: all 24 entries were searched, then the write failed naming `output`.
+    let d = tmp("freeze");
+    std::fs::write(d.join("file"), "x").unwrap();
+    let (code, err) = lcv(&["paper", "--freeze-hard-sets", s(&d.join("file")), "--hard-search-seconds", "0.001"]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("--freeze-hard-sets") && !err.contains("J ="), "{err}");
+}
