@@ -235,11 +235,22 @@ fn bench_refuses_keep_plans_on_a_closed_loop_suite() {
 }
 
 #[test]
-fn network_names_out_when_it_is_a_file() {
+fn network_and_paper_name_out_when_it_is_a_file() {
     // Before: `FILE: File exists (os error 17)`.
     let d = tmp("netout");
     std::fs::write(d.join("file"), "x").unwrap();
-    exits_2_naming(&["network", "--formulation", "network-2belt", "--runs", "1", "--hours", "0.001", "--out", s(&d.join("file"))], "--out");
+    let file = s(&d.join("file")).to_string();
+    exits_2_naming(&["network", "--formulation", "network-2belt", "--runs", "1", "--hours", "0.001", "--out", &file], "--out");
+    exits_2_naming(&["paper", "--runs", "1", "--hours", "0.001", "--materials", "2", "--no-timings", "--quiet", "--out", &file], "--out");
+}
+
+#[test]
+fn simulate_trace_and_detections_out_may_not_be_one_file() {
+    // Before: exit 0, the trace written over the detection log just written.
+    let d = tmp("simout");
+    let p = d.join("out.csv");
+    let args = ["simulate", "--formulation", "paper-2mat", "--plant", "items", "--hours", "0.01", "--trace", s(&p), "--detections-out"];
+    exits_2_naming(&[&args[..], &[s(&p)]].concat(), "--detections-out");
 }
 
 #[test]

@@ -23,6 +23,15 @@ pub fn check_output(field: &str, out: &str, inputs: &[(&str, Option<&str>)]) -> 
     crate::io::check_output_file(field, out, &given)
 }
 
+/// Checks output directory `dir` of flag `field` before any work: neither it nor any of
+/// its parents may be a file (the directory is created, and files written into it).
+pub fn check_out_dir(field: &str, dir: &str) -> Result<()> {
+    match std::path::Path::new(dir).ancestors().find(|p| !p.as_os_str().is_empty() && p.exists() && !p.is_dir()) {
+        Some(file) => Err(crate::error::Error::invalid(field, format!("{dir}: {} is a file, not a directory", file.display()))),
+        None => Ok(()),
+    }
+}
+
 /// The recorded infeed CSV formulation `f` reads (`infeed.csv`, resolved against the
 /// formulation file), if its infeed source is `csv`: an input an output must not overwrite.
 pub fn infeed_csv_input(f: &Formulation) -> Option<String> {

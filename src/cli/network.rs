@@ -100,10 +100,8 @@ pub fn run_cmd(a: Args) -> Result<()> {
     for spec in &specs {
         steps_for_hours(spec.step_s, a.hours, "--hours")?;
     }
+    super::common::check_out_dir("--out", &a.out)?;
     let out = Path::new(&a.out);
-    if let Some(file) = out.ancestors().find(|p| !p.as_os_str().is_empty() && p.exists() && !p.is_dir()) {
-        return Err(Error::invalid("--out", format!("{}: {} is a file, not a directory", a.out, file.display())));
-    }
     std::fs::create_dir_all(out).map_err(|e| Error::io(&a.out, e))?;
     let t0 = std::time::Instant::now();
     let mut rows = Vec::new();

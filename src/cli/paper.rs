@@ -137,6 +137,7 @@ pub fn run(a: Args) -> Result<()> {
         return Ok(());
     }
     crate::solvers::by_name(&a.solver)?;
+    super::common::check_out_dir("--out", &a.out)?;
     if a.lab {
         let cfg = crate::paper::lab::LabConfig {
             runs: a.runs,

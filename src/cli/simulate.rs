@@ -92,6 +92,9 @@ pub fn run(a: Args) -> Result<()> {
         super::common::check_output("--trace", p, &inputs)?;
     }
     if let Some(p) = &a.detections_out {
+        if a.trace.as_deref().is_some_and(|t| t == p || crate::io::same_file(t.as_ref(), p.as_ref())) {
+            return Err(Error::invalid("--detections-out", format!("{p} is also --trace; one would replace the other")));
+        }
         let given: Vec<(&str, &str)> = inputs.iter().filter_map(|(f, p)| p.map(|p| (*f, p))).collect();
         crate::io::check_not_input("--detections-out", p, &given)?;
     }
