@@ -262,3 +262,25 @@ fn freezing_hard_sets_checks_its_files_before_the_search() {
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("--freeze-hard-sets") && !err.contains("J ="), "{err}");
 }
+
+#[test]
+fn certify_refuses_an_instance_whose_relaxation_cannot_fit() {
+    // Before: a valid instance of 1 x 250 x 801 entries built an LP of gigabytes (5e7 aborted).
+    let d = tmp("bigcert");
+    let mut v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(instance(&d)).unwrap()).unwrap();
+    let (m, t) = (250, 801);
+    for key in ["materials", "economics.price", "economics.opportunity_cost"] {
+        let a = key.split('.').fold(&mut v["model"], |o, k| &mut o[k]);
+        a.as_array_mut().unwrap().truncate(1);
+    }
+    v["model"]["belt"]["volumes"] = m.into();
+    v["model"]["belt"]["stations"].as_array_mut().unwrap().truncate(1);
+    v["start"]["x"] = vec![0.1; m].into();
+    v["horizon"] = t.into();
+    v["forecast"] = vec![vec![0.5]; t].into();
+    v["terminal"] = serde_json::Value::Null;
+    let p = d.join("big.json");
+    std::fs::write(&p, v.to_string()).unwrap();
+    ok(&["solve", "--instance", s(&p), "--solver", "constant"]);
+    exits_2_naming(&["certify", "--instance", s(&p), "--time-s", "1", "--max-nodes", "0", "--local", "none", "--quiet"], "--instance");
+}

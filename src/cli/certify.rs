@@ -12,6 +12,12 @@ use crate::instance::Instance;
 use crate::mpc::{Budget, Problem};
 use crate::solvers::bnb::{certify, BnbSettings, Branching, Progress};
 
+/// Largest instance `lcv certify` takes, in materials x volumes x horizon: the relaxation's
+/// LP grows in proportion (each node's LP is allocated whole), and beyond this it would take
+/// more memory than a workstation has; the committed hard sets' largest entry is 63,232.
+/// (A limit the relaxation itself should carry; until it does, the command checks it.)
+pub const MAX_CERTIFY_SIZE: usize = 200_000;
+
 /// Arguments of `lcv certify`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -104,6 +110,13 @@ pub fn run(a: Args) -> Result<()> {
             (e.instance, Some(plan))
         }
     };
+    let size = inst.model.n_materials().saturating_mul(inst.model.n_volumes()).saturating_mul(inst.horizon);
+    if size > MAX_CERTIFY_SIZE {
+        return Err(Error::invalid(
+            "--instance",
+            format!("materials x volumes x horizon = {size} is beyond certify's limit {MAX_CERTIFY_SIZE}: the relaxation's LP would not fit in memory"),
+        ));
+    }
     let branching = match a.branching.as_str() {
         "widest" => Branching::Widest,
         "violation" => Branching::Violation,
