@@ -284,3 +284,22 @@ fn certify_refuses_an_instance_whose_relaxation_cannot_fit() {
     ok(&["solve", "--instance", s(&p), "--solver", "constant"]);
     exits_2_naming(&["certify", "--instance", s(&p), "--time-s", "1", "--max-nodes", "0", "--local", "none", "--quiet"], "--instance");
 }
+
+#[test]
+fn serve_init_reads_no_device_or_huge_file() {
+    // Before: the file was read whole (17 MiB here; /dev/zero until memory ran out).
+    let d = tmp("serveinit");
+    let big = d.join("big.toml");
+    std::fs::write(&big, vec![b'#'; 17 << 20]).unwrap();
+    // One server per file: /dev/zero is only tried once the big file is refused.
+    for f in [s(&big), "/dev/zero"] {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_lcv")).arg("serve").stdin(Stdio::piped()).stdout(Stdio::piped()).spawn().unwrap();
+        let line = serde_json::json!({"type": "init", "protocol": 1, "formulation": f}).to_string() + "\n";
+        std::io::Write::write_all(child.stdin.as_mut().unwrap(), line.as_bytes()).unwrap();
+        drop(child.stdin.take());
+        let out = child.wait_with_output().unwrap();
+        let reply: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        assert_eq!(reply["type"], "error", "{reply}");
+        assert!(reply["error"].as_str().unwrap().starts_with("formulation: "), "{reply}");
+    }
+}

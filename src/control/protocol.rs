@@ -58,13 +58,18 @@ pub const PROTOCOL_VERSION: u32 = 1;
 /// `error` reply and are skipped without being held in memory.
 pub const MAX_MESSAGE_BYTES: usize = 1 << 20;
 
+/// Largest formulation file `init` reads (bytes): a formulation is a short TOML file, and a
+/// client must not make the server read a huge file (or a device such as `/dev/zero`) whole.
+pub const MAX_FORMULATION_BYTES: u64 = 16 << 20;
+
 /// The `init` message's fields.
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Init {
     /// Protocol version; must be [`PROTOCOL_VERSION`].
     pub protocol: u32,
-    /// Built-in formulation name or path of a formulation file.
+    /// Built-in formulation name or path of a formulation file (a regular file of at most
+    /// [`MAX_FORMULATION_BYTES`]).
     pub formulation: String,
     /// Solver name; default the formulation's (or the crate's default solver).
     #[serde(default)]
@@ -285,6 +290,14 @@ impl Session {
     fn init(&mut self, init: Init) -> crate::Result<Reply> {
         if init.protocol != PROTOCOL_VERSION {
             return Err(crate::Error::invalid("protocol", format!("{}: this server speaks version {PROTOCOL_VERSION}", init.protocol)));
+        }
+        if let Ok(md) = std::fs::metadata(&init.formulation) {
+            if !md.is_file() || md.len() > MAX_FORMULATION_BYTES {
+                return Err(crate::Error::invalid(
+                    "formulation",
+                    format!("`{}` is not a regular file of at most {MAX_FORMULATION_BYTES} bytes", init.formulation),
+                ));
+            }
         }
         let f = Formulation::load(&init.formulation)?;
         let solver = init.solver.or_else(|| f.mpc.solver.clone()).unwrap_or_else(|| crate::solvers::DEFAULT_SOLVER.to_string());
