@@ -303,3 +303,18 @@ fn serve_init_reads_no_device_or_huge_file() {
         assert!(reply["error"].as_str().unwrap().starts_with("formulation: "), "{reply}");
     }
 }
+
+#[test]
+fn a_resume_may_not_switch_keep_plans() {
+    // Before: exit 0 either way, plans.jsonl silently missing the rows of the other runs.
+    let d = tmp("resumekeep");
+    let suite = d.join("k.toml");
+    std::fs::write(&suite, "name = \"k\"\ntime_limit_s = 60.0\n[[instances]]\nname = \"p2\"\nformulation = \"paper-2mat\"\nsteps = [60, 90]\n[[solvers]]\nname = \"constant\"\n").unwrap();
+    let (with, without) = (d.join("with"), d.join("without"));
+    ok(&["bench", "--suite", s(&suite), "--out", s(&with), "--keep-plans", "--limit", "1"]);
+    ok(&["bench", "--suite", s(&suite), "--out", s(&without), "--limit", "1"]);
+    exits_2_naming(&["bench", "--suite", s(&suite), "--out", s(&with)], "--keep-plans");
+    exits_2_naming(&["bench", "--suite", s(&suite), "--out", s(&without), "--keep-plans"], "--keep-plans");
+    ok(&["bench", "--suite", s(&suite), "--out", s(&with), "--keep-plans"]);
+    assert_eq!(std::fs::read_to_string(with.join("plans.jsonl")).unwrap().lines().count(), 2);
+}

@@ -195,7 +195,8 @@ pub struct RunOptions {
     pub verbose: bool,
     /// The solver registry.
     pub solvers: SolverFactory,
-    /// Append every open-loop row's plan to `plans.jsonl` ([`PLANS_FILE`]).
+    /// Append every open-loop row's plan to `plans.jsonl` ([`PLANS_FILE`]). A directory
+    /// with rows is resumed only with the setting it was run with.
     pub keep_plans: bool,
 }
 
@@ -449,12 +450,25 @@ pub fn run_suite(suite: &Suite, dir: &Path, opts: &RunOptions) -> Result<RunStat
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir.display().to_string(), e))?;
     let mut meta = open_meta(dir, suite, opts.shard, jobs)?;
     crate::io::remove_stale_temps(dir, RESULT_FILES);
+    let mut table = Table::open(dir, results_stem(suite.kind), results_columns(suite.kind))?;
+    check_rows_belong(&table, suite, jobs, opts.shard, "--out", &dir.display().to_string())?;
+    // Every row keeps its plan, or none does: a resume may not switch --keep-plans.
+    let kept = dir.join(PLANS_FILE).exists();
+    if table.len() > 0 && opts.keep_plans != kept {
+        let shown = dir.display();
+        return Err(Error::invalid(
+            "--keep-plans",
+            if kept {
+                format!("{shown} keeps its rows' plans: resume it with --keep-plans")
+            } else {
+                format!("{shown} holds rows run without --keep-plans ({}), whose plans are lost: use a new directory", table.len())
+            },
+        ));
+    }
     // Recorded before the first row: a kill from here on leaves a directory that names its
     // suite, and an invocation marked incomplete until it ends.
     meta.runs.push(stats.clone());
     write_meta(dir, &meta)?;
-    let mut table = Table::open(dir, results_stem(suite.kind), results_columns(suite.kind))?;
-    check_rows_belong(&table, suite, jobs, opts.shard, "--out", &dir.display().to_string())?;
     if opts.keep_plans {
         repair_plans(dir)?;
     }
