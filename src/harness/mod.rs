@@ -454,7 +454,7 @@ pub fn run_suite(suite: &Suite, dir: &Path, opts: &RunOptions) -> Result<RunStat
     check_rows_belong(&table, suite, jobs, opts.shard, "--out", &dir.display().to_string())?;
     // Every row keeps its plan, or none does: a resume may not switch --keep-plans.
     let kept = dir.join(PLANS_FILE).exists();
-    if table.len() > 0 && opts.keep_plans != kept {
+    if !table.is_empty() && opts.keep_plans != kept {
         let shown = dir.display();
         return Err(Error::invalid(
             "--keep-plans",
