@@ -7,9 +7,16 @@ use indicatif::{ProgressBar, ProgressStyle};
 
 use super::common::to_json;
 use crate::error::{Error, Result};
+use crate::formulation::show;
 use crate::instance::Instance;
 use crate::mpc::{Budget, Problem};
 use crate::solvers::bnb::{certify, BnbSettings, Branching, Progress};
+
+/// Largest instance `lcv certify` takes, in materials x volumes x horizon: the relaxation's
+/// LP grows in proportion (each node's LP is allocated whole), and beyond this it would take
+/// more memory than a workstation has; the committed hard sets' largest entry is 63,232.
+/// (A limit the relaxation itself should carry; until it does, the command checks it.)
+pub const MAX_CERTIFY_SIZE: usize = 200_000;
 
 /// Arguments of `lcv certify`.
 #[derive(Debug, clap::Args)]
@@ -65,10 +72,10 @@ pub struct Args {
 /// Checks the flags; errors name the flag.
 fn check(a: &Args) -> Result<()> {
     if !(a.gap.is_finite() && (0.0..1.0).contains(&a.gap)) {
-        return Err(Error::invalid("--gap", format!("{} must be in [0, 1)", a.gap)));
+        return Err(Error::invalid("--gap", format!("{} must be in [0, 1)", show(a.gap))));
     }
     if !(a.time_s.is_finite() && a.time_s > 0.0 && a.time_s <= 86_400.0) {
-        return Err(Error::invalid("--time-s", format!("{} must be in (0, 86400]", a.time_s)));
+        return Err(Error::invalid("--time-s", format!("{} must be in (0, 86400]", show(a.time_s))));
     }
     if !(1..=2).contains(&a.threads) {
         return Err(Error::invalid("--threads", format!("{} must be 1 or 2", a.threads)));
@@ -80,6 +87,18 @@ fn check(a: &Args) -> Result<()> {
 pub fn run(a: Args) -> Result<()> {
     check(&a)?;
     let text = crate::io::read_text(&a.instance)?;
+    match (a.entry, crate::instance::schema_of(&text)) {
+        (None, Some(s)) if s.starts_with("lcv-timing-set/") => {
+            return Err(Error::invalid(
+                "--entry",
+                format!("{} is a timing set (`{s}`): give --entry K to certify its entry K", a.instance),
+            ));
+        }
+        (Some(_), Some(s)) if s == crate::instance::INSTANCE_SCHEMA => {
+            return Err(Error::invalid("--entry", format!("{} is an instance (`{s}`), not a timing set: drop --entry", a.instance)));
+        }
+        _ => {}
+    }
     let (inst, start) = match a.entry {
         None => (Instance::from_json_str(&text, &a.instance)?, None),
         Some(k) => {
@@ -91,6 +110,13 @@ pub fn run(a: Args) -> Result<()> {
             (e.instance, Some(plan))
         }
     };
+    let size = inst.model.n_materials().saturating_mul(inst.model.n_volumes()).saturating_mul(inst.horizon);
+    if size > MAX_CERTIFY_SIZE {
+        return Err(Error::invalid(
+            "--instance",
+            format!("materials x volumes x horizon = {size} is beyond certify's limit {MAX_CERTIFY_SIZE}: the relaxation's LP would not fit in memory"),
+        ));
+    }
     let branching = match a.branching.as_str() {
         "widest" => Branching::Widest,
         "violation" => Branching::Violation,
@@ -109,7 +135,14 @@ pub fn run(a: Args) -> Result<()> {
         local,
         ..BnbSettings::default()
     };
-    settings.validate()?;
+    // Name the flag the user typed, not the solver setting it fills.
+    const FLAGS: [&str; 7] = ["gap", "max_nodes", "tighten_rounds", "obbt_steps", "obbt_loads", "threads", "local"];
+    settings.validate().map_err(|e| {
+        e.in_field(|f| match f.strip_prefix("solver.bnb.").filter(|k| FLAGS.contains(k)) {
+            Some(k) => format!("--{}", k.replace('_', "-")),
+            None => f.to_string(),
+        })
+    })?;
     let budget = Budget { max_iterations: usize::MAX, max_time: Duration::from_secs_f64(a.time_s) };
     let bar = if a.quiet { ProgressBar::hidden() } else { ProgressBar::new_spinner() };
     if let Ok(style) = ProgressStyle::with_template("certify [{elapsed_precise}] {msg}") {

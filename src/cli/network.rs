@@ -100,6 +100,7 @@ pub fn run_cmd(a: Args) -> Result<()> {
     for spec in &specs {
         steps_for_hours(spec.step_s, a.hours, "--hours")?;
     }
+    super::common::check_out_dir("--out", &a.out)?;
     let out = Path::new(&a.out);
     std::fs::create_dir_all(out).map_err(|e| Error::io(&a.out, e))?;
     let t0 = std::time::Instant::now();
