@@ -318,3 +318,62 @@ fn a_resume_may_not_switch_keep_plans() {
     ok(&["bench", "--suite", s(&suite), "--out", s(&with), "--keep-plans"]);
     assert_eq!(std::fs::read_to_string(with.join("plans.jsonl")).unwrap().lines().count(), 2);
 }
+
+/// An instance of paper-2mat cut to 1 material, 1 station, `m` volumes and horizon `t`,
+/// written to `dir/NAME.json` (valid: within the size limit of instances).
+fn one_material(dir: &Path, name: &str, m: usize, t: usize) -> PathBuf {
+    let mut v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(instance(dir)).unwrap()).unwrap();
+    for key in ["materials", "economics.price", "economics.opportunity_cost"] {
+        let a = key.split('.').fold(&mut v["model"], |o, k| &mut o[k]);
+        a.as_array_mut().unwrap().truncate(1);
+    }
+    v["model"]["belt"]["volumes"] = m.into();
+    v["model"]["belt"]["stations"].as_array_mut().unwrap().truncate(1);
+    v["start"]["x"] = vec![0.1; m].into();
+    v["horizon"] = t.into();
+    v["forecast"] = vec![vec![0.5]; t].into();
+    v["terminal"] = serde_json::Value::Null;
+    let p = dir.join(format!("{name}.json"));
+    std::fs::write(&p, v.to_string()).unwrap();
+    p
+}
+
+#[test]
+fn convex_solvers_refuse_an_instance_they_cannot_fit() {
+    // Before: 1 x 5000 x 10000 made the SCP solvers allocate some 14-80 GB and the
+    // relaxation about 5 GB: each aborted (exit 134).
+    let d = tmp("bigsolve");
+    let p = one_material(&d, "big", 5000, 10_000);
+    for solver in ["scp-qp", "scp-qp-speed", "scp-socp", "scp-risk", "relaxation", "bnb"] {
+        let (code, err) = lcv(&["solve", "--instance", s(&p), "--solver", solver, "--max-time-ms", "60000"]);
+        assert_eq!(code, 2, "{solver}: {err}");
+        assert!(err.contains("--instance") && err.contains("beyond the limit") && !err.contains("panicked"), "{solver}: {err}");
+    }
+}
+
+#[test]
+fn committed_timing_sets_are_well_inside_the_convex_solvers_limits() {
+    use lcv::solvers::relaxation::{lp_entries, MAX_LP_ENTRIES};
+    use lcv::solvers::scp::{Scp, ScpSettings, Variant, MAX_SCP_ENTRIES};
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/benchmarks/instances");
+    let mut n = 0;
+    let (mut lp_max, mut scp_max) = (0, 0);
+    for e in std::fs::read_dir(dir).unwrap() {
+        let path = e.unwrap().path();
+        let text = std::fs::read_to_string(&path).unwrap();
+        let set = lcv::paper::timing_set::TimingSet::from_json_str(&text, s(&path)).unwrap();
+        for entry in set.entries {
+            let p = lcv::mpc::Problem::new(entry.instance);
+            lp_max = lp_max.max(lp_entries(&p));
+            for v in [Variant::Qp, Variant::Socp, Variant::Risk] {
+                scp_max = scp_max.max(Scp::new(v, ScpSettings::default()).memory_entries(&p));
+            }
+            n += 1;
+        }
+    }
+    assert!(n >= 24, "{n} entries");
+    eprintln!("{n} entries: relaxation LP {lp_max} of {MAX_LP_ENTRIES}, SCP {scp_max} of {MAX_SCP_ENTRIES}");
+    // "Well inside": a factor 2 of headroom at least.
+    assert!(lp_max < MAX_LP_ENTRIES / 2, "{lp_max}");
+    assert!(scp_max < MAX_SCP_ENTRIES / 2, "{scp_max}");
+}

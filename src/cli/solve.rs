@@ -42,7 +42,8 @@ pub fn solver_list() -> String {
     crate::solvers::SOLVERS.iter().map(|(n, d)| format!("{n:<width$}  {d}\n")).collect()
 }
 
-/// Solves and prints value, status, iterations, time and the bound if any.
+/// Solves and prints value, status, iterations, time and the bound if any. A solver that
+/// refuses the instance ([`crate::mpc::Status::InvalidInput`]) is bad input naming `--instance`.
 pub fn run(a: Args) -> Result<()> {
     if a.list {
         print!("{}", solver_list());
@@ -69,6 +70,10 @@ pub fn run(a: Args) -> Result<()> {
     let budget = Budget { max_iterations: a.max_iterations.max(1), max_time: Duration::from_secs_f64(a.max_time_ms / 1000.0) };
     let start = vec![0.0; problem.n_vars()];
     let rep = solver.solve(&problem, &start, &budget);
+    if let crate::mpc::Status::InvalidInput(why) = &rep.status {
+        // The solver refused the instance (too large for it, or out of its settings' range).
+        return Err(Error::invalid("--instance", format!("{} refused {path}: {why}", a.solver)));
+    }
     if a.json {
         print!("{}", to_json(&rep));
         return Ok(());

@@ -242,7 +242,8 @@ fn obbt_loads_root(
 /// Certifies `p` from the plan `start` within `budget` (its time; its iterations count
 /// the LPs solved, the root's included) and `settings.max_nodes` nodes branched;
 /// `progress` is called after every node. With no time at all it returns the start
-/// plan with [`Status::TimeLimit`] and no bound.
+/// plan with [`Status::TimeLimit`] and no bound; a problem whose relaxation is beyond
+/// [`crate::solvers::relaxation::MAX_LP_ENTRIES`], with [`Status::InvalidInput`].
 pub fn certify(
     p: &Problem,
     start: &[f64],
@@ -275,6 +276,10 @@ pub fn certify(
         loads_shrunk: 0,
         status: Status::Converged,
     };
+    if let Err(why) = crate::solvers::relaxation::check_size(p) {
+        cert.status = Status::InvalidInput(why);
+        return finish(cert, inc, &meter, None);
+    }
     if let Err(limit) = meter.next_iteration() {
         cert.status = limit.into();
         return finish(cert, inc, &meter, None);

@@ -69,6 +69,39 @@ impl Default for RelaxationSettings {
     }
 }
 
+/// Largest relaxation LP `relaxation` and `bnb` build, in the estimate of
+/// [`lp_entries`]: 2e9. Above it a (valid) problem is refused with
+/// [`Status::InvalidInput`] before any allocation. The committed hard sets' largest LP
+/// (378k columns, 1.8k per step) scores 6.9e8 and peaks at 1.2 GB of memory in
+/// `lcv solve --solver relaxation`.
+pub const MAX_LP_ENTRIES: usize = 2_000_000_000;
+
+/// A cheap estimate of the relaxation LP's memory of `p` (entries of 8 bytes), from its
+/// column layout alone: columns `C` times (columns per step + 16). The LP's rows and
+/// nonzeros grow with `C` (a few each per column); Clarabel's factor of its KKT system,
+/// which couples each step with the next only, fills within about one step's columns of
+/// each column. Saturating.
+pub fn lp_entries(p: &Problem) -> usize {
+    let lay = super::scp::lin::Layout::new(p);
+    let cols = lp::cols_of(p, &lay, 0).ncols;
+    cols.saturating_mul((cols / lay.t.max(1)).saturating_add(16))
+}
+
+/// `Err(reason)` when [`lp_entries`] of `p` is above [`MAX_LP_ENTRIES`].
+pub fn check_size(p: &Problem) -> Result<(), String> {
+    let need = lp_entries(p);
+    if need > MAX_LP_ENTRIES {
+        let model = &p.instance.model;
+        return Err(format!(
+            "{} x {} x {} (materials x volumes x horizon): the relaxation LP needs about {need} entries, beyond the limit {MAX_LP_ENTRIES}",
+            model.n_materials(),
+            model.n_volumes(),
+            p.n_vars()
+        ));
+    }
+    Ok(())
+}
+
 /// The relaxation solver.
 #[derive(Clone, Debug, Default)]
 pub struct Relaxation {
@@ -126,6 +159,8 @@ impl Solver for Relaxation {
 
     /// Clarabel's time limit is the budget's time left, or `min_time_s` if that is more;
     /// when it runs out the start plan is returned with [`Status::TimeLimit`] (no bound).
+    /// A problem beyond [`MAX_LP_ENTRIES`] gets the start plan with
+    /// [`Status::InvalidInput`].
     fn solve(&mut self, problem: &Problem, start: &[f64], budget: &Budget) -> SolveReport {
         let t0 = Instant::now();
         let meter = Meter::start(budget);
@@ -135,6 +170,9 @@ impl Solver for Relaxation {
             start_plan = vec![0.0; problem.n_vars()];
         }
         problem.sanitize(&mut start_plan);
+        if let Err(why) = check_size(problem) {
+            return SolveReport::scored(problem, start_plan, Status::InvalidInput(why), t0.elapsed(), &mut ws);
+        }
         let start_value = problem.value(&start_plan, &mut ws);
         let limit = meter.time_left().as_secs_f64().max(self.settings.min_time_s);
         let Some(b) = self.bound(problem, limit) else {

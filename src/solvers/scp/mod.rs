@@ -124,6 +124,12 @@ pub const MAX_EXTRA_STARTS: usize = 64;
 /// Most interior-point iterations per subproblem ([`ScpSettings::ipm_max_iter`]).
 pub const MAX_IPM_ITER: u32 = 10_000;
 
+/// Most entries (8-byte numbers or indices) the SCP solvers allocate for one problem, as
+/// estimated by [`Scp::memory_entries`]: 2^27, 1 GiB. A larger (valid) problem is refused
+/// with [`Status::InvalidInput`] before any allocation; the committed hard sets' largest
+/// entry needs about 9 million.
+pub const MAX_SCP_ENTRIES: usize = 1 << 27;
+
 impl ScpSettings {
     /// Checks every setting's range; errors name `solver.NAME.FIELD` (`name` is the
     /// registered name: `scp-qp`, `scp-socp`, `scp-risk`).
@@ -312,6 +318,68 @@ fn projected_plan_of(p: &Problem, r: &[f64]) -> Vec<f64> {
     u
 }
 
+impl Scp {
+    /// Estimated entries (8-byte numbers or indices) one solve of `p` allocates, from its
+    /// layout: the nominal and trial trajectories and the column map (each `(T+1) n m`);
+    /// the upstream sensitivities (`(T+1) a (T-1)` per tracked material whose window
+    /// starts at volume `a`; all forms but the full-state one); the subproblem's columns
+    /// and nonzeros (the condensed form's upstream rows are dense in the `T-1` speed
+    /// deviations); the risk term's `(T-1)` derivatives per uncertain start entry.
+    /// Saturating: a product that overflows counts as `usize::MAX`.
+    pub fn memory_entries(&self, p: &Problem) -> usize {
+        let lay = Layout::new(p);
+        let (n, m, t) = (lay.n, lay.m, lay.t);
+        let nd = t.saturating_sub(1);
+        let mul = |a: usize, b: usize| a.saturating_mul(b);
+        let states = mul(mul(t + 1, n), m);
+        let mut total = mul(3, states);
+        let mut cols = 0usize;
+        let mut dense = 0usize;
+        for &i in &lay.tracked {
+            let (a, b) = match self.form {
+                Form::FullState => (0, m),
+                Form::Condensed | Form::Delay => lay.window[i],
+            };
+            let a = a.min(m);
+            cols = cols.saturating_add(mul(t, b.saturating_sub(a)));
+            if self.form != Form::FullState {
+                total = total.saturating_add(mul(mul(t + 1, a), nd));
+            }
+            if self.form == Form::Condensed && a > 0 {
+                // Rows of the window's first `smax` volumes reach upstream: one entry per
+                // earlier step each (row, column and value in the assembly).
+                dense = dense.saturating_add(mul(mul(lay.smax.min(b - a.min(b)), t), nd));
+            }
+        }
+        let picks: usize = lay.stations.iter().map(|s| s.2 - s.1).sum();
+        cols = cols.saturating_add(mul(t, picks)).saturating_add(mul(2, nd));
+        // Each column carries a few nonzeros (transport weights, picks): row, column and
+        // value in the assembly and again in the compressed matrix.
+        total = total.saturating_add(mul(mul(cols, lay.smax + 4), 6)).saturating_add(mul(dense, 6));
+        if self.variant == Variant::Risk {
+            let unc = p.instance.start_variance.as_ref().map_or(0, |v| v.iter().filter(|x| **x > 0.0).count());
+            total = total.saturating_add(mul(mul(unc, nd), 4));
+        }
+        total
+    }
+
+    /// `Err(reason)` when [`Scp::memory_entries`] of `p` is above [`MAX_SCP_ENTRIES`].
+    fn check_size(&self, p: &Problem) -> Result<(), String> {
+        let need = self.memory_entries(p);
+        if need > MAX_SCP_ENTRIES {
+            let model = &p.instance.model;
+            return Err(format!(
+                "{} x {} x {} (materials x volumes x horizon) needs about {need} entries, beyond the limit {MAX_SCP_ENTRIES} ({} GiB)",
+                model.n_materials(),
+                model.n_volumes(),
+                p.n_vars(),
+                (MAX_SCP_ENTRIES * 8) >> 30
+            ));
+        }
+        Ok(())
+    }
+}
+
 impl Solver for Scp {
     fn name(&self) -> &str {
         self.name
@@ -320,8 +388,19 @@ impl Solver for Scp {
     /// The warm-up, the SCP run and each extra start share the deadline (each gets the
     /// time left, which also bounds every Clarabel solve); each gets the whole iteration
     /// budget.
+    /// A problem beyond [`MAX_SCP_ENTRIES`] gets the (sanitised) start plan with
+    /// [`Status::InvalidInput`], before any allocation or warm-up.
     fn solve(&mut self, problem: &Problem, start: &[f64], budget: &Budget) -> SolveReport {
         let t0 = Instant::now();
+        if let Err(why) = self.check_size(problem) {
+            let mut plan = start.to_vec();
+            if plan.len() != problem.n_vars() {
+                plan = vec![0.0; problem.n_vars()];
+            }
+            problem.sanitize(&mut plan);
+            let mut ws = problem.workspace();
+            return SolveReport::scored(problem, plan, Status::InvalidInput(why), t0.elapsed(), &mut ws);
+        }
         let meter = Meter::start(budget);
         let mut best = match self.warm.as_mut() {
             Some(qn) => {
