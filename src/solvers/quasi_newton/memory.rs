@@ -5,7 +5,11 @@ use super::{Count, GradientKind, Memory};
 use crate::model::Workspace;
 use crate::mpc::gradient::{gradient_of_recorded, value_and_gradient, GradWorkspace};
 use crate::mpc::Problem;
-use crate::solvers::budget::StallTest;
+use crate::solvers::budget::{Clock, Meter, StallTest};
+
+/// Finite-difference rollouts between two reads of the clock inside one gradient of
+/// [`Buffers::value_grad`] (a gradient is `T` rollouts: on a long horizon, seconds).
+pub(super) const FD_CHECK_EVERY: usize = 8;
 
 /// The vectors and memory of one solve, allocated once per horizon and reused.
 #[derive(Clone, Debug)]
@@ -62,8 +66,17 @@ pub(super) fn dot(a: &[f64], b: &[f64]) -> f64 {
 }
 
 impl Buffers {
-    /// `f = -J` at `self.un` into `self.gn` (gradient of `f`); returns `f`.
-    pub(super) fn value_grad(&mut self, problem: &Problem, kind: GradientKind, fd_step: f64, c: &mut Count) -> f64 {
+    /// `f = -J` at `self.un` into `self.gn` (gradient of `f`); returns `f`. The
+    /// finite-difference gradient reads `meter`'s clock every [`FD_CHECK_EVERY`] rollouts:
+    /// `Err(f)` when the deadline passed inside it (`self.gn` then incomplete).
+    pub(super) fn value_grad<C: Clock>(
+        &mut self,
+        problem: &Problem,
+        kind: GradientKind,
+        fd_step: f64,
+        c: &mut Count,
+        meter: &Meter<C>,
+    ) -> Result<f64, f64> {
         c.gradients += 1;
         match kind {
             GradientKind::Adjoint => {
@@ -76,12 +89,15 @@ impl Buffers {
                     value_and_gradient(problem, &self.un, &mut self.gw, &mut self.gn)
                 };
                 self.gn.iter_mut().for_each(|g| *g = -*g);
-                -v
+                Ok(-v)
             }
             GradientKind::ForwardDifference => {
                 let f0 = -problem.value(&self.un, &mut self.ws);
-                c.evaluations += 1 + self.t;
+                c.evaluations += 1;
                 for k in 0..self.t {
+                    if k > 0 && k % FD_CHECK_EVERY == 0 && meter.out_of_time() {
+                        return Err(f0);
+                    }
                     let keep = self.un[k];
                     // Step inward at the upper bound so the probe stays feasible.
                     let h = if keep + fd_step > self.hi[k] && keep - fd_step >= self.lo[k] { -fd_step } else { fd_step };
@@ -89,8 +105,9 @@ impl Buffers {
                     let fk = -problem.value(&self.un, &mut self.ws);
                     self.un[k] = keep;
                     self.gn[k] = (fk - f0) / h;
+                    c.evaluations += 1;
                 }
-                f0
+                Ok(f0)
             }
         }
     }

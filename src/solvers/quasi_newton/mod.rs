@@ -196,7 +196,11 @@ impl QuasiNewton {
         b.un.copy_from_slice(&b.u);
         b.recorded = None;
         b.stall.reset(s.stall_window, s.stall_tol);
-        let mut f = b.value_grad(problem, self.gradient, s.fd_step * range, c);
+        let mut f = match b.value_grad(problem, self.gradient, s.fd_step * range, c, meter) {
+            Ok(f) => f,
+            // The deadline passed inside the first gradient: the (projected) start stays.
+            Err(f) => return (f, End::Limit(Limit::Time)),
+        };
         b.g.copy_from_slice(&b.gn);
         b.clear_memory();
         let mut scale = 0.0;
@@ -261,7 +265,16 @@ impl QuasiNewton {
                     break End::Limit(Limit::Time);
                 }
             }
-            let fnew = b.value_grad(problem, self.gradient, s.fd_step * range, c);
+            let fnew = match b.value_grad(problem, self.gradient, s.fd_step * range, c, meter) {
+                Ok(v) => v,
+                Err(fnew) => {
+                    // The deadline passed inside the gradient at the accepted trial: keep
+                    // the trial (better than `u`), without its gradient.
+                    std::mem::swap(&mut b.u, &mut b.un);
+                    f = fnew;
+                    break End::Limit(Limit::Time);
+                }
+            };
             if let Some(g0) = b.update(self.memory) {
                 if let Memory::Limited(_) = self.memory {
                     scale = g0;
@@ -404,6 +417,36 @@ impl QuasiNewton {
 #[cfg(test)]
 mod tests {
     use super::dot;
+
+    /// A deadline already past at the first read of the clock stops `bfgs-fd` inside its
+    /// first finite-difference gradient: after [`memory::FD_CHECK_EVERY`] probes, not the
+    /// `T` of a whole gradient (before, the whole gradient ran before the first check).
+    #[test]
+    fn bfgs_fd_checks_the_deadline_inside_a_gradient() {
+        use crate::mpc::{Budget, Problem, Status};
+        use crate::solvers::budget::Meter;
+        use std::time::Duration;
+        let f = crate::formulation::Formulation::load("paper-3mat").unwrap();
+        let inst = crate::instance::snapshot(&f, 600, 0.3, 2, crate::formulation::Forecast::Mean).unwrap();
+        let p = Problem::new(inst);
+        let t = p.n_vars();
+        assert!(t > 4 * super::memory::FD_CHECK_EVERY, "horizon {t}");
+        let settings: crate::solvers::Settings = serde_json::from_str(r#"{"seed": "never"}"#).unwrap();
+        let mut qn = super::QuasiNewton::bfgs_fd(&settings).unwrap();
+        let budget = Budget { max_iterations: 200, max_time: Duration::from_millis(100) };
+        let reads = std::cell::Cell::new(0usize);
+        let clock = || {
+            reads.set(reads.get() + 1);
+            Duration::from_millis(100)
+        };
+        let start = vec![0.0; t];
+        let rep = qn.solve_metered(&p, &start, &mut Meter::with_clock(&budget, clock));
+        assert_eq!(rep.status, Status::TimeLimit);
+        assert_eq!(reads.get(), 1, "the clock was read again after the deadline");
+        // The value at the start, FD_CHECK_EVERY probes, and the report's own scoring.
+        assert_eq!(rep.evaluations, 1 + super::memory::FD_CHECK_EVERY + 1);
+        assert_eq!(rep.plan, start);
+    }
 
     #[test]
     fn diff_dot_matches_the_plain_sum() {
