@@ -3,7 +3,8 @@
 //! over the target; [`write_dir_atomic`] does the same for a whole directory of files;
 //! [`check_output_file`] and [`check_output_dir`] reject, before any work, an output path
 //! that is of the wrong kind or that names one of the command's inputs; [`read_text`]
-//! rejects a directory or a binary file as bad input.
+//! (every input file is read through it or [`read_text_limited`]) rejects a directory, a
+//! device or other special file, a file above a size limit and a binary file as bad input.
 //!
 //! Temporary names hold the process id and a per-process counter, so two writers (two
 //! processes, or two threads of one) never share one.
@@ -247,18 +248,56 @@ pub fn remove_stale_temps(dir: &Path, targets: &[&str]) -> usize {
     removed
 }
 
-/// Reads a whole text file, naming it in the error. A directory, or a file that is not
-/// UTF-8 text (binary data), is bad input ([`Error::Invalid`] / [`Error::Parse`], exit 2).
-pub fn read_text(path: impl AsRef<Path>) -> Result<String> {
-    let path = path.as_ref();
+/// Largest input file the commands read whole (bytes): 256 MiB, well above any instance,
+/// timing set, results table or detection log they write, far below what would exhaust
+/// memory. Formulations have their own, smaller limit ([`MAX_FORMULATION_BYTES`]).
+pub const MAX_INPUT_BYTES: u64 = 256 << 20;
+
+/// Largest formulation file (TOML, single belt or network) read (bytes): 16 MiB. A
+/// formulation is a short file; `lcv serve` must not let a client make it read a huge one.
+pub const MAX_FORMULATION_BYTES: u64 = 16 << 20;
+
+/// Checks, without reading it, that `path` is an input file that may be read whole: it
+/// exists and is a regular file (after following links; not a directory, device, pipe
+/// or socket) of at most `limit` bytes. Errors name the path.
+pub fn check_input_file(path: &Path, limit: u64) -> Result<()> {
     let shown = path.display().to_string();
-    if path.is_dir() {
+    let md = std::fs::metadata(path).map_err(|e| Error::io(&shown, e))?;
+    if md.is_dir() {
         return Err(Error::invalid(shown, "is a directory; expected a file"));
     }
-    let bytes = std::fs::read(path).map_err(|e| Error::io(&shown, e))?;
+    if !md.is_file() {
+        return Err(Error::invalid(shown, "is not a regular file (a device, pipe or socket?); expected a file"));
+    }
+    if md.len() > limit {
+        return Err(Error::invalid(shown, format!("is {} bytes, beyond the limit of {limit} bytes for this input", md.len())));
+    }
+    Ok(())
+}
+
+/// Reads a whole text file of at most `limit` bytes, naming it in the error: a
+/// directory, a special file (a device such as `/dev/zero`, a pipe), a file above
+/// `limit` ([`check_input_file`]; also one that grows past it while read) is bad input
+/// ([`Error::Invalid`]), and so is a file that is not UTF-8 text ([`Error::Parse`]).
+pub fn read_text_limited(path: impl AsRef<Path>, limit: u64) -> Result<String> {
+    use std::io::Read;
+    let path = path.as_ref();
+    let shown = path.display().to_string();
+    check_input_file(path, limit)?;
+    let file = std::fs::File::open(path).map_err(|e| Error::io(&shown, e))?;
+    let mut bytes = Vec::new();
+    file.take(limit.saturating_add(1)).read_to_end(&mut bytes).map_err(|e| Error::io(&shown, e))?;
+    if bytes.len() as u64 > limit {
+        return Err(Error::invalid(shown, format!("grew beyond the limit of {limit} bytes for this input while read")));
+    }
     String::from_utf8(bytes).map_err(|e| {
         Error::parse(shown, format!("not UTF-8 text (a binary file?): invalid byte at offset {}", e.utf8_error().valid_up_to()))
     })
+}
+
+/// Reads a whole input text file: [`read_text_limited`] with [`MAX_INPUT_BYTES`].
+pub fn read_text(path: impl AsRef<Path>) -> Result<String> {
+    read_text_limited(path, MAX_INPUT_BYTES)
 }
 
 #[cfg(test)]
@@ -275,5 +314,21 @@ mod tests {
         assert!(!is_temp_of("steps.csv.1.2.tmp", "log.json"));
         assert!(super::is_temp_with(".run.7.0.old", ".run", "old"));
         assert!(!super::is_temp_with(".run.x.old", ".run", "old"));
+    }
+
+    #[test]
+    fn inputs_are_regular_files_within_the_limit() {
+        use crate::error::Error;
+        let d = std::env::temp_dir().join(format!("lcv-io-read-{}", std::process::id()));
+        std::fs::create_dir_all(&d).unwrap();
+        let f = d.join("eleven.txt");
+        std::fs::write(&f, "0123456789\n").unwrap();
+        assert_eq!(super::read_text_limited(&f, 11).unwrap(), "0123456789\n");
+        let shown = f.display().to_string();
+        assert!(matches!(super::read_text_limited(&f, 10), Err(Error::Invalid { field, .. }) if field == shown));
+        // A device (empty, so only its kind can refuse it) and a directory.
+        assert!(matches!(super::read_text("/dev/null"), Err(Error::Invalid { field, .. }) if field == "/dev/null"));
+        assert!(matches!(super::read_text(&d), Err(Error::Invalid { .. })));
+        let _ = std::fs::remove_dir_all(&d);
     }
 }

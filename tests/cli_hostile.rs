@@ -377,3 +377,21 @@ fn committed_timing_sets_are_well_inside_the_convex_solvers_limits() {
     assert!(lp_max < MAX_LP_ENTRIES / 2, "{lp_max}");
     assert!(scp_max < MAX_SCP_ENTRIES / 2, "{scp_max}");
 }
+
+#[test]
+fn input_files_are_regular_files_of_bounded_size() {
+    // Before: /dev/zero was read until memory ran out; a 17 MiB formulation was read whole.
+    let d = tmp("devread");
+    let big = d.join("big.toml");
+    std::fs::write(&big, vec![b'#'; 17 << 20]).unwrap();
+    let big = s(&big);
+    for (args, named) in [
+        (vec!["validate", "/dev/zero"], "/dev/zero"),
+        (vec!["validate", big], big),
+        (vec!["solve", "--instance", "/dev/zero"], "/dev/zero"),
+        (vec!["network", "--formulation", "/dev/zero", "--runs", "1"], "/dev/zero"),
+        (vec!["simulate", "--formulation", big, "--hours", "0.01"], big),
+    ] {
+        exits_2_naming(&args, &format!("{named}: "));
+    }
+}

@@ -111,7 +111,8 @@ pub fn run(a: Args) -> Result<()> {
         }
     };
     if let Some(p) = &a.token_file {
-        let token = std::fs::read_to_string(p).map_err(|e| Error::invalid("--token-file", format!("`{p}`: {e}")))?;
+        let token =
+            crate::io::read_text_limited(p, super::serve::TOKEN_FILE_BYTES).map_err(|e| Error::invalid("--token-file", e.to_string()))?;
         expect(&ask(&serde_json::json!({"type": "auth", "token": token.trim()}))?, "ok")?;
     }
     let mut init = serde_json::json!({"type": "init", "protocol": crate::control::protocol::PROTOCOL_VERSION, "formulation": f.name});

@@ -95,6 +95,9 @@ fn same_token(a: &[u8], b: &[u8]) -> bool {
     a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
 }
 
+/// Largest `--token-file` read (bytes): a token is one line.
+pub const TOKEN_FILE_BYTES: u64 = 64 << 10;
+
 fn serve_tcp(addr: &str, a: &Args) -> Result<()> {
     let sock: SocketAddr = addr.parse().map_err(|e| Error::invalid("--listen", format!("`{addr}`: {e}")))?;
     if !sock.ip().is_loopback() && !a.allow_remote {
@@ -102,7 +105,10 @@ fn serve_tcp(addr: &str, a: &Args) -> Result<()> {
     }
     let token = match &a.token_file {
         Some(p) => {
-            let t = std::fs::read_to_string(p).map_err(|e| Error::invalid("--token-file", format!("`{p}`: {e}")))?.trim().to_string();
+            let t = crate::io::read_text_limited(p, TOKEN_FILE_BYTES)
+                .map_err(|e| Error::invalid("--token-file", e.to_string()))?
+                .trim()
+                .to_string();
             if t.len() < 16 {
                 return Err(Error::invalid("--token-file", "the token must have at least 16 characters"));
             }

@@ -60,7 +60,7 @@ pub const MAX_MESSAGE_BYTES: usize = 1 << 20;
 
 /// Largest formulation file `init` reads (bytes): a formulation is a short TOML file, and a
 /// client must not make the server read a huge file (or a device such as `/dev/zero`) whole.
-pub const MAX_FORMULATION_BYTES: u64 = 16 << 20;
+pub use crate::io::MAX_FORMULATION_BYTES;
 
 /// The `init` message's fields.
 #[derive(Clone, Debug, Deserialize)]
@@ -291,13 +291,10 @@ impl Session {
         if init.protocol != PROTOCOL_VERSION {
             return Err(crate::Error::invalid("protocol", format!("{}: this server speaks version {PROTOCOL_VERSION}", init.protocol)));
         }
-        if let Ok(md) = std::fs::metadata(&init.formulation) {
-            if !md.is_file() || md.len() > MAX_FORMULATION_BYTES {
-                return Err(crate::Error::invalid(
-                    "formulation",
-                    format!("`{}` is not a regular file of at most {MAX_FORMULATION_BYTES} bytes", init.formulation),
-                ));
-            }
+        let path = std::path::Path::new(&init.formulation);
+        if path.exists() {
+            // Formulation::load checks it too; here the error names the message's field.
+            crate::io::check_input_file(path, MAX_FORMULATION_BYTES).map_err(|e| crate::Error::invalid("formulation", e.to_string()))?;
         }
         let f = Formulation::load(&init.formulation)?;
         let solver = init.solver.or_else(|| f.mpc.solver.clone()).unwrap_or_else(|| crate::solvers::DEFAULT_SOLVER.to_string());

@@ -86,11 +86,12 @@ impl Formulation {
         Ok(f)
     }
 
-    /// Loads a formulation by path, or by the name of a built-in one (`paper-3mat`).
+    /// Loads a formulation by path (a regular file of at most
+    /// [`crate::io::MAX_FORMULATION_BYTES`]), or by the name of a built-in one (`paper-3mat`).
     pub fn load(name_or_path: &str) -> Result<Self> {
         let path = std::path::Path::new(name_or_path);
         if path.exists() {
-            let text = std::fs::read_to_string(path).map_err(|e| Error::io(name_or_path, e))?;
+            let text = crate::io::read_text_limited(path, crate::io::MAX_FORMULATION_BYTES)?;
             let mut f = Self::from_toml_str(&text, name_or_path)?;
             f.base_dir = path.parent().map(|p| p.to_path_buf());
             return Ok(f);

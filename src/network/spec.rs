@@ -236,9 +236,10 @@ impl NetworkSpec {
         Ok(spec)
     }
 
-    /// Loads and validates a network formulation file.
+    /// Loads and validates a network formulation file (a regular file of at most
+    /// [`crate::io::MAX_FORMULATION_BYTES`]).
     pub fn load(path: &str) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let text = crate::io::read_text_limited(path, crate::io::MAX_FORMULATION_BYTES)?;
         Self::from_toml_str(&text, path)
     }
 
@@ -698,7 +699,10 @@ pub fn builtin_network_names() -> Vec<&'static str> {
 pub fn is_network(name_or_path: &str) -> bool {
     let path = std::path::Path::new(name_or_path);
     if path.exists() {
-        return std::fs::read_to_string(path).ok().and_then(|t| t.parse::<toml::Table>().ok()).is_some_and(|t| t.contains_key("belts"));
+        return crate::io::read_text_limited(path, crate::io::MAX_FORMULATION_BYTES)
+            .ok()
+            .and_then(|t| t.parse::<toml::Table>().ok())
+            .is_some_and(|t| t.contains_key("belts"));
     }
     let name = name_or_path.strip_suffix(".toml").unwrap_or(name_or_path);
     BUILTIN_NETWORKS.iter().any(|(n, _)| *n == name)
