@@ -156,12 +156,38 @@ pub fn check_output_dir(field: &str, dir: &Path, owned: &[&str]) -> Result<()> {
     Ok(())
 }
 
+/// Most symbolic links followed from one path by [`write_atomic`] (as Linux's `ELOOP`).
+const MAX_LINKS: usize = 40;
+
+/// The path a chain of symbolic links starting at `path` ends at (`path` itself when it is
+/// no link; a link to a file that does not exist yet ends at that file's path). A chain
+/// longer than [`MAX_LINKS`] (a loop) is bad input.
+fn resolve_links(path: &Path) -> Result<PathBuf> {
+    let mut p = path.to_path_buf();
+    for _ in 0..MAX_LINKS {
+        match std::fs::symlink_metadata(&p) {
+            Ok(md) if md.file_type().is_symlink() => {
+                let target = std::fs::read_link(&p).map_err(|e| Error::io(p.display().to_string(), e))?;
+                p = match p.parent() {
+                    Some(dir) if target.is_relative() => dir.join(target),
+                    _ => target,
+                };
+            }
+            _ => return Ok(p),
+        }
+    }
+    Err(Error::invalid(path.display().to_string(), format!("more than {MAX_LINKS} symbolic links (a loop?)")))
+}
+
 /// Writes `bytes` to `path` atomically (a fresh temporary file in the same directory,
-/// synced to disk, then renamed over the target), creating parent directories. A target
-/// that is a directory or a special file is bad input.
+/// synced to disk, then renamed over the target), creating parent directories. A path
+/// that is a symbolic link writes the file the link points to (the temporary beside that
+/// file, renamed onto it), so the link stays. A target that is a directory or a special
+/// file is bad input.
 pub fn write_atomic(path: impl AsRef<Path>, bytes: &[u8]) -> Result<()> {
     use std::io::Write;
-    let path = path.as_ref();
+    let path = resolve_links(path.as_ref())?;
+    let path = path.as_path();
     let shown = path.display().to_string();
     check_writable_file("output", path)?;
     create_parent(path)?;
@@ -329,6 +355,29 @@ mod tests {
         // A device (empty, so only its kind can refuse it) and a directory.
         assert!(matches!(super::read_text("/dev/null"), Err(Error::Invalid { field, .. }) if field == "/dev/null"));
         assert!(matches!(super::read_text(&d), Err(Error::Invalid { .. })));
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    #[test]
+    fn writing_through_a_symbolic_link_writes_its_target() {
+        let d = std::env::temp_dir().join(format!("lcv-io-link-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(d.join("real")).unwrap();
+        std::fs::write(d.join("real/out.json"), "old").unwrap();
+        std::os::unix::fs::symlink("real/out.json", d.join("link.json")).unwrap();
+        std::os::unix::fs::symlink(d.join("link.json"), d.join("link2.json")).unwrap();
+        super::write_atomic(d.join("link2.json"), b"new").unwrap();
+        assert!(std::fs::symlink_metadata(d.join("link.json")).unwrap().file_type().is_symlink());
+        assert!(std::fs::symlink_metadata(d.join("link2.json")).unwrap().file_type().is_symlink());
+        assert_eq!(std::fs::read_to_string(d.join("real/out.json")).unwrap(), "new");
+        // A dangling link: the file it names is created.
+        std::os::unix::fs::symlink("real/new.json", d.join("dangling.json")).unwrap();
+        super::write_atomic(d.join("dangling.json"), b"made").unwrap();
+        assert_eq!(std::fs::read_to_string(d.join("real/new.json")).unwrap(), "made");
+        // A loop is bad input.
+        std::os::unix::fs::symlink("b", d.join("a")).unwrap();
+        std::os::unix::fs::symlink("a", d.join("b")).unwrap();
+        assert!(matches!(super::write_atomic(d.join("a"), b"x"), Err(crate::error::Error::Invalid { .. })));
         let _ = std::fs::remove_dir_all(&d);
     }
 }
