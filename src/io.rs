@@ -28,7 +28,7 @@ fn temp_sibling(path: &Path, hidden: bool, suffix: &str) -> PathBuf {
 
 /// Whether `name` is a temporary this module makes for a target named `target`
 /// (`<target>.<pid>.<n>.tmp`, or `<target>.<pid>.tmp` from older builds).
-fn is_temp_of(name: &str, target: &str) -> bool {
+pub fn is_temp_of(name: &str, target: &str) -> bool {
     is_temp_with(name, target, "tmp")
 }
 

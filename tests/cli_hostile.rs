@@ -395,3 +395,40 @@ fn input_files_are_regular_files_of_bounded_size() {
         exits_2_naming(&args, &format!("{named}: "));
     }
 }
+
+#[test]
+fn bench_writes_only_into_a_new_empty_or_resumed_directory() {
+    // Before: exit 0, results.csv, meta.json and report.md written among the files of `--out`.
+    let d = tmp("benchout");
+    let suite = d.join("m.toml");
+    std::fs::write(&suite, "name = \"m\"\ntime_limit_s = 60.0\n[[instances]]\nname = \"p2\"\nformulation = \"paper-2mat\"\nsteps = [60]\n[[solvers]]\nname = \"constant\"\n").unwrap();
+    let busy = d.join("busy");
+    std::fs::create_dir_all(&busy).unwrap();
+    std::fs::write(busy.join("notes.txt"), "keep").unwrap();
+    exits_2_naming(&["bench", "--suite", s(&suite), "--out", s(&busy)], "--out");
+    let names: Vec<_> = std::fs::read_dir(&busy).unwrap().map(|e| e.unwrap().file_name()).collect();
+    assert_eq!(names, ["notes.txt"]);
+    // An empty directory is fine, and so is its resume.
+    let empty = d.join("empty");
+    std::fs::create_dir_all(&empty).unwrap();
+    ok(&["bench", "--suite", s(&suite), "--out", s(&empty)]);
+    assert!(empty.join("report.md").is_file());
+    ok(&["bench", "--suite", s(&suite), "--out", s(&empty)]);
+}
+
+#[test]
+fn merge_refuses_shards_of_which_only_some_kept_plans() {
+    // Before: exit 0, a plans.jsonl holding the plans of shard 1 only.
+    let d = tmp("mergeplans");
+    let suite = "name = \"m\"\ntime_limit_s = 60.0\n[[instances]]\nname = \"p2\"\nformulation = \"paper-2mat\"\nsteps = [60, 90]\n\
+                 [[solvers]]\nname = \"constant\"\n";
+    std::fs::write(d.join("m.toml"), suite).unwrap();
+    let m = s(&d.join("m.toml")).to_string();
+    ok(&["bench", "--suite", &m, "--out", s(&d.join("s1")), "--shard", "1/2", "--keep-plans"]);
+    ok(&["bench", "--suite", &m, "--out", s(&d.join("s2")), "--shard", "2/2"]);
+    let (s1, s2, out) = (d.join("s1"), d.join("s2"), d.join("merged"));
+    for pair in [[s(&s1), s(&s2)], [s(&s2), s(&s1)]] {
+        exits_2_naming(&["bench", "merge", "--out", s(&out), pair[0], pair[1]], &format!("{}: shard 2/2", s(&s2)));
+        assert!(!out.exists());
+    }
+}

@@ -317,7 +317,8 @@ const RESULT_FILES: &[&str] = &["meta.json", "results.csv", "results.json", "clo
 /// The meta of `dir` for `suite` and `shard` (`jobs` rows in the whole suite): the
 /// existing one when resuming (it must be the same suite, shard and row count), or a new
 /// one. A directory holding results but no `meta.json` (written by an older build killed
-/// before its end) is refused: nothing says which suite its rows belong to.
+/// before its end) is refused: nothing says which suite its rows belong to; so is any
+/// other non-empty directory without one (only temporaries of a killed run may be there).
 fn open_meta(dir: &Path, suite: &Suite, shard: Shard, jobs: usize) -> Result<Meta> {
     let hash = suite_hash(suite);
     if dir.join("meta.json").exists() {
@@ -349,6 +350,21 @@ fn open_meta(dir: &Path, suite: &Suite, shard: Shard, jobs: usize) -> Result<Met
             "--out",
             format!("{} holds {f} but no meta.json: nothing says which suite its rows belong to; use a new directory", dir.display()),
         ));
+    }
+    // Anything else (bar the temporaries of a killed first run) is not ours: results and
+    // the report would be written among unrelated files (`--out .`).
+    let entries = std::fs::read_dir(dir).map_err(|e| Error::io(dir.display().to_string(), e))?;
+    for e in entries {
+        let name = e.map_err(|e| Error::io(dir.display().to_string(), e))?.file_name().to_string_lossy().into_owned();
+        if !RESULT_FILES.iter().any(|f| crate::io::is_temp_of(&name, f)) {
+            return Err(Error::invalid(
+                "--out",
+                format!(
+                    "{} is not empty (it holds `{name}`) and holds no meta.json of a run to resume; give a new or empty directory",
+                    dir.display()
+                ),
+            ));
+        }
     }
     Ok(Meta {
         schema: META_SCHEMA.into(),
@@ -664,6 +680,20 @@ pub fn merge(inputs: &[&Path], out: &Path) -> Result<Meta> {
             return Err(Error::invalid("merge", format!("{}: shard {} repeats or does not fit {n} shards", d.display(), m.shard)));
         }
         seen[m.shard.k - 1] = true;
+        // Every shard kept its rows' plans, or none did: else plans.jsonl would lack rows.
+        let (kept, first_kept) = (d.join(PLANS_FILE).exists(), inputs[0].join(PLANS_FILE).exists());
+        if kept != first_kept {
+            let (with, without) = if kept { (*d, inputs[0]) } else { (inputs[0], *d) };
+            return Err(Error::invalid(
+                "merge",
+                format!(
+                    "{}: shard {} was run without --keep-plans but {} kept its plans: the merged {PLANS_FILE} would lack its rows; rerun it with --keep-plans into a new directory",
+                    without.display(),
+                    if kept { metas[0].shard } else { m.shard },
+                    with.display()
+                ),
+            ));
+        }
         if !m.runs.last().is_some_and(|r| r.complete) {
             return Err(Error::invalid("merge", format!("{}: shard {} is not complete; resume it first", d.display(), m.shard)));
         }
