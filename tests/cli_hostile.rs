@@ -432,3 +432,15 @@ fn merge_refuses_shards_of_which_only_some_kept_plans() {
         assert!(!out.exists());
     }
 }
+
+#[test]
+fn bfgs_refuses_a_horizon_whose_dense_matrix_cannot_fit() {
+    // Before: 1 x 30 x 200000 made bfgs-fd allocate a 200000 x 200000 matrix (320 GB) and abort.
+    let d = tmp("bigbfgs");
+    let p = one_material(&d, "long", 30, 200_000);
+    for solver in ["bfgs-fd", "bfgs-adjoint"] {
+        let (code, err) = lcv(&["solve", "--instance", s(&p), "--solver", solver, "--max-time-ms", "1000"]);
+        assert_eq!(code, 2, "{solver}: {err}");
+        assert!(err.contains("--instance") && err.contains("BFGS matrix") && !err.contains("panicked"), "{solver}: {err}");
+    }
+}

@@ -347,11 +347,23 @@ impl Solver for QuasiNewton {
     }
 }
 
+/// Most entries of the dense inverse-Hessian approximation of `bfgs-fd` and
+/// `bfgs-adjoint` (`T^2` for a horizon of `T` steps): 2^27, 1 GiB, a horizon of 11,585
+/// steps. A longer horizon is refused with [`Status::InvalidInput`] before any
+/// allocation (the L-BFGS solvers have no such limit).
+pub const MAX_DENSE_ENTRIES: usize = 1 << 27;
+
 impl QuasiNewton {
     /// [`Solver::solve`] with the budget metered by `meter` (any [`Clock`]: tests inject
     /// one to reach the deadline at a chosen moment).
     pub fn solve_metered<C: Clock>(&mut self, problem: &Problem, start: &[f64], meter: &mut Meter<C>) -> SolveReport {
         let t0 = Instant::now();
+        let t = problem.n_vars();
+        if self.memory == Memory::Full && t.saturating_mul(t) > MAX_DENSE_ENTRIES {
+            let mut ws = problem.workspace();
+            let why = format!("a horizon of {t} steps needs a {t} x {t} BFGS matrix, beyond the limit of {MAX_DENSE_ENTRIES} entries");
+            return SolveReport::scored(problem, vec![0.0; t], Status::InvalidInput(why), t0.elapsed(), &mut ws);
+        }
         let mut b = self.buffers(problem);
         let mut c = Count::default();
         if start.len() != b.t {
