@@ -444,3 +444,26 @@ fn bfgs_refuses_a_horizon_whose_dense_matrix_cannot_fit() {
         assert!(err.contains("--instance") && err.contains("BFGS matrix") && !err.contains("panicked"), "{solver}: {err}");
     }
 }
+
+#[test]
+fn bench_rows_of_an_instance_too_large_for_a_solver_say_invalid_input() {
+    // Before: the bench process aborted (exit 134) on the first such row.
+    let d = tmp("bigbench");
+    let inst: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(one_material(&d, "big", 5000, 10_000)).unwrap()).unwrap();
+    let set = serde_json::json!({"schema": "lcv-timing-set/2", "name": "big", "description": "d",
+        "entries": [{"instance": inst, "start": vec![0.0; 10_000]}]});
+    std::fs::write(d.join("set.json"), set.to_string()).unwrap();
+    let solvers = ["scp-qp", "scp-socp", "relaxation", "bnb"];
+    let suite = format!(
+        "name = \"big\"\ntime_limit_s = 5.0\nmax_iterations = 5\n[[instances]]\nname = \"b\"\ntiming_set = \"set.json\"\n{}",
+        solvers.iter().map(|n| format!("[[solvers]]\nname = \"{n}\"\n")).collect::<String>()
+    );
+    std::fs::write(d.join("suite.toml"), suite).unwrap();
+    ok(&["bench", "--suite", s(&d.join("suite.toml")), "--out", s(&d.join("run")), "--no-report"]);
+    let csv = std::fs::read_to_string(d.join("run/results.csv")).unwrap();
+    let rows: Vec<&str> = csv.lines().skip(1).collect();
+    assert_eq!(rows.len(), solvers.len(), "{csv}");
+    for (row, solver) in rows.iter().zip(solvers) {
+        assert!(row.contains(&format!(",{solver},")) && row.contains(",invalid-input,") && row.contains("beyond the limit"), "{row}");
+    }
+}
