@@ -15,7 +15,9 @@ use crate::solvers::bnb::{certify, BnbSettings, Branching, Progress};
 /// Largest instance `lcv certify` takes, in materials x volumes x horizon: the relaxation's
 /// LP grows in proportion (each node's LP is allocated whole), and beyond this it would take
 /// more memory than a workstation has; the committed hard sets' largest entry is 63,232.
-/// (A limit the relaxation itself should carry; until it does, the command checks it.)
+/// (`bnb` itself refuses a problem beyond `crate::solvers::relaxation::MAX_LP_ENTRIES`, a
+/// looser limit on one LP's memory; a certificate holds up to three such LPs, the root's
+/// and the two children's.)
 pub const MAX_CERTIFY_SIZE: usize = 200_000;
 
 /// Arguments of `lcv certify`.

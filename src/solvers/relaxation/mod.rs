@@ -72,8 +72,9 @@ impl Default for RelaxationSettings {
 /// Largest relaxation LP `relaxation` and `bnb` build, in the estimate of
 /// [`lp_entries`]: 2e9. Above it a (valid) problem is refused with
 /// [`Status::InvalidInput`] before any allocation. The committed hard sets' largest LP
-/// (378k columns, 1.8k per step) scores 6.9e8 and peaks at 1.2 GB of memory in
-/// `lcv solve --solver relaxation`.
+/// (378k columns, 1.9k per step) scores 7.2e8 and peaks at 1.2 GB of memory in
+/// `lcv solve --solver relaxation` (`bnb` holds up to three LPs of the same size: the
+/// root's and two children's).
 pub const MAX_LP_ENTRIES: usize = 2_000_000_000;
 
 /// A cheap estimate of the relaxation LP's memory of `p` (entries of 8 bytes), from its
