@@ -318,3 +318,152 @@ fn a_resume_may_not_switch_keep_plans() {
     ok(&["bench", "--suite", s(&suite), "--out", s(&with), "--keep-plans"]);
     assert_eq!(std::fs::read_to_string(with.join("plans.jsonl")).unwrap().lines().count(), 2);
 }
+
+/// An instance of paper-2mat cut to 1 material, 1 station, `m` volumes and horizon `t`,
+/// written to `dir/NAME.json` (valid: within the size limit of instances).
+fn one_material(dir: &Path, name: &str, m: usize, t: usize) -> PathBuf {
+    let mut v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(instance(dir)).unwrap()).unwrap();
+    for key in ["materials", "economics.price", "economics.opportunity_cost"] {
+        let a = key.split('.').fold(&mut v["model"], |o, k| &mut o[k]);
+        a.as_array_mut().unwrap().truncate(1);
+    }
+    v["model"]["belt"]["volumes"] = m.into();
+    v["model"]["belt"]["stations"].as_array_mut().unwrap().truncate(1);
+    v["start"]["x"] = vec![0.1; m].into();
+    v["horizon"] = t.into();
+    v["forecast"] = vec![vec![0.5]; t].into();
+    v["terminal"] = serde_json::Value::Null;
+    let p = dir.join(format!("{name}.json"));
+    std::fs::write(&p, v.to_string()).unwrap();
+    p
+}
+
+#[test]
+fn convex_solvers_refuse_an_instance_they_cannot_fit() {
+    // Before: 1 x 5000 x 10000 made the SCP solvers allocate some 14-80 GB and the
+    // relaxation about 5 GB: each aborted (exit 134).
+    let d = tmp("bigsolve");
+    let p = one_material(&d, "big", 5000, 10_000);
+    for solver in ["scp-qp", "scp-qp-speed", "scp-socp", "scp-risk", "relaxation", "bnb"] {
+        let (code, err) = lcv(&["solve", "--instance", s(&p), "--solver", solver, "--max-time-ms", "60000"]);
+        assert_eq!(code, 2, "{solver}: {err}");
+        assert!(err.contains("--instance") && err.contains("beyond the limit") && !err.contains("panicked"), "{solver}: {err}");
+    }
+}
+
+#[test]
+fn committed_timing_sets_are_well_inside_the_convex_solvers_limits() {
+    use lcv::solvers::relaxation::{lp_entries, MAX_LP_ENTRIES};
+    use lcv::solvers::scp::{Scp, ScpSettings, Variant, MAX_SCP_ENTRIES};
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/benchmarks/instances");
+    let mut n = 0;
+    let (mut lp_max, mut scp_max) = (0, 0);
+    for e in std::fs::read_dir(dir).unwrap() {
+        let path = e.unwrap().path();
+        let text = std::fs::read_to_string(&path).unwrap();
+        let set = lcv::paper::timing_set::TimingSet::from_json_str(&text, s(&path)).unwrap();
+        for entry in set.entries {
+            let p = lcv::mpc::Problem::new(entry.instance);
+            lp_max = lp_max.max(lp_entries(&p));
+            for v in [Variant::Qp, Variant::Socp, Variant::Risk] {
+                scp_max = scp_max.max(Scp::new(v, ScpSettings::default()).memory_entries(&p));
+            }
+            n += 1;
+        }
+    }
+    assert!(n >= 24, "{n} entries");
+    eprintln!("{n} entries: relaxation LP {lp_max} of {MAX_LP_ENTRIES}, SCP {scp_max} of {MAX_SCP_ENTRIES}");
+    // "Well inside": a factor 2 of headroom at least.
+    assert!(lp_max < MAX_LP_ENTRIES / 2, "{lp_max}");
+    assert!(scp_max < MAX_SCP_ENTRIES / 2, "{scp_max}");
+}
+
+#[test]
+fn input_files_are_regular_files_of_bounded_size() {
+    // Before: /dev/zero was read until memory ran out; a 17 MiB formulation was read whole.
+    let d = tmp("devread");
+    let big = d.join("big.toml");
+    std::fs::write(&big, vec![b'#'; 17 << 20]).unwrap();
+    let big = s(&big);
+    for (args, named) in [
+        (vec!["validate", "/dev/zero"], "/dev/zero"),
+        (vec!["validate", big], big),
+        (vec!["solve", "--instance", "/dev/zero"], "/dev/zero"),
+        (vec!["network", "--formulation", "/dev/zero", "--runs", "1"], "/dev/zero"),
+        (vec!["simulate", "--formulation", big, "--hours", "0.01"], big),
+    ] {
+        exits_2_naming(&args, &format!("{named}: "));
+    }
+}
+
+#[test]
+fn bench_writes_only_into_a_new_empty_or_resumed_directory() {
+    // Before: exit 0, results.csv, meta.json and report.md written among the files of `--out`.
+    let d = tmp("benchout");
+    let suite = d.join("m.toml");
+    std::fs::write(&suite, "name = \"m\"\ntime_limit_s = 60.0\n[[instances]]\nname = \"p2\"\nformulation = \"paper-2mat\"\nsteps = [60]\n[[solvers]]\nname = \"constant\"\n").unwrap();
+    let busy = d.join("busy");
+    std::fs::create_dir_all(&busy).unwrap();
+    std::fs::write(busy.join("notes.txt"), "keep").unwrap();
+    exits_2_naming(&["bench", "--suite", s(&suite), "--out", s(&busy)], "--out");
+    let names: Vec<_> = std::fs::read_dir(&busy).unwrap().map(|e| e.unwrap().file_name()).collect();
+    assert_eq!(names, ["notes.txt"]);
+    // An empty directory is fine, and so is its resume.
+    let empty = d.join("empty");
+    std::fs::create_dir_all(&empty).unwrap();
+    ok(&["bench", "--suite", s(&suite), "--out", s(&empty)]);
+    assert!(empty.join("report.md").is_file());
+    ok(&["bench", "--suite", s(&suite), "--out", s(&empty)]);
+}
+
+#[test]
+fn merge_refuses_shards_of_which_only_some_kept_plans() {
+    // Before: exit 0, a plans.jsonl holding the plans of shard 1 only.
+    let d = tmp("mergeplans");
+    let suite = "name = \"m\"\ntime_limit_s = 60.0\n[[instances]]\nname = \"p2\"\nformulation = \"paper-2mat\"\nsteps = [60, 90]\n\
+                 [[solvers]]\nname = \"constant\"\n";
+    std::fs::write(d.join("m.toml"), suite).unwrap();
+    let m = s(&d.join("m.toml")).to_string();
+    ok(&["bench", "--suite", &m, "--out", s(&d.join("s1")), "--shard", "1/2", "--keep-plans"]);
+    ok(&["bench", "--suite", &m, "--out", s(&d.join("s2")), "--shard", "2/2"]);
+    let (s1, s2, out) = (d.join("s1"), d.join("s2"), d.join("merged"));
+    for pair in [[s(&s1), s(&s2)], [s(&s2), s(&s1)]] {
+        exits_2_naming(&["bench", "merge", "--out", s(&out), pair[0], pair[1]], &format!("{}: shard 2/2", s(&s2)));
+        assert!(!out.exists());
+    }
+}
+
+#[test]
+fn bfgs_refuses_a_horizon_whose_dense_matrix_cannot_fit() {
+    // Before: 1 x 30 x 200000 made bfgs-fd allocate a 200000 x 200000 matrix (320 GB) and abort.
+    let d = tmp("bigbfgs");
+    let p = one_material(&d, "long", 30, 200_000);
+    for solver in ["bfgs-fd", "bfgs-adjoint"] {
+        let (code, err) = lcv(&["solve", "--instance", s(&p), "--solver", solver, "--max-time-ms", "1000"]);
+        assert_eq!(code, 2, "{solver}: {err}");
+        assert!(err.contains("--instance") && err.contains("BFGS matrix") && !err.contains("panicked"), "{solver}: {err}");
+    }
+}
+
+#[test]
+fn bench_rows_of_an_instance_too_large_for_a_solver_say_invalid_input() {
+    // Before: the bench process aborted (exit 134) on the first such row.
+    let d = tmp("bigbench");
+    let inst: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(one_material(&d, "big", 5000, 10_000)).unwrap()).unwrap();
+    let set = serde_json::json!({"schema": "lcv-timing-set/2", "name": "big", "description": "d",
+        "entries": [{"instance": inst, "start": vec![0.0; 10_000]}]});
+    std::fs::write(d.join("set.json"), set.to_string()).unwrap();
+    let solvers = ["scp-qp", "scp-socp", "relaxation", "bnb"];
+    let suite = format!(
+        "name = \"big\"\ntime_limit_s = 5.0\nmax_iterations = 5\n[[instances]]\nname = \"b\"\ntiming_set = \"set.json\"\n{}",
+        solvers.iter().map(|n| format!("[[solvers]]\nname = \"{n}\"\n")).collect::<String>()
+    );
+    std::fs::write(d.join("suite.toml"), suite).unwrap();
+    ok(&["bench", "--suite", s(&d.join("suite.toml")), "--out", s(&d.join("run")), "--no-report"]);
+    let csv = std::fs::read_to_string(d.join("run/results.csv")).unwrap();
+    let rows: Vec<&str> = csv.lines().skip(1).collect();
+    assert_eq!(rows.len(), solvers.len(), "{csv}");
+    for (row, solver) in rows.iter().zip(solvers) {
+        assert!(row.contains(&format!(",{solver},")) && row.contains(",invalid-input,") && row.contains("beyond the limit"), "{row}");
+    }
+}
