@@ -397,6 +397,26 @@ fn input_files_are_regular_files_of_bounded_size() {
 }
 
 #[test]
+fn files_a_formulation_or_a_label_directory_names_are_checked_too() {
+    // Before: a formulation's infeed CSV and the label files of a YOLO directory were read
+    // with `read_to_string`: /dev/zero was read until memory ran out.
+    let d = tmp("devread2");
+    let f = d.join("f.toml");
+    let base = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("formulations/paper-2mat.toml")).unwrap();
+    let text = base.replace("source = \"generated\"", "source = \"csv\"\ncsv = \"/dev/zero\"");
+    assert_ne!(text, base, "the fixture's infeed source line moved");
+    std::fs::write(&f, text).unwrap();
+    exits_2_naming(&["simulate", "--formulation", s(&f), "--hours", "0.01"], "/dev/zero: ");
+    let labels = d.join("labels");
+    std::fs::create_dir_all(&labels).unwrap();
+    std::os::unix::fs::symlink("/dev/zero", labels.join("frame_000001.txt")).unwrap();
+    exits_2_naming(
+        &["estimate", "--detections", s(&labels), "--format", "yolo", "--formulation", "paper-3mat", "--out", s(&d.join("e.csv"))],
+        "frame_000001.txt: ",
+    );
+}
+
+#[test]
 fn bench_writes_only_into_a_new_empty_or_resumed_directory() {
     // Before: exit 0, results.csv, meta.json and report.md written among the files of `--out`.
     let d = tmp("benchout");

@@ -95,7 +95,7 @@ pub fn read_csv_str(text: &str, origin: &str, materials: &[String], scale: f64, 
 
 /// [`read_csv_str`] on a file.
 pub fn read_csv(path: &str, materials: &[String], scale: f64, steps: usize, dt_s: f64) -> Result<InfeedSeries> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let text = crate::io::read_text(path)?;
     read_csv_str(&text, path, materials, scale, steps, dt_s)
 }
 

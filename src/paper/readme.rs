@@ -31,7 +31,7 @@ fn paper_gain(n: usize) -> Option<f64> {
 /// Another run's protocol time (s; the whole wall time for files written before the split),
 /// runs per material count, material counts and gains, from its `table.json`.
 fn other_run(dir: &Path) -> Option<(f64, usize, usize, String)> {
-    let text = std::fs::read_to_string(dir.join("table.json")).ok()?;
+    let text = crate::io::read_text(dir.join("table.json")).ok()?;
     let v: serde_json::Value = serde_json::from_str(&text).ok()?;
     let mut gains = String::new();
     let rows = v["rows"].as_array()?;

@@ -621,7 +621,7 @@ pub fn read_yolo_dir(dir: &Path, calib: &Calibration, dt: f64, rej: &mut Rejecti
                 .ok_or_else(|| Error::parse(origin, format!("no row for label file `{name}`: every label file needs its time")))?,
             None => frame as f64 * dt,
         };
-        let text = std::fs::read_to_string(&p).map_err(|e| Error::io(p.display().to_string(), e))?;
+        let text = crate::io::read_text(&p)?;
         out.push(parse_yolo(&text, &p.display().to_string(), frame, time_s, calib, rej));
     }
     Ok(out)
