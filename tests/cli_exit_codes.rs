@@ -1,28 +1,14 @@
 //! Exit codes of `snapshot`, `solve`, `infeed`, `report` and `bench merge`: bad input is
 //! exit 2 with a message naming the field (or the file and line), never a panic.
 
-use std::path::PathBuf;
-use std::process::Command;
+mod cli_util;
 
-fn lcv(args: &[&str]) -> (i32, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_lcv")).args(args).output().expect("run lcv");
-    (out.status.code().unwrap_or(-1), String::from_utf8_lossy(&out.stderr).into_owned())
-}
-
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("lcv-exit-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
+use cli_util::{exits_2_naming, lcv, tmp};
 
 /// Each case: exit 2, and stderr names `field`.
 fn check(cases: &[(Vec<&str>, &str)]) {
     for (args, field) in cases {
-        let (code, err) = lcv(args);
-        assert_eq!(code, 2, "{args:?}: {err}");
-        assert!(err.contains(field), "{args:?}: `{field}` not named in {err}");
-        assert!(!err.contains("panicked"), "{args:?}: {err}");
+        exits_2_naming(args, field);
     }
 }
 

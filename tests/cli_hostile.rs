@@ -3,33 +3,13 @@
 //! wrote over an input. Every case must now exit 2 naming the flag or field, and leave
 //! its inputs as they were.
 
+mod cli_util;
+
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 
-fn lcv(args: &[&str]) -> (i32, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_lcv")).args(args).output().expect("run lcv");
-    (out.status.code().unwrap_or(-1), String::from_utf8_lossy(&out.stderr).into_owned())
-}
-
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("lcv-hostile-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
-
-/// Exit 2, `field` named on stderr, no panic.
-fn exits_2_naming(args: &[&str], field: &str) {
-    let (code, err) = lcv(args);
-    assert_eq!(code, 2, "{args:?}: {err}");
-    assert!(err.contains(field), "{args:?}: `{field}` not named in {err}");
-    assert!(!err.contains("panicked"), "{args:?}: {err}");
-}
+use cli_util::{exits_2_naming, lcv, s, tmp};
 
 /// Runs `args` and asserts it succeeded.
 fn ok(args: &[&str]) {

@@ -3,28 +3,12 @@
 //! an input, a run directory is written whole, temporaries are unique per writer, and a
 //! directory or binary file given as a file (or a file given as a directory) is bad input.
 
-use std::path::{Path, PathBuf};
+mod cli_util;
+
+use std::path::Path;
 use std::process::{Command, Stdio};
 
-fn exe() -> &'static str {
-    env!("CARGO_BIN_EXE_lcv")
-}
-
-fn lcv(args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(exe()).args(args).output().expect("runs");
-    (out.status.code().unwrap_or(-1), String::from_utf8_lossy(&out.stdout).into_owned(), String::from_utf8_lossy(&out.stderr).into_owned())
-}
-
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("lcv-integrity-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
+use cli_util::{exe, lcv_out as lcv, s, tmp};
 
 /// Asserts exit 2, a message naming every one of `names`, and no panic.
 fn assert_bad(r: &(i32, String, String), names: &[&str], case: &str) {
