@@ -1,12 +1,9 @@
 //! The command line of the core: shipped formulations validate, bad input exits 2 with
 //! a message naming the field, and the open-loop commands agree with the library.
 
-use std::process::Command;
+mod cli_util;
 
-fn lcv(args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_lcv")).args(args).output().expect("run lcv");
-    (out.status.code().unwrap_or(-1), String::from_utf8_lossy(&out.stdout).into_owned(), String::from_utf8_lossy(&out.stderr).into_owned())
-}
+use cli_util::lcv_out as lcv;
 
 fn tmp(name: &str) -> std::path::PathBuf {
     let dir = std::env::temp_dir().join(format!("lcv-cli-core-{}", std::process::id()));

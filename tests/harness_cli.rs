@@ -1,20 +1,11 @@
 //! The `lcv bench` / `lcv report` binary: malformed suites exit 2 naming the field; the
 //! shipped suites are valid; a run, a report and a merge from the command line.
 
+mod cli_util;
+
 use std::path::PathBuf;
-use std::process::Command;
 
-fn lcv(args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_lcv")).args(args).output().expect("runs");
-    (out.status.code().unwrap_or(-1), String::from_utf8_lossy(&out.stdout).into_owned(), String::from_utf8_lossy(&out.stderr).into_owned())
-}
-
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("lcv-cli-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
+use cli_util::{lcv_out as lcv, tmp};
 
 const GOOD: &str = r#"
 name = "cli"

@@ -2,17 +2,14 @@
 //! physical quantity lies in a plausible range, lists neither repeat nor come empty, and
 //! options that do not apply are refused; all with exit status 2 and the field named.
 
-use std::process::Command;
+mod cli_util;
 
 use lcv::formulation::Formulation;
 use lcv::harness::Suite;
 use lcv::instance::Instance;
 use lcv::plant::ItemPlant;
 
-fn lcv(args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_lcv")).args(args).output().expect("run lcv");
-    (out.status.code().unwrap_or(-1), String::from_utf8_lossy(&out.stdout).into_owned(), String::from_utf8_lossy(&out.stderr).into_owned())
-}
+use cli_util::lcv_out as lcv;
 
 fn tmp(name: &str) -> std::path::PathBuf {
     let dir = std::env::temp_dir().join(format!("lcv-input-limits-{}", std::process::id()));

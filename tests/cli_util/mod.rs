@@ -1,6 +1,7 @@
-//! Running the `lcv` binary in the command-line tests (`tests/cli_exit_codes.rs`,
-//! `tests/cli_hostile.rs`, `tests/results_integrity.rs`): exit code and output, a fresh
-//! temporary directory per case, and the check that bad input exits 2 naming its field.
+//! Running the `lcv` binary in the command-line tests (`cli_core`, `cli_exit_codes`,
+//! `cli_hostile`, `harness_cli`, `input_limits`, `results_integrity`): exit code and output,
+//! a fresh temporary directory per case, and the check that bad input exits 2 naming its
+//! field.
 
 #![allow(dead_code)]
 
