@@ -1,5 +1,7 @@
 # The tables of README.md from the certificates of benchmarks/certify-hard.sh:
-#   python3 table.py [PREFIX] [--now]
+#   python3 table.py [PREFIX[,PREFIX...]] [--now]
+# With several prefixes, each entry's certificate is the first prefix's that exists (e.g.
+# `idle300-,idle-`: the 300 s runs where there are some, else the 60 s ones).
 # Every search started from its entry's best_known plan of the day and kept it as the
 # incumbent, so by default the gap is that of the certificate's incumbent (the best_known
 # the run saw); --now measures it against the entry's best_known in benchmarks/instances
@@ -7,15 +9,17 @@
 import json, os, sys
 args = [a for a in sys.argv[1:] if a != '--now']
 now = '--now' in sys.argv[1:]
-prefix = args[0] if args else ''
+prefixes = (args[0] if args else '').split(',')
 print("| entry | best_known | certified bound | gap of best_known | time (s) | nodes | root LP (vars, rows, nnz) | interior-point iterations |")
 print("|---|---|---|---|---|---|---|---|")
 gaps=[]
 for s in ['hopper','metered']:
     d=json.load(open(os.path.join(os.path.dirname(os.path.abspath(__file__)), '../../instances/hard-%s.json'%s)))
     for k in range(12):
-        f=os.path.join(os.path.dirname(os.path.abspath(__file__)), '%s%s-%d.json'%(prefix,s,k))
-        if not os.path.exists(f) or os.path.getsize(f)==0: continue
+        here=os.path.dirname(os.path.abspath(__file__))
+        found=[f for f in (os.path.join(here, '%s%s-%d.json'%(p,s,k)) for p in prefixes) if os.path.exists(f) and os.path.getsize(f)>0]
+        if not found: continue
+        f=found[0]
         c=json.load(open(f))
         known=d['entries'][k]['best_known']['value']
         bk=known if now else c['value']
