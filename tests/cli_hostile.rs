@@ -9,7 +9,7 @@ use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 
-use cli_util::{exits_2_naming, lcv, s, tmp};
+use cli_util::{exits_2_leaving, exits_2_naming, lcv, s, tmp};
 
 /// Runs `args` and asserts it succeeded.
 fn ok(args: &[&str]) {
@@ -129,9 +129,8 @@ fn snapshot_never_writes_over_the_formulations_infeed_csv() {
     // Before: exit 0, the recorded infeed replaced by the instance.
     let d = tmp("snapcsv");
     let f = csv_formulation(&d);
-    let csv = std::fs::read_to_string(d.join("infeed.csv")).unwrap();
-    exits_2_naming(&["snapshot", "--formulation", s(&f), "--at-step", "5", "--out", s(&d.join("infeed.csv"))], "--out");
-    assert_eq!(std::fs::read_to_string(d.join("infeed.csv")).unwrap(), csv);
+    let csv = d.join("infeed.csv");
+    exits_2_leaving(&["snapshot", "--formulation", s(&f), "--at-step", "5", "--out", s(&csv)], "--out", &csv);
 }
 
 #[test]
@@ -140,9 +139,7 @@ fn soak_never_writes_over_its_inputs() {
     let d = tmp("soak");
     let f = csv_formulation(&d);
     for input in [f.clone(), d.join("infeed.csv")] {
-        let before = std::fs::read_to_string(&input).unwrap();
-        exits_2_naming(&["soak", "--formulation", s(&f), "--hours", "0.005", "--out", s(&input)], "--out");
-        assert_eq!(std::fs::read_to_string(&input).unwrap(), before);
+        exits_2_leaving(&["soak", "--formulation", s(&f), "--hours", "0.005", "--out", s(&input)], "--out", &input);
     }
 }
 
@@ -158,9 +155,7 @@ fn estimate_never_writes_into_a_yolo_label_directory() {
         std::fs::copy(e.path(), labels.join(e.file_name())).unwrap();
     }
     let target = labels.join("frame_000001.txt");
-    let before = std::fs::read_to_string(&target).unwrap();
-    exits_2_naming(&["estimate", "--detections", s(&labels), "--format", "yolo", "--out", s(&target)], "--out");
-    assert_eq!(std::fs::read_to_string(&target).unwrap(), before);
+    exits_2_leaving(&["estimate", "--detections", s(&labels), "--format", "yolo", "--out", s(&target)], "--out", &target);
 }
 
 #[test]
@@ -168,13 +163,10 @@ fn fold_reads_every_set_before_rewriting_any() {
     // Before: the first set was rewritten, then the second (an instance) failed to parse.
     let d = tmp("foldall");
     let (set, run) = set_and_plans(&d);
-    let before = std::fs::read_to_string(&set).unwrap();
     let inst = d.join("inst.json");
-    exits_2_naming(&["paper", "--fold-best-known", s(&set), "--fold-best-known", s(&inst), "--plans", s(&run)], "--fold-best-known");
-    assert_eq!(std::fs::read_to_string(&set).unwrap(), before);
+    exits_2_leaving(&["paper", "--fold-best-known", s(&set), "--fold-best-known", s(&inst), "--plans", s(&run)], "--fold-best-known", &set);
     let again = d.join(".").join("set.json");
-    exits_2_naming(&["paper", "--fold-best-known", s(&set), "--fold-best-known", s(&again), "--plans", s(&run)], "given twice");
-    assert_eq!(std::fs::read_to_string(&set).unwrap(), before);
+    exits_2_leaving(&["paper", "--fold-best-known", s(&set), "--fold-best-known", s(&again), "--plans", s(&run)], "given twice", &set);
 }
 
 #[test]

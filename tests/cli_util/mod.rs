@@ -45,3 +45,10 @@ pub fn exits_2_naming(args: &[&str], field: &str) {
     assert!(err.contains(field), "{args:?}: `{field}` not named in {err}");
     assert!(!err.contains("panicked"), "{args:?}: {err}");
 }
+
+/// [`exits_2_naming`], and the file `kept` (an input of the command) is left as it was.
+pub fn exits_2_leaving(args: &[&str], field: &str, kept: &Path) {
+    let before = std::fs::read_to_string(kept).unwrap();
+    exits_2_naming(args, field);
+    assert_eq!(std::fs::read_to_string(kept).unwrap(), before, "{args:?} changed {}", kept.display());
+}
