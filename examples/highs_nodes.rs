@@ -1,6 +1,8 @@
-//! HiGHS's dual simplex against Clarabel on the root and node LPs of the relaxation
-//! (feature `highs`): `cargo run --release --features highs --example highs_nodes --
-//! INSTANCE.json [DEPTH]` solves the root, then dives `DEPTH` levels (default 4): at each
+//! HiGHS against Clarabel on the root and node LPs of the relaxation (feature `highs`):
+//! `cargo run --release --features highs --example highs_nodes -- INSTANCE.json [DEPTH]
+//! [METHOD] [TIME_S] [MPS_OUT]` solves the root, then dives `DEPTH` levels (default 4;
+//! METHOD `simplex` (default), `ipx` or `pdlp`, HiGHS's time limit per LP TIME_S (default
+//! 600), and with MPS_OUT the root LP as HiGHS holds it written there): at each
 //! level both children of the widest step's split, the dive going on in the child of the
 //! larger bound. Each LP is solved by Clarabel (values updated in place, its symbolic
 //! factorisation reused) and by HiGHS (values changed in place, from the basis of the
@@ -8,12 +10,16 @@
 use lcv::instance::Instance;
 use lcv::mpc::Problem;
 use lcv::solvers::bnb::{choose_step, split_point};
+use lcv::solvers::relaxation::highs_lp::HighsMethod;
 use lcv::solvers::relaxation::{state_bounds_in, RelaxationLp, SpeedBox, StateBounds};
 
 fn main() -> lcv::Result<()> {
     let args: Vec<String> = std::env::args().collect();
     let path = args.get(1).map_or("benchmarks/certify-instances/tiny-2mat-hopper.json", |s| s.as_str());
     let depth: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(4);
+    let method = HighsMethod::parse(args.get(3).map_or("simplex", |s| s.as_str()))?;
+    let time_s: f64 = args.get(4).and_then(|s| s.parse().ok()).unwrap_or(600.0);
+    let mps_out = args.get(5).map(std::path::PathBuf::from);
     let inst = Instance::from_json_str(&lcv::io::read_text(path)?, path)?;
     let p = Problem::new(inst);
     let mut sb = SpeedBox::reachable(&p);
@@ -21,12 +27,17 @@ fn main() -> lcv::Result<()> {
     let mut bounds = StateBounds::default();
     let mut clarabel = RelaxationLp::new(&p, 1e-5, 1e-6);
     let mut highs = RelaxationLp::new(&p, 1e-5, 1e-6);
-    println!("| LP | Clarabel time | Clarabel iterations | Clarabel bound | HiGHS time | HiGHS simplex iterations | HiGHS bound |");
+    println!("| LP | Clarabel time | Clarabel iterations | Clarabel bound | HiGHS ({method:?}) time | HiGHS iterations | HiGHS bound |");
     println!("|---|---|---|---|---|---|---|");
     let mut solve = |name: &str, sb: &SpeedBox, bounds: &mut StateBounds| -> f64 {
         state_bounds_in(&p, sb, bounds);
         let c = clarabel.solve(&p, bounds, 600.0);
-        let h = highs.solve_highs(&p, bounds, 600.0);
+        let h = highs.solve_highs(&p, bounds, time_s, method);
+        if let (Some(path), "root") = (&mps_out, name) {
+            if let Err(e) = highs.write_highs_model(path) {
+                eprintln!("{e}");
+            }
+        }
         let cell = |s: &Option<lcv::solvers::relaxation::LpSolution>| match s {
             Some(s) => format!("{:.3} s | {} | {:.6}", s.seconds, s.iterations, s.bound),
             None => "- | - | -".into(),

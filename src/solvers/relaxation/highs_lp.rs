@@ -1,5 +1,6 @@
-//! HiGHS's dual simplex on the relaxation LP (feature `highs`), for measurement against
-//! Clarabel ([`super::ipm`]) on the root and node LPs of the branch-and-bound.
+//! HiGHS on the relaxation LP (feature `highs`), for measurement against Clarabel
+//! ([`super::ipm`]) on the root and node LPs of the branch-and-bound: its dual simplex, its
+//! interior-point method IPX (no crossover) or its first-order method PDLP ([`HighsMethod`]).
 //!
 //! The LP is the assembly's `min q'x s.t. Ax + s = b, s in {0}^e x R+^(m-e)` with every
 //! column bounded by the box of the safe bound cut to the one-entry rows (which become
@@ -13,6 +14,30 @@ use highs::{ColProblem, HighsModelStatus, Model, Sense, SolvedModel};
 use super::ipm::safe_bound;
 use crate::solvers::scp::sparse::Assembly;
 
+/// HiGHS's algorithm for the LP.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum HighsMethod {
+    /// The dual simplex, warm-started from the last basis between solves.
+    DualSimplex,
+    /// The interior-point method IPX, without crossover (no basis: every solve is cold).
+    Ipx,
+    /// PDLP, the primal-dual hybrid gradient method (cuPDLP-C on the CPU), anytime: its
+    /// dual iterate gives a valid, looser bound when stopped early by the time limit.
+    Pdlp,
+}
+
+impl HighsMethod {
+    /// The method of its name: `simplex`, `ipx` or `pdlp`.
+    pub fn parse(name: &str) -> crate::Result<Self> {
+        match name {
+            "simplex" => Ok(HighsMethod::DualSimplex),
+            "ipx" => Ok(HighsMethod::Ipx),
+            "pdlp" => Ok(HighsMethod::Pdlp),
+            other => Err(crate::Error::invalid("method", format!("`{other}`: expected simplex, ipx or pdlp"))),
+        }
+    }
+}
+
 /// Outcome of one HiGHS solve.
 #[derive(Clone, Debug)]
 pub struct HighsResult {
@@ -22,7 +47,7 @@ pub struct HighsResult {
     pub safe_min: Option<f64>,
     /// HiGHS's own objective (without the constant).
     pub objective: f64,
-    /// Simplex iterations of this solve.
+    /// Iterations of this solve (simplex, interior-point or PDLP, by the method).
     pub iterations: u32,
     /// Time of the solve, the model's set-up or update included (s).
     pub seconds: f64,
@@ -33,6 +58,7 @@ pub struct HighsResult {
 /// A HiGHS model kept across solves of one LP pattern.
 pub struct HighsLp {
     model: Option<SolvedModel>,
+    method: HighsMethod,
     n_eq: usize,
     /// The primal point of the last solve.
     pub x: Vec<f64>,
@@ -47,15 +73,16 @@ pub struct HighsLp {
     row_hi: Vec<f64>,
     col_lo: Vec<f64>,
     col_hi: Vec<f64>,
-    /// Simplex iterations counted up to the last solve (HiGHS's counter is cumulative).
+    /// Iterations counted up to the last solve (HiGHS's counters are cumulative).
     iterations_before: i64,
 }
 
 impl HighsLp {
-    /// A model for `n_eq` equalities followed by inequalities.
-    pub fn new(n_eq: usize) -> Self {
+    /// A model for `n_eq` equalities followed by inequalities, solved by `method`.
+    pub fn new(n_eq: usize, method: HighsMethod) -> Self {
         HighsLp {
             model: None,
+            method,
             n_eq,
             x: Vec::new(),
             y: Vec::new(),
@@ -129,8 +156,17 @@ impl HighsLp {
                 model.make_quiet();
                 model.set_sense(Sense::Minimise);
                 model.set_option("presolve", "off");
-                model.set_option("solver", "simplex");
-                model.set_option("simplex_strategy", 1); // dual simplex
+                match self.method {
+                    HighsMethod::DualSimplex => {
+                        model.set_option("solver", "simplex");
+                        model.set_option("simplex_strategy", 1);
+                    }
+                    HighsMethod::Ipx => {
+                        model.set_option("solver", "ipx");
+                        model.set_option("run_crossover", "off");
+                    }
+                    HighsMethod::Pdlp => model.set_option("solver", "pdlp"),
+                }
                 self.nzval.clone_from(&asm.nzval);
                 (self.row_lo, self.row_hi, self.col_lo, self.col_hi) = (rlo, rhi, clo, chi);
                 self.iterations_before = 0;
@@ -172,7 +208,11 @@ impl HighsLp {
         let solved = model.solve();
         let optimal = solved.status() == HighsModelStatus::Optimal;
         let objective = solved.objective_value();
-        let total = solved.simplex_iteration_count();
+        let total = match self.method {
+            HighsMethod::DualSimplex => solved.simplex_iteration_count(),
+            HighsMethod::Ipx => solved.ipm_iteration_count(),
+            HighsMethod::Pdlp => solved.pdlp_iteration_count(),
+        };
         let iterations = u32::try_from((total - self.iterations_before).max(0)).unwrap_or(u32::MAX);
         self.iterations_before = total;
         let sol = solved.get_solution();
@@ -190,5 +230,23 @@ impl HighsLp {
         };
         self.model = Some(solved);
         HighsResult { optimal, safe_min, objective, iterations, seconds: t0.elapsed().as_secs_f64(), setup_seconds }
+    }
+
+    /// Writes the model of the last solve to `path` (format by its extension).
+    pub fn write_model(&mut self, path: &std::path::Path) -> crate::Result<()> {
+        let Some(model) = self.model.as_mut() else {
+            return Err(crate::Error::Failed("no HiGHS model: solve first".into()));
+        };
+        let name = path.to_str().and_then(|p| std::ffi::CString::new(p).ok());
+        let Some(name) = name else {
+            return Err(crate::Error::invalid("path", format!("{}: not a plain UTF-8 path", path.display())));
+        };
+        // SAFETY: `model` owns a live HiGHS object and `name` is NUL-terminated.
+        let status = unsafe { highs_sys::Highs_writeModel(model.as_mut_ptr(), name.as_ptr()) };
+        // HiGHS statuses: -1 error, 0 ok, 1 warning.
+        if status < 0 {
+            return Err(crate::Error::Failed(format!("{}: HiGHS could not write the model", path.display())));
+        }
+        Ok(())
     }
 }

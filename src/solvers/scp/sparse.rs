@@ -140,6 +140,7 @@ impl Assembly {
 /// Clarabel settings used by every convex solver here (chosen by measurement, see
 /// `formulations/CONVEX.md`): presolve off so values can be updated in place;
 /// `refine` turns iterative refinement of the KKT solves on (the certified relaxation).
+/// With the feature `faer-kkt` the KKT systems are factored by `faer` instead of QDLDL.
 pub fn clarabel_settings(tol: f64, max_iter: u32, time_limit_s: f64, refine: bool) -> DefaultSettings<f64> {
     DefaultSettings {
         verbose: false,
@@ -152,6 +153,8 @@ pub fn clarabel_settings(tol: f64, max_iter: u32, time_limit_s: f64, refine: boo
         time_limit: time_limit_s.max(1e-3),
         equilibrate_enable: true,
         iterative_refinement_enable: refine,
+        #[cfg(feature = "faer-kkt")]
+        direct_solve_method: "faer".into(),
         ..DefaultSettings::default()
     }
 }

@@ -227,13 +227,20 @@ impl RelaxationLp {
     /// as safe as Clarabel's. Later calls change the values in place and start from the
     /// last basis (a warm start). The returned status is Clarabel's `Solved` when HiGHS
     /// reports optimal, else `MaxTime`.
+    /// `method` is HiGHS's algorithm, fixed by the first call.
     #[cfg(feature = "highs")]
-    pub fn solve_highs(&mut self, p: &Problem, sb: &StateBounds, time_limit_s: f64) -> Option<LpSolution> {
+    pub fn solve_highs(
+        &mut self,
+        p: &Problem,
+        sb: &StateBounds,
+        time_limit_s: f64,
+        method: super::highs_lp::HighsMethod,
+    ) -> Option<LpSolution> {
         let t0 = std::time::Instant::now();
         self.assemble(p, sb);
         let assembly_seconds = t0.elapsed().as_secs_f64();
         let n_eq = self.n_eq;
-        let hl = self.highs.get_or_insert_with(|| super::highs_lp::HighsLp::new(n_eq));
+        let hl = self.highs.get_or_insert_with(|| super::highs_lp::HighsLp::new(n_eq, method));
         let res = hl.solve(&self.asm, &self.col_lo, &self.col_hi, time_limit_s);
         let safe = res.safe_min?;
         let raw = self.asm.constant - safe;
@@ -253,6 +260,17 @@ impl RelaxationLp {
             setup_seconds: res.setup_seconds,
             assembly_seconds,
         })
+    }
+
+    /// Writes the LP of the last [`RelaxationLp::solve_highs`] as HiGHS holds it (columns
+    /// boxed, one-entry rows free) to `path`, in the format its extension names (`.mps`,
+    /// `.lp`), for other solvers to read.
+    #[cfg(feature = "highs")]
+    pub fn write_highs_model(&mut self, path: &std::path::Path) -> crate::Result<()> {
+        match self.highs.as_mut() {
+            Some(hl) => hl.write_model(path),
+            None => Err(crate::Error::Failed("no HiGHS model: solve_highs first".into())),
+        }
     }
 
     /// How much more station `st` picks at step `l` in the last solution than the true
