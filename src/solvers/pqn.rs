@@ -32,6 +32,9 @@ use crate::mpc::gradient::{gradient_of_recorded, value_recorded, GradWorkspace};
 use crate::mpc::speed_space::{ProjectionWorkspace, SpeedPolytope};
 use crate::mpc::{Budget, Problem, SolveReport, Solver, Status};
 
+/// The longest limited-memory model `memory` may ask for (step pairs).
+const MAX_MEMORY: usize = 100;
+
 /// Settings of [`Pqn`].
 #[derive(Clone, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
@@ -53,11 +56,17 @@ pub struct PqnSettings {
     pub stall_window: usize,
     /// Relative gain over `stall_window` iterations below which the solve stops.
     pub stall_tol: f64,
+    /// Cheaper face steps: the model's middle matrix from `W'W` less the fixed and joined
+    /// speeds when most speeds are free alone (the device of L-BFGS-B), and no second
+    /// projection of a face step that stays in the polytope. The same steps to rounding,
+    /// about 8 % fewer instructions per solve at paper scale; off by default because
+    /// rounding moves the iterates and so the published `pqn-speed` values slightly.
+    pub gram_face: bool,
 }
 
 impl Default for PqnSettings {
     fn default() -> Self {
-        PqnSettings { tol: 1e-7, memory: 8, inner: 0, nonmonotone: 4, armijo: 1e-4, stall_window: 5, stall_tol: 1e-5 }
+        PqnSettings { tol: 1e-7, memory: 8, inner: 0, nonmonotone: 4, armijo: 1e-4, stall_window: 5, stall_tol: 1e-5, gram_face: false }
     }
 }
 
@@ -67,7 +76,7 @@ impl PqnSettings {
         use super::check;
         const S: &str = "pqn-speed";
         check::finite_above(S, "tol", self.tol, 0.0)?;
-        check::count(S, "memory", self.memory, 1, 100)?;
+        check::count(S, "memory", self.memory, 1, MAX_MEMORY)?;
         check::count(S, "inner", self.inner, 0, 1000)?;
         check::count(S, "nonmonotone", self.nonmonotone, 1, 100)?;
         check::open(S, "armijo", self.armijo, 0.0, 1.0)?;
@@ -96,6 +105,11 @@ struct Model {
     /// column per new pair, so a refactorisation costs `O(len^2)` instead of `O(len^2 n)`.
     sy: Vec<f64>,
     ss: Vec<f64>,
+    /// `yy[a * cap + b] = y_a . y_b` (the `Y'Y` block of `W'W`, for the reduced solves
+    /// with `gram`).
+    yy: Vec<f64>,
+    /// Whether the face step sums its middle matrix by [`Model::reduced_step_gram`].
+    gram: bool,
     /// LU of `K` (`2 len` square, row-major, capacity `(2 cap)^2`) and its row pivots.
     lu: Vec<f64>,
     piv: Vec<usize>,
@@ -105,6 +119,10 @@ struct Model {
     /// entry per block, row stride `n`) and below them `A^{-1/2} Z' (-grad)`, the small
     /// matrix `K - U' A^{-1} U` and its right-hand side.
     umat: Vec<f64>,
+    /// Scratch of [`Model::reduced_step_gram`]: the rows `u_b` of `U = Z'W` (`2 len`
+    /// entries per block, block after block) and the block sums of `-grad`.
+    ub: Vec<f64>,
+    gsum: Vec<f64>,
     small: Vec<f64>,
     rhs: Vec<f64>,
     /// Scratch: `W' v` and `K^{-1} W' v` (`2 cap`).
@@ -113,10 +131,11 @@ struct Model {
 }
 
 impl Model {
-    fn new(n: usize, cap: usize) -> Self {
+    fn new(n: usize, cap: usize, gram: bool) -> Self {
         Model {
             n,
             cap,
+            gram,
             s: vec![0.0; n * cap],
             y: vec![0.0; n * cap],
             order: Vec::with_capacity(cap),
@@ -124,10 +143,13 @@ impl Model {
             theta: 1.0,
             sy: vec![0.0; cap * cap],
             ss: vec![0.0; cap * cap],
+            yy: vec![0.0; cap * cap],
             lu: vec![0.0; 4 * cap * cap],
             piv: vec![0; 2 * cap],
             kmat: vec![0.0; 4 * cap * cap],
-            umat: vec![0.0; (2 * cap + 1) * n],
+            umat: if gram { Vec::new() } else { vec![0.0; (2 * cap + 1) * n] },
+            ub: if gram { vec![0.0; 2 * cap * n] } else { Vec::new() },
+            gsum: if gram { vec![0.0; n] } else { Vec::new() },
             small: vec![0.0; 4 * cap * cap],
             rhs: vec![0.0; 2 * cap],
             wv: vec![0.0; 2 * cap],
@@ -178,6 +200,11 @@ impl Model {
             let ss = dot(sn, so);
             self.ss[slot * cap + other] = ss;
             self.ss[other * cap + slot] = ss;
+            if self.gram {
+                let yy = dot(yn, yo);
+                self.yy[slot * cap + other] = yy;
+                self.yy[other * cap + slot] = yy;
+            }
         }
         self.theta = yy / sy;
         if !self.factor() {
@@ -279,6 +306,16 @@ impl Model {
     /// and writes `Z p` to `dir` (0 outside the blocks). False when the small system is
     /// singular (then `dir` is 0).
     fn reduced_step(&mut self, blocks: &[(usize, usize)], grad: &[f64], dir: &mut [f64]) -> bool {
+        if self.gram {
+            self.reduced_step_gram(blocks, grad, dir)
+        } else {
+            self.reduced_step_blocks(blocks, grad, dir)
+        }
+    }
+
+    /// [`Model::reduced_step`] with `K - U'A^{-1}U` from the inner products of the rows of
+    /// `U A^{-1/2}` over the blocks.
+    fn reduced_step_blocks(&mut self, blocks: &[(usize, usize)], grad: &[f64], dir: &mut [f64]) -> bool {
         dir.iter_mut().for_each(|x| *x = 0.0);
         let (k, th) = (self.len, self.theta);
         let m = 2 * k;
@@ -323,6 +360,137 @@ impl Model {
             dir[blk.0..blk.1].iter_mut().for_each(|x| *x = p / a);
         }
         true
+    }
+
+    /// [`Model::reduced_step`] with the middle matrix summed in fewer products (setting
+    /// `gram_face`; the blocks in increasing order). With `A = theta diag(block sizes)` and `U = Z'W` (row `u_b`: the block sums of the
+    /// columns of `W`), `(Z'BZ)^{-1} = A^{-1} + A^{-1} U (K - U'A^{-1}U)^{-1} U'A^{-1}`. The
+    /// middle matrix `U'A^{-1}U = sum_b u_b u_b' / a_b` is summed over the blocks, or, when
+    /// more than half of the speeds are free blocks of their own, as
+    /// `(W'W - sum_{i not alone} w_i w_i') / theta + sum_{b longer than 1} u_b u_b' / a_b`
+    /// from the products `W'W` kept with the pairs (the device of L-BFGS-B, Byrd, Lu,
+    /// Nocedal and Zhu, 1995), which costs the fixed and joined speeds instead of all.
+    fn reduced_step_gram(&mut self, blocks: &[(usize, usize)], grad: &[f64], dir: &mut [f64]) -> bool {
+        dir.iter_mut().for_each(|x| *x = 0.0);
+        let (k, th) = (self.len, self.theta);
+        let m = 2 * k;
+        let n = self.n;
+        let size = |b: &(usize, usize)| (b.1 - b.0) as f64;
+        // gsum_b = -(sum of the gradient over block b).
+        for (g, blk) in self.gsum.iter_mut().zip(blocks) {
+            *g = -if blk.1 == blk.0 + 1 { grad[blk.0] } else { grad[blk.0..blk.1].iter().sum::<f64>() };
+        }
+        if k > 0 {
+            // `ub[b * m + c]`: entry c of u_b (`y` block sums, then `theta s` block sums).
+            for i in 0..k {
+                let slot = self.order[i];
+                let (s, y) = (&self.s[slot * n..(slot + 1) * n], &self.y[slot * n..(slot + 1) * n]);
+                for (bi, blk) in blocks.iter().enumerate() {
+                    let (ys, ss) = if blk.1 == blk.0 + 1 {
+                        (y[blk.0], s[blk.0])
+                    } else {
+                        (y[blk.0..blk.1].iter().sum::<f64>(), s[blk.0..blk.1].iter().sum::<f64>())
+                    };
+                    self.ub[bi * m + i] = ys;
+                    self.ub[bi * m + k + i] = th * ss;
+                }
+            }
+            // rhs = U'A^{-1} (-Z'grad).
+            self.rhs[..m].iter_mut().for_each(|x| *x = 0.0);
+            for (bi, blk) in blocks.iter().enumerate() {
+                let ga = self.gsum[bi] / (th * size(blk));
+                for (r, u) in self.rhs[..m].iter_mut().zip(&self.ub[bi * m..(bi + 1) * m]) {
+                    *r += ga * u;
+                }
+            }
+            // `small` (upper triangle) = U'A^{-1}U, then K minus it, symmetric.
+            let alone = blocks.iter().filter(|b| b.1 == b.0 + 1).count();
+            self.small[..m * m].iter_mut().for_each(|x| *x = 0.0);
+            if 2 * alone > n {
+                self.gram_less_joined(blocks);
+            } else {
+                for (bi, blk) in blocks.iter().enumerate() {
+                    rank_one_upper(&mut self.small[..m * m], m, &self.ub[bi * m..(bi + 1) * m], 1.0 / (th * size(blk)));
+                }
+            }
+            for i in 0..m {
+                for j in i..m {
+                    let x = self.kmat[i * m + j] - self.small[i * m + j];
+                    self.small[i * m + j] = x;
+                    self.small[j * m + i] = x;
+                }
+            }
+            if !solve_dense(&mut self.small[..m * m], m, &mut self.rhs[..m]) {
+                return false;
+            }
+        }
+        for (bi, blk) in blocks.iter().enumerate() {
+            let mut p = self.gsum[bi];
+            if k > 0 {
+                p += dot(&self.ub[bi * m..(bi + 1) * m], &self.rhs[..m]);
+            }
+            let p = p / (th * size(blk));
+            dir[blk.0..blk.1].iter_mut().for_each(|x| *x = p);
+        }
+        true
+    }
+
+    /// Writes `U'A^{-1}U` of [`Model::reduced_step`] into the upper triangle of `small`
+    /// (zeroed by the caller) as `(W'W - sum of w_i w_i' over the speeds that are not a
+    /// block of their own) / theta + sum of u_b u_b' / a_b over the longer blocks`, `w_i`
+    /// the row of `W` of speed `i`; `ub` must hold the blocks' `u_b`.
+    fn gram_less_joined(&mut self, blocks: &[(usize, usize)]) {
+        let (k, th, n, cap) = (self.len, self.theta, self.n, self.cap);
+        let m = 2 * k;
+        let small = &mut self.small[..m * m];
+        for i in 0..k {
+            let a = self.order[i];
+            for j in i..k {
+                let b = self.order[j];
+                small[i * m + j] = self.yy[a * cap + b] / th;
+                small[(k + i) * m + k + j] = th * self.ss[a * cap + b];
+            }
+            for j in 0..k {
+                // (Y'S)_{ij} theta / theta = y_i . s_j.
+                small[i * m + k + j] = self.sy[self.order[j] * cap + a];
+            }
+        }
+        let mut w = [0.0f64; 2 * MAX_MEMORY];
+        let mut subtract = |t: usize, small: &mut [f64]| {
+            for i in 0..k {
+                let slot = self.order[i];
+                w[i] = self.y[slot * n + t];
+                w[k + i] = th * self.s[slot * n + t];
+            }
+            rank_one_upper(small, m, &w[..m], -1.0 / th);
+        };
+        let mut next = 0;
+        for (bi, blk) in blocks.iter().enumerate() {
+            for t in next..blk.0 {
+                subtract(t, small);
+            }
+            if blk.1 > blk.0 + 1 {
+                for t in blk.0..blk.1 {
+                    subtract(t, small);
+                }
+                rank_one_upper(small, m, &self.ub[bi * m..(bi + 1) * m], 1.0 / (th * (blk.1 - blk.0) as f64));
+            }
+            next = blk.1;
+        }
+        for t in next..n {
+            subtract(t, small);
+        }
+    }
+}
+
+/// `a[i][j] += scale * v_i v_j` for `j >= i` (`a` is `m` square, row-major).
+#[inline]
+fn rank_one_upper(a: &mut [f64], m: usize, v: &[f64], scale: f64) {
+    for i in 0..m {
+        let vi = scale * v[i];
+        for (x, vj) in a[i * m + i..(i + 1) * m].iter_mut().zip(&v[i..m]) {
+            *x += vi * vj;
+        }
     }
 }
 
@@ -411,7 +579,7 @@ struct Buffers {
 }
 
 impl Buffers {
-    fn new(problem: &Problem, memory: usize) -> Self {
+    fn new(problem: &Problem, memory: usize, gram: bool) -> Self {
         let t = problem.n_vars();
         let n = t.saturating_sub(1);
         let v = || vec![0.0; n];
@@ -419,7 +587,7 @@ impl Buffers {
             horizon: t,
             gw: GradWorkspace::new(problem),
             proj: ProjectionWorkspace::default(),
-            model: Model::new(n, memory),
+            model: Model::new(n, memory, gram),
             u: vec![0.0; t],
             u_grad: vec![0.0; t],
             r: v(),
@@ -554,7 +722,12 @@ fn model_step(poly: &SpeedPolytope, b: &mut Buffers, inner: usize, lambda: f64) 
         for ((yk, z), dz) in b.y.iter_mut().zip(&b.z).zip(&b.dz) {
             *yk = z + dz;
         }
-        poly.project(&b.y, &mut b.z, &mut b.proj);
+        // With `gram_face`, a face step inside the polytope is its own projection.
+        if b.model.gram && poly.contains(&b.y, 0.0) {
+            b.z.copy_from_slice(&b.y);
+        } else {
+            poly.project(&b.y, &mut b.z, &mut b.proj);
+        }
         if inner > 0 {
             for ((dz, z), r) in b.dz.iter_mut().zip(&b.z).zip(&b.r) {
                 *dz = z - r;
@@ -610,8 +783,9 @@ impl Solver for Pqn {
             let why = format!("start plan of {} entries for {t} variables", start.len());
             return SolveReport::scored(problem, vec![0.0; t], Status::InvalidInput(why), meter.elapsed(), &mut ws);
         }
-        if self.buffers.as_ref().is_none_or(|b| b.horizon != t || b.model.cap != self.settings.memory) {
-            self.buffers = Some(Buffers::new(problem, self.settings.memory));
+        let (memory, gram) = (self.settings.memory, self.settings.gram_face);
+        if self.buffers.as_ref().is_none_or(|b| b.horizon != t || b.model.cap != memory || b.model.gram != gram) {
+            self.buffers = Some(Buffers::new(problem, memory, gram));
         }
         let st = self.settings.clone();
         let b = self.buffers.as_mut().expect("buffers were just made");
@@ -766,7 +940,7 @@ mod tests {
         let n = 7;
         for k in 1..=4 {
             let pairs = random_pairs(&mut rng, n, k);
-            let mut m = Model::new(n, 4);
+            let mut m = Model::new(n, 4, false);
             m.clear(1.0);
             for (s, y) in &pairs {
                 assert!(m.push(s, y));
@@ -789,7 +963,7 @@ mod tests {
         let mut rng = Stream::new(5, "pqn-ring");
         let n = 6;
         let pairs = random_pairs(&mut rng, n, 7);
-        let mut m = Model::new(n, 3);
+        let mut m = Model::new(n, 3, true);
         m.clear(1.0);
         for (s, y) in &pairs {
             assert!(m.push(s, y));
@@ -821,16 +995,40 @@ mod tests {
         let mut rng = Stream::new(4, "pqn-reduced");
         let n = 9;
         let pairs = random_pairs(&mut rng, n, 3);
-        let mut m = Model::new(n, 3);
-        m.clear(1.0);
-        for (s, y) in &pairs {
-            m.push(s, y);
+        // Both ways of summing the middle matrix, each on every face.
+        for gram in [false, true] {
+            let mut m = Model::new(n, 3, gram);
+            m.clear(1.0);
+            for (s, y) in &pairs {
+                m.push(s, y);
+            }
+            let dense = dense_bfgs(&pairs, m.theta);
+            check_faces(&mut m, &dense, &mut rng);
         }
-        let dense = dense_bfgs(&pairs, m.theta);
-        let blocks = [(0, 2), (3, 4), (5, 9)];
+    }
+
+    fn check_faces(m: &mut Model, dense: &[Vec<f64>], rng: &mut Stream) {
+        let n = dense.len();
+        // Summed over the blocks (few of length 1), and from W'W less the fixed and joined
+        // speeds (most of length 1), a fixed speed at either end or not.
+        let faces: [&[(usize, usize)]; 4] = [
+            &[(0, 2), (3, 4), (5, 9)],
+            &[(0, 1), (1, 2), (3, 4), (4, 6), (6, 7), (7, 8)],
+            &[(1, 2), (2, 3), (3, 4), (4, 5), (5, 6), (6, 7), (7, 9)],
+            &[(0, 1), (1, 2), (2, 3), (3, 4), (4, 5), (5, 6), (6, 7), (7, 8), (8, 9)],
+        ];
+        for blocks in faces {
+            let alone = blocks.iter().filter(|b| b.1 == b.0 + 1).count();
+            assert_eq!(2 * alone > n, blocks.len() > 3, "the faces take both routes");
+            check_reduced_step(m, dense, blocks, rng);
+        }
+    }
+
+    fn check_reduced_step(m: &mut Model, dense: &[Vec<f64>], blocks: &[(usize, usize)], rng: &mut Stream) {
+        let n = dense.len();
         let grad: Vec<f64> = (0..n).map(|_| rng.uniform() - 0.5).collect();
-        let mut dir = vec![0.0; n];
-        assert!(m.reduced_step(&blocks, &grad, &mut dir));
+        let mut dir = vec![1.0; n];
+        assert!(m.reduced_step(blocks, &grad, &mut dir));
         // Z'BZ p = -Z'g by direct elimination on the dense matrix.
         let nb = blocks.len();
         let mut zbz = vec![0.0; nb * nb];
@@ -847,7 +1045,12 @@ mod tests {
                 assert!((d - rhs[a]).abs() <= 1e-10 * (1.0 + rhs[a].abs()), "block {a}: {d} vs {}", rhs[a]);
             }
         }
-        assert_eq!(dir[2], 0.0, "outside the blocks");
+        let mut next = 0;
+        for b in blocks {
+            assert!(dir[next..b.0].iter().all(|d| *d == 0.0), "outside the blocks");
+            next = b.1;
+        }
+        assert!(dir[next..].iter().all(|d| *d == 0.0), "outside the blocks");
     }
 
     #[test]
