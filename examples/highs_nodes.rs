@@ -16,9 +16,19 @@ use lcv::solvers::relaxation::{state_bounds_in, RelaxationLp, SpeedBox, StateBou
 fn main() -> lcv::Result<()> {
     let args: Vec<String> = std::env::args().collect();
     let path = args.get(1).map_or("benchmarks/certify-instances/tiny-2mat-hopper.json", |s| s.as_str());
-    let depth: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(4);
+    let depth: usize = match args.get(2) {
+        None => 4,
+        Some(d) => d.parse().map_err(|_| lcv::Error::invalid("DEPTH", format!("`{d}`: not a count")))?,
+    };
     let method = HighsMethod::parse(args.get(3).map_or("simplex", |s| s.as_str()))?;
-    let time_s: f64 = args.get(4).and_then(|s| s.parse().ok()).unwrap_or(600.0);
+    let time_s: f64 = match args.get(4) {
+        None => 600.0,
+        Some(t) => t
+            .parse()
+            .ok()
+            .filter(|t: &f64| t.is_finite() && *t > 0.0)
+            .ok_or_else(|| lcv::Error::invalid("TIME_S", format!("`{t}`: not a positive number of seconds")))?,
+    };
     let mps_out = args.get(5).map(std::path::PathBuf::from);
     let inst = Instance::from_json_str(&lcv::io::read_text(path)?, path)?;
     let p = Problem::new(inst);
