@@ -143,7 +143,7 @@ impl Model {
             theta: 1.0,
             sy: vec![0.0; cap * cap],
             ss: vec![0.0; cap * cap],
-            yy: vec![0.0; cap * cap],
+            yy: if gram { vec![0.0; cap * cap] } else { Vec::new() },
             lu: vec![0.0; 4 * cap * cap],
             piv: vec![0; 2 * cap],
             kmat: vec![0.0; 4 * cap * cap],
@@ -364,8 +364,8 @@ impl Model {
 
     /// [`Model::reduced_step`] with the middle matrix summed in fewer products (setting
     /// `gram_face`; the blocks in increasing order). With `A = theta diag(block sizes)`
-    /// and `U = Z'W` (row `u_b`: the block sums of the columns of `W`), `(Z'BZ)^{-1} = A^{-1} + A^{-1} U (K - U'A^{-1}U)^{-1} U'A^{-1}`. The
-    /// middle matrix `U'A^{-1}U = sum_b u_b u_b' / a_b` is summed over the blocks, or, when
+    /// and `U = Z'W` (row `u_b`: the block sums of the columns of `W`),
+    /// `(Z'BZ)^{-1} = A^{-1} + A^{-1} U (K - U'A^{-1}U)^{-1} U'A^{-1}`. The middle matrix `U'A^{-1}U = sum_b u_b u_b' / a_b` is summed over the blocks, or, when
     /// more than half of the speeds are free blocks of their own, as
     /// `(W'W - sum_{i not alone} w_i w_i') / theta + sum_{b longer than 1} u_b u_b' / a_b`
     /// from the products `W'W` kept with the pairs (the device of L-BFGS-B, Byrd, Lu,
