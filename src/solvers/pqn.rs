@@ -365,8 +365,9 @@ impl Model {
     /// [`Model::reduced_step`] with the middle matrix summed in fewer products (setting
     /// `gram_face`; the blocks in increasing order). With `A = theta diag(block sizes)`
     /// and `U = Z'W` (row `u_b`: the block sums of the columns of `W`),
-    /// `(Z'BZ)^{-1} = A^{-1} + A^{-1} U (K - U'A^{-1}U)^{-1} U'A^{-1}`. The middle matrix `U'A^{-1}U = sum_b u_b u_b' / a_b` is summed over the blocks, or, when
-    /// more than half of the speeds are free blocks of their own, as
+    /// `(Z'BZ)^{-1} = A^{-1} + A^{-1} U (K - U'A^{-1}U)^{-1} U'A^{-1}`. The middle matrix
+    /// `U'A^{-1}U = sum_b u_b u_b' / a_b` is summed over the blocks, or, when more than
+    /// half of the speeds are free blocks of their own, as
     /// `(W'W - sum_{i not alone} w_i w_i') / theta + sum_{b longer than 1} u_b u_b' / a_b`
     /// from the products `W'W` kept with the pairs (the device of L-BFGS-B, Byrd, Lu,
     /// Nocedal and Zhu, 1995), which costs the fixed and joined speeds instead of all.
