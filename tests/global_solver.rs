@@ -193,3 +193,35 @@ fn the_inner_solver_and_its_settings_are_used() {
     let want = if p.value(&fast, &mut ws) > p.value(&hold, &mut ws) { fast } else { hold };
     assert_eq!(rep.plan, want);
 }
+
+#[test]
+fn a_race_resumes_only_the_leader_after_its_first_iterations() {
+    let p = paper_problem();
+    let t = p.n_vars();
+    let hold = vec![0.0; t];
+    let iters = 60;
+    let budget = Budget { max_iterations: iters, max_time: Duration::from_secs(600) };
+    let k = 6;
+    let json = format!(r#"{{"constant_starts": 2, "ramp_starts": 0, "rounds": 0, "race_iterations": {k}}}"#);
+    let rep = build("global", &settings(&json)).unwrap().solve(&p, &hold, &budget);
+    // The same race run by hand: each start (the hold plan, r_min, r_max) for `k`
+    // iterations of `pqn-speed`, then the best of them resumed from its plan with the rest.
+    let b = &p.instance.model.belt;
+    let starts = [hold.clone(), ConstantSpeed::at(b.r_min).plan(&p), ConstantSpeed::at(b.r_max).plan(&p)];
+    let mut inner = build("pqn-speed", &Settings::new()).unwrap();
+    let short_budget = Budget { max_iterations: k, ..budget };
+    let laps: Vec<_> = starts.iter().map(|s| inner.solve(&p, s, &short_budget)).collect();
+    let mut iterations: usize = laps.iter().map(|l| l.iterations).sum();
+    assert!(laps.iter().all(|l| l.iterations <= k));
+    let lead = laps.iter().max_by(|a, b| a.value.total_cmp(&b.value)).unwrap();
+    assert_eq!(lead.status, Status::IterationLimit, "the leader is unfinished after {k} iterations");
+    let rest = inner.solve(&p, &lead.plan, &Budget { max_iterations: iters - k, ..budget });
+    iterations += rest.iterations;
+    let best = laps.iter().map(|l| l.value).fold(rest.value, f64::max);
+    assert_eq!(rep.value.to_bits(), best.to_bits(), "race {} against the hand-run {best}", rep.value);
+    assert_eq!(rep.iterations, iterations);
+    assert!(rest.value > lead.value, "resuming the leader pays: {} after {}", rest.value, lead.value);
+    // Without the race every start runs to the end, in more iterations.
+    let full = build("global", &settings(r#"{"constant_starts": 2, "ramp_starts": 0, "rounds": 0}"#)).unwrap().solve(&p, &hold, &budget);
+    assert!(full.iterations > rep.iterations, "{} against {}", full.iterations, rep.iterations);
+}

@@ -8,7 +8,11 @@
 //!    `[r_min, r_max]`, reached at the horizon's end), best start first by the start's own
 //!    value (one rollout each), so a short budget is spent on the most promising; then, with
 //!    `relaxation_start`, from the plan of the convex relaxation (`relaxation`, slow: off by
-//!    default). The best plan is the incumbent.
+//!    default). The best plan is the incumbent. With `race_iterations = k > 0` the starts
+//!    race instead: each runs for at most `k` iterations, and only the best of them goes on,
+//!    from where it stopped, with the rest of the iteration budget (a start that finished
+//!    within `k` is not resumed). Cheaper than solving every start to the end when the
+//!    basins are told apart early.
 //! 2. **Iterated local search.** Each of `rounds` rounds perturbs the incumbent's speeds
 //!    `r_1..r_{T-1}` by a raised-cosine bump over a random window (start uniform over the
 //!    horizon, length uniform in `[T/10, T/2]`), of random sign and amplitude
@@ -55,6 +59,9 @@ pub struct GlobalSettings {
     pub ramp_starts: usize,
     /// Also start from the convex relaxation's plan (seconds per solve at paper scale).
     pub relaxation_start: bool,
+    /// Iterations each start runs before only the best goes on (0: every start is solved
+    /// to the end).
+    pub race_iterations: usize,
     /// Rounds of iterated local search after the starts.
     pub rounds: usize,
     /// Amplitude of a perturbation, as a fraction of the speed range `r_max - r_min`.
@@ -73,6 +80,7 @@ impl Default for GlobalSettings {
             constant_starts: 5,
             ramp_starts: 2,
             relaxation_start: false,
+            race_iterations: 0,
             rounds: 30,
             perturbation: 0.15,
             time_ms: None,
@@ -88,7 +96,12 @@ impl GlobalSettings {
         if self.inner == "global" {
             return bad("inner", "`global` cannot be its own inner solver".into());
         }
-        for (f, v) in [("constant_starts", self.constant_starts), ("ramp_starts", self.ramp_starts), ("rounds", self.rounds)] {
+        for (f, v) in [
+            ("constant_starts", self.constant_starts),
+            ("ramp_starts", self.ramp_starts),
+            ("rounds", self.rounds),
+            ("race_iterations", self.race_iterations),
+        ] {
             super::check::count("global", f, v, 0, MAX_ROUNDS)?;
         }
         if !(self.perturbation.is_finite() && self.perturbation > 0.0 && self.perturbation <= 1.0) {
@@ -254,12 +267,23 @@ impl Solver for Global {
         }
         // Stable: among equal values the earlier (the given start first) stays first.
         starts.sort_by(|a, b| b.0.total_cmp(&a.0));
+        let race = st.race_iterations > 0 && starts.len() > 1 && st.race_iterations < iters;
+        let per_start = if race { st.race_iterations } else { iters };
+        // The leader of a race: the best start's report after its first `per_start` iterations.
+        let mut leader: Option<SolveReport> = None;
         for (j, (_, plan)) in starts.iter().enumerate() {
             if j > 0 && meter.out_of_time() {
                 timed_out = true;
                 break;
             }
-            let rep = self.inner.solve(problem, plan, &meter.remaining(iters));
+            let rep = self.inner.solve(problem, plan, &meter.remaining(per_start));
+            if race && rep.value.is_finite() && leader.as_ref().is_none_or(|l| rep.value > l.value) {
+                leader = Some(rep.clone());
+            }
+            search.absorb(rep);
+        }
+        if let Some(lead) = leader.filter(|l| l.status == Status::IterationLimit && !timed_out && !meter.out_of_time()) {
+            let rep = self.inner.solve(problem, &lead.plan, &meter.remaining(iters - per_start));
             search.absorb(rep);
         }
         // The relaxation's plan, last (slow).
