@@ -125,3 +125,58 @@ fn bad_settings_are_named() {
         assert!(e.contains(&format!("solver.pqn-speed.{field}")), "{field}: {e}");
     }
 }
+
+#[test]
+fn pqn_smooth_reaches_the_brute_force_optimum_and_is_true_stationary_after_its_polish() {
+    let budget = Budget { max_iterations: 500, max_time: Duration::from_secs(60) };
+    for (r0, surge) in [(1.0, 2.0), (2.0, 0.2), (0.7, 3.0), (1.5, 1.0)] {
+        let p = tiny_problem::tiny(r0, surge);
+        let best = brute_force(&p);
+        let rep = build("pqn-smooth", &settings(r#"{"starts": 5}"#)).unwrap().solve(&p, &[0.0; 12], &budget);
+        assert!(rep.status.is_ok(), "{:?}", rep.status);
+        assert!(rep.value >= best - 1e-6 * best.abs(), "r0={r0}, surge={surge}: {} below the grid optimum {best}", rep.value);
+    }
+    // The polish runs on the true J: when it converges, the plan is stationary there.
+    let f = Formulation::load("paper-3mat").unwrap();
+    let p = Problem::new(snapshot(&f, 600, 0.3, 2, Forecast::Mean).unwrap());
+    let hold = vec![0.0; p.n_vars()];
+    let rep = build("pqn-smooth", &settings(r#"{"stall_window": 0, "tol": 1e-6}"#)).unwrap().solve(&p, &hold, &budget);
+    p.instance.check_plan(&rep.plan).unwrap();
+    assert_eq!(rep.value, p.value(&rep.plan, &mut p.workspace()));
+    if rep.status == Status::Converged {
+        let st = stationarity(&p, &rep.plan);
+        assert!(st <= 1e-6, "converged with |P(r + g) - r|_inf = {st:e}");
+    }
+}
+
+/// Warm timing entry 18 (`benchmarks/instances/paper-3mat-warm.json`): its start plan sits at
+/// a kink of J where `pqn-speed`'s first line search finds no gain (0.29 % below the
+/// best-known value); the smooth reading leads `pqn-smooth` off it.
+#[test]
+fn pqn_smooth_leaves_a_kink_where_pqn_speed_stops() {
+    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/benchmarks/instances/paper-3mat-warm.json")).unwrap();
+    let set = lcv::paper::timing_set::TimingSet::from_json_str(&text, "warm").unwrap();
+    let e = &set.entries[18];
+    let p = Problem::new(e.instance.clone());
+    let best = e.best_known.as_ref().unwrap().value;
+    let budget = Budget { max_iterations: 200, max_time: Duration::from_secs(60) };
+    let plain = build("pqn-speed", &Settings::new()).unwrap().solve(&p, &e.start, &budget);
+    let smooth = build("pqn-smooth", &Settings::new()).unwrap().solve(&p, &e.start, &budget);
+    let gap = |v: f64| (best - v) / best.abs();
+    assert!(plain.iterations <= 2 && gap(plain.value) > 2e-3, "pqn-speed: {} iterations, gap {:e}", plain.iterations, gap(plain.value));
+    assert!(gap(smooth.value) < 1e-3, "pqn-smooth: gap {:e}", gap(smooth.value));
+    // Without the polish the plan is the smooth phase's, which is also within 0.1 % here.
+    let unpolished = build("pqn-smooth", &settings(r#"{"polish": false}"#)).unwrap().solve(&p, &e.start, &budget);
+    assert!(gap(unpolished.value) < 1e-3, "unpolished: gap {:e}", gap(unpolished.value));
+    // `smooth = 0` is pqn-speed itself, to the bit.
+    let off = build("pqn-smooth", &settings(r#"{"smooth": 0}"#)).unwrap().solve(&p, &e.start, &budget);
+    assert_eq!(off.plan, plain.plan);
+}
+
+#[test]
+fn pqn_smooth_bad_settings_are_named() {
+    for (field, json) in [("smooth", r#"{"smooth": -0.1}"#), ("smooth_load", r#"{"smooth_load": 0}"#), ("memory", r#"{"memory": 0}"#)] {
+        let e = build("pqn-smooth", &settings(json)).err().unwrap().to_string();
+        assert!(e.contains(&format!("solver.pqn-smooth.{field}")), "{field}: {e}");
+    }
+}

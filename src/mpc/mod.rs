@@ -18,6 +18,7 @@ pub mod build;
 pub mod costs;
 pub mod gradient;
 pub mod hessian;
+pub mod smooth;
 pub mod speed_space;
 pub mod status;
 

@@ -58,6 +58,7 @@ pub const SOLVERS: &[(&str, &str)] = &[
         "pqn-speed",
         "projected limited-memory quasi-Newton over the speeds in the rate-limit polytope (inner projected gradient on the model)",
     ),
+    ("pqn-smooth", "pqn-speed on a smooth reading of J (integer speeds and loads at capacity rounded), then polished on the true J"),
     ("best-constant", "the best fixed speed over the horizon (grid + golden section)"),
     ("local", "per-station feedback: the slowest speed at which no station overflows"),
     ("scp-qp", "sequential convex programming, condensed QP subproblems in a box trust region (Clarabel)"),
@@ -108,6 +109,7 @@ fn build_one(name: &str, settings: &Settings) -> Result<Box<dyn Solver>> {
         "lbfgsb" => Ok(Box::new(Lbfgsb::from_settings(settings)?)),
         "spg-speed" => Ok(Box::new(Spg::from_settings(settings)?)),
         "pqn-speed" => Ok(Box::new(Pqn::from_settings(settings)?)),
+        "pqn-smooth" => Ok(Box::new(Pqn::smooth_from_settings(settings)?)),
         "best-constant" => Ok(Box::new(BestConstant::from_settings(settings)?)),
         "local" => {
             if let Some(k) = settings.keys().next() {

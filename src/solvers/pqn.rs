@@ -21,6 +21,13 @@
 //! budget, and returns the best iterate. Working memory is allocated once per problem size
 //! and reused across solves.
 //!
+//! With `smooth > 0` (the solver `pqn-smooth`) the iterations first run on the smooth
+//! reading of `J` of [`crate::mpc::smooth`], whose gradient does not jump at integer
+//! speeds and loads at capacity, so the method is not stopped at a kink where no one-sided
+//! direction gains; then, with `polish`, they go on from the best smooth iterate on the true
+//! `J` with the rest of the budget (a fresh model and stall test). The plan returned is
+//! always scored on the true model.
+//!
 //! Usage: `lcv::solvers::build("pqn-speed", &settings)` with the fields of
 //! [`PqnSettings`].
 
@@ -29,6 +36,7 @@ use serde::Deserialize;
 use super::budget::{Limit, Meter, StallTest};
 use super::spg::{evaluate, finish, polytope};
 use crate::mpc::gradient::{gradient_of_recorded, value_recorded, GradWorkspace};
+use crate::mpc::smooth::SmoothWorkspace;
 use crate::mpc::speed_space::{ProjectionWorkspace, SpeedPolytope};
 use crate::mpc::{Budget, Problem, SolveReport, Solver, Status};
 
@@ -62,11 +70,35 @@ pub struct PqnSettings {
     /// about 8 % fewer instructions per solve at paper scale; off by default because
     /// rounding moves the iterates and so the published `pqn-speed` values slightly.
     pub gram_face: bool,
+    /// Half-width of the rounding of integer speeds (volumes per step, in `[0, 0.5)`; 0:
+    /// off, the default).
+    /// When on, the solve first follows the smooth reading of `J` of
+    /// [`crate::mpc::smooth`] across the kinks, then (with `polish`) the true `J` from where
+    /// that phase stopped, with the rest of the budget.
+    pub smooth: f64,
+    /// Half-width of the rounding of station loads at capacity (a fraction of the
+    /// capacity, in `(0, 1)`).
+    pub smooth_load: f64,
+    /// After the smooth phase, go on with the true `J` (else the smooth phase's plan is
+    /// returned, scored on the true model).
+    pub polish: bool,
 }
 
 impl Default for PqnSettings {
     fn default() -> Self {
-        PqnSettings { tol: 1e-7, memory: 8, inner: 0, nonmonotone: 4, armijo: 1e-4, stall_window: 5, stall_tol: 1e-5, gram_face: false }
+        PqnSettings {
+            tol: 1e-7,
+            memory: 8,
+            inner: 0,
+            nonmonotone: 4,
+            armijo: 1e-4,
+            stall_window: 5,
+            stall_tol: 1e-5,
+            gram_face: false,
+            smooth: 0.0,
+            smooth_load: 0.01,
+            polish: true,
+        }
     }
 }
 
@@ -82,6 +114,9 @@ impl PqnSettings {
         check::open(S, "armijo", self.armijo, 0.0, 1.0)?;
         check::count(S, "stall_window", self.stall_window, 0, 1000)?;
         check::finite_at_least(S, "stall_tol", self.stall_tol, 0.0)?;
+        // The rounding bands around two integers must not meet (at most three shifts act).
+        check::closed_open(S, "smooth", self.smooth, 0.0, 0.5)?;
+        check::open(S, "smooth_load", self.smooth_load, 0.0, 1.0)?;
         Ok(())
     }
 }
@@ -577,6 +612,10 @@ struct Buffers {
     /// Free blocks of the current face (index ranges).
     blocks: Vec<(usize, usize)>,
     stall: StallTest,
+    /// The smooth objective's memory (setting `smooth`), and whether the current phase
+    /// follows it.
+    smooth: Option<SmoothWorkspace>,
+    smooth_on: bool,
 }
 
 impl Buffers {
@@ -609,6 +648,8 @@ impl Buffers {
             recent: std::collections::VecDeque::with_capacity(100),
             blocks: Vec::with_capacity(n),
             stall: StallTest::new(0, 0.0),
+            smooth: None,
+            smooth_on: false,
         }
     }
 }
@@ -618,20 +659,49 @@ impl Buffers {
 pub struct Pqn {
     /// Its settings.
     pub settings: PqnSettings,
+    /// Its registered name: `pqn-speed`, or `pqn-smooth` (smoothing on by default).
+    name: &'static str,
     buffers: Option<Buffers>,
 }
+
+/// Smoothing widths of `pqn-smooth` when its settings name none: integer speeds over
+/// +-0.2 volumes per step, loads over +-5 % of capacity. Within 0.1 % of `best_known` on
+/// every frozen paper-scale timing solve and on 20 of the 24 hard instances from the hold
+/// plan (`benchmarks/results/timing-sets-smooth/`).
+pub const SMOOTH_DEFAULTS: (f64, f64) = (0.2, 0.05);
 
 impl Pqn {
     /// From settings (fields of [`PqnSettings`]), range-checked.
     pub fn from_settings(settings: &super::Settings) -> crate::Result<Self> {
         let s: PqnSettings = super::parse_settings("pqn-speed", settings)?;
         s.validate()?;
-        Ok(Pqn { settings: s, buffers: None })
+        Ok(Pqn { settings: s, name: "pqn-speed", buffers: None })
+    }
+
+    /// `pqn-smooth`: the same method with the smoothing widths of [`SMOOTH_DEFAULTS`]
+    /// unless `settings` sets them (`smooth = 0` turns it off); errors name
+    /// `solver.pqn-smooth.FIELD`.
+    pub fn smooth_from_settings(settings: &super::Settings) -> crate::Result<Self> {
+        let mut own = settings.clone();
+        own.entry("smooth").or_insert(serde_json::json!(SMOOTH_DEFAULTS.0));
+        own.entry("smooth_load").or_insert(serde_json::json!(SMOOTH_DEFAULTS.1));
+        let rename = |e: crate::Error| e.in_field(|f| f.replacen("pqn-speed", "pqn-smooth", 1));
+        let s: PqnSettings = super::parse_settings("pqn-smooth", &own)?;
+        s.validate().map_err(rename)?;
+        Ok(Pqn { settings: s, name: "pqn-smooth", buffers: None })
     }
 }
 
 /// `f = -J` at the iterate and its gradient, into `g`.
 fn eval_f(problem: &Problem, poly: &SpeedPolytope, b: &mut Buffers) -> f64 {
+    if let Some(sw) = b.smooth.as_mut().filter(|_| b.smooth_on) {
+        let v = sw.value(problem, &b.r);
+        sw.gradient(problem);
+        for (g, d) in b.g.iter_mut().zip(&sw.speed_derivatives()[1..]) {
+            *g = -d;
+        }
+        return -v;
+    }
     let g = &mut b.g;
     let v = evaluate(problem, poly, &b.r, &mut b.u, &mut b.u_grad, &mut b.gw, g);
     for gk in g.iter_mut() {
@@ -643,6 +713,9 @@ fn eval_f(problem: &Problem, poly: &SpeedPolytope, b: &mut Buffers) -> f64 {
 /// `f = -J` at the trial point by the recording forward pass alone; a following
 /// [`trial_gradient`] gives its gradient (the sweep is paid only at accepted points).
 fn trial_value(problem: &Problem, poly: &SpeedPolytope, b: &mut Buffers) -> f64 {
+    if let Some(sw) = b.smooth.as_mut().filter(|_| b.smooth_on) {
+        return -sw.value(problem, &b.trial);
+    }
     let t = b.u.len();
     poly.changes_of(&b.trial, &mut b.u[..t - 1]);
     b.u[t - 1] = 0.0;
@@ -651,8 +724,17 @@ fn trial_value(problem: &Problem, poly: &SpeedPolytope, b: &mut Buffers) -> f64 
 
 /// The gradient of `f` at the trial point of the last [`trial_value`], into `g_trial`.
 fn trial_gradient(problem: &Problem, b: &mut Buffers) {
-    gradient_of_recorded(problem, &mut b.gw, &mut b.u_grad);
-    for (g, d) in b.g_trial.iter_mut().zip(&b.gw.speed_derivatives()[1..]) {
+    let d = match b.smooth.as_mut().filter(|_| b.smooth_on) {
+        Some(sw) => {
+            sw.gradient(problem);
+            sw.speed_derivatives()
+        }
+        None => {
+            gradient_of_recorded(problem, &mut b.gw, &mut b.u_grad);
+            b.gw.speed_derivatives()
+        }
+    };
+    for (g, d) in b.g_trial.iter_mut().zip(&d[1..]) {
         *g = -d;
     }
 }
@@ -773,7 +855,7 @@ fn model_step(poly: &SpeedPolytope, b: &mut Buffers, inner: usize, lambda: f64) 
 
 impl Solver for Pqn {
     fn name(&self) -> &str {
-        "pqn-speed"
+        self.name
     }
 
     fn solve(&mut self, problem: &Problem, start: &[f64], budget: &Budget) -> SolveReport {
@@ -799,105 +881,142 @@ impl Solver for Pqn {
             let y = std::mem::take(&mut b.y);
             poly.project(&y, &mut b.r, &mut b.proj);
             b.y = y;
-            let mut f = eval_f(problem, &poly, b);
-            evaluations += 1;
-            gradients += 1;
-            b.best.copy_from_slice(&b.r);
-            let mut best_f = f;
-            b.stall.reset(st.stall_window, st.stall_tol);
-            b.recent.clear();
-            let first = stationarity(&poly, b);
-            let lambda0 = if first > 0.0 { 1.0 / first } else { 1.0 };
-            b.model.clear(1.0 / lambda0);
-            converged = first <= st.tol;
-            while !converged {
-                if let Err(limit) = meter.next_iteration() {
-                    stop = Some(limit);
-                    break;
+            b.smooth_on = st.smooth > 0.0;
+            if b.smooth_on {
+                let fresh = b.smooth.as_ref().is_none_or(|sw| !sw.fits(problem));
+                if fresh {
+                    b.smooth = Some(SmoothWorkspace::new(problem, st.smooth, st.smooth_load));
                 }
-                let lambda = 1.0 / b.model.theta;
-                if model_step(&poly, b, st.inner, lambda) <= st.tol {
-                    converged = true;
-                    break;
-                }
-                let mut gd = 0.0;
-                for (((d, z), r), g) in b.d.iter_mut().zip(&b.z).zip(&b.r).zip(&b.g) {
-                    *d = z - r;
-                    gd += g * *d;
-                }
-                if gd >= 0.0 {
-                    if b.model.len == 0 {
-                        converged = true;
+                let sw = b.smooth.as_mut().expect("made above");
+                (sw.eps, sw.eps_load) = (st.smooth, st.smooth_load);
+            }
+            let phases = if b.smooth_on && st.polish { 2 } else { 1 };
+            for phase in 0..phases {
+                if phase == 1 {
+                    if stop.is_some() {
                         break;
                     }
-                    // The model lost its way: forget it and take a gradient step.
-                    b.model.clear(b.model.theta);
-                    continue;
+                    // The polish: the true `J` from the smooth phase's best iterate.
+                    b.smooth_on = false;
+                    b.r.copy_from_slice(&b.best);
                 }
-                let worst = b.recent.iter().fold(f, |m, v| m.max(*v));
-                let mut alpha = 1.0;
-                let accepted = loop {
-                    for ((x, r), d) in b.trial.iter_mut().zip(&b.r).zip(&b.d) {
-                        *x = r + alpha * d;
-                    }
-                    let v = trial_value(problem, &poly, b);
-                    evaluations += 1;
-                    if v.is_finite() && v <= worst + st.armijo * alpha * gd {
-                        break Some(v);
-                    }
-                    if alpha < 1e-10 {
-                        break None;
-                    }
-                    if let Err(limit) = meter.check_time() {
-                        stop = Some(limit);
-                        break None;
-                    }
-                    let rise = if v.is_finite() { v - f } else { f64::INFINITY };
-                    let a_q = -0.5 * gd * alpha * alpha / (rise - gd * alpha);
-                    alpha = if a_q.is_finite() && a_q >= 0.1 * alpha && a_q <= 0.5 * alpha { a_q } else { 0.5 * alpha };
-                };
-                if accepted.is_some() {
-                    trial_gradient(problem, b);
-                    gradients += 1;
-                }
-                let Some(v) = accepted else {
-                    if stop.is_none() && b.model.len > 0 {
-                        // No gain along the model's direction: retry from a gradient step.
-                        b.model.clear(b.model.theta);
-                        continue;
-                    }
-                    break;
-                };
-                for (((sk, yk), (x, r)), (gn, g)) in
-                    b.sk.iter_mut().zip(b.yk.iter_mut()).zip(b.trial.iter().zip(&b.r)).zip(b.g_trial.iter().zip(&b.g))
-                {
-                    *sk = x - r;
-                    *yk = gn - g;
-                }
-                let (sk, yk) = (std::mem::take(&mut b.sk), std::mem::take(&mut b.yk));
-                b.model.push(&sk, &yk);
-                b.sk = sk;
-                b.yk = yk;
-                std::mem::swap(&mut b.r, &mut b.trial);
-                std::mem::swap(&mut b.g, &mut b.g_trial);
-                f = v;
-                if b.recent.len() + 1 >= st.nonmonotone {
-                    b.recent.pop_front();
-                }
-                if st.nonmonotone > 1 {
-                    b.recent.push_back(v);
-                }
-                if f < best_f {
-                    best_f = f;
-                    b.best.copy_from_slice(&b.r);
-                }
-                if b.stall.stalled(meter.iterations(), best_f) {
-                    break;
-                }
+                (converged, stop) = descend(problem, &poly, b, &st, &mut meter, &mut evaluations, &mut gradients);
             }
         }
         finish(problem, &poly, &b.best, (converged, stop), &meter, evaluations, gradients)
     }
+}
+
+/// Projected quasi-Newton iterations from `b.r` on the objective of the current phase
+/// (`b.smooth_on`) until convergence, a stall or the budget: `(converged, stop)`. The best
+/// iterate of the phase is left in `b.best`.
+fn descend(
+    problem: &Problem,
+    poly: &SpeedPolytope,
+    b: &mut Buffers,
+    st: &PqnSettings,
+    meter: &mut Meter,
+    evaluations: &mut usize,
+    gradients: &mut usize,
+) -> (bool, Option<Limit>) {
+    let mut stop: Option<Limit> = None;
+    let mut f = eval_f(problem, poly, b);
+    *evaluations += 1;
+    *gradients += 1;
+    b.best.copy_from_slice(&b.r);
+    let mut best_f = f;
+    b.stall.reset(st.stall_window, st.stall_tol);
+    b.recent.clear();
+    let first = stationarity(poly, b);
+    let lambda0 = if first > 0.0 { 1.0 / first } else { 1.0 };
+    b.model.clear(1.0 / lambda0);
+    let mut converged = first <= st.tol;
+    while !converged {
+        if let Err(limit) = meter.next_iteration() {
+            stop = Some(limit);
+            break;
+        }
+        let lambda = 1.0 / b.model.theta;
+        if model_step(poly, b, st.inner, lambda) <= st.tol {
+            converged = true;
+            break;
+        }
+        let mut gd = 0.0;
+        for (((d, z), r), g) in b.d.iter_mut().zip(&b.z).zip(&b.r).zip(&b.g) {
+            *d = z - r;
+            gd += g * *d;
+        }
+        if gd >= 0.0 {
+            if b.model.len == 0 {
+                converged = true;
+                break;
+            }
+            // The model lost its way: forget it and take a gradient step.
+            b.model.clear(b.model.theta);
+            continue;
+        }
+        let worst = b.recent.iter().fold(f, |m, v| m.max(*v));
+        let mut alpha = 1.0;
+        let accepted = loop {
+            for ((x, r), d) in b.trial.iter_mut().zip(&b.r).zip(&b.d) {
+                *x = r + alpha * d;
+            }
+            let v = trial_value(problem, poly, b);
+            *evaluations += 1;
+            if v.is_finite() && v <= worst + st.armijo * alpha * gd {
+                break Some(v);
+            }
+            if alpha < 1e-10 {
+                break None;
+            }
+            if let Err(limit) = meter.check_time() {
+                stop = Some(limit);
+                break None;
+            }
+            let rise = if v.is_finite() { v - f } else { f64::INFINITY };
+            let a_q = -0.5 * gd * alpha * alpha / (rise - gd * alpha);
+            alpha = if a_q.is_finite() && a_q >= 0.1 * alpha && a_q <= 0.5 * alpha { a_q } else { 0.5 * alpha };
+        };
+        if accepted.is_some() {
+            trial_gradient(problem, b);
+            *gradients += 1;
+        }
+        let Some(v) = accepted else {
+            if stop.is_none() && b.model.len > 0 {
+                // No gain along the model's direction: retry from a gradient step.
+                b.model.clear(b.model.theta);
+                continue;
+            }
+            break;
+        };
+        for (((sk, yk), (x, r)), (gn, g)) in
+            b.sk.iter_mut().zip(b.yk.iter_mut()).zip(b.trial.iter().zip(&b.r)).zip(b.g_trial.iter().zip(&b.g))
+        {
+            *sk = x - r;
+            *yk = gn - g;
+        }
+        let (sk, yk) = (std::mem::take(&mut b.sk), std::mem::take(&mut b.yk));
+        b.model.push(&sk, &yk);
+        b.sk = sk;
+        b.yk = yk;
+        std::mem::swap(&mut b.r, &mut b.trial);
+        std::mem::swap(&mut b.g, &mut b.g_trial);
+        f = v;
+        if b.recent.len() + 1 >= st.nonmonotone {
+            b.recent.pop_front();
+        }
+        if st.nonmonotone > 1 {
+            b.recent.push_back(v);
+        }
+        if f < best_f {
+            best_f = f;
+            b.best.copy_from_slice(&b.r);
+        }
+        if b.stall.stalled(meter.iterations(), best_f) {
+            break;
+        }
+    }
+    (converged, stop)
 }
 
 #[cfg(test)]
