@@ -208,23 +208,14 @@ impl SmoothWorkspace {
                 let common = through * dkeep + econ.price[st.material] * dpicked;
                 g.iter_mut().for_each(|v| *v = *v * keep + common);
             }
-            // Transport: the filter's adjoint over the flat vector, and `sum_j gy_j x_{j-s}`
-            // per tap as one dot product each; the ends of the blocks are redone per
-            // material below.
+            // Transport: the filter's adjoint over the flat vector, and
+            // `sum_c dw_c sum_l gy[l + s_c] x[l]` (the weights' share of `dJ/dr`) as one dot
+            // product; the ends of the blocks are redone per material below.
             let (gy, x_all) = (&self.lam[..], &self.xs[k * nm..(k + 1) * nm]);
             let gx = &mut self.gx[..];
-            let mut by_w = [0.0; 3];
-            if tp.len == 2 && tp.s0 + 2 <= nm {
-                by_w = tp.filter_adjoint_two(gy, x_all, gx);
-            } else {
-                tp.filter_adjoint(gy, gx);
-                for (c, bw) in by_w.iter_mut().enumerate().take(tp.len) {
-                    let s = (tp.s0 + c).min(nm);
-                    *bw = dot4(&gy[s..], &x_all[..nm - s]);
-                }
-            }
+            tp.filter_adjoint(gy, gx);
+            let mut dr = tp.weighted_dot(gy, x_all);
             let s_end = tp.s0 + tp.len - 1;
-            let mut dr = 0.0;
             for i in 0..n {
                 let q = inflow[k * n + i];
                 let (x, gyi) = (&x_all[i * m..(i + 1) * m], &gy[i * m..(i + 1) * m]);
@@ -235,7 +226,7 @@ impl SmoothWorkspace {
                 for l in m.saturating_sub(s_end)..m {
                     gxi[l] = (0..tp.len).map(|c| if l + tp.s0 + c < m { tp.w[c] * gyi[l + tp.s0 + c] } else { -o * tp.w[c] }).sum();
                 }
-                for (c, bw) in by_w.iter_mut().enumerate().take(tp.len) {
+                for c in 0..tp.len {
                     let s = (tp.s0 + c).min(m);
                     // The flat dot product read the previous block's tail for this block's
                     // first `s` volumes; they see the upstream density instead.
@@ -247,12 +238,10 @@ impl SmoothWorkspace {
                     }
                     let upstream: f64 = gyi[..s].iter().sum();
                     let tail: f64 = if o != 0.0 { x[m - s..].iter().sum() } else { 0.0 };
-                    *bw += fix + upstream * dens - o * tail;
-                    dr += tp.w[c] * upstream * ddens;
+                    dr += tp.dw[c] * (fix + upstream * dens - o * tail) + tp.w[c] * upstream * ddens;
                 }
                 dr += econ.tipping_fee * dentered + gyi[0] * dextra0;
             }
-            dr += (0..tp.len).map(|c| tp.dw[c] * by_w[c]).sum::<f64>();
             if let Some(c) = problem.costs() {
                 dr -= c.derivative(&self.r, k);
             }
@@ -360,37 +349,56 @@ impl Taps {
         }
     }
 
-    /// [`Self::filter_adjoint`] for two taps (`s0 + 2 <= nm`) in one pass that also returns
-    /// `sum_l gy[l + s0 + c] x[l]` for both taps `c` (four lanes each).
-    fn filter_adjoint_two(&self, gy: &[f64], x: &[f64], gx: &mut [f64]) -> [f64; 3] {
+    /// `sum_c dw_c sum_l gy[l + s0 + c] x[l]` over the flat vectors (terms past the end
+    /// left out), in one pass with four lanes.
+    fn weighted_dot(&self, gy: &[f64], x: &[f64]) -> f64 {
         let nm = gy.len();
-        let s0 = self.s0;
-        let (w0, w1) = (self.w[0], self.w[1]);
-        gx[nm - s0..].fill(0.0);
-        let top = nm - s0 - 1;
-        let (ga, gb, xs) = (&gy[s0..s0 + top], &gy[s0 + 1..s0 + 1 + top], &x[..top]);
-        let (mut a0, mut a1) = ([0.0f64; 4], [0.0f64; 4]);
-        let chunks = top / 4;
-        for q in 0..chunks {
-            for l in 0..4 {
-                let i = 4 * q + l;
-                let (a, b, xv) = (ga[i], gb[i], xs[i]);
-                gx[i] = w0 * a + w1 * b;
-                a0[l] += a * xv;
-                a1[l] += b * xv;
+        let s0 = self.s0.min(nm);
+        let d = self.dw;
+        let mut acc = [0.0f64; 4];
+        let lanes = |acc: &[f64; 4]| (acc[0] + acc[1]) + (acc[2] + acc[3]);
+        match self.len {
+            2 if s0 + 1 < nm => {
+                let n = nm - s0 - 1;
+                let (ga, gb, xs) = (&gy[s0..s0 + n], &gy[s0 + 1..], &x[..n]);
+                let (ca, cb, cx) = (ga.chunks_exact(4), gb.chunks_exact(4), xs.chunks_exact(4));
+                let mut rest: f64 =
+                    ca.remainder().iter().zip(cb.remainder()).zip(cx.remainder()).map(|((a, b), x)| x * (d[0] * a + d[1] * b)).sum();
+                for ((a, b), xv) in ca.zip(cb).zip(cx) {
+                    for l in 0..4 {
+                        acc[l] += xv[l] * (d[0] * a[l] + d[1] * b[l]);
+                    }
+                }
+                rest += x[n] * d[0] * gy[nm - 1];
+                lanes(&acc) + rest
             }
+            3 if s0 + 2 < nm => {
+                let n = nm - s0 - 2;
+                let (ga, gb, gc, xs) = (&gy[s0..s0 + n], &gy[s0 + 1..s0 + 1 + n], &gy[s0 + 2..], &x[..n]);
+                let (ca, cb, cc, cx) = (ga.chunks_exact(4), gb.chunks_exact(4), gc.chunks_exact(4), xs.chunks_exact(4));
+                let mut rest: f64 = ca
+                    .remainder()
+                    .iter()
+                    .zip(cb.remainder())
+                    .zip(cc.remainder())
+                    .zip(cx.remainder())
+                    .map(|(((a, b), c), x)| x * (d[0] * a + d[1] * b + d[2] * c))
+                    .sum();
+                for (((a, b), c), xv) in ca.zip(cb).zip(cc).zip(cx) {
+                    for l in 0..4 {
+                        acc[l] += xv[l] * (d[0] * a[l] + d[1] * b[l] + d[2] * c[l]);
+                    }
+                }
+                rest += x[n] * (d[0] * gy[nm - 2] + d[1] * gy[nm - 1]) + x[n + 1] * d[0] * gy[nm - 1];
+                lanes(&acc) + rest
+            }
+            _ => (0..self.len)
+                .map(|c| {
+                    let s = (s0 + c).min(nm);
+                    d[c] * dot4(&gy[s..], &x[..nm - s])
+                })
+                .sum(),
         }
-        let (mut r0, mut r1) = (0.0, 0.0);
-        for i in 4 * chunks..top {
-            let (a, b, xv) = (ga[i], gb[i], xs[i]);
-            gx[i] = w0 * a + w1 * b;
-            r0 += a * xv;
-            r1 += b * xv;
-        }
-        // The last source volume reaches only the first tap.
-        gx[top] = w0 * gy[nm - 1];
-        r0 += gy[nm - 1] * x[top];
-        [(a0[0] + a0[1]) + (a0[2] + a0[3]) + r0, (a1[0] + a1[1]) + (a1[2] + a1[3]) + r1, 0.0]
     }
 
     /// The adjoint of [`Self::filter`]: `gx[l] = sum_c w_c gy[l + s0 + c]` (0 past the end).
