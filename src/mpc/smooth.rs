@@ -23,9 +23,9 @@
 //! every step whose speed and loads are outside the bands (a test checks it). Operating
 //! costs and the terminal value are smooth and enter as they are. The IPOPT peer
 //! (`benchmarks/peers/ipopt.py`) rounds the same kinks with square roots everywhere, which
-//! spreads every shift's weight over all speeds. Cost at paper scale: about 1.6 times the
-//! instructions of the true model's value and gradient. Allocation only in
-//! [`SmoothWorkspace::new`].
+//! spreads every shift's weight over all speeds. Cost at paper scale, in instructions: the
+//! value about that of the true forward pass, the gradient sweep about 1.3 times the true
+//! sweep (`benchmarks/README.md`). Allocation only in [`SmoothWorkspace::new`].
 
 use crate::model::InfeedMode;
 

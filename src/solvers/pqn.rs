@@ -667,7 +667,7 @@ pub struct Pqn {
 /// Smoothing widths of `pqn-smooth` when its settings name none: integer speeds over
 /// +-0.2 volumes per step, loads over +-5 % of capacity. Within 0.1 % of `best_known` on
 /// every frozen paper-scale timing solve and on 20 of the 24 hard instances from the hold
-/// plan (`benchmarks/results/timing-sets-smooth/`).
+/// plan (`benchmarks/results/timing-sets-smooth/`, `hard-sets-smooth/`).
 pub const SMOOTH_DEFAULTS: (f64, f64) = (0.2, 0.05);
 
 impl Pqn {
