@@ -407,6 +407,24 @@ pub(crate) fn diff_dot(g: &[f64], a: &[f64], b: &[f64]) -> f64 {
     (acc[0] + acc[1]) + (acc[2] + acc[3]) + rest
 }
 
+/// `a . b` with four independent accumulators (one running sum would be a chain of
+/// dependent additions): the dense BFGS products of the quasi-Newton solvers and the
+/// smooth model's sweep.
+#[inline]
+pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let n = a.len().min(b.len());
+    let (a, b) = (&a[..n], &b[..n]);
+    let mut acc = [0.0f64; 4];
+    let (ac, bc) = (a.chunks_exact(4), b.chunks_exact(4));
+    let rest: f64 = ac.remainder().iter().zip(bc.remainder()).map(|(x, y)| x * y).sum();
+    for (x, y) in ac.zip(bc) {
+        for l in 0..4 {
+            acc[l] += x[l] * y[l];
+        }
+    }
+    (acc[0] + acc[1]) + (acc[2] + acc[3]) + rest
+}
+
 /// The reverse sweep over the recorded pass; the operating costs `costs`, smooth in the
 /// speeds, add their derivative to both one-sided derivatives of each speed.
 fn backward(

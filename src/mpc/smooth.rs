@@ -29,6 +29,8 @@
 
 use crate::model::InfeedMode;
 
+use super::gradient::dot;
+
 use super::Problem;
 
 /// Smallest load a station divides by (units), so an empty station picks nothing.
@@ -395,7 +397,7 @@ impl Taps {
             _ => (0..self.len)
                 .map(|c| {
                     let s = (s0 + c).min(nm);
-                    d[c] * dot4(&gy[s..], &x[..nm - s])
+                    d[c] * dot(&gy[s..], &x[..nm - s])
                 })
                 .sum(),
         }
@@ -462,23 +464,6 @@ fn feed_derivatives(mode: InfeedMode, r: f64, r_eff: f64, dr_eff: f64, q: f64, e
             (d, dd, 0.0, -(dr_eff * d + r_eff * dd))
         }
     }
-}
-
-/// `sum a_j b_j` with four independent accumulators (one running sum is a chain of
-/// dependent additions).
-#[inline]
-fn dot4(a: &[f64], b: &[f64]) -> f64 {
-    let n = a.len().min(b.len());
-    let (a, b) = (&a[..n], &b[..n]);
-    let mut acc = [0.0f64; 4];
-    let (ac, bc) = (a.chunks_exact(4), b.chunks_exact(4));
-    let rest: f64 = ac.remainder().iter().zip(bc.remainder()).map(|(x, y)| x * y).sum();
-    for (x, y) in ac.zip(bc) {
-        for l in 0..4 {
-            acc[l] += x[l] * y[l];
-        }
-    }
-    (acc[0] + acc[1]) + (acc[2] + acc[3]) + rest
 }
 
 /// What a station of capacity `c` picks from `load`, `min(load, c)` rounded by a

@@ -48,22 +48,7 @@ pub(super) struct Buffers {
     pub(super) un_pass: Vec<f64>,
 }
 
-/// `a . b` with four independent accumulators: the dense BFGS products are sums of `T`
-/// terms, and one running sum would be a chain of `T` dependent additions.
-#[inline]
-pub(super) fn dot(a: &[f64], b: &[f64]) -> f64 {
-    let n = a.len().min(b.len());
-    let (a, b) = (&a[..n], &b[..n]);
-    let mut acc = [0.0f64; 4];
-    let (ac, bc) = (a.chunks_exact(4), b.chunks_exact(4));
-    let rest: f64 = ac.remainder().iter().zip(bc.remainder()).map(|(x, y)| x * y).sum();
-    for (x, y) in ac.zip(bc) {
-        for l in 0..4 {
-            acc[l] += x[l] * y[l];
-        }
-    }
-    (acc[0] + acc[1]) + (acc[2] + acc[3]) + rest
-}
+pub(super) use crate::mpc::gradient::dot;
 
 impl Buffers {
     /// `f = -J` at `self.un` into `self.gn` (gradient of `f`); returns `f`. The
