@@ -670,6 +670,11 @@ pub struct Pqn {
 /// plan (`benchmarks/results/timing-sets-smooth/`, `hard-sets-smooth/`).
 pub const SMOOTH_DEFAULTS: (f64, f64) = (0.2, 0.05);
 
+/// `pqn-smooth`'s stall tolerance when its settings name none (`pqn-speed`: 1e-5): on the
+/// smooth reading the iterations do not zigzag at kinks, and this stops them 20 % sooner
+/// with the same plans within 0.1 % of `best_known` (`benchmarks/README.md`).
+pub const SMOOTH_STALL_TOL: f64 = 2e-5;
+
 impl Pqn {
     /// From settings (fields of [`PqnSettings`]), range-checked.
     pub fn from_settings(settings: &super::Settings) -> crate::Result<Self> {
@@ -678,13 +683,16 @@ impl Pqn {
         Ok(Pqn { settings: s, name: "pqn-speed", buffers: None })
     }
 
-    /// `pqn-smooth`: the same method with the smoothing widths of [`SMOOTH_DEFAULTS`]
-    /// unless `settings` sets them (`smooth = 0` turns it off); errors name
+    /// `pqn-smooth`: the same method with the smoothing widths of [`SMOOTH_DEFAULTS`], the
+    /// stall tolerance [`SMOOTH_STALL_TOL`] and the cheaper face step (`gram_face`) unless
+    /// `settings` sets them (`smooth = 0` turns the smoothing off); errors name
     /// `solver.pqn-smooth.FIELD`.
     pub fn smooth_from_settings(settings: &super::Settings) -> crate::Result<Self> {
         let mut own = settings.clone();
         own.entry("smooth").or_insert(serde_json::json!(SMOOTH_DEFAULTS.0));
         own.entry("smooth_load").or_insert(serde_json::json!(SMOOTH_DEFAULTS.1));
+        own.entry("stall_tol").or_insert(serde_json::json!(SMOOTH_STALL_TOL));
+        own.entry("gram_face").or_insert(serde_json::json!(true));
         let rename = |e: crate::Error| e.in_field(|f| f.replacen("pqn-speed", "pqn-smooth", 1));
         let s: PqnSettings = super::parse_settings("pqn-smooth", &own)?;
         s.validate().map_err(rename)?;
