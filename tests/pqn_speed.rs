@@ -59,16 +59,21 @@ fn brute_force(p: &Problem) -> f64 {
     best
 }
 
-#[test]
-fn reaches_the_brute_force_optimum_of_the_tiny_problems() {
+/// `solver` with five extra starts reaches the brute-force optimum of the four tiny problems.
+fn assert_reaches_the_brute_force_optimum(solver: &str) {
     let budget = Budget { max_iterations: 500, max_time: Duration::from_secs(60) };
     for (r0, surge) in [(1.0, 2.0), (2.0, 0.2), (0.7, 3.0), (1.5, 1.0)] {
         let p = tiny_problem::tiny(r0, surge);
         let best = brute_force(&p);
-        let rep = build("pqn-speed", &settings(r#"{"starts": 5}"#)).unwrap().solve(&p, &[0.0; 12], &budget);
-        assert!(rep.status.is_ok(), "{:?}", rep.status);
-        assert!(rep.value >= best - 1e-6 * best.abs(), "r0={r0}, surge={surge}: {} below the grid optimum {best}", rep.value);
+        let rep = build(solver, &settings(r#"{"starts": 5}"#)).unwrap().solve(&p, &[0.0; 12], &budget);
+        assert!(rep.status.is_ok(), "{solver}: {:?}", rep.status);
+        assert!(rep.value >= best - 1e-6 * best.abs(), "{solver}, r0={r0}, surge={surge}: {} below the grid optimum {best}", rep.value);
     }
+}
+
+#[test]
+fn reaches_the_brute_force_optimum_of_the_tiny_problems() {
+    assert_reaches_the_brute_force_optimum("pqn-speed");
 }
 
 #[test]
@@ -128,14 +133,8 @@ fn bad_settings_are_named() {
 
 #[test]
 fn pqn_smooth_reaches_the_brute_force_optimum_and_is_true_stationary_after_its_polish() {
+    assert_reaches_the_brute_force_optimum("pqn-smooth");
     let budget = Budget { max_iterations: 500, max_time: Duration::from_secs(60) };
-    for (r0, surge) in [(1.0, 2.0), (2.0, 0.2), (0.7, 3.0), (1.5, 1.0)] {
-        let p = tiny_problem::tiny(r0, surge);
-        let best = brute_force(&p);
-        let rep = build("pqn-smooth", &settings(r#"{"starts": 5}"#)).unwrap().solve(&p, &[0.0; 12], &budget);
-        assert!(rep.status.is_ok(), "{:?}", rep.status);
-        assert!(rep.value >= best - 1e-6 * best.abs(), "r0={r0}, surge={surge}: {} below the grid optimum {best}", rep.value);
-    }
     // The polish runs on the true J: when it converges, the plan is stationary there.
     let f = Formulation::load("paper-3mat").unwrap();
     let p = Problem::new(snapshot(&f, 600, 0.3, 2, Forecast::Mean).unwrap());
