@@ -30,7 +30,6 @@
 use crate::model::InfeedMode;
 
 use super::gradient::dot;
-
 use super::Problem;
 
 /// Smallest load a station divides by (units), so an empty station picks nothing.
@@ -72,8 +71,8 @@ pub struct SmoothWorkspace {
 }
 
 impl SmoothWorkspace {
-    /// Memory for `problem` with widths `eps` (volumes per step) and `eps_load` (fraction of
-    /// capacity), both in `(0, 0.5)`.
+    /// Memory for `problem` with widths `eps` (volumes per step, in `(0, 0.5)`) and
+    /// `eps_load` (fraction of capacity, in `(0, 1)`).
     pub fn new(problem: &Problem, eps: f64, eps_load: f64) -> Self {
         let model = &problem.instance.model;
         let (nm, t) = (model.state_len(), problem.n_vars());
@@ -110,9 +109,13 @@ impl SmoothWorkspace {
         &self.dr
     }
 
-    /// The smooth `J` of the speeds `r_1..r_{T-1}` (`free`; `r_0` is the current speed),
-    /// recording what [`Self::gradient`] needs.
+    /// The smooth `J` of the speeds `r_1..r_{T-1}` (`free`, `T - 1` of them; `r_0` is the
+    /// current speed), recording what [`Self::gradient`] needs. Memory that does not fit
+    /// `problem` is made anew (the only allocation).
     pub fn value(&mut self, problem: &Problem, free: &[f64]) -> f64 {
+        if !self.fits(problem) {
+            *self = SmoothWorkspace::new(problem, self.eps, self.eps_load);
+        }
         let inst = &problem.instance;
         let model = &inst.model;
         let belt = &model.belt;
@@ -175,8 +178,8 @@ impl SmoothWorkspace {
         total
     }
 
-    /// `dJ/dr` at the speeds of the last [`Self::value`] on this workspace, into
-    /// [`Self::speed_derivatives`] (the reverse sweep).
+    /// `dJ/dr` at the speeds of the last [`Self::value`] on this workspace for the same
+    /// `problem`, into [`Self::speed_derivatives`] (the reverse sweep).
     pub fn gradient(&mut self, problem: &Problem) {
         let inst = &problem.instance;
         let model = &inst.model;

@@ -80,7 +80,7 @@ pub struct PqnSettings {
     /// capacity, in `(0, 1)`).
     pub smooth_load: f64,
     /// After the smooth phase, go on with the true `J` (else the smooth phase's plan is
-    /// returned, scored on the true model).
+    /// returned, scored on the true model, with the smooth phase's status).
     pub polish: bool,
 }
 
@@ -655,7 +655,7 @@ impl Buffers {
 }
 
 /// The projected quasi-Newton solver over speeds.
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Debug)]
 pub struct Pqn {
     /// Its settings.
     pub settings: PqnSettings,
@@ -674,6 +674,13 @@ pub const SMOOTH_DEFAULTS: (f64, f64) = (0.2, 0.05);
 /// smooth reading the iterations do not zigzag at kinks, and this stops them 20 % sooner
 /// with the same plans within 0.1 % of `best_known` (`benchmarks/README.md`).
 pub const SMOOTH_STALL_TOL: f64 = 2e-5;
+
+impl Default for Pqn {
+    /// `pqn-speed` with its default settings.
+    fn default() -> Self {
+        Pqn { settings: PqnSettings::default(), name: "pqn-speed", buffers: None }
+    }
+}
 
 impl Pqn {
     /// From settings (fields of [`PqnSettings`]), range-checked.
