@@ -105,18 +105,23 @@ impl Default for PqnSettings {
 impl PqnSettings {
     /// Checks every field's range; errors name `solver.pqn-speed.FIELD`.
     pub fn validate(&self) -> crate::Result<()> {
+        self.validate_as("pqn-speed")
+    }
+
+    /// [`Self::validate`] for the registered solver `name` (`pqn-speed` or `pqn-smooth`),
+    /// which the errors name.
+    fn validate_as(&self, name: &str) -> crate::Result<()> {
         use super::check;
-        const S: &str = "pqn-speed";
-        check::finite_above(S, "tol", self.tol, 0.0)?;
-        check::count(S, "memory", self.memory, 1, MAX_MEMORY)?;
-        check::count(S, "inner", self.inner, 0, 1000)?;
-        check::count(S, "nonmonotone", self.nonmonotone, 1, 100)?;
-        check::open(S, "armijo", self.armijo, 0.0, 1.0)?;
-        check::count(S, "stall_window", self.stall_window, 0, 1000)?;
-        check::finite_at_least(S, "stall_tol", self.stall_tol, 0.0)?;
+        check::finite_above(name, "tol", self.tol, 0.0)?;
+        check::count(name, "memory", self.memory, 1, MAX_MEMORY)?;
+        check::count(name, "inner", self.inner, 0, 1000)?;
+        check::count(name, "nonmonotone", self.nonmonotone, 1, 100)?;
+        check::open(name, "armijo", self.armijo, 0.0, 1.0)?;
+        check::count(name, "stall_window", self.stall_window, 0, 1000)?;
+        check::finite_at_least(name, "stall_tol", self.stall_tol, 0.0)?;
         // The rounding bands around two integers must not meet (at most three shifts act).
-        check::closed_open(S, "smooth", self.smooth, 0.0, 0.5)?;
-        check::open(S, "smooth_load", self.smooth_load, 0.0, 1.0)?;
+        check::closed_open(name, "smooth", self.smooth, 0.0, 0.5)?;
+        check::open(name, "smooth_load", self.smooth_load, 0.0, 1.0)?;
         Ok(())
     }
 }
@@ -700,9 +705,8 @@ impl Pqn {
         own.entry("smooth_load").or_insert(serde_json::json!(SMOOTH_DEFAULTS.1));
         own.entry("stall_tol").or_insert(serde_json::json!(SMOOTH_STALL_TOL));
         own.entry("gram_face").or_insert(serde_json::json!(true));
-        let rename = |e: crate::Error| e.in_field(|f| f.replacen("pqn-speed", "pqn-smooth", 1));
         let s: PqnSettings = super::parse_settings("pqn-smooth", &own)?;
-        s.validate().map_err(rename)?;
+        s.validate_as("pqn-smooth")?;
         Ok(Pqn { settings: s, name: "pqn-smooth", buffers: None })
     }
 }
@@ -898,11 +902,8 @@ impl Solver for Pqn {
             b.y = y;
             b.smooth_on = st.smooth > 0.0;
             if b.smooth_on {
-                let fresh = b.smooth.as_ref().is_none_or(|sw| !sw.fits(problem));
-                if fresh {
-                    b.smooth = Some(SmoothWorkspace::new(problem, st.smooth, st.smooth_load));
-                }
-                let sw = b.smooth.as_mut().expect("made above");
+                // Memory of another size is made anew by its first value.
+                let sw = b.smooth.get_or_insert_with(|| SmoothWorkspace::new(problem, st.smooth, st.smooth_load));
                 (sw.eps, sw.eps_load) = (st.smooth, st.smooth_load);
             }
             let phases = if b.smooth_on && st.polish { 2 } else { 1 };
