@@ -167,9 +167,11 @@ fn pqn_smooth_leaves_a_kink_where_pqn_speed_stops() {
     // Without the polish the plan is the smooth phase's, which is also within 0.1 % here.
     let unpolished = build("pqn-smooth", &settings(r#"{"polish": false}"#)).unwrap().solve(&p, &e.start, &budget);
     assert!(gap(unpolished.value) < 1e-3, "unpolished: gap {:e}", gap(unpolished.value));
-    // `smooth = 0` with pqn-speed's stall test and face step is pqn-speed itself, to the bit.
-    let off =
-        build("pqn-smooth", &settings(r#"{"smooth": 0, "stall_tol": 1e-5, "gram_face": false}"#)).unwrap().solve(&p, &e.start, &budget);
+    // `smooth = 0` with pqn-speed's stall test, face step and scaling is pqn-speed itself,
+    // to the bit.
+    let off = build("pqn-smooth", &settings(r#"{"smooth": 0, "stall_tol": 1e-5, "gram_face": false, "scaling": "gradient"}"#))
+        .unwrap()
+        .solve(&p, &e.start, &budget);
     assert_eq!(off.plan, plain.plan);
 }
 
@@ -179,4 +181,7 @@ fn pqn_smooth_bad_settings_are_named() {
         let e = build("pqn-smooth", &settings(json)).err().unwrap().to_string();
         assert!(e.contains(&format!("solver.pqn-smooth.{field}")), "{field}: {e}");
     }
+    // A scaling that does not exist is named with the two that do.
+    let e = build("pqn-smooth", &settings(r#"{"scaling": "diagonal"}"#)).err().unwrap().to_string();
+    assert!(e.contains("solver.pqn-smooth") && e.contains("diagonal") && e.contains("gradient") && e.contains("step"), "{e}");
 }

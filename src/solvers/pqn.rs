@@ -6,7 +6,8 @@
 //! `q(z) = f(r) + g . (z - r) + (z - r) . B (z - r) / 2` (compact form of Byrd, Nocedal and
 //! Schnabel, 1994, from the last `memory` steps `s` and gradient changes `y` whose
 //! curvature `s . y` is positive) and takes the projected gradient point
-//! `c = P(r - g / theta)` (`theta` the model's scaling, `P` the exact projection). The face
+//! `c = P(r - g / theta)` (`theta` the model's scaling from the newest pair, `y.y / s.y` or,
+//! with `scaling = "step"`, `s.y / s.s`; `P` the exact projection). The face
 //! of the polytope `c` lies on fixes the active constraints: speeds on a bound, and runs of
 //! speeds joined by active rate limits, which move together. The model's minimiser on that
 //! face (one unknown per free run, by the Sherman-Morrison-Woodbury formula on the compact
@@ -82,6 +83,22 @@ pub struct PqnSettings {
     /// After the smooth phase, go on with the true `J` (else the smooth phase's plan is
     /// returned, scored on the true model, with the smooth phase's status).
     pub polish: bool,
+    /// The model's scaling `theta` (curvature, $ per (volume per step)^2) from the newest
+    /// pair.
+    pub scaling: Scaling,
+}
+
+/// How the limited-memory model scales its identity part from the newest pair `(s, y)`.
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum Scaling {
+    /// `theta = y.y / s.y` (Nocedal and Wright's choice for L-BFGS): the curvature the
+    /// gradient change sees, near the largest, so steps in unexplored directions are short.
+    Gradient,
+    /// `theta = s.y / s.s` (the first step length of Barzilai and Borwein): the mean
+    /// curvature along the step, at most the other, so steps along the flat directions that
+    /// a warm start leaves are longer.
+    Step,
 }
 
 impl Default for PqnSettings {
@@ -98,6 +115,7 @@ impl Default for PqnSettings {
             smooth: 0.0,
             smooth_load: 0.01,
             polish: true,
+            scaling: Scaling::Gradient,
         }
     }
 }
@@ -150,6 +168,8 @@ struct Model {
     yy: Vec<f64>,
     /// Whether the face step sums its middle matrix by [`Model::reduced_step_gram`].
     gram: bool,
+    /// How `theta` follows the newest pair.
+    scaling: Scaling,
     /// LU of `K` (`2 len` square, row-major, capacity `(2 cap)^2`) and its row pivots.
     lu: Vec<f64>,
     piv: Vec<usize>,
@@ -171,11 +191,12 @@ struct Model {
 }
 
 impl Model {
-    fn new(n: usize, cap: usize, gram: bool) -> Self {
+    fn new(n: usize, cap: usize, gram: bool, scaling: Scaling) -> Self {
         Model {
             n,
             cap,
             gram,
+            scaling,
             s: vec![0.0; n * cap],
             y: vec![0.0; n * cap],
             order: Vec::with_capacity(cap),
@@ -246,7 +267,10 @@ impl Model {
                 self.yy[other * cap + slot] = yy;
             }
         }
-        self.theta = yy / sy;
+        self.theta = match self.scaling {
+            Scaling::Gradient => yy / sy,
+            Scaling::Step => sy / ss,
+        };
         if !self.factor() {
             // A singular middle matrix (nearly dependent pairs): start the memory over.
             self.clear(self.theta);
@@ -624,7 +648,7 @@ struct Buffers {
 }
 
 impl Buffers {
-    fn new(problem: &Problem, memory: usize, gram: bool) -> Self {
+    fn new(problem: &Problem, memory: usize, gram: bool, scaling: Scaling) -> Self {
         let t = problem.n_vars();
         let n = t.saturating_sub(1);
         let v = || vec![0.0; n];
@@ -632,7 +656,7 @@ impl Buffers {
             horizon: t,
             gw: GradWorkspace::new(problem),
             proj: ProjectionWorkspace::default(),
-            model: Model::new(n, memory, gram),
+            model: Model::new(n, memory, gram, scaling),
             u: vec![0.0; t],
             u_grad: vec![0.0; t],
             r: v(),
@@ -696,15 +720,16 @@ impl Pqn {
     }
 
     /// `pqn-smooth`: the same method with the smoothing widths of [`SMOOTH_DEFAULTS`], the
-    /// stall tolerance [`SMOOTH_STALL_TOL`] and the cheaper face step (`gram_face`) unless
-    /// `settings` sets them (`smooth = 0` turns the smoothing off); errors name
-    /// `solver.pqn-smooth.FIELD`.
+    /// stall tolerance [`SMOOTH_STALL_TOL`], the cheaper face step (`gram_face`) and the
+    /// step scaling ([`Scaling::Step`]) unless `settings` sets them (`smooth = 0` turns the
+    /// smoothing off); errors name `solver.pqn-smooth.FIELD`.
     pub fn smooth_from_settings(settings: &super::Settings) -> crate::Result<Self> {
         let mut own = settings.clone();
         own.entry("smooth").or_insert(serde_json::json!(SMOOTH_DEFAULTS.0));
         own.entry("smooth_load").or_insert(serde_json::json!(SMOOTH_DEFAULTS.1));
         own.entry("stall_tol").or_insert(serde_json::json!(SMOOTH_STALL_TOL));
         own.entry("gram_face").or_insert(serde_json::json!(true));
+        own.entry("scaling").or_insert(serde_json::json!("step"));
         let s: PqnSettings = super::parse_settings("pqn-smooth", &own)?;
         s.validate_as("pqn-smooth")?;
         Ok(Pqn { settings: s, name: "pqn-smooth", buffers: None })
@@ -885,12 +910,13 @@ impl Solver for Pqn {
             let why = format!("start plan of {} entries for {t} variables", start.len());
             return SolveReport::scored(problem, vec![0.0; t], Status::InvalidInput(why), meter.elapsed(), &mut ws);
         }
-        let (memory, gram) = (self.settings.memory, self.settings.gram_face);
+        let (memory, gram, scaling) = (self.settings.memory, self.settings.gram_face, self.settings.scaling);
         if self.buffers.as_ref().is_none_or(|b| b.horizon != t || b.model.cap != memory || b.model.gram != gram) {
-            self.buffers = Some(Buffers::new(problem, memory, gram));
+            self.buffers = Some(Buffers::new(problem, memory, gram, scaling));
         }
         let st = self.settings.clone();
         let b = self.buffers.as_mut().expect("buffers were just made");
+        b.model.scaling = scaling;
         let poly = polytope(problem);
         let (mut evaluations, mut gradients) = (0, 0);
         let mut converged = t < 2;
@@ -1039,6 +1065,7 @@ fn descend(
 mod tests {
     use super::*;
     use crate::rng::Stream;
+    use approx::assert_relative_eq;
 
     /// `B` as a dense matrix, by the BFGS update applied pair by pair to `theta I` (the
     /// recursive form the compact one must equal, with the final `theta`).
@@ -1074,13 +1101,20 @@ mod tests {
     fn compact_product_equals_the_recursive_bfgs_update() {
         let mut rng = Stream::new(3, "pqn-compact");
         let n = 7;
-        for k in 1..=4 {
+        for (k, scaling) in (1..=4).flat_map(|k| [(k, Scaling::Gradient), (k, Scaling::Step)]) {
             let pairs = random_pairs(&mut rng, n, k);
-            let mut m = Model::new(n, 4, false);
+            let mut m = Model::new(n, 4, false, scaling);
             m.clear(1.0);
             for (s, y) in &pairs {
                 assert!(m.push(s, y));
             }
+            // The scaling of the newest pair, by its own formula.
+            let (s, y) = pairs.last().expect("k >= 1 pairs");
+            let want = match scaling {
+                Scaling::Gradient => dot(y, y) / dot(s, y),
+                Scaling::Step => dot(s, y) / dot(s, s),
+            };
+            assert_relative_eq!(m.theta, want, max_relative = 1e-14);
             let dense = dense_bfgs(&pairs, m.theta);
             let v: Vec<f64> = (0..n).map(|_| rng.uniform() - 0.5).collect();
             let mut out = vec![0.0; n];
@@ -1099,7 +1133,7 @@ mod tests {
         let mut rng = Stream::new(5, "pqn-ring");
         let n = 6;
         let pairs = random_pairs(&mut rng, n, 7);
-        let mut m = Model::new(n, 3, true);
+        let mut m = Model::new(n, 3, true, Scaling::Gradient);
         m.clear(1.0);
         for (s, y) in &pairs {
             assert!(m.push(s, y));
@@ -1133,7 +1167,7 @@ mod tests {
         let pairs = random_pairs(&mut rng, n, 3);
         // Both ways of summing the middle matrix, each on every face.
         for gram in [false, true] {
-            let mut m = Model::new(n, 3, gram);
+            let mut m = Model::new(n, 3, gram, Scaling::Gradient);
             m.clear(1.0);
             for (s, y) in &pairs {
                 m.push(s, y);
