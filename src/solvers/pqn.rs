@@ -83,8 +83,8 @@ pub struct PqnSettings {
     /// After the smooth phase, go on with the true `J` (else the smooth phase's plan is
     /// returned, scored on the true model, with the smooth phase's status).
     pub polish: bool,
-    /// The model's scaling `theta` (curvature, $ per (volume per step)^2) from the newest
-    /// pair.
+    /// How the model's scaling `theta` (a curvature, $ per (volume per step)^2) follows the
+    /// newest pair: `gradient` (the default) or `step` (`pqn-smooth`'s default).
     pub scaling: Scaling,
 }
 
