@@ -225,8 +225,8 @@ impl RelaxationLp {
     /// the same rows and objective, the columns bounded by the box of the safe bound, and
     /// the bound the weak-duality bound of HiGHS's dual point with the same box, so it is
     /// as safe as Clarabel's. Later calls change the values in place (the dual simplex
-    /// starts from the last basis, a warm start). The returned status is Clarabel's `Solved` when HiGHS
-    /// reports optimal, else `MaxTime`.
+    /// starts from the last basis, a warm start). The returned status is Clarabel's
+    /// `Solved` when HiGHS reports optimal, else `MaxTime`.
     /// `method` is HiGHS's algorithm, fixed by the first call.
     #[cfg(feature = "highs")]
     pub fn solve_highs(
