@@ -116,6 +116,7 @@ fn a_controller_override_runs_what_the_edited_formulation_runs() {
         label: None,
         settings: Settings::new(),
         mpc,
+        observer: None,
     };
     let mut edited = f.clone();
     edited.mpc.horizon_steps = Some(30);
@@ -129,6 +130,32 @@ fn a_controller_override_runs_what_the_edited_formulation_runs() {
     let plain = job(&f, &spec(None));
     assert_eq!(speeds(&by_override), speeds(&by_hand));
     assert_ne!(speeds(&by_override), speeds(&plain), "the override must change the plans");
+}
+
+#[test]
+fn an_mpc_on_the_true_state_and_infeed_is_the_oracle_mpc() {
+    let f = Formulation::load("paper-2mat").unwrap();
+    let spec = |name: &str, mpc: Option<&str>, observer: Option<&str>| ControllerSpec {
+        name: name.into(),
+        solver: Some("lbfgs-adjoint".into()),
+        label: None,
+        settings: Settings::new(),
+        mpc: mpc.map(|t| toml::from_str(t).unwrap()),
+        observer: observer.map(String::from),
+    };
+    let job = |c: &ControllerSpec| {
+        control_runner(&ClosedLoopJob { formulation: &f, controller: c, seed: 3, steps: 120, budget: budget(40) }).unwrap()
+    };
+    let speeds = |l: &lcv::control::RunLog| l.steps.iter().map(|s| (s.speed_m_s, s.value)).collect::<Vec<_>>();
+    let oracle = job(&spec("oracle-mpc", None, None));
+    let by_parts = job(&spec("mpc", Some("forecast = \"oracle\""), Some("truth")));
+    assert_eq!(speeds(&by_parts), speeds(&oracle));
+    // The true state alone (the mean forecast) is neither the oracle nor the camera's MPC.
+    let state_only = job(&spec("mpc", None, Some("truth")));
+    let camera = job(&spec("mpc", None, None));
+    assert_eq!(speeds(&job(&spec("mpc", None, Some("camera")))), speeds(&camera));
+    assert_ne!(speeds(&state_only), speeds(&oracle));
+    assert_ne!(speeds(&state_only), speeds(&camera));
 }
 
 #[test]
@@ -146,4 +173,9 @@ fn suites_name_a_bad_override() {
     let e = suite("name = \"mpc\"\nmpc = { horizon_steps = 0 }").err().unwrap().to_string();
     assert!(e.starts_with("closed_loop.controllers[0].mpc.horizon_steps"), "{e}");
     assert!(suite("name = \"mpc\"\nsolver = \"lbfgsb\"\nmpc = { move_blocks = [1, 2], forecast = \"oracle\" }").is_ok());
+    let e = suite("name = \"mpc\"\nobserver = \"eyes\"").err().unwrap().to_string();
+    assert!(e.starts_with("closed_loop.controllers[0].observer") && e.contains("truth"), "{e}");
+    let e = suite("name = \"oracle-mpc\"\nobserver = \"camera\"").err().unwrap().to_string();
+    assert!(e.starts_with("closed_loop.controllers[0].observer"), "{e}");
+    assert!(suite("name = \"mpc\"\nobserver = \"truth\"").is_ok());
 }

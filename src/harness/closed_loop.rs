@@ -46,7 +46,7 @@ pub fn default_runner() -> Option<ClosedLoopRunner> {
 }
 
 /// Runs a harness job with `crate::control`'s closed loop, behind the camera and Kalman
-/// filter (`oracle-mpc` sees the truth). The job's budget becomes the formulation's
+/// filter (`oracle-mpc`, and `mpc` with `observer = "truth"`, see the truth). The job's budget becomes the formulation's
 /// `mpc.max_iterations` / `mpc.max_time_ms`; the controller's settings go to its solver,
 /// except `speed_m_s` of `constant`, which is its speed.
 pub fn control_runner(job: &ClosedLoopJob<'_>) -> Result<RunLog> {
@@ -79,7 +79,10 @@ pub fn control_runner(job: &ClosedLoopJob<'_>) -> Result<RunLog> {
         return Err(Error::invalid(field(&format!("settings.{k}")), "this controller takes no settings"));
     }
     let mut cfg = RunConfig::new(&f, controller, job.steps, job.seed);
-    cfg.observer = ObserverKind::Camera;
+    cfg.observer = match &spec.observer {
+        Some(o) => o.parse::<ObserverKind>().map_err(|why| Error::invalid(field("observer"), why))?,
+        None => ObserverKind::Camera,
+    };
     cfg.solver_settings = settings;
     run(&cfg)
 }
@@ -120,7 +123,7 @@ pub fn status_counts(log: &RunLog) -> String {
 pub fn twin_spec(avg_speed_m_s: f64) -> ControllerSpec {
     let mut settings = crate::solvers::Settings::new();
     settings.insert("speed_m_s".into(), serde_json::json!(avg_speed_m_s));
-    ControllerSpec { name: "constant".into(), solver: None, label: Some("constant-twin".into()), settings, mpc: None }
+    ControllerSpec { name: "constant".into(), solver: None, label: Some("constant-twin".into()), settings, mpc: None, observer: None }
 }
 
 /// Steps in `hours` of simulated time for formulation `f` (at least 1, at most
@@ -140,7 +143,8 @@ pub(super) fn run_closed_loop(
     let c = suite.closed_loop.as_ref().expect("validated");
     let formulations: Vec<Formulation> = suite.closed_loop_formulations()?;
     let seeds = suite.closed_loop_seeds();
-    let best = ControllerSpec { name: BEST_CONSTANT.into(), solver: None, label: None, settings: Default::default(), mpc: None };
+    let best =
+        ControllerSpec { name: BEST_CONSTANT.into(), solver: None, label: None, settings: Default::default(), mpc: None, observer: None };
     let mut controllers: Vec<&ControllerSpec> = Vec::new();
     if c.best_constant {
         controllers.push(&best);

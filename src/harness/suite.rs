@@ -222,6 +222,11 @@ pub struct ControllerSpec {
     /// terminal value, horizon, move blocking) paired seed by seed.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub mpc: Option<toml::Table>,
+    /// What an `mpc` controller plans on: `camera` (the camera and the Kalman filter's
+    /// estimate, the default) or `truth` (the plant's true state; the infeed still comes
+    /// from the formulation's forecast). `oracle-mpc` always sees the truth.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub observer: Option<String>,
 }
 
 impl ControllerSpec {
@@ -494,6 +499,10 @@ impl Suite {
                 f("mpc"),
                 format!("`{}` has no MPC formulation to override (only mpc and oracle-mpc do)", ctl.name),
             )?;
+            if let Some(o) = &ctl.observer {
+                check(ctl.name == "mpc", f("observer"), format!("`{}` takes no observer (only mpc does)", ctl.name))?;
+                o.parse::<crate::control::ObserverKind>().map_err(|why| Error::invalid(f("observer"), why))?;
+            }
             if let Some(s) = &ctl.solver {
                 check(mpc, f("solver"), format!("`{}` takes no solver (only mpc and oracle-mpc do)", ctl.name))?;
                 check(solver_known(s), f("solver"), format!("`{s}` is not a solver; known: {}", solver_names()))?;
