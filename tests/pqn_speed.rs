@@ -123,9 +123,69 @@ fn an_iteration_budget_is_exact_and_the_solve_is_deterministic() {
     }
 }
 
+/// `|P(r + g - rho (r - r_start)) - r|_inf` at the plan `u`: the stationarity of the
+/// proximal objective, with `g = dJ/dr` of the adjoint.
+fn proximal_stationarity(p: &Problem, u: &[f64], start: &[f64], rho: f64) -> f64 {
+    let b = &p.instance.model.belt;
+    let poly = SpeedPolytope { r0: p.instance.start.r, r_min: b.r_min, r_max: b.r_max, u_min: b.u_min, u_max: b.u_max };
+    let t = p.n_vars();
+    let mut gw = GradWorkspace::new(p);
+    let mut gu = vec![0.0; t];
+    value_and_gradient(p, u, &mut gw, &mut gu);
+    let (mut r, mut a) = (vec![0.0; t - 1], vec![0.0; t - 1]);
+    poly.speeds_of(&u[..t - 1], &mut r);
+    poly.speeds_of(&start[..t - 1], &mut a);
+    let y: Vec<f64> = r.iter().zip(&a).zip(&gw.speed_derivatives()[1..]).map(|((x, a), g)| x + g - rho * (x - a)).collect();
+    let mut pr = vec![0.0; t - 1];
+    poly.project(&y, &mut pr, &mut ProjectionWorkspace::default());
+    pr.iter().zip(&r).fold(0.0f64, |m, (a, b)| m.max((a - b).abs()))
+}
+
+#[test]
+fn the_proximal_term_holds_the_plan_near_its_start() {
+    let f = Formulation::load("paper-3mat").unwrap();
+    let p = Problem::new(snapshot(&f, 600, 0.3, 2, Forecast::Mean).unwrap());
+    let hold = vec![0.0; p.n_vars()];
+    let budget = Budget { max_iterations: 500, max_time: Duration::from_secs(60) };
+    let solve = |json: &str| build("pqn-speed", &settings(json)).unwrap().solve(&p, &hold, &budget);
+    // Off, it is the plain solver to the bit.
+    assert_eq!(solve(r#"{"proximal": 0.0}"#).plan, solve("{}").plan);
+    // Converged, the plan is stationary for `J - (rho / 2) |r - r_start|^2`, not for `J`.
+    let mut problems: Vec<Problem> =
+        [(1.0, 2.0), (2.0, 0.2), (0.7, 3.0), (1.5, 1.0)].iter().map(|(r, s)| tiny_problem::tiny(*r, *s)).collect();
+    problems.push(Problem::new(snapshot(&f, 600, 0.3, 2, Forecast::Mean).unwrap()));
+    let (mut converged, mut pulled) = (0, 0);
+    for (k, q) in problems.iter().enumerate() {
+        let start = vec![0.0; q.n_vars()];
+        for rho in [0.05, 0.5] {
+            let s = settings(&format!(r#"{{"proximal": {rho}, "stall_window": 0, "tol": 1e-6}}"#));
+            let rep = build("pqn-speed", &s).unwrap().solve(q, &start, &budget);
+            assert_eq!(rep.value, q.value(&rep.plan, &mut q.workspace()), "#{k}: the report gives the plan's J");
+            if rep.status == Status::Converged {
+                converged += 1;
+                let st = proximal_stationarity(q, &rep.plan, &start, rho);
+                assert!(st <= 1e-6, "#{k}, rho {rho}: |P(r + g - rho (r - a)) - r|_inf = {st:e}");
+                pulled += usize::from(stationarity(q, &rep.plan) > 1e-4);
+            }
+        }
+    }
+    assert!(converged >= 2 && pulled >= 1, "{converged} converged, {pulled} away from J's stationary points");
+    let rep = solve(r#"{"proximal": 0.05}"#);
+    // The heavier the term, the nearer the start: at 1e6 the plan barely moves.
+    let moved = |u: &[f64]| u.iter().map(|x| x.abs()).fold(0.0f64, f64::max);
+    let free = solve(r#"{"stall_window": 0, "tol": 1e-6}"#);
+    assert!(moved(&rep.plan) < moved(&free.plan), "{} against {}", moved(&rep.plan), moved(&free.plan));
+    assert!(moved(&solve(r#"{"proximal": 1e6}"#).plan) < 1e-5);
+}
+
 #[test]
 fn bad_settings_are_named() {
-    for (field, json) in [("inner", r#"{"inner": 5000}"#), ("stall_tol", r#"{"stall_tol": -1}"#), ("memory", r#"{"memory": 101}"#)] {
+    for (field, json) in [
+        ("inner", r#"{"inner": 5000}"#),
+        ("stall_tol", r#"{"stall_tol": -1}"#),
+        ("memory", r#"{"memory": 101}"#),
+        ("proximal", r#"{"proximal": -0.1}"#),
+    ] {
         let e = build("pqn-speed", &settings(json)).err().unwrap().to_string();
         assert!(e.contains(&format!("solver.pqn-speed.{field}")), "{field}: {e}");
     }

@@ -86,6 +86,11 @@ pub struct PqnSettings {
     /// How the model's scaling `theta` (a curvature, $ per (volume per step)^2) follows the
     /// newest pair: `gradient` (the default) or `step` (`pqn-smooth`'s default).
     pub scaling: Scaling,
+    /// Weight `rho` of a proximal term: the solve maximises `J - (rho / 2) |r - r_start|^2`
+    /// ($ per (volume per step)^2; `r_start` the start plan's speeds), so a plan moves from
+    /// its warm start only as far as the gain pays for (0: off, the default). The reported
+    /// value is the plan's `J`.
+    pub proximal: f64,
 }
 
 /// How the limited-memory model scales its identity part from the newest pair `(s, y)`.
@@ -116,6 +121,7 @@ impl Default for PqnSettings {
             smooth_load: 0.01,
             polish: true,
             scaling: Scaling::Gradient,
+            proximal: 0.0,
         }
     }
 }
@@ -140,6 +146,7 @@ impl PqnSettings {
         // The rounding bands around two integers must not meet (at most three shifts act).
         check::closed_open(name, "smooth", self.smooth, 0.0, 0.5)?;
         check::open(name, "smooth_load", self.smooth_load, 0.0, 1.0)?;
+        check::finite_at_least(name, "proximal", self.proximal, 0.0)?;
         Ok(())
     }
 }
@@ -645,6 +652,9 @@ struct Buffers {
     /// follows it.
     smooth: Option<SmoothWorkspace>,
     smooth_on: bool,
+    /// The proximal term's weight and centre (the start's speeds; setting `proximal`).
+    prox: f64,
+    anchor: Vec<f64>,
 }
 
 impl Buffers {
@@ -679,6 +689,8 @@ impl Buffers {
             stall: StallTest::new(0, 0.0),
             smooth: None,
             smooth_on: false,
+            prox: 0.0,
+            anchor: v(),
         }
     }
 }
@@ -736,34 +748,55 @@ impl Pqn {
     }
 }
 
-/// `f = -J` at the iterate and its gradient, into `g`.
+/// `f = -J` (plus the proximal term) at the iterate and its gradient, into `g`.
 fn eval_f(problem: &Problem, poly: &SpeedPolytope, b: &mut Buffers) -> f64 {
-    if let Some(sw) = b.smooth.as_mut().filter(|_| b.smooth_on) {
+    let f = if let Some(sw) = b.smooth.as_mut().filter(|_| b.smooth_on) {
         let v = sw.value(problem, &b.r);
         sw.gradient(problem);
         for (g, d) in b.g.iter_mut().zip(&sw.speed_derivatives()[1..]) {
             *g = -d;
         }
-        return -v;
+        -v
+    } else {
+        let g = &mut b.g;
+        let v = evaluate(problem, poly, &b.r, &mut b.u, &mut b.u_grad, &mut b.gw, g);
+        for gk in g.iter_mut() {
+            *gk = -*gk;
+        }
+        -v
+    };
+    f + proximal(b.prox, &b.anchor, &b.r, Some(&mut b.g))
+}
+
+/// `(rho / 2) |r - anchor|^2`, and `rho (r - anchor)` added to `grad` if given (0 and
+/// nothing added when `rho = 0`).
+fn proximal(rho: f64, anchor: &[f64], r: &[f64], grad: Option<&mut [f64]>) -> f64 {
+    if rho == 0.0 {
+        return 0.0;
     }
-    let g = &mut b.g;
-    let v = evaluate(problem, poly, &b.r, &mut b.u, &mut b.u_grad, &mut b.gw, g);
-    for gk in g.iter_mut() {
-        *gk = -*gk;
+    let mut sq = 0.0;
+    for (x, a) in r.iter().zip(anchor) {
+        sq += (x - a) * (x - a);
     }
-    -v
+    if let Some(g) = grad {
+        for ((gk, x), a) in g.iter_mut().zip(r).zip(anchor) {
+            *gk += rho * (x - a);
+        }
+    }
+    0.5 * rho * sq
 }
 
 /// `f = -J` at the trial point by the recording forward pass alone; a following
 /// [`trial_gradient`] gives its gradient (the sweep is paid only at accepted points).
 fn trial_value(problem: &Problem, poly: &SpeedPolytope, b: &mut Buffers) -> f64 {
+    let prox = proximal(b.prox, &b.anchor, &b.trial, None);
     if let Some(sw) = b.smooth.as_mut().filter(|_| b.smooth_on) {
-        return -sw.value(problem, &b.trial);
+        return -sw.value(problem, &b.trial) + prox;
     }
     let t = b.u.len();
     poly.changes_of(&b.trial, &mut b.u[..t - 1]);
     b.u[t - 1] = 0.0;
-    -value_recorded(problem, &b.u, &mut b.gw)
+    -value_recorded(problem, &b.u, &mut b.gw) + prox
 }
 
 /// The gradient of `f` at the trial point of the last [`trial_value`], into `g_trial`.
@@ -781,6 +814,7 @@ fn trial_gradient(problem: &Problem, b: &mut Buffers) {
     for (g, d) in b.g_trial.iter_mut().zip(&d[1..]) {
         *g = -d;
     }
+    proximal(b.prox, &b.anchor, &b.trial, Some(&mut b.g_trial));
 }
 
 /// `|P(r - g) - r|_inf` (uses `y` and `p` as scratch).
@@ -926,6 +960,8 @@ impl Solver for Pqn {
             let y = std::mem::take(&mut b.y);
             poly.project(&y, &mut b.r, &mut b.proj);
             b.y = y;
+            b.prox = st.proximal;
+            b.anchor.copy_from_slice(&b.r);
             b.smooth_on = st.smooth > 0.0;
             if b.smooth_on {
                 // Memory of another size is made anew by its first value.
