@@ -5,12 +5,11 @@
 
 use std::time::Duration;
 
+mod speed_stationarity;
 mod tiny_problem;
 
 use lcv::formulation::{Forecast, Formulation};
 use lcv::instance::snapshot;
-use lcv::mpc::gradient::{value_and_gradient, GradWorkspace};
-use lcv::mpc::speed_space::{ProjectionWorkspace, SpeedPolytope};
 use lcv::mpc::{Budget, Problem, Status};
 use lcv::solvers::{build, Settings};
 
@@ -20,18 +19,7 @@ fn settings(json: &str) -> Settings {
 
 /// `|P(r + g) - r|_inf` at the plan `u`, with `g = dJ/dr` of the adjoint.
 fn stationarity(p: &Problem, u: &[f64]) -> f64 {
-    let b = &p.instance.model.belt;
-    let poly = SpeedPolytope { r0: p.instance.start.r, r_min: b.r_min, r_max: b.r_max, u_min: b.u_min, u_max: b.u_max };
-    let t = p.n_vars();
-    let mut gw = GradWorkspace::new(p);
-    let mut gu = vec![0.0; t];
-    value_and_gradient(p, u, &mut gw, &mut gu);
-    let mut r = vec![0.0; t - 1];
-    poly.speeds_of(&u[..t - 1], &mut r);
-    let y: Vec<f64> = r.iter().zip(&gw.speed_derivatives()[1..]).map(|(a, g)| a + g).collect();
-    let mut pr = vec![0.0; t - 1];
-    poly.project(&y, &mut pr, &mut ProjectionWorkspace::default());
-    pr.iter().zip(&r).fold(0.0f64, |m, (a, b)| m.max((a - b).abs()))
+    speed_stationarity::stationarity(p, u, u, 0.0)
 }
 
 /// The best plan "speed `a`, then speed `c` from step `k`" over a grid of 21 speeds and
@@ -123,24 +111,6 @@ fn an_iteration_budget_is_exact_and_the_solve_is_deterministic() {
     }
 }
 
-/// `|P(r + g - rho (r - r_start)) - r|_inf` at the plan `u`: the stationarity of the
-/// proximal objective, with `g = dJ/dr` of the adjoint.
-fn proximal_stationarity(p: &Problem, u: &[f64], start: &[f64], rho: f64) -> f64 {
-    let b = &p.instance.model.belt;
-    let poly = SpeedPolytope { r0: p.instance.start.r, r_min: b.r_min, r_max: b.r_max, u_min: b.u_min, u_max: b.u_max };
-    let t = p.n_vars();
-    let mut gw = GradWorkspace::new(p);
-    let mut gu = vec![0.0; t];
-    value_and_gradient(p, u, &mut gw, &mut gu);
-    let (mut r, mut a) = (vec![0.0; t - 1], vec![0.0; t - 1]);
-    poly.speeds_of(&u[..t - 1], &mut r);
-    poly.speeds_of(&start[..t - 1], &mut a);
-    let y: Vec<f64> = r.iter().zip(&a).zip(&gw.speed_derivatives()[1..]).map(|((x, a), g)| x + g - rho * (x - a)).collect();
-    let mut pr = vec![0.0; t - 1];
-    poly.project(&y, &mut pr, &mut ProjectionWorkspace::default());
-    pr.iter().zip(&r).fold(0.0f64, |m, (a, b)| m.max((a - b).abs()))
-}
-
 #[test]
 fn the_proximal_term_holds_the_plan_near_its_start() {
     let f = Formulation::load("paper-3mat").unwrap();
@@ -163,7 +133,7 @@ fn the_proximal_term_holds_the_plan_near_its_start() {
             assert_eq!(rep.value, q.value(&rep.plan, &mut q.workspace()), "#{k}: the report gives the plan's J");
             if rep.status == Status::Converged {
                 converged += 1;
-                let st = proximal_stationarity(q, &rep.plan, &start, rho);
+                let st = speed_stationarity::stationarity(q, &rep.plan, &start, rho);
                 assert!(st <= 1e-6, "#{k}, rho {rho}: |P(r + g - rho (r - a)) - r|_inf = {st:e}");
                 pulled += usize::from(stationarity(q, &rep.plan) > 1e-4);
             }
