@@ -46,9 +46,10 @@ pub fn default_runner() -> Option<ClosedLoopRunner> {
 }
 
 /// Runs a harness job with `crate::control`'s closed loop, behind the camera and Kalman
-/// filter (`oracle-mpc`, and `mpc` with `observer = "truth"`, see the truth). The job's budget becomes the formulation's
-/// `mpc.max_iterations` / `mpc.max_time_ms`; the controller's settings go to its solver,
-/// except `speed_m_s` of `constant`, which is its speed.
+/// filter (`oracle-mpc`, and `mpc` with `observer = "truth"`, see the truth). The job's
+/// budget becomes the formulation's `mpc.max_iterations` / `mpc.max_time_ms`; the
+/// controller's settings go to its solver, except `speed_m_s` of `constant`, which is its
+/// speed.
 pub fn control_runner(job: &ClosedLoopJob<'_>) -> Result<RunLog> {
     use crate::control::{run, ControllerSpec as Ctl, ObserverKind, RunConfig};
     let mut f = job.formulation.clone();

@@ -786,8 +786,9 @@ fn proximal(rho: f64, anchor: &[f64], r: &[f64], grad: Option<&mut [f64]>) -> f6
     0.5 * rho * sq
 }
 
-/// `f = -J` at the trial point by the recording forward pass alone; a following
-/// [`trial_gradient`] gives its gradient (the sweep is paid only at accepted points).
+/// `f = -J` (plus the proximal term) at the trial point by the recording forward pass
+/// alone; a following [`trial_gradient`] gives its gradient (the sweep is paid only at
+/// accepted points).
 fn trial_value(problem: &Problem, poly: &SpeedPolytope, b: &mut Buffers) -> f64 {
     let prox = proximal(b.prox, &b.anchor, &b.trial, None);
     if let Some(sw) = b.smooth.as_mut().filter(|_| b.smooth_on) {
@@ -799,7 +800,8 @@ fn trial_value(problem: &Problem, poly: &SpeedPolytope, b: &mut Buffers) -> f64 
     -value_recorded(problem, &b.u, &mut b.gw) + prox
 }
 
-/// The gradient of `f` at the trial point of the last [`trial_value`], into `g_trial`.
+/// The gradient of `f` (with the proximal term) at the trial point of the last
+/// [`trial_value`], into `g_trial`.
 fn trial_gradient(problem: &Problem, b: &mut Buffers) {
     let d = match b.smooth.as_mut().filter(|_| b.smooth_on) {
         Some(sw) => {
