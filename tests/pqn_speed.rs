@@ -123,7 +123,7 @@ fn the_proximal_term_holds_the_plan_near_its_start() {
     // Converged, the plan is stationary for `J - (rho / 2) |r - r_start|^2`, not for `J`.
     let mut problems: Vec<Problem> =
         [(1.0, 2.0), (2.0, 0.2), (0.7, 3.0), (1.5, 1.0)].iter().map(|(r, s)| tiny_problem::tiny(*r, *s)).collect();
-    problems.push(Problem::new(snapshot(&f, 600, 0.3, 2, Forecast::Mean).unwrap()));
+    problems.push(p.clone());
     let (mut converged, mut pulled) = (0, 0);
     for (k, q) in problems.iter().enumerate() {
         let start = vec![0.0; q.n_vars()];
