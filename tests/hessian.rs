@@ -14,11 +14,6 @@ use lcv::mpc::{OperatingCosts, Problem};
 use lcv::paper::timing_set::TimingSet;
 use lcv::rng::Stream;
 
-fn polytope(p: &Problem) -> SpeedPolytope {
-    let b = &p.instance.model.belt;
-    SpeedPolytope { r0: p.instance.start.r, r_min: b.r_min, r_max: b.r_max, u_min: b.u_min, u_max: b.u_max }
-}
-
 /// Speeds `r_1..r_{T-1}` of a random walk inside the rate limits, kept 0.05 off the speed
 /// bounds (so the clamp of the u-space adjoint does not act).
 fn random_speeds(p: &Problem, rng: &mut Stream) -> Vec<f64> {
@@ -78,7 +73,7 @@ fn problems() -> Vec<(String, Problem)> {
 fn value_and_gradient_agree_with_the_adjoint() {
     let mut rng = Stream::new(3, "hessian-gradient");
     for (name, p) in problems() {
-        let poly = polytope(&p);
+        let poly = SpeedPolytope::of(&p);
         let (mut gw, mut hw) = (GradWorkspace::new(&p), HessWorkspace::new(&p));
         let n = p.n_vars() - 1;
         for trial in 0..3 {
@@ -101,7 +96,7 @@ fn hessian_vector_products_match_differences_of_the_adjoint_gradient() {
     let mut rng = Stream::new(5, "hessian-fd");
     let h = 1e-6;
     for (name, p) in problems() {
-        let poly = polytope(&p);
+        let poly = SpeedPolytope::of(&p);
         let (mut gw, mut hw) = (GradWorkspace::new(&p), HessWorkspace::new(&p));
         let n = p.n_vars() - 1;
         for trial in 0..3 {

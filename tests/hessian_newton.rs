@@ -17,11 +17,6 @@ fn settings(json: &str) -> Settings {
     serde_json::from_str(json).unwrap()
 }
 
-/// `|P(r + g) - r|_inf` at the plan `u`, with `g = dJ/dr` of the adjoint.
-fn stationarity(p: &Problem, u: &[f64]) -> f64 {
-    speed_stationarity::stationarity(p, u, u, 0.0)
-}
-
 #[test]
 fn newton_cg_improves_stays_feasible_and_is_stationary_when_converged() {
     let budget = Budget { max_iterations: 500, max_time: Duration::from_secs(60) };
@@ -40,7 +35,7 @@ fn newton_cg_improves_stays_feasible_and_is_stationary_when_converged() {
         assert!(rep.value >= v_hold, "#{k}: {} below the start's {v_hold}", rep.value);
         if rep.status == Status::Converged {
             converged += 1;
-            let s = stationarity(p, &rep.plan);
+            let s = speed_stationarity::of_j(p, &rep.plan);
             assert!(s <= 1e-6, "#{k}: converged with |P(r + g) - r|_inf = {s:e}");
         }
     }

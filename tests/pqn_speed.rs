@@ -17,11 +17,6 @@ fn settings(json: &str) -> Settings {
     serde_json::from_str(json).unwrap()
 }
 
-/// `|P(r + g) - r|_inf` at the plan `u`, with `g = dJ/dr` of the adjoint.
-fn stationarity(p: &Problem, u: &[f64]) -> f64 {
-    speed_stationarity::stationarity(p, u, u, 0.0)
-}
-
 /// The best plan "speed `a`, then speed `c` from step `k`" over a grid of 21 speeds and
 /// every switching step (each speed reached as fast as the rate limits allow).
 fn brute_force(p: &Problem) -> f64 {
@@ -84,7 +79,7 @@ fn improves_stays_feasible_and_is_stationary_when_converged() {
         assert!(rep.value >= v_hold, "#{k}: {} below the start's {v_hold}", rep.value);
         if rep.status == Status::Converged {
             converged += 1;
-            let st = stationarity(p, &rep.plan);
+            let st = speed_stationarity::of_j(p, &rep.plan);
             assert!(st <= 1e-6, "#{k}: converged with |P(r + g) - r|_inf = {st:e}");
         }
     }
@@ -135,7 +130,7 @@ fn the_proximal_term_holds_the_plan_near_its_start() {
                 converged += 1;
                 let st = speed_stationarity::stationarity(q, &rep.plan, &start, rho);
                 assert!(st <= 1e-6, "#{k}, rho {rho}: |P(r + g - rho (r - a)) - r|_inf = {st:e}");
-                pulled += usize::from(stationarity(q, &rep.plan) > 1e-4);
+                pulled += usize::from(speed_stationarity::of_j(q, &rep.plan) > 1e-4);
             }
         }
     }
@@ -173,7 +168,7 @@ fn pqn_smooth_reaches_the_brute_force_optimum_and_is_true_stationary_after_its_p
     p.instance.check_plan(&rep.plan).unwrap();
     assert_eq!(rep.value, p.value(&rep.plan, &mut p.workspace()));
     if rep.status == Status::Converged {
-        let st = stationarity(&p, &rep.plan);
+        let st = speed_stationarity::of_j(&p, &rep.plan);
         assert!(st <= 1e-6, "converged with |P(r + g) - r|_inf = {st:e}");
     }
 }

@@ -520,8 +520,7 @@ mod tests {
         for name in ["paper-3mat", "paper-2mat-metered"] {
             let p = problem(name);
             let mut rng = Stream::new(11, "smooth-true");
-            let b = &p.instance.model.belt;
-            let poly = SpeedPolytope { r0: p.instance.start.r, r_min: b.r_min, r_max: b.r_max, u_min: b.u_min, u_max: b.u_max };
+            let poly = SpeedPolytope::of(&p);
             let mut sw = SmoothWorkspace::new(&p, 1e-9, 1e-9);
             let mut ws = p.workspace();
             let t = p.n_vars();

@@ -214,6 +214,12 @@ impl ProjectionWorkspace {
 }
 
 impl SpeedPolytope {
+    /// The polytope of `problem`'s speeds: its belt's limits, from its start speed.
+    pub fn of(problem: &super::Problem) -> Self {
+        let b = &problem.instance.model.belt;
+        SpeedPolytope { r0: problem.instance.start.r, r_min: b.r_min, r_max: b.r_max, u_min: b.u_min, u_max: b.u_max }
+    }
+
     /// The speeds of the plan of speed changes `u` (each `r_k = clamp(r_{k-1} + u_{k-1})`),
     /// written to `r` (one per change).
     pub fn speeds_of(&self, u: &[f64], r: &mut [f64]) {

@@ -169,10 +169,9 @@ struct Perturb {
 
 impl Perturb {
     fn new(problem: &Problem) -> Self {
-        let b = &problem.instance.model.belt;
         let n = problem.n_vars().saturating_sub(1);
         Perturb {
-            poly: SpeedPolytope { r0: problem.instance.start.r, r_min: b.r_min, r_max: b.r_max, u_min: b.u_min, u_max: b.u_max },
+            poly: SpeedPolytope::of(problem),
             r: vec![0.0; n],
             y: vec![0.0; n],
             proj: ProjectionWorkspace::default(),

@@ -183,8 +183,7 @@ impl Solver for NewtonCg {
         let st = &self.settings;
         let b = self.buffers.as_mut().expect("buffers were just made");
         let belt = &problem.instance.model.belt;
-        let poly =
-            SpeedPolytope { r0: problem.instance.start.r, r_min: belt.r_min, r_max: belt.r_max, u_min: belt.u_min, u_max: belt.u_max };
+        let poly = SpeedPolytope::of(problem);
         let (mut evaluations, mut products) = (0usize, 0usize);
         let mut converged = t < 2;
         let mut stop: Option<Limit> = None;

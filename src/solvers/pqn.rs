@@ -35,7 +35,7 @@
 use serde::Deserialize;
 
 use super::budget::{Limit, Meter, StallTest};
-use super::spg::{evaluate, finish, polytope};
+use super::spg::{evaluate, finish};
 use crate::mpc::gradient::{gradient_of_recorded, value_recorded, GradWorkspace};
 use crate::mpc::smooth::SmoothWorkspace;
 use crate::mpc::speed_space::{ProjectionWorkspace, SpeedPolytope};
@@ -953,7 +953,7 @@ impl Solver for Pqn {
         let st = self.settings.clone();
         let b = self.buffers.as_mut().expect("buffers were just made");
         b.model.scaling = scaling;
-        let poly = polytope(problem);
+        let poly = SpeedPolytope::of(problem);
         let (mut evaluations, mut gradients) = (0, 0);
         let mut converged = t < 2;
         let mut stop: Option<Limit> = None;

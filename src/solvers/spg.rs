@@ -144,12 +144,6 @@ impl Spg {
     }
 }
 
-/// The rate-limit polytope of `problem`'s speeds (its belt's limits, from its start speed).
-pub(super) fn polytope(problem: &Problem) -> SpeedPolytope {
-    let b = &problem.instance.model.belt;
-    SpeedPolytope { r0: problem.instance.start.r, r_min: b.r_min, r_max: b.r_max, u_min: b.u_min, u_max: b.u_max }
-}
-
 /// `J` at the speeds `r` (`r_1..r_{T-1}`, the last change held at 0) and `dJ/dr` into `g`;
 /// `u` and `u_grad` are scratch of length `T`. Shared by the speed-space solvers.
 #[allow(clippy::too_many_arguments)]
@@ -204,7 +198,7 @@ impl Solver for Spg {
         }
         let st = &self.settings;
         let b = self.buffers.as_mut().expect("buffers were just made");
-        let poly = polytope(problem);
+        let poly = SpeedPolytope::of(problem);
         let mut evaluations = 0;
         let mut converged = t < 2;
         let mut stop: Option<Limit> = None;

@@ -9,8 +9,7 @@ use lcv::mpc::Problem;
 /// stationarity of `J - (rho / 2) |r - r_start|^2` over the rate-limit polytope (of `J`
 /// itself at `rho = 0`).
 pub fn stationarity(p: &Problem, u: &[f64], start: &[f64], rho: f64) -> f64 {
-    let b = &p.instance.model.belt;
-    let poly = SpeedPolytope { r0: p.instance.start.r, r_min: b.r_min, r_max: b.r_max, u_min: b.u_min, u_max: b.u_max };
+    let poly = SpeedPolytope::of(p);
     let t = p.n_vars();
     let mut gw = GradWorkspace::new(p);
     let mut gu = vec![0.0; t];
@@ -22,4 +21,9 @@ pub fn stationarity(p: &Problem, u: &[f64], start: &[f64], rho: f64) -> f64 {
     let mut pr = vec![0.0; t - 1];
     poly.project(&y, &mut pr, &mut ProjectionWorkspace::default());
     pr.iter().zip(&r).fold(0.0f64, |m, (a, b)| m.max((a - b).abs()))
+}
+
+/// [`stationarity`] of `J` itself: `|P(r + g) - r|_inf` at the plan `u`.
+pub fn of_j(p: &Problem, u: &[f64]) -> f64 {
+    stationarity(p, u, u, 0.0)
 }

@@ -303,9 +303,7 @@ impl Scp {
 /// The plan `u` of the speeds nearest to `r_1..r_{T-1}` (Euclidean) inside the rate-limit
 /// polytope (the exact projection of [`crate::mpc::speed_space`]), `u_{T-1} = 0`.
 fn projected_plan_of(p: &Problem, r: &[f64]) -> Vec<f64> {
-    let b = &p.instance.model.belt;
-    let poly =
-        crate::mpc::speed_space::SpeedPolytope { r0: p.instance.start.r, r_min: b.r_min, r_max: b.r_max, u_min: b.u_min, u_max: b.u_max };
+    let poly = crate::mpc::speed_space::SpeedPolytope::of(p);
     let t = r.len();
     let mut u = vec![0.0; t];
     if t >= 2 {
