@@ -276,6 +276,31 @@ fn constant_speed_outside_the_belt_is_invalid_input() {
     assert_eq!(at_max.status, Status::Converged);
 }
 
+/// A start plan with one entry too few or too many is refused, not read past or padded:
+/// every solver answers `InvalidInput` naming both lengths, with a valid plan (the held
+/// speed, scored).
+#[test]
+fn a_start_of_the_wrong_length_is_invalid_input() {
+    let inst = instance();
+    let p = Problem::new(inst.clone());
+    let t = p.n_vars();
+    let v_hold = p.value(&vec![0.0; t], &mut p.workspace());
+    for (name, _) in SOLVERS.iter().filter(|(n, _)| *n != "external") {
+        for len in [t - 1, t + 1] {
+            let mut s = build(name, &Settings::new()).unwrap();
+            let rep = s.solve(&p, &vec![0.01; len], &Budget::default());
+            match &rep.status {
+                Status::InvalidInput(why) => {
+                    assert!(why.contains(&format!("{len} entries for {t} variables")), "{name}, {len}: {why}");
+                }
+                other => panic!("{name}, a start of {len} for {t}: {other:?}"),
+            }
+            assert_valid(&inst, &p, &rep, name);
+            assert_eq!(rep.value, v_hold, "{name}: the held speed");
+        }
+    }
+}
+
 /// Every numeric setting of every solver is range-checked when the solver is built; the
 /// error names `solver.NAME.FIELD` and is a bad-input error (exit status 2).
 #[test]

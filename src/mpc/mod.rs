@@ -207,6 +207,16 @@ impl SolveReport {
         let value = problem.value(&plan, ws);
         SolveReport { plan, value, status, iterations: 0, evaluations: 1, gradient_evaluations: 0, wall_time, bound: None }
     }
+
+    /// The report of a solve refused because `start` does not have one entry per variable
+    /// of `problem` (`InvalidInput`, the zero plan scored), or `None` when it does.
+    pub fn wrong_start(problem: &Problem, start: &[f64], wall_time: Duration) -> Option<Self> {
+        let t = problem.n_vars();
+        (start.len() != t).then(|| {
+            let why = format!("start plan of {} entries for {t} variables", start.len());
+            SolveReport::scored(problem, vec![0.0; t], Status::InvalidInput(why), wall_time, &mut problem.workspace())
+        })
+    }
 }
 
 /// A method that plans speed changes for an MPC [`Problem`].

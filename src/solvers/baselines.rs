@@ -145,8 +145,11 @@ impl Solver for BestConstant {
     /// rollouts, reported as iterations): the iteration budget does not cut them, the
     /// deadline does (checked before every rollout after the first; the best speed so far
     /// is returned with [`Status::TimeLimit`]).
-    fn solve(&mut self, problem: &Problem, _start: &[f64], budget: &Budget) -> SolveReport {
+    fn solve(&mut self, problem: &Problem, start: &[f64], budget: &Budget) -> SolveReport {
         let t0 = Instant::now();
+        if let Some(refused) = SolveReport::wrong_start(problem, start, t0.elapsed()) {
+            return refused;
+        }
         let meter = Meter::start(budget);
         let mut ws = problem.workspace();
         let b = &problem.instance.model.belt;
@@ -208,8 +211,11 @@ impl Solver for LocalRule {
         "local"
     }
 
-    fn solve(&mut self, problem: &Problem, _start: &[f64], _budget: &Budget) -> SolveReport {
+    fn solve(&mut self, problem: &Problem, start: &[f64], _budget: &Budget) -> SolveReport {
         let t0 = Instant::now();
+        if let Some(refused) = SolveReport::wrong_start(problem, start, t0.elapsed()) {
+            return refused;
+        }
         let mut ws = problem.workspace();
         let plan = ConstantSpeed::at(Self::target(problem)).plan(problem);
         SolveReport::scored(problem, plan, Status::Converged, t0.elapsed(), &mut ws)

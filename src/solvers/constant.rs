@@ -77,8 +77,11 @@ impl Solver for ConstantSpeed {
 
     /// A target outside the problem's speeds gives [`Status::InvalidInput`] naming
     /// `solver.constant.speed_r`, with the plan that ramps to the nearest speed limit.
-    fn solve(&mut self, problem: &Problem, _start: &[f64], _budget: &Budget) -> SolveReport {
+    fn solve(&mut self, problem: &Problem, start: &[f64], _budget: &Budget) -> SolveReport {
         let t0 = Instant::now();
+        if let Some(refused) = SolveReport::wrong_start(problem, start, t0.elapsed()) {
+            return refused;
+        }
         let mut ws = problem.workspace();
         let plan = self.plan(problem);
         let status = self.check_target(problem).map_or(Status::Converged, Status::InvalidInput);

@@ -217,6 +217,9 @@ impl Solver for External {
 
     fn solve(&mut self, problem: &Problem, start: &[f64], budget: &Budget) -> SolveReport {
         let t0 = Instant::now();
+        if let Some(refused) = SolveReport::wrong_start(problem, start, t0.elapsed()) {
+            return refused;
+        }
         let mut ws = problem.workspace();
         let fail = |why: String, ws: &mut crate::model::Workspace| {
             SolveReport::scored(problem, start.to_vec(), Status::NumericalFailure(format!("external: {why}")), t0.elapsed(), ws)

@@ -236,10 +236,8 @@ impl Solver for Global {
         }
         let meter = Meter::start(&budget);
         let t = problem.n_vars();
-        if start.len() != t {
-            let mut ws = problem.workspace();
-            let why = format!("start plan of {} entries for {t} variables", start.len());
-            return SolveReport::scored(problem, vec![0.0; t], Status::InvalidInput(why), meter.elapsed(), &mut ws);
+        if let Some(refused) = SolveReport::wrong_start(problem, start, meter.elapsed()) {
+            return refused;
         }
         let iters = budget.max_iterations;
         let mut ws = problem.workspace();

@@ -124,6 +124,9 @@ impl Solver for Lbfgsb {
 
     fn solve(&mut self, problem: &Problem, start: &[f64], budget: &Budget) -> SolveReport {
         let t0 = Instant::now();
+        if let Some(refused) = SolveReport::wrong_start(problem, start, t0.elapsed()) {
+            return refused;
+        }
         let meter = Meter::start(budget);
         let t = problem.n_vars();
         // One variable per block (per step without move blocking).

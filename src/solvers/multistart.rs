@@ -33,6 +33,9 @@ impl Solver for MultiStart {
 
     fn solve(&mut self, problem: &Problem, start: &[f64], budget: &Budget) -> SolveReport {
         let t0 = Instant::now();
+        if let Some(refused) = SolveReport::wrong_start(problem, start, t0.elapsed()) {
+            return refused;
+        }
         let meter = Meter::start(budget);
         let mut best = self.inner.solve(problem, start, budget);
         let (mut it, mut ev, mut gr) = (best.iterations, best.evaluations, best.gradient_evaluations);

@@ -22,7 +22,7 @@ use super::spg::{evaluate, finish};
 use crate::mpc::gradient::GradWorkspace;
 use crate::mpc::hessian::{gradient_and_hvp, HessWorkspace};
 use crate::mpc::speed_space::{ProjectionWorkspace, SpeedPolytope};
-use crate::mpc::{Budget, Problem, SolveReport, Solver, Status};
+use crate::mpc::{Budget, Problem, SolveReport, Solver};
 
 /// Trust-region updates (the textbook rule, Nocedal and Wright, Algorithm 4.1): below
 /// this ratio of actual to predicted gain the radius shrinks.
@@ -172,10 +172,8 @@ impl Solver for NewtonCg {
     fn solve(&mut self, problem: &Problem, start: &[f64], budget: &Budget) -> SolveReport {
         let mut meter = Meter::start(budget);
         let t = problem.n_vars();
-        if start.len() != t {
-            let mut ws = problem.workspace();
-            let why = format!("start plan of {} entries for {t} variables", start.len());
-            return SolveReport::scored(problem, vec![0.0; t], Status::InvalidInput(why), meter.elapsed(), &mut ws);
+        if let Some(refused) = SolveReport::wrong_start(problem, start, meter.elapsed()) {
+            return refused;
         }
         if self.buffers.as_ref().is_none_or(|b| b.horizon != t) {
             self.buffers = Some(Buffers::new(problem));

@@ -62,6 +62,9 @@ impl Solver for Panoc {
 
     fn solve(&mut self, problem: &Problem, start: &[f64], budget: &Budget) -> SolveReport {
         let t0 = Instant::now();
+        if let Some(refused) = SolveReport::wrong_start(problem, start, t0.elapsed()) {
+            return refused;
+        }
         let meter = Meter::start(budget);
         let t = problem.n_vars();
         let belt = &problem.instance.model.belt;

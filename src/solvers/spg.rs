@@ -18,7 +18,7 @@ use serde::Deserialize;
 use super::budget::{stop_status, Limit, Meter, StallTest};
 use crate::mpc::gradient::{value_and_gradient, GradWorkspace};
 use crate::mpc::speed_space::{ProjectionWorkspace, SpeedPolytope};
-use crate::mpc::{Budget, Problem, SolveReport, Solver, Status};
+use crate::mpc::{Budget, Problem, SolveReport, Solver};
 
 /// The spectral step taken after a step along which `J` was not concave (`-<s, y> <= 0`,
 /// where the Barzilai-Borwein quotient has no meaning): large, so the projection decides
@@ -188,10 +188,8 @@ impl Solver for Spg {
     fn solve(&mut self, problem: &Problem, start: &[f64], budget: &Budget) -> SolveReport {
         let mut meter = Meter::start(budget);
         let t = problem.n_vars();
-        if start.len() != t {
-            let mut ws = problem.workspace();
-            let why = format!("start plan of {} entries for {t} variables", start.len());
-            return SolveReport::scored(problem, vec![0.0; t], Status::InvalidInput(why), meter.elapsed(), &mut ws);
+        if let Some(refused) = SolveReport::wrong_start(problem, start, meter.elapsed()) {
+            return refused;
         }
         if self.buffers.as_ref().is_none_or(|b| b.horizon != t) {
             self.buffers = Some(Buffers::new(problem, self.settings.memory));

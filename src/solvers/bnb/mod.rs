@@ -215,6 +215,9 @@ impl Solver for Bnb {
     /// nodes branched.
     fn solve(&mut self, problem: &Problem, start: &[f64], budget: &Budget) -> SolveReport {
         let t0 = Instant::now();
+        if let Some(refused) = SolveReport::wrong_start(problem, start, t0.elapsed()) {
+            return refused;
+        }
         let cert = certify(problem, start, budget, &self.settings, None);
         let mut ws = problem.workspace();
         let mut rep = SolveReport::scored(problem, cert.plan.clone(), cert.status.clone(), t0.elapsed(), &mut ws);

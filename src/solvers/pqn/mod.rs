@@ -39,7 +39,7 @@ use super::spg::{evaluate, finish};
 use crate::mpc::gradient::{gradient_of_recorded, value_recorded, GradWorkspace};
 use crate::mpc::smooth::SmoothWorkspace;
 use crate::mpc::speed_space::{ProjectionWorkspace, SpeedPolytope};
-use crate::mpc::{Budget, Problem, SolveReport, Solver, Status};
+use crate::mpc::{Budget, Problem, SolveReport, Solver};
 
 mod model;
 use model::{dot, Model};
@@ -480,10 +480,8 @@ impl Solver for Pqn {
     fn solve(&mut self, problem: &Problem, start: &[f64], budget: &Budget) -> SolveReport {
         let mut meter = Meter::start(budget);
         let t = problem.n_vars();
-        if start.len() != t {
-            let mut ws = problem.workspace();
-            let why = format!("start plan of {} entries for {t} variables", start.len());
-            return SolveReport::scored(problem, vec![0.0; t], Status::InvalidInput(why), meter.elapsed(), &mut ws);
+        if let Some(refused) = SolveReport::wrong_start(problem, start, meter.elapsed()) {
+            return refused;
         }
         let (memory, gram, scaling) = (self.settings.memory, self.settings.gram_face, self.settings.scaling);
         if self.buffers.as_ref().is_none_or(|b| b.horizon != t || b.model.cap != memory || b.model.gram != gram) {

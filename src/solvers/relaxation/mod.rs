@@ -164,12 +164,12 @@ impl Solver for Relaxation {
     /// [`Status::InvalidInput`].
     fn solve(&mut self, problem: &Problem, start: &[f64], budget: &Budget) -> SolveReport {
         let t0 = Instant::now();
+        if let Some(refused) = SolveReport::wrong_start(problem, start, t0.elapsed()) {
+            return refused;
+        }
         let meter = Meter::start(budget);
         let mut ws = problem.workspace();
         let mut start_plan = start.to_vec();
-        if start_plan.len() != problem.n_vars() {
-            start_plan = vec![0.0; problem.n_vars()];
-        }
         problem.sanitize(&mut start_plan);
         if let Err(why) = check_size(problem) {
             return SolveReport::scored(problem, start_plan, Status::InvalidInput(why), t0.elapsed(), &mut ws);

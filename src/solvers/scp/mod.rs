@@ -390,11 +390,11 @@ impl Solver for Scp {
     /// [`Status::InvalidInput`], before any allocation or warm-up.
     fn solve(&mut self, problem: &Problem, start: &[f64], budget: &Budget) -> SolveReport {
         let t0 = Instant::now();
+        if let Some(refused) = SolveReport::wrong_start(problem, start, t0.elapsed()) {
+            return refused;
+        }
         if let Err(why) = self.check_size(problem) {
             let mut plan = start.to_vec();
-            if plan.len() != problem.n_vars() {
-                plan = vec![0.0; problem.n_vars()];
-            }
             problem.sanitize(&mut plan);
             let mut ws = problem.workspace();
             return SolveReport::scored(problem, plan, Status::InvalidInput(why), t0.elapsed(), &mut ws);
