@@ -301,6 +301,36 @@ fn a_start_of_the_wrong_length_is_invalid_input() {
     }
 }
 
+/// A start plan with non-finite or out-of-bounds entries (an embedder's corrupted warm
+/// start) never reaches the model as it is: every solver returns a valid plan, scored,
+/// at least as good as the sanitized start (non-finite entries read as holds, the rest
+/// clamped to the rate limits).
+#[test]
+fn a_start_with_nan_infinite_and_huge_entries_is_sanitized() {
+    let inst = instance();
+    let p = Problem::new(inst.clone());
+    let t = p.n_vars();
+    let mut start = vec![0.02; t];
+    for (k, v) in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY, 1e300, -1e300].into_iter().enumerate() {
+        start[3 * k + 1] = v;
+    }
+    let mut clean = start.clone();
+    p.sanitize(&mut clean);
+    let v_clean = p.value(&clean, &mut p.workspace());
+    let budget = Budget { max_iterations: 30, max_time: Duration::from_secs(1) };
+    for (name, _) in SOLVERS.iter().filter(|(n, _)| *n != "external") {
+        let mut s = build(name, &Settings::new()).unwrap();
+        let rep = s.solve(&p, &start, &budget);
+        assert_valid(&inst, &p, &rep, name);
+        assert!(!matches!(rep.status, Status::InvalidInput(_) | Status::NumericalFailure(_)), "{name}: {:?}", rep.status);
+        match *name {
+            // Solvers that do not read the start.
+            "constant" | "best-constant" | "local" => {}
+            _ => assert!(rep.value >= v_clean - 1e-9 * v_clean.abs(), "{name}: {} below the start's {v_clean}", rep.value),
+        }
+    }
+}
+
 /// Every numeric setting of every solver is range-checked when the solver is built; the
 /// error names `solver.NAME.FIELD` and is a bad-input error (exit status 2).
 #[test]
