@@ -12,32 +12,6 @@ use lcv::model::Station;
 use lcv::mpc::{Budget, Problem};
 use lcv::solvers::{build, Settings, SOLVERS};
 
-/// The best piecewise-constant plan: speed `a` from the start, switched to `b` at step `k`
-/// (each reached as fast as the rate limits allow), over a grid of 21 speeds for `a`, `b`
-/// and every switching step.
-fn brute_force(p: &Problem) -> f64 {
-    let b = &p.instance.model.belt;
-    let t = p.n_vars();
-    let mut ws = p.workspace();
-    let speeds: Vec<f64> = (0..=20).map(|k| b.r_min + (b.r_max - b.r_min) * k as f64 / 20.0).collect();
-    let mut best = f64::NEG_INFINITY;
-    let mut plan = vec![0.0; t];
-    for &a in &speeds {
-        for &c in &speeds {
-            for k in 0..t {
-                let mut r = p.instance.start.r;
-                for (l, u) in plan.iter_mut().enumerate() {
-                    let target = if l < k { a } else { c };
-                    *u = if l + 1 == t { 0.0 } else { (target - r).clamp(b.u_min, b.u_max) };
-                    r = b.next_speed(r, *u);
-                }
-                best = best.max(p.value(&plan, &mut ws));
-            }
-        }
-    }
-    best
-}
-
 /// Settings asking for `k` extra constant-speed starts (the landscape is multimodal).
 fn starts(k: u64) -> Settings {
     let mut s = Settings::new();
@@ -50,7 +24,7 @@ fn optimisers_reach_the_brute_force_optimum() {
     let budget = Budget { max_iterations: 500, max_time: Duration::from_secs(10) };
     for (r0, surge) in [(1.0, 2.0), (2.0, 0.2), (0.7, 3.0), (1.5, 1.0)] {
         let p = tiny(r0, surge);
-        let best = brute_force(&p);
+        let best = tiny_problem::two_speed_brute_force(&p);
         let hold = p.value(&[0.0; 12], &mut p.workspace());
         assert!(best > hold + 1e-3, "the instance must reward acting ({best} vs hold {hold})");
         for name in ["bfgs-fd", "bfgs-adjoint", "lbfgs-adjoint", "panoc", "lbfgsb", "spg-speed"] {

@@ -17,37 +17,12 @@ fn settings(json: &str) -> Settings {
     serde_json::from_str(json).unwrap()
 }
 
-/// The best plan "speed `a`, then speed `c` from step `k`" over a grid of 21 speeds and
-/// every switching step (each speed reached as fast as the rate limits allow).
-fn brute_force(p: &Problem) -> f64 {
-    let b = &p.instance.model.belt;
-    let t = p.n_vars();
-    let mut ws = p.workspace();
-    let speeds: Vec<f64> = (0..=20).map(|k| b.r_min + (b.r_max - b.r_min) * k as f64 / 20.0).collect();
-    let mut best = f64::NEG_INFINITY;
-    let mut plan = vec![0.0; t];
-    for &a in &speeds {
-        for &c in &speeds {
-            for k in 0..t {
-                let mut r = p.instance.start.r;
-                for (l, u) in plan.iter_mut().enumerate() {
-                    let target = if l < k { a } else { c };
-                    *u = if l + 1 == t { 0.0 } else { (target - r).clamp(b.u_min, b.u_max) };
-                    r = b.next_speed(r, *u);
-                }
-                best = best.max(p.value(&plan, &mut ws));
-            }
-        }
-    }
-    best
-}
-
 /// `solver` with five extra starts reaches the brute-force optimum of the four tiny problems.
 fn assert_reaches_the_brute_force_optimum(solver: &str) {
     let budget = Budget { max_iterations: 500, max_time: Duration::from_secs(60) };
     for (r0, surge) in [(1.0, 2.0), (2.0, 0.2), (0.7, 3.0), (1.5, 1.0)] {
         let p = tiny_problem::tiny(r0, surge);
-        let best = brute_force(&p);
+        let best = tiny_problem::two_speed_brute_force(&p);
         let rep = build(solver, &settings(r#"{"starts": 5}"#)).unwrap().solve(&p, &[0.0; 12], &budget);
         assert!(rep.status.is_ok(), "{solver}: {:?}", rep.status);
         assert!(rep.value >= best - 1e-6 * best.abs(), "{solver}, r0={r0}, surge={surge}: {} below the grid optimum {best}", rep.value);

@@ -44,3 +44,30 @@ pub fn tiny(r0: f64, surge: f64) -> Problem {
     inst.validate().unwrap();
     Problem::new(inst)
 }
+
+/// The best plan "speed `a`, then speed `c` from step `k`" over a grid of 21 speeds and
+/// every switching step (each speed reached as fast as the rate limits allow): a brute
+/// force the solvers' optimum on a tiny problem is checked against.
+#[allow(dead_code)] // Not every test crate that shares the tiny problem uses it.
+pub fn two_speed_brute_force(p: &Problem) -> f64 {
+    let b = &p.instance.model.belt;
+    let t = p.n_vars();
+    let mut ws = p.workspace();
+    let speeds: Vec<f64> = (0..=20).map(|k| b.r_min + (b.r_max - b.r_min) * k as f64 / 20.0).collect();
+    let mut best = f64::NEG_INFINITY;
+    let mut plan = vec![0.0; t];
+    for &a in &speeds {
+        for &c in &speeds {
+            for k in 0..t {
+                let mut r = p.instance.start.r;
+                for (l, u) in plan.iter_mut().enumerate() {
+                    let target = if l < k { a } else { c };
+                    *u = if l + 1 == t { 0.0 } else { (target - r).clamp(b.u_min, b.u_max) };
+                    r = b.next_speed(r, *u);
+                }
+                best = best.max(p.value(&plan, &mut ws));
+            }
+        }
+    }
+    best
+}
