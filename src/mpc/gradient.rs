@@ -39,9 +39,9 @@ use crate::model::{discharged, remaining_fraction, InfeedMode, Model};
 
 use super::{OperatingCosts, Problem};
 
-/// How the speed clamp acted at one step.
+/// How the speed clamp acted at one step (shared with the network's passes).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-enum Clamp {
+pub(crate) enum Clamp {
     /// `r_k + u_k` strictly inside the speed limits.
     Free,
     /// On the top speed (within rounding).

@@ -19,16 +19,10 @@
 
 use super::model::{gather_inflow, NetModel, NetState, Source};
 use crate::model::{discharged, remaining_fraction};
-use crate::mpc::gradient::{adjoint_shift_ends, branch, on_bound_tol, speed_derivative, steepest_ascent};
+use crate::mpc::gradient::{adjoint_shift_ends, branch, on_bound_tol, speed_derivative, steepest_ascent, Clamp};
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-enum Clamp {
-    Free,
-    AtMax,
-    AtMin,
-    Strict,
-}
-
+/// A station as one belt's passes use it: its slice `lo..hi` of the belt's flat state,
+/// where its record starts in a step's block of `pre`, and its capacity (units per step).
 #[derive(Clone, Copy, Debug)]
 struct Pick {
     lo: usize,
