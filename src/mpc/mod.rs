@@ -227,6 +227,8 @@ pub trait Solver: Send {
     /// The name it is registered under (`bfgs-fd`, `scp-qp`, ...).
     fn name(&self) -> &str;
 
-    /// Solves from the starting plan `start` (length [`Problem::n_vars`]) within `budget`.
+    /// Solves from the starting plan `start` (length [`Problem::n_vars`]; any other length
+    /// is refused with [`Status::InvalidInput`], see [`SolveReport::wrong_start`]) within
+    /// `budget`.
     fn solve(&mut self, problem: &Problem, start: &[f64], budget: &Budget) -> SolveReport;
 }
