@@ -3,7 +3,7 @@
 //! budget of `k` is the first `k` iterations of one run), and at each budget reads:
 //!
 //! - the true `J` of the plan returned, against the entry's `best_known` (within 0.1 %?);
-//! - the solve's wall time (the fastest of three runs) and its evaluations;
+//! - the solve's wall time (the fastest of three runs);
 //! - the smooth `J` of the best iterate (what the stall test watches);
 //! - the gain a Newton step on the free face would predict: conjugate gradients on
 //!   `H_FF p = -g_F` (`F`: the speeds off their bounds and off active rate limits) with
@@ -28,6 +28,7 @@ use lcv::mpc::smooth::SmoothWorkspace;
 use lcv::mpc::speed_space::SpeedPolytope;
 use lcv::mpc::{Budget, Problem};
 use lcv::paper::timing_set::{TimingSet, COLD_SET_JSON, WARM_SET_JSON};
+use lcv::solvers::pqn::SMOOTH_DEFAULTS;
 use lcv::stats::median;
 
 /// One budget of one solve.
@@ -125,7 +126,7 @@ fn step_mode(cg: usize) -> lcv::Result<()> {
                 let gap = |v: f64| (best - v) / best.abs();
                 let poly = SpeedPolytope::of(&p);
                 let t = p.n_vars();
-                let mut sw = SmoothWorkspace::new(&p, 0.2, 0.05);
+                let mut sw = SmoothWorkspace::new(&p, SMOOTH_DEFAULTS.0, SMOOTH_DEFAULTS.1);
                 let budget = |k| Budget { max_iterations: k, max_time: Duration::from_secs(10) };
                 let rep = solver.solve(&p, &e.start, &budget(k0));
                 let more = solver.solve(&p, &e.start, &budget(k0 + 8));
@@ -194,7 +195,7 @@ fn main() -> lcv::Result<()> {
             let p = Problem::new(e.instance.clone());
             let best = e.best_known.as_ref().map_or(f64::NAN, |b| b.value);
             let poly = SpeedPolytope::of(&p);
-            let mut sw = SmoothWorkspace::new(&p, 0.2, 0.05);
+            let mut sw = SmoothWorkspace::new(&p, SMOOTH_DEFAULTS.0, SMOOTH_DEFAULTS.1);
             let mut r = vec![0.0; p.n_vars() - 1];
             let mut points = vec![];
             for k in 1..=k_max {
