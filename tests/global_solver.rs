@@ -43,21 +43,7 @@ fn grid_optimum(p: &Problem) -> f64 {
         }
         best = best.max(p.value(&plan, &mut ws));
     }
-    let speeds: Vec<f64> = (0..=20).map(|k| b.r_min + (b.r_max - b.r_min) * k as f64 / 20.0).collect();
-    for &a in &speeds {
-        for &c in &speeds {
-            for k in 0..t {
-                let mut r = p.instance.start.r;
-                for (l, u) in plan.iter_mut().enumerate() {
-                    let target = if l < k { a } else { c };
-                    *u = if l + 1 == t { 0.0 } else { (target - r).clamp(b.u_min, b.u_max) };
-                    r = b.next_speed(r, *u);
-                }
-                best = best.max(p.value(&plan, &mut ws));
-            }
-        }
-    }
-    best
+    best.max(tiny_problem::two_speed_brute_force(p))
 }
 
 #[test]
