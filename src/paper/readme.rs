@@ -218,7 +218,7 @@ digital twin in [`lab/`](lab/README.md) (`{}`).\n",
              solver leaves them as they are; `lcv paper --freeze-timing-sets benchmarks/instances` \
              captures them again. `bfgs-adjoint` and `lbfgs-adjoint` seed a solve from the hold plan with \
              the best plan of a coarse constant-speed search (15 rollouts, counted in their time; \
-             `seed` in `src/solvers/quasi_newton.rs`), so in the cold protocol they start from \
+             `seed` in `src/solvers/quasi_newton/mod.rs`), so in the cold protocol they start from \
              that plan when it is worth more; the row `{}` is the paper's solver with the same \
              seed, which separates the two savings. A warm start is seeded only when it is all \
              zero (the previous plan held the speed throughout). `panoc` (OpEn) and `lbfgsb` (crate `rcompat-lbfgsb`, R's L-BFGS-B) are \
