@@ -364,16 +364,11 @@ impl QuasiNewton {
             let why = format!("a horizon of {t} steps needs a {t} x {t} BFGS matrix, beyond the limit of {MAX_DENSE_ENTRIES} entries");
             return SolveReport::scored(problem, vec![0.0; t], Status::InvalidInput(why), t0.elapsed(), &mut ws);
         }
+        if let Some(refused) = SolveReport::wrong_start(problem, start, t0.elapsed()) {
+            return refused;
+        }
         let mut b = self.buffers(problem);
         let mut c = Count::default();
-        if start.len() != b.t {
-            let mut ws = problem.workspace();
-            let why = format!("start plan of {} entries for {} variables", start.len(), b.t);
-            let mut rep = SolveReport::scored(problem, vec![0.0; b.t], Status::InvalidInput(why), t0.elapsed(), &mut ws);
-            rep.wall_time = t0.elapsed();
-            self.mem = Some(b);
-            return rep;
-        }
         b.u.copy_from_slice(start);
         let seeded = match self.settings.seed {
             Seed::Never => false,
