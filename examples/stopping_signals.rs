@@ -63,12 +63,19 @@ fn free_face(poly: &SpeedPolytope, r: &[f64]) -> Vec<bool> {
         .collect()
 }
 
-/// Newton's predicted gain (relative to `|J|`) by at most `cg` conjugate-gradient steps,
-/// and the step (`None` on negative curvature).
-fn newton(sw: &mut SmoothWorkspace, p: &Problem, poly: &SpeedPolytope, r: &[f64], cg: usize) -> (f64, Option<Vec<f64>>) {
+/// Newton's predicted gain (relative to `|J|`) by at most `cg` conjugate-gradient steps
+/// from `r`, where `f = f0` and its gradient is `g` (known to the solver already, so not
+/// charged to the test), and the step (`None` on negative curvature).
+fn newton(
+    sw: &mut SmoothWorkspace,
+    p: &Problem,
+    poly: &SpeedPolytope,
+    r: &[f64],
+    f0: f64,
+    g: &[f64],
+    cg: usize,
+) -> (f64, Option<Vec<f64>>) {
     let n = r.len();
-    let mut g = vec![0.0; n];
-    let f0 = f_and_grad(sw, p, r, &mut g);
     let free = free_face(poly, r);
     let (mut x, mut res) = (vec![0.0; n], vec![0.0; n]);
     for i in 0..n {
@@ -132,10 +139,12 @@ fn step_mode(cg: usize) -> lcv::Result<()> {
                 let more = solver.solve(&p, &e.start, &budget(k0 + 8));
                 let mut r = vec![0.0; t - 1];
                 poly.speeds_of(&rep.plan[..t - 1], &mut r);
-                let f0 = -sw.value(&p, &r);
-                let (pred, x) = newton(&mut sw, &p, &poly, &r, cg);
-                // Values plus gradients: the gradient at `r`, then a value and a gradient per product.
-                let (mut alpha, mut evals, mut value) = (1.0, 2 * (cg + 1), rep.value);
+                let mut g = vec![0.0; t - 1];
+                let f0 = f_and_grad(&mut sw, &p, &r, &mut g);
+                let (pred, x) = newton(&mut sw, &p, &poly, &r, f0, &g, cg);
+                // Values plus gradients: a value and a gradient per product (the gradient at
+                // `r` is the last iteration's), then the search's values.
+                let (mut alpha, mut evals, mut value) = (1.0, 2 * cg, rep.value);
                 let mut accepted = 0.0;
                 if let Some(x) = x {
                     let (mut y, mut z) = (vec![0.0; t - 1], vec![0.0; t - 1]);
@@ -197,6 +206,7 @@ fn main() -> lcv::Result<()> {
             let poly = SpeedPolytope::of(&p);
             let mut sw = SmoothWorkspace::new(&p, SMOOTH_DEFAULTS.0, SMOOTH_DEFAULTS.1);
             let mut r = vec![0.0; p.n_vars() - 1];
+            let mut g = vec![0.0; r.len()];
             let mut points = vec![];
             for k in 1..=k_max {
                 let budget = Budget { max_iterations: k, max_time: Duration::from_secs(10) };
@@ -208,9 +218,9 @@ fn main() -> lcv::Result<()> {
                     time = time.min(t0.elapsed().as_secs_f64() * 1e3);
                 }
                 poly.speeds_of(&rep.plan[..r.len()], &mut r);
-                let smooth_f = -sw.value(&p, &r);
+                let smooth_f = f_and_grad(&mut sw, &p, &r, &mut g);
                 let t0 = Instant::now();
-                let (pred, _) = newton(&mut sw, &p, &poly, &r, cg);
+                let (pred, _) = newton(&mut sw, &p, &poly, &r, smooth_f, &g, cg);
                 let test_ms = t0.elapsed().as_secs_f64() * 1e3;
                 points.push(Point { within: (best - rep.value) / best.abs() <= 1e-3, time_ms: time, smooth_f, pred, test_ms });
             }
